@@ -1,0 +1,280 @@
+"""The tracking result folder (``vimocap track --out RESULT``): what it holds, reading, writing.
+
+A RESULT folder holds:
+
+- ``result.toml``: ``format = "vimocap.result"``, ``version``, ``session`` (the session folder,
+  relative to the result folder when it can be, else absolute), ``mode``, ``complete`` (false
+  while a run is unfinished: a checkpoint), ``frames``, ``seconds``, ``fps``, the tracker
+  configuration (``[config]``), the time split (``[timings]``, seconds over all frames) and
+  free-form ``[details]``.
+- ``result.npz``: the arrays below.
+- ``model.toml``: the body model that was tracked (:func:`vimocap.body.save_model`).
+
+Arrays (T tracked frames, D DoFs, J joint positions, n sensors of the session):
+
+| key | shape | meaning |
+|---|---|---|
+| ``times`` | (T,) | frame times on the session's reference timeline, s |
+| ``frame_index`` | (T,) int | the reference camera's frame number of each tracked frame |
+| ``poses`` | (T, D) | pose vectors (metres / radians, the model's DoF order) |
+| ``dof_names`` | (D,) str | the model's DoF names |
+| ``energies`` | (T,) | image energy of each estimate (NaN without video) |
+| ``joint_names`` | (J,) str | ``model.joint_position_names`` |
+| ``joints`` | (T, J, 3) | joint centres and sites in the world frame W, m |
+| ``sensor_names`` | (n,) str | every sensor of the session, tracking and validation |
+| ``sensor_roles`` | (n,) str | ``tracking`` / ``validation`` |
+| ``q_IS_virtual_wxyz`` | (T, n, 4) | virtual sensor orientations of the estimate, IMU frame I |
+| ``R_WI`` | (3, 3) | the IMU-to-world rotation used |
+| ``R_BS`` | (n, 3, 3) | the sensor-to-segment rotations used |
+
+Convention: ``R_WI @ R_IS = R_WB(pose) @ R_BS``; quaternions scalar first.
+
+Writing is atomic: each file goes to a temporary name beside it and is renamed into place, so an
+interrupted write leaves the previous checkpoint intact.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import tempfile
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomli_w
+
+__all__ = ["RESULT_FORMAT", "RESULT_VERSION", "RESULT_FILE", "ARRAYS_FILE", "MODEL_FILE", "TrackingResult",
+           "save_result", "load_result", "write_atomic_bytes"]
+
+RESULT_FORMAT = "vimocap.result"
+RESULT_VERSION = 1
+RESULT_FILE = "result.toml"
+ARRAYS_FILE = "result.npz"
+MODEL_FILE = "model.toml"
+
+_ARRAYS = {  # key: (dtype kind, trailing shape with symbols)
+    "times": ("f", ("T",)),
+    "frame_index": ("i", ("T",)),
+    "poses": ("f", ("T", "D")),
+    "dof_names": ("U", ("D",)),
+    "energies": ("f", ("T",)),
+    "joint_names": ("U", ("J",)),
+    "joints": ("f", ("T", "J", 3)),
+    "sensor_names": ("U", ("n",)),
+    "sensor_roles": ("U", ("n",)),
+    "q_IS_virtual_wxyz": ("f", ("T", "n", 4)),
+    "R_WI": ("f", (3, 3)),
+    "R_BS": ("f", ("n", 3, 3)),
+}
+_NAN_OK = {"energies"}
+
+
+@dataclass(frozen=True, eq=False)
+class TrackingResult:
+    """A tracking result in memory (see the module docstring for the arrays).
+
+    session: the session folder (absolute path or relative to ``folder``). model: the tracked
+    :class:`~vimocap.body.BodyModel`. arrays: the named arrays. complete: False for a checkpoint.
+    config, timings, details: tables stored in ``result.toml``. folder: where it was loaded from.
+    """
+
+    session: str
+    mode: str
+    model: Any
+    arrays: Mapping[str, np.ndarray]
+    complete: bool = True
+    seconds: float = 0.0
+    config: Mapping[str, Any] = field(default_factory=dict)
+    timings: Mapping[str, float] = field(default_factory=dict)
+    details: Mapping[str, Any] = field(default_factory=dict)
+    folder: Path | None = None
+
+    def __post_init__(self) -> None:
+        from vimocap.tracking.tracker import MODES
+
+        if self.mode not in MODES:
+            raise ValueError(f"mode: expected one of {MODES}, got {self.mode!r}")
+        if not isinstance(self.session, str) or not self.session:
+            raise ValueError(f"session: expected the session folder's path, got {self.session!r}")
+        missing = sorted(set(_ARRAYS) - set(self.arrays))
+        if missing:
+            raise ValueError(f"arrays: missing {missing}")
+        unknown = sorted(set(self.arrays) - set(_ARRAYS))
+        if unknown:
+            raise ValueError(f"arrays: unknown keys {unknown}; expected {sorted(_ARRAYS)}")
+        sizes: dict[str, int] = {}
+        arrays = {}
+        for key, (kind, shape) in _ARRAYS.items():
+            a = np.asarray(self.arrays[key])
+            if kind == "U":
+                a = a.astype(str)
+            elif kind == "i":
+                if a.size and not np.issubdtype(a.dtype, np.integer):
+                    raise ValueError(f"arrays[{key!r}]: expected integers, got dtype {a.dtype}")
+                a = a.astype(np.int64)
+            else:
+                a = a.astype(np.float64)
+            if a.ndim != len(shape):
+                raise ValueError(f"arrays[{key!r}]: expected {len(shape)} dimensions {shape}, got shape {a.shape}")
+            for dim, sym in zip(a.shape, shape):
+                if isinstance(sym, int):
+                    if dim != sym:
+                        raise ValueError(f"arrays[{key!r}]: expected shape {shape}, got {a.shape}")
+                elif sizes.setdefault(sym, dim) != dim:
+                    raise ValueError(f"arrays[{key!r}]: dimension {sym} is {dim}, but other arrays have "
+                                     f"{sym} = {sizes[sym]} (shape {a.shape}, expected {shape})")
+            if kind == "f" and key not in _NAN_OK and not np.all(np.isfinite(a)):
+                raise ValueError(f"arrays[{key!r}]: expected finite numbers")
+            a.setflags(write=False)
+            arrays[key] = a
+        if self.model is not None:
+            if tuple(arrays["dof_names"]) != tuple(self.model.dof_names):
+                raise ValueError("arrays['dof_names']: do not match the model's DoF names")
+        object.__setattr__(self, "arrays", arrays)
+        object.__setattr__(self, "seconds", float(self.seconds))
+
+    # convenient views
+    @property
+    def frames(self) -> int:
+        return int(self.arrays["times"].shape[0])
+
+    @property
+    def fps(self) -> float:
+        return self.frames / self.seconds if self.seconds > 0 else float("nan")
+
+    @property
+    def poses(self) -> np.ndarray:
+        return self.arrays["poses"]
+
+    @property
+    def times(self) -> np.ndarray:
+        return self.arrays["times"]
+
+    def session_path(self) -> Path:
+        """The session folder, resolved against the result folder."""
+        p = Path(self.session)
+        if p.is_absolute() or self.folder is None:
+            return p
+        return (self.folder / p).resolve()
+
+    def with_arrays(self, **changes) -> TrackingResult:
+        return dataclasses.replace(self, **changes)
+
+
+# ============================================================================ writing
+def write_atomic_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _plain(value):
+    if isinstance(value, Mapping):
+        return {str(k): p for k, v in value.items() if (p := _plain(v)) is not None}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if value is None:
+        return None
+    if dataclasses.is_dataclass(value):
+        return _plain({f.name: getattr(value, f.name) for f in dataclasses.fields(value)})
+    return str(value)
+
+
+def save_result(result: TrackingResult, folder) -> Path:
+    """Write ``result`` into ``folder`` (created if needed); the arrays first, the TOML last,
+    each atomically, so ``result.toml`` never names arrays that are not there. Returns the folder."""
+    import io
+
+    from vimocap.body.model_io import model_to_toml
+
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **{k: np.asarray(v) for k, v in result.arrays.items()})
+    write_atomic_bytes(out / ARRAYS_FILE, buf.getvalue())
+    write_atomic_bytes(out / MODEL_FILE, model_to_toml(result.model).encode("utf-8"))
+    doc = {
+        "format": RESULT_FORMAT,
+        "version": RESULT_VERSION,
+        "session": result.session,
+        "mode": result.mode,
+        "complete": bool(result.complete),
+        "frames": result.frames,
+        "seconds": result.seconds,
+        "config": _plain(result.config),
+        "timings": _plain(result.timings),
+        "details": _plain(result.details),
+    }
+    if math.isfinite(result.fps):
+        doc["fps"] = result.fps
+    write_atomic_bytes(out / RESULT_FILE, tomli_w.dumps(doc).encode("utf-8"))
+    return out
+
+
+# ============================================================================ reading
+def load_result(folder) -> TrackingResult:
+    """Read a RESULT folder (or its ``result.toml``); ValueError names the file and the field."""
+    from vimocap.body.model_io import load_model
+
+    root = Path(folder)
+    if root.name == RESULT_FILE:
+        root = root.parent
+    path = root / RESULT_FILE
+    if not path.is_file():
+        raise ValueError(f"{path}: result file not found (a RESULT folder from 'vimocap track' holds {RESULT_FILE})")
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not valid TOML ({exc})") from None
+    if doc.get("format") != RESULT_FORMAT:
+        raise ValueError(f"{path}: field 'format': expected {RESULT_FORMAT!r}, got {doc.get('format')!r}")
+    v = doc.get("version")
+    if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= RESULT_VERSION:
+        raise ValueError(f"{path}: field 'version': expected an integer 1..{RESULT_VERSION}, got {v!r}")
+    for key, typ in (("session", str), ("mode", str), ("complete", bool)):
+        if not isinstance(doc.get(key), typ):
+            raise ValueError(f"{path}: field {key!r}: expected a {typ.__name__}, got {doc.get(key)!r}")
+    apath = root / ARRAYS_FILE
+    if not apath.is_file():
+        raise ValueError(f"{apath}: arrays file not found")
+    try:
+        with np.load(apath, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError) as exc:
+        raise ValueError(f"{apath}: not a readable .npz file ({exc})") from None
+    mpath = root / MODEL_FILE
+    model = load_model(mpath) if mpath.is_file() else None
+    if model is None:
+        raise ValueError(f"{mpath}: body model file not found")
+    try:
+        return TrackingResult(session=doc["session"], mode=doc["mode"], model=model, arrays=arrays,
+                              complete=doc["complete"], seconds=float(doc.get("seconds", 0.0)),
+                              config=doc.get("config", {}), timings=doc.get("timings", {}),
+                              details=doc.get("details", {}), folder=root)
+    except ValueError as exc:
+        raise ValueError(f"{apath}: {exc}") from None
