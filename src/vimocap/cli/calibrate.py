@@ -35,7 +35,7 @@ log = logging.getLogger(__name__)
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("calibrate", help="calibrate cameras (intrinsics from checkerboard images)")
+    p = sub.add_parser("calibrate", help="calibrate cameras (checkerboards) or a session (R_WI, R_BS)")
     csub = p.add_subparsers(dest="calibrate_command", metavar="WHAT")
     csub.required = True
     c = csub.add_parser(
@@ -64,6 +64,9 @@ def add_parser(sub) -> None:
     c.add_argument("--max-rms", type=float, default=None, metavar="PX", help="exit 1 if a camera's RMS exceeds this")
     c.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     c.set_defaults(func=run)
+    from vimocap.cli import calibrate_session
+
+    calibrate_session.add_subparser(csub)
 
 
 # ---------------------------------------------------------------------------- inputs

@@ -12,9 +12,9 @@ import logging
 import sys
 
 from vimocap import __version__
-from vimocap.cli import calibrate, selfcheck, sync, synth
+from vimocap.cli import calibrate, calibrate_session, demo, evaluate, export, importer, selfcheck, sync, synth, track, view
 
-_COMMANDS = (selfcheck, synth, sync, calibrate)
+_COMMANDS = (demo, selfcheck, synth, sync, calibrate, track, evaluate, view, export, importer)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -31,7 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
-    argv = sync.rewrite_argv(argv)
+    argv = calibrate_session.rewrite_argv(sync.rewrite_argv(argv))
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")

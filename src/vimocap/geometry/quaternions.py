@@ -25,6 +25,8 @@ __all__ = [
     "quat_align_sign",
     "rotvec_to_quat",
     "quat_to_rotvec",
+    "quat_slerp",
+    "resample_quaternions",
 ]
 
 
@@ -210,3 +212,48 @@ def quat_to_rotvec(q_wxyz) -> np.ndarray:
     ``q`` and ``-q`` give the same rotation vector. Accurate near 0 and near pi.
     """
     return _quat_to_rotvec(_check_quat(q_wxyz, "q_wxyz"))
+
+
+def quat_slerp(q0_wxyz, q1_wxyz, u) -> np.ndarray:
+    """Shortest-path spherical interpolation of unit quaternions (..., 4) with weights ``u`` (...)
+    in [0, 1] (0 gives ``q0``, 1 gives ``q1`` or ``-q1``); inputs are normalised first."""
+    q0 = _check_quat(q0_wxyz, "q0_wxyz")
+    q1 = _check_quat(q1_wxyz, "q1_wxyz")
+    q0 = q0 / np.linalg.norm(q0, axis=-1, keepdims=True)
+    q1 = q1 / np.linalg.norm(q1, axis=-1, keepdims=True)
+    u = np.asarray(u, dtype=np.float64)
+    d = np.sum(q0 * q1, axis=-1)
+    q1 = np.where(d[..., None] < 0, -q1, q1)
+    theta = np.arccos(np.clip(np.abs(d), 0.0, 1.0))
+    sin_t = np.sin(theta)
+    small = sin_t < 1e-9
+    safe = np.where(small, 1.0, sin_t)
+    # nlerp where the two are (nearly) equal: the slerp weights are 0/0 there
+    w0 = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / safe)
+    w1 = np.where(small, u, np.sin(u * theta) / safe)
+    q = w0[..., None] * q0 + w1[..., None] * q1
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def resample_quaternions(t, q_wxyz, t_new) -> np.ndarray:
+    """Orientations (N, ..., 4) sampled at increasing times ``t`` (N,), s, slerped at ``t_new`` (M,).
+
+    Times outside ``[t[0], t[-1]]`` raise ValueError (no extrapolation of orientations)."""
+    t = np.asarray(t, dtype=np.float64)
+    t_new = np.asarray(t_new, dtype=np.float64)
+    q = _check_quat(q_wxyz, "q_wxyz")
+    if t.ndim != 1 or t.shape[0] != q.shape[0] or t.shape[0] < 2:
+        raise ValueError(f"t: expected (N,) times with N >= 2 matching q_wxyz {q.shape}, got {t.shape}")
+    if not np.all(np.diff(t) > 0):
+        raise ValueError("t: expected strictly increasing times")
+    if t_new.ndim != 1 or not np.all(np.isfinite(t_new)):
+        raise ValueError(f"t_new: expected (M,) finite times, got shape {t_new.shape}")
+    eps = 1e-9 * max(1.0, abs(t[-1]))
+    if t_new.size and (t_new.min() < t[0] - eps or t_new.max() > t[-1] + eps):
+        raise ValueError(f"t_new: times [{t_new.min():.6g}, {t_new.max():.6g}] s reach outside the samples' "
+                         f"[{t[0]:.6g}, {t[-1]:.6g}] s")
+    i1 = np.clip(np.searchsorted(t, t_new, side="right"), 1, t.size - 1)
+    i0 = i1 - 1
+    u = np.clip((t_new - t[i0]) / (t[i1] - t[i0]), 0.0, 1.0)
+    u = u.reshape(u.shape + (1,) * (q.ndim - 2))
+    return quat_slerp(q[i0], q[i1], np.broadcast_to(u, q[i0].shape[:-1]))

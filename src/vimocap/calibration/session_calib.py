@@ -1,0 +1,165 @@
+"""``R_WI`` and ``R_BS`` of a synchronised session (``vimocap calibrate SESSION``; DESIGN.md section 3).
+
+R_WI = Rz(heading) @ R_tilt^T:
+
+- tilt from gravity: each tracking sensor's static accelerometer samples, turned into the IMU
+  frame by its orientation (``R_IS a_S``), point up; the smallest rotation taking ``e_z`` of I
+  onto their mean up (:func:`vimocap.calibration.imu_world.tilt_from_gravity`) — about zero for
+  the usual Z-up IMU frames, a check that the IMU frame is level;
+- heading from the images: on frames spread over the session, the pose that the tracking sensors
+  give (closed-form IK, :func:`vimocap.manifold.reconstruct`), placed over the silhouettes'
+  centre with the feet on the floor, is rendered for headings every 2 degrees and then 0.25
+  degrees; the heading of the lowest summed image energy wins. Residual: the spread (degrees) of
+  the per-frame best headings, and the energy margin to the best heading more than 30 degrees
+  away (an ambiguity warning when it is small).
+
+R_BS: with ``result`` (a tracked RESULT), each sensor's ``R_BS`` is re-estimated as the chordal
+mean of ``R_WB^T R_WI R_IS`` over the tracked frames (:func:`estimate_R_BS`), with its
+residuals; validation sensors are left at their nominal ``R_BS`` unless ``include_validation``
+(their error would then be fitted away, not measured). Without a result, ``R_BS`` stays nominal.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+
+import numpy as np
+
+from vimocap.calibration.imu_world import estimate_R_BS, tilt_from_gravity
+from vimocap.geometry.euler import rot_z
+from vimocap.session.format import CalibrationResults
+from vimocap.session.io import load_session, update_calibration
+
+log = logging.getLogger(__name__)
+
+__all__ = ["calibrate_session"]
+
+
+def _tilt(session, inputs):
+    from vimocap.tracking.session_inputs import _read_sensors
+
+    acc, R = [], []
+    for e, rec in zip(session.imus, _read_sensors(session)):
+        if e.role != "tracking" or rec.acc is None or rec.q_IS_wxyz is None:
+            continue
+        from vimocap.geometry.quaternions import quat_to_matrix
+
+        # static: turning slower than 0.1 rad/s (the magnitude test alone passes mid-stride samples)
+        still = np.ones(rec.t.shape, dtype=bool) if rec.gyr is None else np.linalg.norm(rec.gyr, axis=1) < 0.1
+        acc.append(rec.acc[still])
+        R.append(quat_to_matrix(rec.q_IS_wxyz[still]))
+    if not acc:
+        log.info("no accelerometer data: the IMU frame is taken as level")
+        return np.eye(3), None
+    if sum(a.shape[0] for a in acc) == 0:
+        log.info("no static accelerometer samples: the IMU frame is taken as level")
+        return np.eye(3), None
+    fit = tilt_from_gravity(np.concatenate(acc), np.concatenate(R), static_tol=0.3)
+    # fit.R_tilt takes e_z to the measured up in I; R_WI must take that up back to e_z of W
+    return fit.R_tilt.T, fit
+
+
+def _heading_search(inputs, frames: int, rng) -> tuple[float, dict]:
+    from vimocap.manifold.reconstruct import reconstruct
+    from vimocap.manifold.split import split_for_sensors
+    from vimocap.tracking.start import on_floor, silhouette_centre
+    from vimocap.vision.energy import EnergyWeights, image_energy
+    from vimocap.vision.render import project_capsules
+
+    model = inputs.model
+    split = split_for_sensors(model, inputs.tracking_sensors())
+    T = inputs.frames
+    pick = np.unique(np.linspace(0, T - 1, min(frames, T)).round().astype(int))
+    obs_all = {}
+    for i, o in enumerate(inputs.observations()):
+        if i in set(pick.tolist()):
+            obs_all[i] = o
+        if i >= pick.max():
+            break
+    weights = EnergyWeights(silhouette=1.0, chamfer=0.0)
+
+    def energies(headings, tilt):
+        E = np.zeros((len(pick), len(headings)))
+        for r, i in enumerate(pick):
+            obs = obs_all[i]
+            c = silhouette_centre(inputs.cameras, obs)
+            x0 = model.zero_pose()
+            x0[0], x0[1] = c[0], c[1]
+            poses = []
+            for h in headings:
+                R_WI = rot_z(h) @ tilt
+                x = reconstruct(split, x0[None], inputs.R_IS[i, inputs.tracking], R_WI=R_WI).poses[0]
+                poses.append(on_floor(model, x))
+            E[r] = image_energy(project_capsules(model, inputs.cameras, np.array(poses)), obs, weights)
+        return E
+
+    return pick, energies
+
+
+def calibrate_session(folder, *, result=None, frames: int = 30, include_validation: bool = False,
+                      working_width: int = 160, write: bool = True) -> CalibrationResults:
+    """Estimate ``R_WI`` (and with ``result`` the ``R_BS``) of a synchronised session; with
+    ``write`` store them in its ``[calibration]`` section (keeping a ``cameras`` entry)."""
+    from vimocap.tracking.session_inputs import InputConfig, load_inputs
+
+    session = load_session(folder)
+    prev = session.calibration
+    # the search starts from no R_WI and the nominal R_BS
+    bare = session.with_calibration(None if prev is None or prev.cameras is None
+                                    else CalibrationResults(cameras=prev.cameras))
+    inputs = load_inputs(bare, InputConfig(working_width=working_width, edges=None))
+    if inputs.tracking.size == 0:
+        raise ValueError(f"{session.folder}: no tracking IMUs: R_WI needs at least one")
+    tilt, tilt_fit = _tilt(session, inputs)
+    pick, energies = _heading_search(inputs, frames, rng=None)
+    coarse = np.deg2rad(np.arange(-180.0, 180.0, 2.0))
+    Ec = energies(coarse, tilt)
+    k = int(np.argmin(Ec.sum(axis=0)))
+    fine = coarse[k] + np.deg2rad(np.arange(-2.0, 2.0001, 0.25))
+    Ef = energies(fine, tilt)
+    heading = float(fine[int(np.argmin(Ef.sum(axis=0)))])
+    per_frame = np.rad2deg(fine[np.argmin(Ef, axis=1)])
+    far = np.abs(np.angle(np.exp(1j * (coarse - heading)))) > np.deg2rad(30)
+    total = Ec.sum(axis=0) / len(pick)
+    margin = float(total[far].min() - Ef.sum(axis=0).min() / len(pick))
+    R_WI = rot_z(heading) @ tilt
+    details = {
+        "heading_deg": math.degrees(heading),
+        "heading_frames": len(pick),
+        "heading_spread_deg": float(np.sqrt(np.mean((per_frame - math.degrees(heading)) ** 2))),
+        "heading_energy": float(Ef.sum(axis=0).min() / len(pick)),
+        "heading_margin": margin,
+        "tilt_deg": 0.0 if tilt_fit is None else float(tilt_fit.tilt_deg),
+        "tilt_spread_deg": None if tilt_fit is None else float(tilt_fit.spread_deg),
+    }
+    if margin < 0.02:
+        log.warning("R_WI heading is ambiguous: another heading >30 deg away is within %.3f in energy", margin)
+    R_BS = {}
+    method = "R_WI: tilt from gravity, heading by silhouette search over IMU poses"
+    if result is not None:
+        from vimocap.body.fk import forward_kinematics
+        from vimocap.evaluate.result_eval import measured_orientations
+        from vimocap.results.format import TrackingResult, load_result
+
+        res = result if isinstance(result, TrackingResult) else load_result(result)
+        names = [str(n) for n in res.arrays["sensor_names"]]
+        chosen = [e for e in session.imus if e.name in names and (include_validation or e.role == "tracking")]
+        meas, ok = measured_orientations(session, [e.name for e in chosen], res.times)
+        Rw, _ = forward_kinematics(res.model, res.poses[ok])
+        per_sensor = {}
+        for k2, e in enumerate(chosen):
+            fit = estimate_R_BS(Rw[:, res.model.segment_index(e.segment)], meas[ok, k2], R_WI)
+            R_BS[e.name] = fit.R
+            per_sensor[e.name] = {"rms_deg": float(fit.rms_deg), "median_deg": float(fit.median_deg)}
+        details["R_BS_residuals"] = per_sensor
+        details["R_BS_from"] = str(res.folder)
+        method += "; R_BS from tracked frames"
+    cal = CalibrationResults(R_WI=R_WI, R_BS=R_BS, cameras=None if prev is None else prev.cameras, method=method,
+                             details=details)
+    if write:
+        update_calibration(session.folder, cal)
+    log.info("R_WI heading %.2f deg (spread %.2f deg over %d frames), tilt %.2f deg", details["heading_deg"],
+             details["heading_spread_deg"], len(pick), details["tilt_deg"])
+    return dataclasses.replace(cal)

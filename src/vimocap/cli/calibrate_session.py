@@ -1,0 +1,53 @@
+"""``vimocap calibrate SESSION`` (short for ``vimocap calibrate session SESSION``): ``R_WI`` and
+``R_BS`` of a synchronised session, stored in its ``[calibration]`` section with their residuals
+(:func:`vimocap.calibration.session_calib.calibrate_session`)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+
+def add_subparser(csub) -> None:
+    s = csub.add_parser(
+        "session", help="R_WI (tilt from gravity, heading from the images) and R_BS (from a tracked RESULT)",
+        description="Estimate the IMU-to-world rotation R_WI of a synchronised session: tilt from the tracking "
+                    "sensors' static accelerometer samples, heading by a silhouette search over the poses the "
+                    "tracking IMUs give; with --from-result, also each tracking sensor's R_BS from tracked frames. "
+                    "Stored in the session's [calibration] section with their residuals.")
+    s.add_argument("session", help="session folder (with [sync])")
+    s.add_argument("--from-result", metavar="RESULT", help="estimate R_BS from this tracked RESULT")
+    s.add_argument("--include-validation", action="store_true",
+                   help="with --from-result, re-estimate the validation sensors' R_BS too (their error is then "
+                        "fitted, not measured)")
+    s.add_argument("--frames", type=int, default=30, help="frames for the heading search (default 30)")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.set_defaults(func=run)
+
+
+def rewrite_argv(argv: list[str]) -> list[str]:
+    """``vimocap calibrate SESSION`` is short for ``vimocap calibrate session SESSION``."""
+    if len(argv) >= 2 and argv[0] == "calibrate" and argv[1] not in ("cameras", "session") \
+            and not argv[1].startswith("-"):
+        return [argv[0], "session", *argv[1:]]
+    return argv
+
+
+def run(args) -> int:
+    from vimocap.calibration.session_calib import calibrate_session
+
+    cal = calibrate_session(args.session, result=args.from_result, frames=args.frames,
+                            include_validation=args.include_validation)
+    d = dict(cal.details)
+    if args.json:
+        print(json.dumps({"R_WI": np.asarray(cal.R_WI).tolist(), "R_BS": {k: np.asarray(v).tolist()
+                          for k, v in cal.R_BS.items()}, "method": cal.method, "details": d}, indent=2))
+        return 0
+    print(f"session {args.session}: {cal.method}")
+    print(f"  R_WI heading {d['heading_deg']:+.2f} deg (per-frame spread {d['heading_spread_deg']:.2f} deg over "
+          f"{d['heading_frames']} frames, energy margin {d['heading_margin']:.3f}), tilt {d['tilt_deg']:.2f} deg")
+    for name, r in d.get("R_BS_residuals", {}).items():
+        print(f"  R_BS {name:<14} residual RMS {r['rms_deg']:.2f} deg, median {r['median_deg']:.2f} deg")
+    print("stored in the session's [calibration] section")
+    return 0

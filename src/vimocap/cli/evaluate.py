@@ -1,0 +1,51 @@
+"""``vimocap evaluate RESULT [--json]``: :func:`vimocap.evaluate.result_eval.evaluate_result`; the full
+evaluation (with the per-frame series) is also written to ``RESULT/evaluation.json``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from vimocap.results.format import write_atomic_bytes
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "evaluate", help="validation-sensor and ground-truth errors of a RESULT",
+        description="Evaluate a tracked RESULT: the validation sensors' orientation error (geodesic angle, degrees: "
+                    "mean, median, RMS, per sensor and per frame) and, where the session has ground truth, MPJPE "
+                    "and PA-MPJPE (mm) and joint-angle errors. Writes RESULT/evaluation.json.")
+    p.add_argument("result", help="RESULT folder from 'vimocap track'")
+    p.add_argument("--json", action="store_true", help="print one JSON object (without the per-frame series)")
+    p.add_argument("--max-validation-deg", type=float, default=None,
+                   help="exit 1 if the mean validation error exceeds this")
+    p.add_argument("--max-mpjpe-mm", type=float, default=None, help="exit 1 if the MPJPE exceeds this")
+    p.set_defaults(func=run)
+
+
+def _fmt(v, unit: str, spec: str = ".2f") -> str:
+    return "n/a" if v is None else f"{v:{spec}} {unit}"
+
+
+def run(args) -> int:
+    from vimocap.evaluate.result_eval import evaluate_result
+
+    ev = evaluate_result(args.result)
+    write_atomic_bytes(Path(args.result) / "evaluation.json", json.dumps(ev, indent=1).encode("utf-8"))
+    summary = {k: v for k, v in ev.items() if k != "per_frame"}
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"{args.result}: {ev['frames']} frames ({ev['mode']}), {_fmt(ev['fps'], 'fps')}")
+        print(f"  validation error  mean {_fmt(ev['validation_deg_mean'], 'deg')}, median "
+              f"{_fmt(ev['validation_deg_median'], 'deg')}, RMS {_fmt(ev['validation_deg_rms'], 'deg')}")
+        for name, s in ev.get("validation_per_sensor", {}).items():
+            print(f"    {name:<14} mean {_fmt(s['mean'], 'deg')}, median {_fmt(s['median'], 'deg')}")
+        print(f"  MPJPE {_fmt(ev['mpjpe_mm'], 'mm', '.1f')}, PA-MPJPE {_fmt(ev['pa_mpjpe_mm'], 'mm', '.1f')}, "
+              f"joint angles {_fmt(ev['joint_angle_deg_mean'], 'deg')}")
+    bad = False
+    if args.max_validation_deg is not None and (ev["validation_deg_mean"] or 0.0) > args.max_validation_deg:
+        bad = True
+    if args.max_mpjpe_mm is not None and (ev["mpjpe_mm"] or 0.0) > args.max_mpjpe_mm:
+        bad = True
+    return 1 if bad else 0

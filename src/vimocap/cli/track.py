@@ -1,0 +1,51 @@
+"""``vimocap track SESSION --mode hybrid|video|imu --out RESULT``: :func:`vimocap.tracking.run.track_session`."""
+
+from __future__ import annotations
+
+from vimocap.tracking.run import TrackConfig, track_session
+from vimocap.tracking.session_inputs import InputConfig
+from vimocap.tracking.tracker import MODES
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "track", help="track a session (hybrid: IMUs + video; video; imu) into a RESULT folder",
+        description="Track the subject of a synchronised session frame by frame with annealed particles on the IMU "
+                    "pose manifold (hybrid), over all DoFs (video), or from the IMU orientations alone (imu). "
+                    "Writes RESULT/result.toml, result.npz (poses, joints, virtual sensor orientations) and "
+                    "model.toml; checkpoints every --checkpoint-every frames and resumes an unfinished RESULT.")
+    p.add_argument("session", help="session folder (with [sync]; see docs/session-format.md)")
+    p.add_argument("--mode", choices=MODES, default="hybrid", help="tracking mode (default hybrid)")
+    p.add_argument("--out", required=True, help="RESULT folder to write (resumed if unfinished)")
+    p.add_argument("--particles", type=int, default=TrackConfig.particles, help="particles per layer (default %(default)s)")
+    p.add_argument("--layers", type=int, default=TrackConfig.layers, help="annealing layers (default %(default)s)")
+    p.add_argument("--width", type=int, default=InputConfig.working_width,
+                   help="working image width, pixels (default %(default)s)")
+    p.add_argument("--step", type=int, default=1, help="track every STEP-th reference frame (default 1)")
+    p.add_argument("--start", type=float, default=None, help="first time to track, s on the reference clock")
+    p.add_argument("--end", type=float, default=None, help="last time to track, s on the reference clock")
+    p.add_argument("--masks", choices=("auto", "files", "background"), default="auto",
+                   help="person masks: the session's mask folders (files), background subtraction, or auto")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--checkpoint-every", type=int, default=TrackConfig.checkpoint_every,
+                   help="frames between checkpoints (default %(default)s; 0 none)")
+    p.add_argument("--overwrite", action="store_true", help="start afresh even if RESULT holds a result")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def config_from_args(args) -> TrackConfig:
+    return TrackConfig(mode=args.mode, particles=args.particles, layers=args.layers, seed=args.seed,
+                       checkpoint_every=args.checkpoint_every,
+                       inputs=InputConfig(working_width=args.width, step=args.step, start=args.start, end=args.end,
+                                          masks=args.masks))
+
+
+def run(args) -> int:
+    result = track_session(args.session, args.out, config_from_args(args), progress=not args.no_progress,
+                           overwrite=args.overwrite)
+    t = result.timings
+    split = ", ".join(f"{k} {v:.1f} s" for k, v in t.items())
+    print(f"tracked {result.frames} frames ({result.mode}) in {result.seconds:.1f} s = {result.fps:.2f} fps "
+          f"[{split}] -> {result.folder}")
+    return 0

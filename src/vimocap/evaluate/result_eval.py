@@ -1,0 +1,113 @@
+"""Evaluation of a RESULT folder against its session (``vimocap evaluate RESULT``).
+
+- Validation sensors (role ``validation``, never used by the tracker): their measured
+  orientations, moved to the reference clock by ``[sync] imu_offset`` and slerped at the tracked
+  frame times, against the result's virtual sensors (same ``R_WI`` and ``R_BS`` as the tracker
+  used): geodesic angle in degrees per sensor and frame (the paper's measure).
+- Ground truth (synthetic sessions): the true joint positions of the reference camera's frames:
+  MPJPE and PA-MPJPE (mm), and the joint-angle error (degrees) per joint.
+
+:func:`evaluate_result` returns a JSON-ready dict; ``per_frame`` holds the series.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+
+from vimocap.evaluate.metrics import joint_angle_errors_deg, mpjpe_mm, pa_mpjpe_mm, summarize
+from vimocap.geometry.quaternions import quat_to_matrix, resample_quaternions
+from vimocap.geometry.rotations import geodesic_angle
+from vimocap.results.format import TrackingResult, load_result
+
+log = logging.getLogger(__name__)
+
+__all__ = ["evaluate_result", "measured_orientations"]
+
+
+def _num(x) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def measured_orientations(session, names, times) -> tuple[np.ndarray, np.ndarray]:
+    """(T, n, 3, 3) measured ``R_IS`` of sensors ``names`` at reference-clock ``times`` (T,) and a
+    (T,) mask of the times every one of them covers (NaN-free rows)."""
+    from vimocap.tracking.session_inputs import _read_sensors
+
+    if session.sync is None or session.sync.imu_offset is None:
+        raise ValueError(f"{session.folder}: no [sync] imu_offset: run 'vimocap sync {session.folder}' first")
+    recs = {r_name: rec for r_name, rec in zip(session.imu_names, _read_sensors(session)) if r_name in set(names)}
+    T = len(times)
+    out = np.full((T, len(names), 3, 3), np.nan)
+    ok = np.ones(T, dtype=bool)
+    for k, n in enumerate(names):
+        t_imu = recs[n].t + session.sync.imu_offset
+        inside = (times >= t_imu[0]) & (times <= t_imu[-1])
+        ok &= inside
+        if inside.any():
+            out[inside, k] = quat_to_matrix(resample_quaternions(t_imu, recs[n].q_IS_wxyz, times[inside]))
+    return out, ok
+
+
+def _stats(e) -> dict:
+    s = summarize(e)
+    return {"mean": _num(s.mean), "median": _num(s.median), "rms": _num(s.rms), "max": _num(s.max), "count": s.count}
+
+
+def evaluate_result(result) -> dict:
+    """The evaluation of ``result`` (a :class:`TrackingResult` or a RESULT folder); see the module docstring."""
+    from vimocap.session.io import load_session
+
+    if not isinstance(result, TrackingResult):
+        result = load_result(result)
+    session = load_session(result.session_path())
+    a = result.arrays
+    names = [str(n) for n in a["sensor_names"]]
+    roles = [str(r) for r in a["sensor_roles"]]
+    val = [i for i, r in enumerate(roles) if r == "validation"]
+    times = a["times"]
+    out: dict = {"session": str(result.session_path()), "mode": result.mode, "frames": result.frames,
+                 "fps": _num(result.fps), "seconds": _num(result.seconds), "complete": result.complete,
+                 "particles_x_layers": result.details.get("particles_x_layers"),
+                 "timings": {k: _num(v) for k, v in result.timings.items()},
+                 "validation_sensors": [names[i] for i in val]}
+    per_frame: dict = {"times": times.tolist()}
+    if val and result.frames:
+        meas, ok = measured_orientations(session, [names[i] for i in val], times)
+        virt = quat_to_matrix(a["q_IS_virtual_wxyz"][:, val])
+        err = np.full((result.frames, len(val)), np.nan)
+        err[ok] = np.rad2deg(geodesic_angle(virt[ok], meas[ok]))
+        s = _stats(err)
+        out.update(validation_deg_mean=s["mean"], validation_deg_median=s["median"], validation_deg_rms=s["rms"],
+                   validation_deg_max=s["max"])
+        out["validation_per_sensor"] = {names[i]: _stats(err[:, k]) for k, i in enumerate(val)}
+        per_frame["validation_deg"] = [_num(v) for v in np.nanmean(np.where(np.isfinite(err), err, np.nan), axis=1)] \
+            if ok.any() else [None] * result.frames
+        per_frame["validation_deg_per_sensor"] = {names[i]: [_num(v) for v in err[:, k]] for k, i in enumerate(val)}
+    else:
+        out.update(validation_deg_mean=None, validation_deg_median=None, validation_deg_rms=None,
+                   validation_deg_max=None)
+    out.update(mpjpe_mm=None, pa_mpjpe_mm=None, mpjpe_mm_max=None, joint_angle_deg_mean=None)
+    if session.ground_truth is not None and result.frames:
+        with np.load(session.path(session.ground_truth.arrays), allow_pickle=False) as z:
+            truth_j = z["joints_ref"]
+            truth_p = z["poses_ref"]
+            gt_joint_names = [str(n) for n in z["joint_names"]]
+        idx = a["frame_index"]
+        if idx.max() >= truth_j.shape[0] or gt_joint_names != [str(n) for n in a["joint_names"]]:
+            raise ValueError(f"{result.folder}: frames or joints do not match the session's ground truth")
+        m = mpjpe_mm(a["joints"], truth_j[idx])
+        pa = pa_mpjpe_mm(a["joints"], truth_j[idx])
+        ja = joint_angle_errors_deg(result.model, result.poses, truth_p[idx])
+        jerr = 1000.0 * np.linalg.norm(a["joints"] - truth_j[idx], axis=-1)
+        out.update(mpjpe_mm=_num(m.mean()), pa_mpjpe_mm=_num(pa.mean()), mpjpe_mm_max=_num(m.max()),
+                   joint_angle_deg_mean=_num(ja.mean()), frames_over_100mm=int(np.sum(m > 100.0)))
+        out["joint_error_mm"] = {str(n): _num(jerr[:, j].mean()) for j, n in enumerate(a["joint_names"])}
+        out["joint_angle_deg"] = {s.name: _num(ja[:, k].mean()) for k, s in enumerate(result.model.segments)}
+        per_frame["mpjpe_mm"] = [_num(v) for v in m]
+        per_frame["pa_mpjpe_mm"] = [_num(v) for v in pa]
+    out["per_frame"] = per_frame
+    return out

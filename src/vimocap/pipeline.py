@@ -1,0 +1,116 @@
+"""One session end to end: sync, calibrate, track (one or more modes), evaluate.
+
+:func:`process_session` is what ``vimocap demo`` and ``vimocap batch`` run per session. Each
+stage is skipped when its output is already there (a ``[sync]`` / ``[calibration]`` section, a
+complete RESULT), so a re-run resumes where an interrupted one stopped; a RESULT left
+unfinished is resumed from its checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from vimocap.results.format import RESULT_FILE, load_result, write_atomic_bytes
+from vimocap.tracking.run import TrackConfig, track_session
+
+log = logging.getLogger(__name__)
+
+__all__ = ["PipelineConfig", "process_session", "SUMMARY_FILE"]
+
+SUMMARY_FILE = "summary.json"
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """modes: tracking modes to run, each into ``<out>/result-<mode>``. track: the tracking
+    configuration (its ``mode`` is replaced per run). resync / recalibrate: redo those stages even
+    when the session has them. calibrate: estimate R_WI (False: keep the session's / identity).
+    source_from_video: place the clap at the subject (silhouettes) and re-synchronise without the
+    sound's propagation delay (:mod:`vimocap.sync.source_estimate`)."""
+
+    modes: tuple[str, ...] = ("hybrid",)
+    track: TrackConfig = field(default_factory=TrackConfig)
+    resync: bool = False
+    recalibrate: bool = False
+    calibrate: bool = True
+    source_from_video: bool = True
+
+    def __post_init__(self) -> None:
+        from vimocap.tracking.tracker import MODES
+
+        modes = tuple(self.modes)
+        if not modes or any(m not in MODES for m in modes):
+            raise ValueError(f"modes: expected one or more of {MODES}, got {self.modes!r}")
+        object.__setattr__(self, "modes", modes)
+
+
+def process_session(session_folder, out, config: PipelineConfig = PipelineConfig(), *,
+                    progress: bool = False) -> dict:
+    """Run the stages on one session; returns (and writes to ``<out>/summary.json``) a summary:
+    per stage its seconds and results, per mode the evaluation without the per-frame series."""
+    from vimocap.calibration.session_calib import calibrate_session
+    from vimocap.evaluate.result_eval import evaluate_result
+    from vimocap.session.io import load_session
+    from vimocap.sync.session_sync import sync_session
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    session = load_session(session_folder)
+    summary: dict = {"session": str(Path(session_folder).resolve()), "name": session.name, "stages": {}}
+    t0 = time.perf_counter()
+    if session.sync is None or config.resync:
+        sync = sync_session(session_folder)
+        if config.source_from_video:
+            from vimocap.sync.source_estimate import sound_source_from_video
+
+            # the first pass pairs the frames; the second removes the propagation delay
+            source = sound_source_from_video(session_folder)
+            sync = sync_session(session_folder, source_position=source)
+            summary["sound_source_W"] = source.tolist()
+        summary["stages"]["sync"] = {"seconds": time.perf_counter() - t0, "ran": True}
+    else:
+        sync = session.sync
+        summary["stages"]["sync"] = {"seconds": 0.0, "ran": False}
+    summary["sync"] = {"reference": sync.reference, "camera_offsets": dict(sync.camera_offsets),
+                       "imu_offset": sync.imu_offset}
+    t1 = time.perf_counter()
+    session = load_session(session_folder)
+    cal = session.calibration
+    if config.calibrate and (cal is None or cal.R_WI is None or config.recalibrate):
+        cal = calibrate_session(session_folder)
+        summary["stages"]["calibrate"] = {"seconds": time.perf_counter() - t1, "ran": True}
+    else:
+        summary["stages"]["calibrate"] = {"seconds": 0.0, "ran": False}
+    if cal is not None:
+        summary["calibration"] = {"method": cal.method, "details": dict(cal.details)}
+    summary["results"] = {}
+    for mode in config.modes:
+        t2 = time.perf_counter()
+        rdir = out / f"result-{mode}"
+        tc = dataclasses.replace(config.track, mode=mode)
+        track_session(session_folder, rdir, tc, progress=progress)
+        ev = evaluate_result(rdir)
+        write_atomic_bytes(rdir / "evaluation.json", json.dumps(ev, indent=1).encode("utf-8"))
+        summary["results"][mode] = {k: v for k, v in ev.items() if k != "per_frame"}
+        summary["results"][mode]["folder"] = str(rdir)
+        summary["stages"][f"track-{mode}"] = {"seconds": time.perf_counter() - t2, "ran": True}
+    summary["seconds"] = time.perf_counter() - t0
+    write_atomic_bytes(out / SUMMARY_FILE, json.dumps(summary, indent=1).encode("utf-8"))
+    return summary
+
+
+def finished(out, modes) -> bool:
+    """Whether ``out`` holds a summary and a complete RESULT for every mode."""
+    out = Path(out)
+    if not (out / SUMMARY_FILE).is_file():
+        return False
+    for m in modes:
+        r = out / f"result-{m}"
+        if not (r / RESULT_FILE).is_file() or not load_result(r).complete:
+            return False
+    return True

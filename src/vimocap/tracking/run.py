@@ -1,0 +1,191 @@
+"""Tracking a whole session into a RESULT folder, with checkpoints (``vimocap track``).
+
+:func:`track_session` reads the session (:mod:`vimocap.tracking.session_inputs`), finds the first
+pose by a coarse search (:mod:`vimocap.tracking.start`), tracks every frame and writes the
+RESULT (:mod:`vimocap.results.format`). Every ``checkpoint_every`` frames it saves the frames so
+far with ``complete = false`` and the random generator's state; a later call with the same
+configuration resumes after the last saved frame, and the finished result equals an uninterrupted
+run's (same poses, bit for bit). A different configuration on an unfinished RESULT is an error
+(``overwrite=True`` starts afresh).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from vimocap.manifold.split import split_for_sensors
+from vimocap.results.build import build_result
+from vimocap.results.format import RESULT_FILE, TrackingResult, load_result, save_result
+from vimocap.tracking.annealing import AnnealingConfig
+from vimocap.tracking.session_inputs import InputConfig, SessionInputs, load_inputs
+from vimocap.tracking.start import initial_pose
+from vimocap.tracking.tracker import MODES, FrameInput, Tracker, TrackerConfig
+from vimocap.vision.energy import EnergyWeights
+
+log = logging.getLogger(__name__)
+
+__all__ = ["TrackConfig", "track_session", "tracker_for"]
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """mode: hybrid | video | imu. particles x layers: the annealing budget per frame.
+    inputs: the session reading options. seed: random seed. checkpoint_every: frames between
+    checkpoints (0: none). init_refine: annealing passes on the first frame. The other fields go
+    to :class:`~vimocap.tracking.TrackerConfig`."""
+
+    mode: str = "hybrid"
+    particles: int = 200
+    layers: int = 8
+    inputs: InputConfig = field(default_factory=InputConfig)
+    seed: int = 0
+    checkpoint_every: int = 25
+    init_refine: int = 4
+    orientation_sigma_deg: float = 2.5
+    silhouette: float = 1.0
+    chamfer: float = 0.3
+    prior_weight: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode: expected one of {MODES}, got {self.mode!r}")
+        for f in ("particles", "layers", "seed", "checkpoint_every", "init_refine"):
+            v = getattr(self, f)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"{f}: expected a non-negative integer, got {v!r}")
+        if not isinstance(self.inputs, InputConfig):
+            raise ValueError(f"inputs: expected an InputConfig, got {type(self.inputs).__name__}")
+        self.tracker_config()  # validates the rest
+
+    def tracker_config(self) -> TrackerConfig:
+        return TrackerConfig(mode=self.mode, annealing=AnnealingConfig(particles=self.particles, layers=self.layers),
+                             weights=EnergyWeights(silhouette=self.silhouette, chamfer=self.chamfer),
+                             orientation_sigma_deg=self.orientation_sigma_deg, prior_weight=self.prior_weight)
+
+    def as_table(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["inputs"] = {k: v for k, v in d["inputs"].items() if v is not None}
+        return d
+
+
+def tracker_for(inputs: SessionInputs, config: TrackConfig) -> Tracker:
+    """The :class:`Tracker` of ``config`` for the session's cameras and tracking sensors."""
+    split = None
+    if config.mode in ("hybrid", "imu"):
+        if inputs.R_IS is None or inputs.tracking.size == 0:
+            raise ValueError(f"mode {config.mode!r}: the session has no tracking IMUs; use --mode video")
+        split = split_for_sensors(inputs.model, inputs.tracking_sensors())
+    return Tracker(inputs.model, inputs.cameras, config.tracker_config(), split=split, R_WI=inputs.R_WI)
+
+
+def _rng_state(rng: np.random.Generator) -> str:
+    return json.dumps(rng.bit_generator.state)
+
+
+def _restore_rng(state: str) -> np.random.Generator:
+    d = json.loads(state)
+    bg = getattr(np.random, d["bit_generator"])()
+    bg.state = d
+    return np.random.Generator(bg)
+
+
+def _session_ref(session_folder: Path, out: Path) -> str:
+    try:
+        return os.path.relpath(session_folder.resolve(), out.resolve())
+    except ValueError:  # another drive (Windows)
+        return str(session_folder.resolve())
+
+
+def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, progress: bool = False,
+                  overwrite: bool = False, stop_after: int | None = None) -> TrackingResult:
+    """Track a session into the RESULT folder ``out`` (module docstring). ``stop_after``: stop
+    (with a checkpoint) after that many frames of this call, as an interruption would."""
+    out = Path(out)
+    table = config.as_table()
+    prev = None
+    if (out / RESULT_FILE).is_file() and not overwrite:
+        prev = load_result(out)
+        if prev.complete:
+            if dict(prev.config) == table:
+                log.info("%s: already complete (%d frames); nothing to do", out, prev.frames)
+                return prev
+            raise ValueError(f"{out}: holds a finished result of another configuration; choose another --out or "
+                             f"pass --overwrite")
+        if dict(prev.config) != table:
+            raise ValueError(f"{out}: holds an unfinished result of another configuration ({prev.config}); pass "
+                             f"--overwrite to start afresh")
+    inputs = load_inputs(session_folder, config.inputs)
+    tracker = tracker_for(inputs, config)
+    T = inputs.frames
+    start = 0
+    poses, energies = [], []
+    seconds = 0.0
+    if prev is not None:
+        start = prev.frames
+        if start > T or not np.array_equal(prev.arrays["frame_index"], inputs.frame_index[:start]):
+            raise ValueError(f"{out}: its frames do not match the session's; pass --overwrite")
+        poses = list(prev.poses)
+        energies = list(prev.arrays["energies"])
+        seconds = prev.seconds
+        rng = _restore_rng(prev.details["rng_state"])
+        for k, v in prev.timings.items():
+            tracker.timings[k] = float(v)
+        log.info("%s: resuming after frame %d of %d", out, start, T)
+    else:
+        rng = np.random.default_rng(config.seed)
+
+    def frame_input(i: int, obs) -> FrameInput:
+        return FrameInput(obs, None if inputs.R_IS is None else inputs.R_IS[i, inputs.tracking])
+
+    def snapshot(complete: bool) -> TrackingResult:
+        n = len(poses)
+        return build_result(inputs.model, np.array(poses).reshape(n, -1), inputs.frame_times[:n],
+                            inputs.frame_index[:n], session=_session_ref(Path(session_folder), out), mode=config.mode,
+                            sensor_names=inputs.sensor_names, sensor_roles=inputs.sensor_roles,
+                            segments=inputs.sensor_segments, R_BS=inputs.R_BS, R_WI=inputs.R_WI,
+                            energies=np.array(energies), complete=complete, seconds=seconds, config=table,
+                            timings=dict(tracker.timings),
+                            details={"rng_state": _rng_state(rng), "frames_total": T,
+                                     "particles_x_layers": f"{config.particles}x{config.layers}",
+                                     "working_size": list(inputs.cameras[0].size)})
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=T, initial=start, desc=f"track ({config.mode})", unit="frame")
+    done_now = 0
+    try:
+        for i, obs in enumerate(inputs.observations(start), start=start):
+            t0 = time.perf_counter()
+            frame = frame_input(i, obs)
+            if i == 0:
+                x = initial_pose(tracker, frame, rng, refine=config.init_refine)
+            x, e = tracker.step(x if i == 0 else poses[-1], frame, rng)
+            seconds += time.perf_counter() - t0
+            poses.append(x)
+            energies.append(e)
+            done_now += 1
+            if bar is not None:
+                bar.update(1)
+            if config.checkpoint_every and len(poses) % config.checkpoint_every == 0 and len(poses) < T:
+                save_result(snapshot(False), out)
+            if stop_after is not None and done_now >= stop_after and len(poses) < T:
+                save_result(snapshot(False), out)
+                log.info("%s: stopped after %d frames (checkpoint written)", out, len(poses))
+                return load_result(out)
+    finally:
+        if bar is not None:
+            bar.close()
+    result = snapshot(True)
+    save_result(result, out)
+    log.info("%s: tracked %d frames in %.1f s (%.2f fps)", out, T, seconds, result.fps)
+    return load_result(out)

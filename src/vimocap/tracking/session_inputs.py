@@ -1,0 +1,278 @@
+"""A session folder turned into tracker inputs (DESIGN.md sections 3 and 6).
+
+- The timeline: the reference camera's frames (``[sync] reference``), every ``step``-th, on the
+  reference clock ``t_ref``; each other camera contributes its nearest frame
+  (``n_k = round((t_ref - o_k) / ((1 + d_k) / fps_k))``, the sync convention
+  ``t_ref = t_k + o_k + d_k t_k``): cameras are not genlocked, so a view may lag by up to half a
+  frame. Only times that every camera and (where used) the IMUs cover are tracked.
+- Cameras: the calibration (``[calibration] cameras`` if present) fitted to the masks' / video's
+  size and resized to the working resolution.
+- Observations: the camera's ``masks`` folder (one PNG per decoded frame), else MOG2 background
+  subtraction of its video; edges of the masks (chamfer term).
+- IMUs: each sensor's file read with :func:`vimocap.io.read_imu`; its times moved to the reference
+  clock by ``[sync] imu_offset`` (``t_ref = t_imu + imu_offset``) and the orientations slerped at
+  the frame times. ``R_WI`` from ``[calibration]`` (identity if absent), ``R_BS`` the best known
+  per sensor (:meth:`vimocap.session.Session.R_BS`).
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from vimocap.geometry.quaternions import quat_to_matrix, resample_quaternions
+from vimocap.session.format import Session
+from vimocap.session.io import load_cameras, load_session, load_subject_model
+from vimocap.vision.energy import FrameObservation
+from vimocap.vision.observations import (
+    BackgroundConfig,
+    background_masks,
+    edge_distance,
+    mask_files,
+    read_mask,
+    read_video_frames,
+    resize_mask,
+    working_cameras,
+)
+
+log = logging.getLogger(__name__)
+
+__all__ = ["InputConfig", "SessionInputs", "load_inputs", "video_frame_count"]
+
+
+@dataclass(frozen=True)
+class InputConfig:
+    """working_width: pixels of the working resolution (its height follows the images' aspect).
+    step: track every step-th reference frame. start, end: reference-clock window, s (None: all).
+    masks: "auto" (the session's mask folders where given, else background subtraction), "files"
+    or "background". need_imus: restrict the timeline to the IMUs' coverage and load them (False:
+    video alone). edges: "mask" (chamfer to the mask outline) or None."""
+
+    working_width: int = 160
+    step: int = 1
+    start: float | None = None
+    end: float | None = None
+    masks: str = "auto"
+    need_imus: bool = True
+    edges: str | None = "mask"
+
+    def __post_init__(self) -> None:
+        if isinstance(self.working_width, bool) or not isinstance(self.working_width, int) or not 16 <= self.working_width <= 4096:
+            raise ValueError(f"working_width: expected an integer number of pixels in [16, 4096], got {self.working_width!r}")
+        if isinstance(self.step, bool) or not isinstance(self.step, int) or self.step < 1:
+            raise ValueError(f"step: expected an integer >= 1, got {self.step!r}")
+        if self.masks not in ("auto", "files", "background"):
+            raise ValueError(f"masks: expected 'auto', 'files' or 'background', got {self.masks!r}")
+        if self.edges not in ("mask", None):
+            raise ValueError(f"edges: expected 'mask' or None, got {self.edges!r}")
+        if self.start is not None and self.end is not None and not self.end > self.start:
+            raise ValueError(f"start, end: expected end > start, got {self.start}, {self.end}")
+
+
+def video_frame_count(path) -> tuple[int, tuple[int, int]]:
+    """(frames, (width, height)) of a video, by OpenCV's container metadata."""
+    cap = cv2.VideoCapture(str(path))
+    try:
+        if not cap.isOpened():
+            raise ValueError(f"{path}: cannot open the video")
+        n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        size = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+    finally:
+        cap.release()
+    if n <= 0 or min(size) <= 0:
+        raise ValueError(f"{path}: the video reports {n} frames of {size[0]}x{size[1]}")
+    return n, size
+
+
+@dataclass
+class _CameraSource:
+    """One camera's frames: its mask files (by frame number) or its video's background masks."""
+
+    name: str
+    count: int
+    size: tuple[int, int]
+    files: dict[int, object] | None
+    video: object | None
+
+    def reader(self) -> _MaskReader:
+        return _MaskReader(self)
+
+
+class _MaskReader:
+    """Forward reading of one camera's full-resolution 0/1 masks by frame number."""
+
+    def __init__(self, src: _CameraSource) -> None:
+        self.src = src
+        self.bg = None if src.files is not None else background_masks(read_video_frames(src.video), BackgroundConfig())
+        self.next_index, self.last = 0, None
+
+    def get(self, n: int) -> np.ndarray:
+        if self.src.files is not None:
+            if n not in self.src.files:
+                raise ValueError(f"camera {self.src.name!r}: no mask file for frame {n}")
+            return read_mask(self.src.files[n])
+        if n < self.next_index - 1:
+            raise ValueError(f"camera {self.src.name!r}: background masks are read forward only (frame {n} after "
+                             f"{self.next_index - 1})")
+        while self.next_index <= n:
+            try:
+                self.last = next(self.bg)
+            except StopIteration:
+                raise ValueError(f"{self.src.video}: has no frame {n}") from None
+            self.next_index += 1
+        return self.last
+
+
+@dataclass
+class SessionInputs:
+    """Everything the tracker reads from a session (see the module docstring).
+
+    frame_times (T,), s, reference clock; frame_index (T,) reference-camera frame numbers;
+    camera_frames (T, C) each camera's frame number; cameras: (C) working-resolution cameras.
+    sensor_names / roles / segments (n,), R_BS (n, 3, 3), R_IS (T, n, 3, 3) measured (None
+    without IMUs); tracking: indices of the tracking sensors among them; R_WI (3, 3)."""
+
+    session: Session
+    model: object
+    cameras: list
+    config: InputConfig
+    frame_times: np.ndarray
+    frame_index: np.ndarray
+    camera_frames: np.ndarray
+    sensor_names: list[str]
+    sensor_roles: list[str]
+    sensor_segments: list[str]
+    R_BS: np.ndarray
+    R_IS: np.ndarray | None
+    R_WI: np.ndarray
+    sources: list[_CameraSource]
+
+    @property
+    def frames(self) -> int:
+        return int(self.frame_times.shape[0])
+
+    @property
+    def tracking(self) -> np.ndarray:
+        return np.array([i for i, r in enumerate(self.sensor_roles) if r == "tracking"], dtype=np.int64)
+
+    def tracking_sensors(self) -> list[tuple[str, str, np.ndarray]]:
+        """(name, segment, R_BS) of the tracking sensors, for :func:`vimocap.manifold.split_for_sensors`."""
+        return [(self.sensor_names[i], self.sensor_segments[i], self.R_BS[i]) for i in self.tracking]
+
+    def observations(self, start: int = 0) -> Iterator[FrameObservation]:
+        """The observations of frames ``start..T-1`` at the working resolution, in order."""
+        readers = [s.reader() for s in self.sources]
+        W, H = self.cameras[0].size
+        for i in range(start, self.frames):
+            masks = np.empty((len(readers), H, W), dtype=np.uint8)
+            dts = np.empty((len(readers), H, W), dtype=np.float32) if self.config.edges else None
+            for c, rd in enumerate(readers):
+                # no blob filtering here: a capsule body's silhouette is several blobs (head, arms apart from
+                # the trunk), and background masks keep their largest blob at full resolution already
+                masks[c] = resize_mask(rd.get(int(self.camera_frames[i, c])), (W, H))
+                if dts is not None:
+                    dts[c] = edge_distance(masks[c])
+            yield FrameObservation(masks, dts)
+
+
+def _sources(session: Session, mode: str) -> list[_CameraSource]:
+    out = []
+    for cam in session.cameras:
+        use_files = cam.masks is not None and mode in ("auto", "files")
+        if mode == "files" and cam.masks is None:
+            raise ValueError(f"camera {cam.name!r}: masks='files' but the session gives no 'masks' folder")
+        if use_files:
+            files = {}
+            for p in mask_files(session.path(cam.masks)):
+                files[int(re.search(r"(\d+)$", p.stem).group(1))] = p
+            first = read_mask(next(iter(files.values())))
+            out.append(_CameraSource(cam.name, max(files) + 1, (first.shape[1], first.shape[0]), files, None))
+        else:
+            n, size = video_frame_count(session.path(cam.video))
+            out.append(_CameraSource(cam.name, n, size, None, session.path(cam.video)))
+    return out
+
+
+def _read_sensors(session: Session):
+    from vimocap.io import read_imu
+
+    recs = []
+    for e in session.imus:
+        fmt = e.format
+        sensor = (e.column or e.name) if fmt in ("opensense_sto", "c3d") else None
+        rec = read_imu(session.path(e.data), fmt, sensor=sensor)
+        if rec.q_IS_wxyz is None:
+            from vimocap.io import fuse_orientations
+
+            log.info("%s: no orientations in %s: fusing its accelerometer and gyroscope", e.name, e.data)
+            rec = fuse_orientations(rec)
+        recs.append(rec)
+    return recs
+
+
+def load_inputs(folder_or_session, config: InputConfig = InputConfig()) -> SessionInputs:
+    """Read a session (folder or :class:`Session`) into :class:`SessionInputs`; ValueError names what
+    is missing (e.g. an unsynchronised session)."""
+    session = folder_or_session if isinstance(folder_or_session, Session) else load_session(folder_or_session)
+    model = load_subject_model(session)
+    cams_full = load_cameras(session)
+    sources = _sources(session, config.masks)
+    names = list(session.camera_names)
+    if session.sync is None:
+        if len(names) > 1:
+            raise ValueError(f"{session.folder}: the session has no [sync] section: run 'vimocap sync "
+                             f"{session.folder}' first")
+        ref, offsets, drifts, imu_offset = names[0], {names[0]: 0.0}, {}, None
+    else:
+        ref, offsets, drifts = session.sync.reference, session.sync.camera_offsets, session.sync.camera_drifts
+        imu_offset = session.sync.imu_offset
+    use_imus = config.need_imus and len(session.imus) > 0
+    if use_imus and imu_offset is None:
+        raise ValueError(f"{session.folder}: [sync] has no imu_offset: run 'vimocap sync {session.folder}' (clap) first")
+    ci = names.index(ref)
+    fps = [session.camera(n).fps for n in names]
+    period = [(1.0 + drifts.get(n, 0.0)) / fps[k] for k, n in enumerate(names)]
+    n_ref = np.arange(sources[ci].count)
+    t = n_ref * period[ci] + offsets[ref]
+    cam_frames = np.stack([np.rint((t - offsets[n]) / period[k]).astype(np.int64) for k, n in enumerate(names)], axis=1)
+    ok = np.all((cam_frames >= 0) & (cam_frames < np.array([s.count for s in sources])), axis=1)
+    recs = _read_sensors(session) if use_imus else []
+    for rec in recs:
+        t_imu = rec.t + imu_offset
+        ok &= (t >= t_imu[0]) & (t <= t_imu[-1])
+    if config.start is not None:
+        ok &= t >= config.start
+    if config.end is not None:
+        ok &= t <= config.end
+    sel = np.flatnonzero(ok)[:: config.step]
+    if sel.size == 0:
+        raise ValueError(f"{session.folder}: no frame is covered by every camera{' and the IMUs' if use_imus else ''}"
+                         f" in the requested window; check [sync] and --start/--end")
+    t = t[sel]
+    R_IS = None
+    if use_imus:
+        R_IS = np.stack([quat_to_matrix(resample_quaternions(r.t + imu_offset, r.q_IS_wxyz, t)) for r in recs], axis=1)
+    cal = session.calibration
+    R_WI = np.eye(3) if cal is None or cal.R_WI is None else np.array(cal.R_WI)
+    R_BS = []
+    for e in session.imus:
+        R = session.R_BS(e.name)
+        if R is None:
+            raise ValueError(f"imu {e.name!r}: no R_BS (neither a nominal one in the entry nor a calibrated one): "
+                             f"run 'vimocap calibrate {session.folder}'")
+        R_BS.append(np.array(R))
+    w = config.working_width
+    ref_size = sources[ci].size
+    h = max(8, int(round(w * ref_size[1] / ref_size[0])))
+    cams = working_cameras(cams_full, [s.size for s in sources], (w, h))
+    log.info("session %s: %d frames (%.2f-%.2f s, every %d), %d cameras at %dx%d, %d IMUs", session.name, sel.size,
+             t[0], t[-1], config.step, len(cams), w, h, len(session.imus) if use_imus else 0)
+    return SessionInputs(session=session, model=model, cameras=cams, config=config, frame_times=t,
+                         frame_index=n_ref[sel], camera_frames=cam_frames[sel], sensor_names=list(session.imu_names),
+                         sensor_roles=[e.role for e in session.imus], sensor_segments=[e.segment for e in session.imus],
+                         R_BS=np.array(R_BS).reshape(-1, 3, 3), R_IS=R_IS, R_WI=R_WI, sources=sources)

@@ -1,0 +1,103 @@
+"""The first pose of a track, without a known pose: a coarse search (DESIGN.md section 6).
+
+1. Where: the silhouettes' centroids, back-projected from every camera, meet (least squares)
+   near the body's centre; the root goes above that point with the feet on the floor (z = 0).
+2. How it stands: with IMUs (hybrid, imu), the sensor orientations give the root orientation and
+   the instrumented limbs by the closed-form IK (:func:`vimocap.manifold.reconstruct`); video
+   alone tries headings every 30 degrees of the rest pose and keeps the lowest image energy.
+3. Refined by a few annealing passes on the first frame: the first half with twice the particles
+   and layers and a wide spread (0.4 rad per joint), then the tracker's own.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+
+import numpy as np
+
+from vimocap.body.fk import joint_positions
+from vimocap.body.model import BodyModel
+from vimocap.tracking.tracker import FrameInput, Tracker
+from vimocap.vision.energy import FrameObservation
+
+log = logging.getLogger(__name__)
+
+__all__ = ["silhouette_centre", "on_floor", "initial_pose"]
+
+
+def silhouette_centre(cameras, obs: FrameObservation) -> np.ndarray:
+    """(3,) world point nearest (least squares) to the rays through each mask's centroid, m.
+    Cameras whose mask is empty are skipped; fewer than two views raise ValueError."""
+    A = np.zeros((3, 3))
+    b = np.zeros(3)
+    used = 0
+    for cam, m in zip(cameras, obs.masks):
+        v, u = np.nonzero(m)
+        if u.size < 4:
+            continue
+        d = cam.rays_W(np.array([u.mean(), v.mean()]))
+        d = d / np.linalg.norm(d)
+        P = np.eye(3) - np.outer(d, d)
+        c = cam.center_W
+        A += P
+        b += P @ c
+        used += 1
+    if used < 2:
+        raise ValueError(f"obs.masks: the subject is seen in {used} camera(s) of the first frame; need 2 to place it")
+    return np.linalg.solve(A, b)
+
+
+def on_floor(model: BodyModel, pose: np.ndarray, floor_z: float = 0.0) -> np.ndarray:
+    """The pose moved vertically so its lowest joint or site is at ``floor_z``."""
+    x = np.array(pose, dtype=np.float64)
+    z = joint_positions(model, x)[:, 2].min()
+    x[2] += floor_z - z
+    return x
+
+
+def initial_pose(tracker: Tracker, frame: FrameInput, rng, *, refine: int = 4, headings: int = 12) -> np.ndarray:
+    """A first pose for ``tracker`` on ``frame`` (see the module docstring); (D,)."""
+    model = tracker.model
+    if frame.obs is None:
+        raise ValueError("frame: the coarse search needs image observations")
+    centre = silhouette_centre(tracker.cameras, frame.obs)
+    x = model.zero_pose()
+    x[0], x[1] = centre[0], centre[1]
+    x = on_floor(model, x)
+    cfg = tracker.config
+    wide = Tracker(model, tracker.cameras, dataclasses.replace(
+        cfg, prior_std_joint=0.4, prior_std_root=0.15, prior_std_translation=0.05,
+        annealing=dataclasses.replace(cfg.annealing, particles=2 * cfg.annealing.particles,
+                                      layers=2 * cfg.annealing.layers)), split=tracker.split, R_WI=tracker.R_WI)
+
+    def refined(x0):
+        # a wide search first: the rest pose's arms and trunk may be far from the first frame's
+        e = float("nan")
+        for k in range(refine):
+            x0, e = (wide if k < refine // 2 else tracker).step(x0, frame, rng)
+        return x0, e
+
+    if cfg.mode in ("hybrid", "imu"):
+        from vimocap.manifold.reconstruct import reconstruct
+
+        res = reconstruct(tracker.split, x[None], frame.R_IS, R_WI=tracker.R_WI)
+        x, e = refined(on_floor(model, res.poses[0]))
+    else:
+        h_dof = model.joints[0].rotation_dofs[0]
+        cands = []
+        for h in np.linspace(-np.pi, np.pi, headings, endpoint=False):
+            c = x.copy()
+            c[h_dof] = h
+            cands.append(c)
+        E = tracker._energy(frame.obs, np.array(cands))
+        best = cands[int(np.argmin(E))]
+        # a silhouette hardly tells front from back: refine both and keep the better
+        flipped = best.copy()
+        flipped[h_dof] = np.angle(np.exp(1j * (best[h_dof] + np.pi)))
+        (xa, ea), (xb, eb) = refined(best), refined(flipped)
+        x, e = (xa, ea) if ea <= eb else (xb, eb)
+        log.info("initial heading %.0f deg (energies after refinement %.4f / %.4f for the flipped heading)",
+                 np.rad2deg(x[h_dof]), ea, eb)
+    log.info("initial pose: root at %s, energy %.4f", np.round(x[:3], 3).tolist(), e)
+    return x
