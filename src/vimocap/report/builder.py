@@ -436,7 +436,7 @@ def _angles(entries: Sequence[_Entry], truth) -> str:
                     if n not in s.values or res.frames == 0 or res.arrays["frame_index"].max() >= len(truth["poses_ref"]):
                         r.append(None)
                         continue
-                    t = np.deg2rad(truth["poses_ref"][res.arrays["frame_index"], tdofs.index(n)])
+                    t = truth["poses_ref"][res.arrays["frame_index"], tdofs.index(n)]  # radians
                     d = np.angle(np.exp(1j * (np.deg2rad(s.values[n]) - t)))
                     r.append(float(np.rad2deg(np.sqrt(np.mean(d ** 2)))))
                 err_rows.append(r)

@@ -45,7 +45,17 @@ def png_bytes(fig: Figure) -> bytes:
 
 
 def _figure(width_in: float, height_in: float) -> Figure:
-    return Figure(figsize=(width_in, height_in), dpi=DPI, layout="constrained")
+    return Figure(figsize=(width_in, height_in), dpi=DPI)
+
+
+def _margins(fig: Figure, rows: int, *, top_in: float = 0.35, bottom_in: float = 0.5, left_in: float = 0.75,
+             right_in: float = 0.15, hspace_in: float = 0.5, wspace_in: float = 0.55, cols: int = 1) -> None:
+    """Fixed margins in inches (much cheaper than constrained layout, which measures every label)."""
+    w, h = fig.get_size_inches()
+    panel_h = max((h - top_in - bottom_in - hspace_in * (rows - 1)) / rows, 0.1)
+    panel_w = max((w - left_in - right_in - wspace_in * (cols - 1)) / cols, 0.1)
+    fig.subplots_adjust(left=left_in / w, right=1 - right_in / w, bottom=bottom_in / h, top=1 - top_in / h,
+                        hspace=hspace_in / panel_h, wspace=wspace_in / panel_w)
 
 
 def _grid(n: int, cols: int) -> tuple[int, int]:
@@ -61,15 +71,16 @@ def time_series_grid(series: Sequence[Series], names: Sequence[str], *, ylabel: 
     if not names:
         raise ValueError("names: expected at least one panel")
     rows, cols = _grid(len(names), cols)
-    fig = _figure(width, panel_height * rows + (0.4 if title else 0.0))
+    fig = _figure(width, panel_height * rows + 0.6)
+    _margins(fig, rows, cols=cols, top_in=0.6)
     axes = fig.subplots(rows, cols, squeeze=False, sharex=True)
     for k, name in enumerate(names):
         ax = axes[k // cols][k % cols]
-        if truth is not None and name in truth.values:
-            ax.plot(truth.times, truth.values[name], "--", color=TRUTH_COLOR, lw=1.2, label=truth.label)
         for s, color in zip(series, COLORS):
             if name in s.values:
                 ax.plot(s.times, s.values[name], "-", color=color, lw=1.4, label=s.label)
+        if truth is not None and name in truth.values:
+            ax.plot(truth.times, truth.values[name], "--", color=TRUTH_COLOR, lw=1.1, label=truth.label, zorder=3)
         ax.set_title(name, fontsize=10)
         ax.grid(True, alpha=0.3)
         ax.tick_params(labelsize=8)
@@ -81,11 +92,15 @@ def time_series_grid(series: Sequence[Series], names: Sequence[str], *, ylabel: 
     for k in range(len(names), rows * cols):
         axes[k // cols][k % cols].set_visible(False)
     handles, labels = axes[0][0].get_legend_handles_labels()
-    if len(labels) > 1:
-        fig.legend(handles, labels, loc="outside upper right", ncols=len(labels), fontsize=9)
-    if title:
-        fig.suptitle(title, fontsize=11)
+    _legend_title(fig, handles, labels, title, min_labels=2)
     return png_bytes(fig)
+
+
+def _legend_title(fig: Figure, handles, labels, title: str, *, min_labels: int = 1) -> None:
+    if len(labels) >= min_labels:
+        fig.legend(handles, labels, loc="upper right", ncols=len(labels), fontsize=9, frameon=False)
+    if title:
+        fig.text(0.01, 1 - 0.08 / fig.get_size_inches()[1], title, fontsize=11, va="top", ha="left")
 
 
 def grouped_bars(categories: Sequence[str], values: Sequence[Sequence[float | None]], labels: Sequence[str], *,
@@ -95,7 +110,8 @@ def grouped_bars(categories: Sequence[str], values: Sequence[Sequence[float | No
     if not categories:
         raise ValueError("categories: expected at least one")
     n = max(1, len(values))
-    fig = _figure(width, 0.6 + 0.22 * len(categories) * max(1, n) + 0.3)
+    fig = _figure(width, 1.0 + 0.13 * len(categories) * max(1, n) + 0.1 * len(categories))
+    _margins(fig, 1, top_in=0.4, left_in=1.3)
     ax = fig.subplots()
     y = np.arange(len(categories))
     h = 0.8 / n
@@ -121,7 +137,8 @@ def joint_angles(series: Sequence[Series], truth: Series | None, layout: Sequenc
     rows, cols = len(layout), max((len(r) for r in layout), default=0)
     if rows == 0 or cols == 0:
         raise ValueError("layout: expected at least one DoF")
-    fig = _figure(11.0, 1.8 * rows + 0.5)
+    fig = _figure(11.0, 1.8 * rows + 0.6)
+    _margins(fig, rows, cols=cols, top_in=0.6)
     axes = fig.subplots(rows, cols, squeeze=False, sharex=True)
     for r, row in enumerate(layout):
         for c in range(cols):
@@ -130,11 +147,11 @@ def joint_angles(series: Sequence[Series], truth: Series | None, layout: Sequenc
             if name is None:
                 ax.set_visible(False)
                 continue
-            if truth is not None and name in truth.values:
-                ax.plot(truth.times, truth.values[name], "--", color=TRUTH_COLOR, lw=1.2, label=truth.label)
             for s, color in zip(series, COLORS):
                 if name in s.values:
                     ax.plot(s.times, s.values[name], "-", color=color, lw=1.4, label=s.label)
+            if truth is not None and name in truth.values:  # on top: visible where a result matches it
+                ax.plot(truth.times, truth.values[name], "--", color=TRUTH_COLOR, lw=1.1, label=truth.label, zorder=3)
             ax.set_title(name, fontsize=10)
             ax.grid(True, alpha=0.3)
             ax.tick_params(labelsize=8, labelbottom=True)
@@ -147,10 +164,7 @@ def joint_angles(series: Sequence[Series], truth: Series | None, layout: Sequenc
         h, lab = ax.get_legend_handles_labels()
         if len(lab) > len(labels):
             handles, labels = h, lab
-    if labels:
-        fig.legend(handles, labels, loc="outside upper right", ncols=len(labels), fontsize=9)
-    if title:
-        fig.suptitle(title, fontsize=11)
+    _legend_title(fig, handles, labels, title)
     return png_bytes(fig)
 
 
@@ -161,6 +175,7 @@ def correlation_peaks(curves: Sequence[tuple[str, np.ndarray, np.ndarray, float]
     if not curves:
         raise ValueError("curves: expected at least one camera")
     fig = _figure(11.0, 1.9 * len(curves) + 0.3)
+    _margins(fig, len(curves), cols=2, top_in=0.3)
     axes = fig.subplots(len(curves), 2, squeeze=False)
     for r, (name, lag, corr, offset) in enumerate(curves):
         peak = float(np.max(np.abs(corr))) or 1.0

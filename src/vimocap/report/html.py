@@ -70,6 +70,8 @@ def table(header: Sequence[str], rows: Iterable[Sequence], *, digits: int = 2, c
         for k, v in enumerate(row):
             if k == 0:
                 out.append(f"<th>{esc(v)}</th>")
+            elif isinstance(v, str):  # already formatted: kept as it is, right-aligned if it is a number
+                out.append(f'<td class="num">{esc(v)}</td>' if _is_num(v) or v == "-" else f"<td>{esc(v)}</td>")
             elif _is_num(v) or v is None:
                 out.append(f'<td class="num">{esc(fmt(v, digits))}</td>')
             else:

@@ -40,6 +40,7 @@ import math
 import os
 import tempfile
 import tomllib
+import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -265,7 +266,7 @@ def load_result(folder) -> TrackingResult:
     try:
         with np.load(apath, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise ValueError(f"{apath}: not a readable .npz file ({exc})") from None
     mpath = root / MODEL_FILE
     model = load_model(mpath) if mpath.is_file() else None

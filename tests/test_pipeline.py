@@ -1,0 +1,160 @@
+"""The session pipeline: inputs from a session, R_WI calibration, checkpointed tracking, evaluation."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tomllib
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vimocap.cli.main import main
+from vimocap.geometry import geodesic_angle
+from vimocap.geometry.quaternions import quat_slerp, quat_to_matrix, resample_quaternions, rotvec_to_quat
+from vimocap.pipeline import PipelineConfig, finished, process_session
+from vimocap.results import load_result, save_result, truth_result
+from vimocap.results.build import virtual_sensor_orientations
+from vimocap.tracking.run import TrackConfig, track_session
+from vimocap.tracking.session_inputs import InputConfig, load_inputs
+
+TINY = TrackConfig(particles=40, layers=3, init_refine=2, checkpoint_every=3,
+                   inputs=InputConfig(working_width=80, step=4))
+
+
+@pytest.fixture(scope="module")
+def processed(tmp_path_factory):
+    """A small synthetic session run through sync, calibration, hybrid tracking and evaluation."""
+    from vimocap.synth import SynthConfig, synthesize
+
+    root = tmp_path_factory.mktemp("pipeline")
+    session = root / "session"
+    synthesize(SynthConfig(duration=3.0, cameras=3, width=320, height=180, seed=3), session, progress=False)
+    summary = process_session(session, root / "out", PipelineConfig(modes=("hybrid",), track=TINY))
+    truth = tomllib.loads((session / "ground_truth" / "truth.toml").read_text())
+    return session, root / "out", summary, truth
+
+
+# ---------------------------------------------------------------------------- slerp
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(-3, 3), min_size=6, max_size=6), st.floats(0, 1))
+def test_quat_slerp_matches_the_geodesic(v, u):
+    q0, q1 = rotvec_to_quat(np.array(v[:3])), rotvec_to_quat(np.array(v[3:]))
+    q = quat_slerp(q0, q1, u)
+    R0, R1, R = quat_to_matrix(q0), quat_to_matrix(q1), quat_to_matrix(q)
+    total = float(geodesic_angle(R0, R1))
+    # on the shortest geodesic: the angles to both ends add up and split as u : 1 - u
+    assert float(geodesic_angle(R0, R)) == pytest.approx(u * total, abs=1e-7)
+    assert float(geodesic_angle(R, R1)) == pytest.approx((1 - u) * total, abs=1e-7)
+
+
+def test_resample_quaternions_against_scipy():
+    from scipy.spatial.transform import Rotation, Slerp
+
+    rng = np.random.default_rng(0)
+    t = np.cumsum(rng.uniform(0.005, 0.02, 40))
+    q = rotvec_to_quat(np.cumsum(rng.normal(scale=0.1, size=(40, 3)), axis=0))
+    t_new = np.sort(rng.uniform(t[0], t[-1], 100))
+    ours = quat_to_matrix(resample_quaternions(t, q, t_new))
+    ref = Slerp(t, Rotation.from_quat(q[:, [1, 2, 3, 0]]))(t_new).as_matrix()
+    assert np.abs(ours - ref).max() < 1e-10
+    with pytest.raises(ValueError, match="outside"):
+        resample_quaternions(t, q, [t[-1] + 0.1])
+
+
+# ---------------------------------------------------------------------------- inputs and stages
+def test_inputs_pair_frames_and_imus_on_the_reference_clock(processed):
+    session, _, _, truth = processed
+    inputs = load_inputs(session, InputConfig(working_width=80))
+    with np.load(session / "ground_truth" / "truth.npz") as z:
+        names = [str(n) for n in z["camera_names"]]
+        for c, name in enumerate(names):
+            shown = z[f"frame_times_{name}"][inputs.camera_frames[:, c]]
+            assert np.abs(shown - inputs.frame_times).max() <= 0.5 / 50 + 2e-3  # nearest frame (+ sync error)
+        virt = virtual_sensor_orientations(inputs.model, z["poses_ref"][inputs.frame_index], inputs.sensor_segments,
+                                           z["R_BS"], z["R_WI"])
+    err = np.rad2deg(geodesic_angle(virt, inputs.R_IS))
+    assert np.median(err) < 4.0  # 2.5 deg vMF noise and a little drift
+
+
+def test_sync_and_calibration_agree_with_the_truth(processed):
+    _, _, summary, truth = processed
+    for cam, off in summary["sync"]["camera_offsets"].items():
+        assert abs(off - truth["camera_offsets"][cam]) < 3e-3
+    assert abs(summary["sync"]["imu_offset"] - truth["imu_offset"]) < 10e-3
+    from vimocap.session import load_session
+
+    cal = load_session(summary["session"]).calibration
+    assert float(np.rad2deg(geodesic_angle(np.asarray(cal.R_WI), np.array(truth["R_WI"])))) < 6.0
+    assert cal.details["heading_frames"] > 0
+
+
+def test_hybrid_track_is_close_to_the_truth_and_evaluated(processed):
+    _, out, summary, _ = processed
+    res = summary["results"]["hybrid"]
+    assert res["frames"] > 5 and res["fps"] > 0
+    assert res["mpjpe_mm"] < 120.0 and res["pa_mpjpe_mm"] <= res["mpjpe_mm"] + 1e-9
+    assert res["validation_deg_mean"] is not None and res["validation_per_sensor"]
+    assert finished(out, ("hybrid",)) and not finished(out, ("hybrid", "video"))
+    r = load_result(out / "result-hybrid")
+    assert r.complete and r.arrays["q_IS_virtual_wxyz"].shape == (r.frames, 10, 4)
+
+
+def test_truth_result_has_zero_joint_error_and_noise_level_validation_error(processed, tmp_path):
+    session = processed[0]
+    from vimocap.evaluate.result_eval import evaluate_result
+
+    save_result(truth_result(session), tmp_path / "truth")
+    ev = evaluate_result(tmp_path / "truth")
+    assert ev["mpjpe_mm"] == pytest.approx(0.0, abs=1e-9)
+    assert 0.5 < ev["validation_deg_mean"] < 6.0  # vMF noise + drift, nothing else
+
+
+def test_resumed_track_equals_an_uninterrupted_one(processed, tmp_path):
+    session = processed[0]
+    full = track_session(session, tmp_path / "full", TINY)
+    part = track_session(session, tmp_path / "part", TINY, stop_after=4)
+    assert not part.complete and part.frames == 4
+    done = track_session(session, tmp_path / "part", TINY)
+    assert done.complete and done.frames == full.frames
+    np.testing.assert_array_equal(done.poses, full.poses)
+    # the same configuration again does nothing; another one is refused
+    assert track_session(session, tmp_path / "part", TINY).frames == full.frames
+    with pytest.raises(ValueError, match="another configuration"):
+        track_session(session, tmp_path / "part", TrackConfig(particles=41, layers=3, inputs=TINY.inputs))
+
+
+def test_track_cli_needs_a_synchronised_session(processed, tmp_path, capsys):
+    session = tmp_path / "s"
+    shutil.copytree(processed[0], session)
+    text = (session / "session.toml").read_text()
+    (session / "session.toml").write_text(text[: text.index("[sync]")])
+    assert main(["track", str(session), "--out", str(tmp_path / "r"), "--no-progress"]) == 2
+    assert "vimocap sync" in capsys.readouterr().err
+    assert not (tmp_path / "r" / "result.toml").exists()
+
+
+def test_evaluate_cli_json_has_the_keys(processed, capsys):
+    out = processed[1]
+    assert main(["evaluate", str(out / "result-hybrid"), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    for k in ("frames", "fps", "validation_deg_mean", "validation_deg_median", "mpjpe_mm", "pa_mpjpe_mm"):
+        assert k in d
+    assert (out / "result-hybrid" / "evaluation.json").is_file()
+    assert main(["evaluate", str(out / "result-hybrid"), "--max-mpjpe-mm", "0.001"]) == 1
+
+
+def test_result_files_are_validated(processed, tmp_path):
+    r = load_result(processed[1] / "result-hybrid")
+    save_result(r, tmp_path / "copy")
+    back = load_result(tmp_path / "copy")
+    np.testing.assert_array_equal(back.poses, r.poses)
+    (tmp_path / "copy" / "result.npz").write_bytes(b"PK\x03\x04 not really")
+    with pytest.raises(ValueError, match="result.npz"):
+        load_result(tmp_path / "copy")
+    with pytest.raises(ValueError, match="dimension D"):
+        r.with_arrays(arrays={**r.arrays, "poses": r.poses[:, :5]})
+    with pytest.raises(ValueError, match="result file not found"):
+        load_result(tmp_path / "nowhere")
