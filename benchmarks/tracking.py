@@ -1,0 +1,81 @@
+"""Benchmark: hybrid vs video-only tracking on synthetic sessions made from each real motion clip.
+
+For every clip (default: the DeepMimic humanoid clips in ../shared/data/motions, else the
+built-in ones): a synthetic session (4 cameras, 5 tracking IMUs with 2.5 deg RMS noise, 5
+validation IMUs; ``vimocap.synth``), then the whole pipeline (``vimocap.pipeline``): audio/clap
+sync with the clap placed from the silhouettes, R_WI by the heading search, tracking in each
+mode with the same particle budget, evaluation against the ground truth. Prints one JSON object:
+per clip and mode MPJPE, PA-MPJPE, validation error (mean/median), frames over 100 mm, fps and the
+time split (render+energy, IK, resampling, FK), plus the hybrid/video ratios.
+
+``python benchmarks/tracking.py [--clips walk run] [--duration 5] [--particles 200] [--layers 8]
+[--step 2] [--width 160] [--out DIR]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+from vimocap.pipeline import PipelineConfig, process_session
+from vimocap.synth import SynthConfig, builtin_clip_names, synthesize
+from vimocap.tracking.run import TrackConfig
+from vimocap.tracking.session_inputs import InputConfig
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _clips(names) -> list[str]:
+    if names:
+        return list(names)
+    shared = Path(os.environ.get("VIMOCAP_SHARED_DATA", REPO.parent / "shared" / "data")) / "motions"
+    found = sorted(str(p) for p in shared.glob("humanoid3d_*.txt")) if shared.is_dir() else []
+    return found or list(builtin_clip_names())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--clips", nargs="*", help="clip names or DeepMimic files (default: every real clip)")
+    ap.add_argument("--duration", type=float, default=5.0)
+    ap.add_argument("--width", type=int, default=640, help="video width (default 640)")
+    ap.add_argument("--working-width", type=int, default=160)
+    ap.add_argument("--particles", type=int, default=200)
+    ap.add_argument("--layers", type=int, default=8)
+    ap.add_argument("--step", type=int, default=2, help="track every STEP-th frame (default 2: 25 fps of 50)")
+    ap.add_argument("--modes", nargs="+", default=["hybrid", "video"])
+    ap.add_argument("--out", default=None, help="keep the sessions and results here (default: a temporary folder)")
+    args = ap.parse_args()
+    root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="vimocap-bench-tracking-"))
+    track = TrackConfig(particles=args.particles, layers=args.layers,
+                        inputs=InputConfig(working_width=args.working_width, step=args.step))
+    report = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
+              "date": time.strftime("%Y-%m-%d"), "particles_x_layers": f"{args.particles}x{args.layers}",
+              "working_width": args.working_width, "step": args.step, "clips": {}}
+    for clip in _clips(args.clips):
+        name = Path(clip).stem
+        sdir = root / name / "session"
+        sdir.parent.mkdir(parents=True, exist_ok=True)
+        synthesize(SynthConfig(motion=clip, duration=args.duration, width=args.width,
+                               height=args.width * 9 // 16, seed=0), sdir, progress=False, overwrite=True)
+        s = process_session(sdir, root / name, PipelineConfig(modes=tuple(args.modes), track=track))
+        row = {}
+        for mode, r in s["results"].items():
+            row[mode] = {k: r.get(k) for k in ("frames", "fps", "mpjpe_mm", "pa_mpjpe_mm", "mpjpe_mm_max",
+                                                "frames_over_100mm", "validation_deg_mean", "validation_deg_median",
+                                                "timings")}
+        if "hybrid" in row and "video" in row:
+            h, v = row["hybrid"], row["video"]
+            row["video_over_hybrid"] = {"mpjpe": v["mpjpe_mm"] / h["mpjpe_mm"],
+                                        "validation": v["validation_deg_mean"] / h["validation_deg_mean"]}
+        report["clips"][name] = row
+        print(json.dumps({name: row}), flush=True)
+    print(json.dumps(report, indent=1))
+
+
+if __name__ == "__main__":
+    main()
