@@ -158,3 +158,23 @@ def test_result_files_are_validated(processed, tmp_path):
         r.with_arrays(arrays={**r.arrays, "poses": r.poses[:, :5]})
     with pytest.raises(ValueError, match="result file not found"):
         load_result(tmp_path / "nowhere")
+
+
+def test_calibrate_session_cli_shorthand_writes_R_WI(processed, tmp_path, capsys):
+    session = tmp_path / "s"
+    shutil.copytree(processed[0], session)
+    assert main(["calibrate", str(session), "--json", "--frames", "6"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    R = np.array(d["R_WI"])
+    assert np.allclose(R.T @ R, np.eye(3), atol=1e-9)
+    assert float(np.rad2deg(geodesic_angle(R, np.array(processed[3]["R_WI"])))) < 8.0
+    from vimocap.session import load_session
+
+    assert np.allclose(load_session(session).calibration.R_WI, R)
+
+
+def test_sound_source_from_video_is_near_the_clap(processed):
+    from vimocap.sync.source_estimate import sound_source_from_video
+
+    p = sound_source_from_video(processed[0])
+    assert np.linalg.norm(p - np.array(processed[3]["clap"]["position_W"])) < 0.6
