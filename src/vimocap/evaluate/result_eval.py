@@ -84,8 +84,9 @@ def evaluate_result(result) -> dict:
         out.update(validation_deg_mean=s["mean"], validation_deg_median=s["median"], validation_deg_rms=s["rms"],
                    validation_deg_max=s["max"])
         out["validation_per_sensor"] = {names[i]: _stats(err[:, k]) for k, i in enumerate(val)}
-        per_frame["validation_deg"] = [_num(v) for v in np.nanmean(np.where(np.isfinite(err), err, np.nan), axis=1)] \
-            if ok.any() else [None] * result.frames
+        frame_mean = np.full(result.frames, np.nan)
+        frame_mean[ok] = err[ok].mean(axis=1)
+        per_frame["validation_deg"] = [_num(v) for v in frame_mean]
         per_frame["validation_deg_per_sensor"] = {names[i]: [_num(v) for v in err[:, k]] for k, i in enumerate(val)}
     else:
         out.update(validation_deg_mean=None, validation_deg_median=None, validation_deg_rms=None,

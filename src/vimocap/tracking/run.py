@@ -39,7 +39,9 @@ __all__ = ["TrackConfig", "track_session", "tracker_for"]
 class TrackConfig:
     """mode: hybrid | video | imu. particles x layers: the annealing budget per frame.
     inputs: the session reading options. seed: random seed. checkpoint_every: frames between
-    checkpoints (0: none). init_refine: annealing passes on the first frame. The other fields go
+    checkpoints (0: none). init: "search" (the coarse search of :mod:`vimocap.tracking.start`) or
+    "truth" (a synthetic session's true first pose: a known first pose). init_refine: annealing
+    passes on the first frame after the search. The other fields go
     to :class:`~vimocap.tracking.TrackerConfig`."""
 
     mode: str = "hybrid"
@@ -49,10 +51,12 @@ class TrackConfig:
     seed: int = 0
     checkpoint_every: int = 25
     init_refine: int = 4
+    init: str = "search"
     orientation_sigma_deg: float = 2.5
     silhouette: float = 1.0
     chamfer: float = 0.3
     prior_weight: float = 0.0
+    neutral_weight: float = 0.0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -61,6 +65,8 @@ class TrackConfig:
             v = getattr(self, f)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ValueError(f"{f}: expected a non-negative integer, got {v!r}")
+        if self.init not in ("search", "truth"):
+            raise ValueError(f"init: expected 'search' or 'truth', got {self.init!r}")
         if not isinstance(self.inputs, InputConfig):
             raise ValueError(f"inputs: expected an InputConfig, got {type(self.inputs).__name__}")
         self.tracker_config()  # validates the rest
@@ -68,7 +74,8 @@ class TrackConfig:
     def tracker_config(self) -> TrackerConfig:
         return TrackerConfig(mode=self.mode, annealing=AnnealingConfig(particles=self.particles, layers=self.layers),
                              weights=EnergyWeights(silhouette=self.silhouette, chamfer=self.chamfer),
-                             orientation_sigma_deg=self.orientation_sigma_deg, prior_weight=self.prior_weight)
+                             orientation_sigma_deg=self.orientation_sigma_deg, prior_weight=self.prior_weight,
+                             neutral_weight=self.neutral_weight)
 
     def as_table(self) -> dict:
         d = dataclasses.asdict(self)
@@ -84,6 +91,14 @@ def tracker_for(inputs: SessionInputs, config: TrackConfig) -> Tracker:
             raise ValueError(f"mode {config.mode!r}: the session has no tracking IMUs; use --mode video")
         split = split_for_sensors(inputs.model, inputs.tracking_sensors())
     return Tracker(inputs.model, inputs.cameras, config.tracker_config(), split=split, R_WI=inputs.R_WI)
+
+
+def _true_first_pose(inputs: SessionInputs) -> np.ndarray:
+    s = inputs.session
+    if s.ground_truth is None:
+        raise ValueError(f"init: 'truth' needs a synthetic session with [ground_truth]; {s.folder} has none")
+    with np.load(s.path(s.ground_truth.arrays), allow_pickle=False) as z:
+        return np.array(z["poses_ref"][inputs.frame_index[0]], dtype=np.float64)
 
 
 def _rng_state(rng: np.random.Generator) -> str:
@@ -168,7 +183,8 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
             t0 = time.perf_counter()
             frame = frame_input(i, obs)
             if i == 0:
-                x = initial_pose(tracker, frame, rng, refine=config.init_refine)
+                x = (_true_first_pose(inputs) if config.init == "truth"
+                     else initial_pose(tracker, frame, rng, refine=config.init_refine))
             x, e = tracker.step(x if i == 0 else poses[-1], frame, rng)
             seconds += time.perf_counter() - t0
             poses.append(x)

@@ -14,6 +14,13 @@ The motion prior is a Gaussian random walk around the previous estimate (per-DoF
 ``prior_weight * mean_d ((x_d - x_prev_d) / prior_std_d)^2`` over the sampled DoFs, so the
 annealing does not drift where the images are ambiguous.
 
+Pose prior (``TrackerConfig.neutral_weight > 0``): the energy also gets
+``neutral_weight * mean_d (x_d / neutral_std)^2`` over the sampled joint-angle DoFs except the
+root's: a weak pull towards the rest pose (arms down, trunk and neck straight). The images leave
+some rotations nearly free — the twist of a straight arm about its own axis, the head inside its
+small capsule — and without a pull the annealing lets them wander; where the images do decide, a
+few hundredths of energy do not move the estimate.
+
 Keypoints: where a frame's observation has 2D keypoints (``obs.keypoints``, (C, J, 3) in working
 pixels), ``weights.keypoints > 0`` and the tracker was given the :class:`KeypointMapping` of those
 J keypoints to model points, the energy adds ``weights.keypoints * keypoint_energy(...)``: the
@@ -64,7 +71,9 @@ class TrackerConfig:
     other joints (rad). estimate: "mean" (weighted mean of the last layer) or "best".
     prior_weight: weight of the motion-prior energy term (0: none; see the module docstring).
     keypoint_prediction: predict each frame's pose from the keypoints (module docstring);
-    keypoint_max_error_px: the triangulation's outlier threshold in working pixels."""
+    keypoint_max_error_px: the triangulation's outlier threshold in working pixels.
+    neutral_weight, neutral_std: the pose prior (module docstring): weight, and spread (rad) of the
+    joint angles about the rest pose."""
 
     mode: str = "hybrid"
     annealing: AnnealingConfig = field(default_factory=AnnealingConfig)
@@ -77,6 +86,8 @@ class TrackerConfig:
     prior_weight: float = 0.0
     keypoint_prediction: bool = False
     keypoint_max_error_px: float = 3.0
+    neutral_weight: float = 0.0
+    neutral_std: float = 0.5
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -87,6 +98,9 @@ class TrackerConfig:
             raise ValueError(f"orientation_sigma_deg: expected >= 0, got {self.orientation_sigma_deg}")
         if not self.prior_weight >= 0:
             raise ValueError(f"prior_weight: expected >= 0, got {self.prior_weight}")
+        if not (self.neutral_weight >= 0 and self.neutral_std > 0):
+            raise ValueError(f"neutral_weight, neutral_std: expected >= 0 and > 0, got {self.neutral_weight}, "
+                             f"{self.neutral_std}")
         if not self.keypoint_max_error_px > 0:
             raise ValueError(f"keypoint_max_error_px: expected > 0, got {self.keypoint_max_error_px}")
 
@@ -143,6 +157,8 @@ class Tracker:
             self.active = np.arange(D)
         else:
             self.active = np.flatnonzero(~model.dof_is_rotation)
+        root = set(model.joints[0].dofs.tolist())
+        self._neutral = np.array([d for d in self.active if model.dof_is_rotation[d] and d not in root], dtype=np.int64)
         self.lower = np.where(np.isfinite(model.lower), model.lower, -np.inf)
         self.upper = np.where(np.isfinite(model.upper), model.upper, np.inf)
         self.timings = {"render_energy": 0.0, "ik": 0.0, "resampling": 0.0, "fk": 0.0}
@@ -167,6 +183,9 @@ class Tracker:
         w = self.config.weights
         if obs.keypoints is not None and w.keypoints > 0 and self.keypoint_mapping is not None:
             V = V + w.keypoints * self._keypoint_energy(fk, obs.keypoints)
+        if self.config.neutral_weight > 0 and self._neutral.size:
+            z = poses[:, self._neutral] / self.config.neutral_std
+            V = V + self.config.neutral_weight * np.mean(z * z, axis=1)
         if self.config.prior_weight > 0 and self._x_prev is not None:
             z = (poses[:, self.active] - self._x_prev[self.active]) / self.prior_std[self.active]
             V = V + self.config.prior_weight * np.mean(z * z, axis=1)
