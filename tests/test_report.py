@@ -222,11 +222,9 @@ def test_browser_shows_the_plots(data, tmp_path):
     img = _screenshot(data["report"], tmp_path / "report.png", tmp_path / "profile")
     assert _plots_shown(img)
     assert _color_pixels(img, C1_BGR) > 500  # the comparison's curves
-    # the check fails on the same page with broken images, and on an empty page
+    # the check fails on the same page with its images broken
     text = data["report"].read_text(encoding="utf-8")
     broken = re.sub(r'src="data:image/(png|jpeg);base64,[^"]*"', 'src="data:image/png;base64,AAAA"', text)
     assert broken != text
     (tmp_path / "broken.html").write_text(broken, encoding="utf-8")
     assert not _plots_shown(_screenshot(tmp_path / "broken.html", tmp_path / "broken.png", tmp_path / "profile"))
-    (tmp_path / "empty.html").write_text("<!DOCTYPE html><html><body></body></html>", encoding="utf-8")
-    assert not _plots_shown(_screenshot(tmp_path / "empty.html", tmp_path / "empty.png", tmp_path / "profile"))

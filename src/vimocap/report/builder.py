@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -147,7 +148,9 @@ def _evaluate(result: TrackingResult, label: str) -> _Entry:
     from vimocap.evaluate.result_eval import evaluate_result
 
     try:
-        ev = evaluate_result(result)
+        with warnings.catch_warnings():  # frames no validation sensor covers: NaN there, as intended
+            warnings.filterwarnings("ignore", "Mean of empty slice", RuntimeWarning)
+            ev = evaluate_result(result)
     except ValueError as exc:
         log.warning("%s: no evaluation (%s)", label, exc)
         return _Entry(result, label, {"per_frame": {}}, str(exc))
@@ -389,12 +392,12 @@ def _joints(entries: Sequence[_Entry]) -> str:
                                            title="joint position error over time"), "MPJPE over time"))
     joints = list(have[0].evaluation["joint_error_mm"])
     vals = [[e.evaluation["joint_error_mm"].get(j) for j in joints] for e in have]
-    body.append(H.image(F.grouped_bars(joints, vals, [e.label for e in have], xlabel="mean position error, mm",
+    body.append(H.image(F.grouped_bars(joints, vals, [e.label for e in have], ylabel="mean position error, mm",
                                        title="per-joint position error"), "per-joint position error"))
     segs = list(have[0].evaluation.get("joint_angle_deg", {}))
     if segs:
         vals = [[e.evaluation.get("joint_angle_deg", {}).get(s) for s in segs] for e in have]
-        body.append(H.image(F.grouped_bars(segs, vals, [e.label for e in have], xlabel="mean orientation error, deg",
+        body.append(H.image(F.grouped_bars(segs, vals, [e.label for e in have], ylabel="mean orientation error, deg",
                                            title="per-segment joint-angle error (segment orientation vs truth)"),
                             "per-segment joint-angle error"))
         body.append(H.table(["segment", *[f"{e.label}, deg" for e in have]],
@@ -433,10 +436,11 @@ def _angles(entries: Sequence[_Entry], truth) -> str:
                 r = [n]
                 for e, s in zip(entries, series):
                     res = e.result
-                    if n not in s.values or res.frames == 0 or res.arrays["frame_index"].max() >= len(truth["poses_ref"]):
+                    fi = res.arrays["frame_index"]
+                    if n not in s.values or res.frames == 0 or fi.min() < 0 or fi.max() >= len(truth["poses_ref"]):
                         r.append(None)
                         continue
-                    t = truth["poses_ref"][res.arrays["frame_index"], tdofs.index(n)]  # radians
+                    t = truth["poses_ref"][fi, tdofs.index(n)]  # radians
                     d = np.angle(np.exp(1j * (np.deg2rad(s.values[n]) - t)))
                     r.append(float(np.rad2deg(np.sqrt(np.mean(d ** 2)))))
                 err_rows.append(r)

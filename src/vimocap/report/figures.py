@@ -104,25 +104,25 @@ def _legend_title(fig: Figure, handles, labels, title: str, *, min_labels: int =
 
 
 def grouped_bars(categories: Sequence[str], values: Sequence[Sequence[float | None]], labels: Sequence[str], *,
-                 xlabel: str, title: str = "", width: float = 11.0) -> bytes:
-    """Horizontal bars, one group per category, one bar per result (None / NaN: no bar)."""
+                 ylabel: str, title: str = "", width: float = 11.0) -> bytes:
+    """Vertical bars, one group per category, one bar per result (None / NaN: no bar)."""
     categories = list(categories)
     if not categories:
         raise ValueError("categories: expected at least one")
     n = max(1, len(values))
-    fig = _figure(width, 1.0 + 0.13 * len(categories) * max(1, n) + 0.1 * len(categories))
-    _margins(fig, 1, top_in=0.4, left_in=1.3)
+    fig = _figure(width, 3.4)
+    _margins(fig, 1, top_in=0.4, bottom_in=0.95)
     ax = fig.subplots()
-    y = np.arange(len(categories))
-    h = 0.8 / n
+    x = np.arange(len(categories))
+    w = 0.8 / n
     for k, (vals, label) in enumerate(zip(values, labels)):
         v = np.array([np.nan if x is None else float(x) for x in vals])
-        ax.barh(y - 0.4 + h * (k + 0.5), np.nan_to_num(v, nan=0.0), height=h, color=COLORS[k % len(COLORS)],
-                label=label)
-    ax.set_yticks(y, categories, fontsize=8)
-    ax.invert_yaxis()
-    ax.set_xlabel(xlabel, fontsize=9)
-    ax.grid(True, axis="x", alpha=0.3)
+        ax.bar(x - 0.4 + w * (k + 0.5), np.nan_to_num(v, nan=0.0), width=w, color=COLORS[k % len(COLORS)],
+               label=label)
+    ax.set_xticks(x, categories, fontsize=8, rotation=45, ha="right", rotation_mode="anchor")
+    ax.set_xlim(-0.6, len(categories) - 0.4)
+    ax.set_ylabel(ylabel, fontsize=9)
+    ax.grid(True, axis="y", alpha=0.3)
     ax.tick_params(labelsize=8)
     if len(labels) > 1:
         ax.legend(fontsize=9)

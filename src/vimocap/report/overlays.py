@@ -66,17 +66,29 @@ def pick_frames(T: int, count: int) -> np.ndarray:
 
 
 def _decode(video, wanted: set[int]) -> dict[int, np.ndarray]:
-    from vimocap.vision.observations import read_video_frames
+    """The frames ``wanted`` of ``video`` (BGR), decoding in order; the others are only grabbed
+    (decoded, not converted), which is about twice as fast as reading every frame."""
+    from pathlib import Path
 
     got: dict[int, np.ndarray] = {}
     if not wanted:
         return got
-    last = max(wanted)
-    for n, frame in enumerate(read_video_frames(video)):
-        if n in wanted:
-            got[n] = frame
-        if n >= last:
-            break
+    if not Path(video).is_file():
+        raise ValueError(f"{video}: video file not found")
+    cap = cv2.VideoCapture(str(video))
+    if not cap.isOpened():
+        raise ValueError(f"{video}: OpenCV cannot open the video")
+    try:
+        last = max(wanted)
+        for n in range(last + 1):
+            if not cap.grab():
+                break
+            if n in wanted:
+                ok, frame = cap.retrieve()
+                if ok:
+                    got[n] = frame
+    finally:
+        cap.release()
     return got
 
 
