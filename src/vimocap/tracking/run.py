@@ -56,7 +56,8 @@ class TrackConfig:
     silhouette: float = 1.0
     chamfer: float = 0.3
     prior_weight: float = 0.0
-    neutral_weight: float = 0.0
+    neutral_weight: float = 0.05
+    neutral_std: float = 0.5
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -75,7 +76,7 @@ class TrackConfig:
         return TrackerConfig(mode=self.mode, annealing=AnnealingConfig(particles=self.particles, layers=self.layers),
                              weights=EnergyWeights(silhouette=self.silhouette, chamfer=self.chamfer),
                              orientation_sigma_deg=self.orientation_sigma_deg, prior_weight=self.prior_weight,
-                             neutral_weight=self.neutral_weight)
+                             neutral_weight=self.neutral_weight, neutral_std=self.neutral_std)
 
     def as_table(self) -> dict:
         d = dataclasses.asdict(self)

@@ -51,7 +51,9 @@ class InputConfig:
     step: track every step-th reference frame. start, end: reference-clock window, s (None: all).
     masks: "auto" (the session's mask folders where given, else background subtraction), "files"
     or "background". need_imus: restrict the timeline to the IMUs' coverage and load them (False:
-    video alone). edges: "mask" (chamfer to the mask outline) or None."""
+    video alone). edges: the chamfer term's edges: "mask" (the mask outline), "image" (Canny edges
+    of the video frames at the working resolution: limbs in front of the trunk have edges there,
+    not in the mask) or None."""
 
     working_width: int = 160
     step: int = 1
@@ -68,8 +70,8 @@ class InputConfig:
             raise ValueError(f"step: expected an integer >= 1, got {self.step!r}")
         if self.masks not in ("auto", "files", "background"):
             raise ValueError(f"masks: expected 'auto', 'files' or 'background', got {self.masks!r}")
-        if self.edges not in ("mask", None):
-            raise ValueError(f"edges: expected 'mask' or None, got {self.edges!r}")
+        if self.edges not in ("mask", "image", None):
+            raise ValueError(f"edges: expected 'mask', 'image' or None, got {self.edges!r}")
         if self.start is not None and self.end is not None and not self.end > self.start:
             raise ValueError(f"start, end: expected end > start, got {self.start}, {self.end}")
 
@@ -166,7 +168,11 @@ class SessionInputs:
 
     def observations(self, start: int = 0) -> Iterator[FrameObservation]:
         """The observations of frames ``start..T-1`` at the working resolution, in order."""
+        from vimocap.vision.observations import _FrameCursor
+
         readers = [s.reader() for s in self.sources]
+        videos = ([_FrameCursor(self.session.path(c.video)) for c in self.session.cameras]
+                  if self.config.edges == "image" else None)
         W, H = self.cameras[0].size
         for i in range(start, self.frames):
             masks = np.empty((len(readers), H, W), dtype=np.uint8)
@@ -175,7 +181,10 @@ class SessionInputs:
                 # no blob filtering here: a capsule body's silhouette is several blobs (head, arms apart from
                 # the trunk), and background masks keep their largest blob at full resolution already
                 masks[c] = resize_mask(rd.get(int(self.camera_frames[i, c])), (W, H))
-                if dts is not None:
+                if videos is not None:
+                    grey = videos[c].get(int(self.camera_frames[i, c]))
+                    dts[c] = edge_distance(cv2.resize(grey, (W, H), interpolation=cv2.INTER_AREA))
+                elif dts is not None:
                     dts[c] = edge_distance(masks[c])
             yield FrameObservation(masks, dts)
 

@@ -1,9 +1,10 @@
 """Per-frame tracking: hybrid (the paper), video-only and IMU-only (DESIGN.md section 6).
 
-- ``hybrid``: particles sample only the active DoFs; each particle draws its own sensor
-  orientations from the vMF noise model around the measurements and gets its passive
-  joints from :func:`vimocap.manifold.reconstruct`, so no particle leaves the IMU
-  constraints by more than the sensor noise. Weighted by the image energy.
+- ``hybrid``: particles sample only the active DoFs; each particle carries its own sensor
+  orientations, drawn from the vMF noise model around the measurements (and resampled and
+  diffused with the pose, bounded to 3 sigma), and gets its passive joints from
+  :func:`vimocap.manifold.reconstruct`, so no particle leaves the IMU constraints by more than
+  the sensor noise. Weighted by the image energy.
 - ``video``: every DoF is sampled; image energy only.
 - ``imu``: the passive joints come from the measured orientations alone (as OpenSense
   does); where there is video, the root translation is annealed against it.
@@ -15,8 +16,8 @@ The motion prior is a Gaussian random walk around the previous estimate (per-DoF
 annealing does not drift where the images are ambiguous.
 
 Pose prior (``TrackerConfig.neutral_weight > 0``): the energy also gets
-``neutral_weight * mean_d (x_d / neutral_std)^2`` over the sampled joint-angle DoFs except the
-root's: a weak pull towards the rest pose (arms down, trunk and neck straight). The images leave
+``neutral_weight * mean_d (x_d / neutral_std)^2`` over the sampled twist DoFs (or every joint
+angle but the root's): a weak pull towards the rest pose. The images leave
 some rotations nearly free — the twist of a straight arm about its own axis, the head inside its
 small capsule — and without a pull the annealing lets them wander; where the images do decide, a
 few hundredths of energy do not move the estimate.
@@ -49,6 +50,7 @@ import numpy as np
 from vimocap._validate import as_rng
 from vimocap.body.fk import forward_kinematics
 from vimocap.body.model import BodyModel
+from vimocap.geometry.rotations import exp_so3, log_so3
 from vimocap.manifold.reconstruct import reconstruct
 from vimocap.manifold.split import ManifoldSplit
 from vimocap.stats.orientation_noise import sample_rotation_noise
@@ -59,7 +61,7 @@ from vimocap.vision.render import project_capsules
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MODES", "TrackerConfig", "FrameInput", "TrackResult", "Tracker"]
+__all__ = ["MODES", "TrackerConfig", "FrameInput", "TrackResult", "Tracker", "twist_dofs"]
 
 MODES = ("hybrid", "video", "imu")
 
@@ -72,8 +74,9 @@ class TrackerConfig:
     prior_weight: weight of the motion-prior energy term (0: none; see the module docstring).
     keypoint_prediction: predict each frame's pose from the keypoints (module docstring);
     keypoint_max_error_px: the triangulation's outlier threshold in working pixels.
-    neutral_weight, neutral_std: the pose prior (module docstring): weight, and spread (rad) of the
-    joint angles about the rest pose."""
+    neutral_weight, neutral_std, neutral_dofs: the pose prior (module docstring): weight, spread
+    (rad) about the rest pose, and which sampled DoFs it holds ("twist": the rotations of ball
+    joints about their own bone, :func:`twist_dofs`; "all": every joint angle but the root's)."""
 
     mode: str = "hybrid"
     annealing: AnnealingConfig = field(default_factory=AnnealingConfig)
@@ -88,6 +91,7 @@ class TrackerConfig:
     keypoint_max_error_px: float = 3.0
     neutral_weight: float = 0.0
     neutral_std: float = 0.5
+    neutral_dofs: str = "twist"
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -98,6 +102,8 @@ class TrackerConfig:
             raise ValueError(f"orientation_sigma_deg: expected >= 0, got {self.orientation_sigma_deg}")
         if not self.prior_weight >= 0:
             raise ValueError(f"prior_weight: expected >= 0, got {self.prior_weight}")
+        if self.neutral_dofs not in ("twist", "all"):
+            raise ValueError(f"neutral_dofs: expected 'twist' or 'all', got {self.neutral_dofs!r}")
         if not (self.neutral_weight >= 0 and self.neutral_std > 0):
             raise ValueError(f"neutral_weight, neutral_std: expected >= 0 and > 0, got {self.neutral_weight}, "
                              f"{self.neutral_std}")
@@ -129,6 +135,36 @@ class TrackResult:
         return self.frames / self.seconds if self.seconds > 0 else float("nan")
 
 
+def twist_dofs(model: BodyModel, min_cos: float = 0.8) -> np.ndarray:
+    """DoF indices of the ball joints' rotations about their own bone (the axis within
+    ``acos(min_cos)`` of the direction from the joint to its child joints, or to the sites of its
+    segment where it has none), at the rest pose. Silhouettes hardly see these rotations."""
+    from vimocap.body.fk import joint_positions
+
+    x0 = model.zero_pose()
+    R, _ = forward_kinematics(model, x0)
+    P = joint_positions(model, x0)
+    n_joints = model.n_segments
+    out = []
+    for j in model.joints[1:]:
+        if j.rotation_dofs.size < 3:
+            continue
+        kids = [k for k, jj in enumerate(model.joints) if jj.parent_segment == j.segment]
+        ends = [P[k] for k in kids] or [P[n_joints + i] for i, st in enumerate(model.sites)
+                                        if model.segment_index(st.segment) == j.segment]
+        if not ends:
+            continue
+        bone = np.mean(ends, axis=0) - P[j.segment]
+        if np.linalg.norm(bone) < 1e-9:
+            continue
+        bone /= np.linalg.norm(bone)
+        R_parent = R[j.parent_segment] if j.parent_segment >= 0 else np.eye(3)
+        for d, ax in zip(j.rotation_dofs, j.axes):
+            if abs(float((R_parent @ ax) @ bone)) >= min_cos:
+                out.append(int(d))
+    return np.array(sorted(out), dtype=np.int64)
+
+
 class Tracker:
     """Tracks a body model through frames with the configured mode.
 
@@ -158,7 +194,9 @@ class Tracker:
         else:
             self.active = np.flatnonzero(~model.dof_is_rotation)
         root = set(model.joints[0].dofs.tolist())
-        self._neutral = np.array([d for d in self.active if model.dof_is_rotation[d] and d not in root], dtype=np.int64)
+        held = set(twist_dofs(model).tolist()) if config.neutral_dofs == "twist" else set(range(D))
+        self._neutral = np.array([d for d in self.active if model.dof_is_rotation[d] and d not in root and d in held],
+                                 dtype=np.int64)
         self.lower = np.where(np.isfinite(model.lower), model.lower, -np.inf)
         self.upper = np.where(np.isfinite(model.upper), model.upper, np.inf)
         self.timings = {"render_energy": 0.0, "ik": 0.0, "resampling": 0.0, "fk": 0.0}
@@ -223,32 +261,45 @@ class Tracker:
         return fit.pose
 
     def step(self, x_prev: np.ndarray, frame: FrameInput, rng) -> tuple[np.ndarray, float]:
-        """One frame from the previous estimate; returns (pose (D,), energy)."""
+        """One frame from the previous estimate; returns (pose (D,), energy).
+
+        Hybrid mode: each particle carries, besides its pose, one orientation-noise hypothesis per
+        tracking sensor, a rotation vector ``v_s`` with ``R_IS,particle = R_IS,measured exp(v_s)``,
+        drawn from the vMF noise model (RMS angle ``orientation_sigma_deg``) and bounded to 3
+        sigma per axis. The hypotheses are resampled and diffused with the active DoFs, so the
+        image energy selects the sensor orientations within their noise along with the pose.
+        """
         rng = as_rng(rng)
         cfg = self.config
         N = cfg.annealing.particles
+        D = self.model.n_dofs
         if cfg.mode in ("hybrid", "imu") and frame.R_IS is None:
             raise ValueError(f"frame: mode {cfg.mode!r} needs the tracking sensors' orientations R_IS")
         if cfg.mode in ("hybrid", "video") and frame.obs is None:
             raise ValueError(f"frame: mode {cfg.mode!r} needs image observations")
         sigma = np.deg2rad(cfg.orientation_sigma_deg)
+        noisy = cfg.mode == "hybrid" and sigma > 0
+        S = 0 if frame.R_IS is None else frame.R_IS.shape[0]
+        K = 3 * S if noisy else 0  # noise dimensions appended to the particle state
 
         def project(x, rng_):
             if cfg.mode == "video":
                 return x, np.ones(x.shape[0], dtype=bool)
             t0 = time.perf_counter()
-            if cfg.mode == "hybrid" and sigma > 0:
-                draws = sample_rotation_noise(frame.R_IS, sigma, size=x.shape[0], rng=rng_)
+            if noisy:
+                v = x[:, D:].reshape(-1, S, 3)
+                draws = frame.R_IS[None] @ exp_so3(v)
             else:
                 draws = frame.R_IS
-            res = reconstruct(self.split, x, draws, R_WI=self.R_WI, reference=x_prev)
+            res = reconstruct(self.split, x[:, :D], draws, R_WI=self.R_WI, reference=x_prev)
             self.timings["ik"] += time.perf_counter() - t0
-            return res.poses, res.feasible
+            out = np.concatenate([res.poses.reshape(-1, D), x[:, D:]], axis=1) if K else res.poses.reshape(-1, D)
+            return out, res.feasible.reshape(-1)
 
         if frame.obs is None:
             # IMU only without video: the orientations alone
             pose, _ = project(x_prev[None], rng)
-            return pose[0], float("nan")
+            return pose[0, :D], float("nan")
         x_pred = None
         if (cfg.keypoint_prediction and frame.obs.keypoints is not None and self.keypoint_mapping is not None
                 and cfg.mode != "imu"):
@@ -257,21 +308,30 @@ class Tracker:
                                  f"keypoint mapping has {len(self.keypoint_mapping)}")
             x_pred = self._predict_from_keypoints(np.asarray(x_prev, dtype=np.float64), frame.obs, rng)
         centre = np.asarray(x_prev if x_pred is None else x_pred, dtype=np.float64)
-        x0 = np.broadcast_to(centre, (N, centre.size)).copy()
+        x0 = np.broadcast_to(centre, (N, D)).copy()
         x0[:, self.active] += rng.normal(size=(N, self.active.size)) * self.prior_std[self.active]
+        lower, upper, active = self.lower, self.upper, self.active
+        if K:
+            draws = sample_rotation_noise(np.eye(3), sigma, size=(N, S), rng=rng)
+            v0 = log_so3(draws).reshape(N, K)
+            bound = np.full(K, 3.0 * sigma / np.sqrt(3.0))
+            v0 = np.clip(v0, -bound, bound)
+            x0 = np.concatenate([x0, v0], axis=1)
+            lower, upper = np.concatenate([lower, -bound]), np.concatenate([upper, bound])
+            active = np.concatenate([active, D + np.arange(K)])
         self._x_prev = centre
         inner_before = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"]
         t0 = time.perf_counter()
-        res = anneal(lambda x: self._energy(frame.obs, x), x0, cfg.annealing, rng, project=project,
-                     lower=self.lower, upper=self.upper, active=self.active)
+        res = anneal(lambda x: self._energy(frame.obs, x[:, :D]), x0, cfg.annealing, rng, project=project,
+                     lower=lower, upper=upper, active=active)
         elapsed = time.perf_counter() - t0
         inner = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"] - inner_before
         # what is left of the annealing time: weighting, resampling and diffusion
         self.timings["resampling"] += elapsed - inner
         est = res.estimate if cfg.estimate == "mean" else res.best
         if cfg.mode != "video":
-            est, _ = project(est[None], rng)
-            est = est[0]
+            est = project(est[None], rng)[0][0]
+        est = est[:D]
         energy = float(self._energy(frame.obs, est[None])[0])
         if x_pred is not None and cfg.mode == "video":
             e_pred = float(self._energy(frame.obs, x_pred[None])[0])
