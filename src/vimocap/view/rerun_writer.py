@@ -408,6 +408,9 @@ def write_recording(result, out, config: ViewConfig = ViewConfig(), *, session=N
                         _log_camera(rr, rec, path, cam, 1.0, cam.size, config.frustum_depth)
             rec.flush()
         rec.disconnect()
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)  # mkstemp makes it private; the recording is an ordinary output file
         os.replace(tmp, out)
     except BaseException:
         with contextlib.suppress(Exception):
