@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from vimocap._files import to_plain
+
 from vimocap.report import html as H
 from vimocap.results.format import TrackingResult, load_result, write_atomic_bytes
 
@@ -83,21 +85,7 @@ def _series(values, n: int) -> np.ndarray:
 
 def _clean(value):
     """JSON-ready: NaN / inf -> None, numpy -> Python."""
-    if isinstance(value, Mapping):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _clean(value.tolist())
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    if value is None or isinstance(value, str):
-        return value
-    return str(value)
+    return to_plain(value)
 
 
 def _flat(table: Mapping, prefix: str = "") -> list[tuple[str, object]]:

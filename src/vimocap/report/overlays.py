@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from vimocap.session.timing import camera_frame_numbers  # noqa: F401 (re-exported)
+
 __all__ = ["Overlay", "camera_frame_numbers", "pick_frames", "overlay_images"]
 
 log = logging.getLogger(__name__)
@@ -34,27 +36,6 @@ class Overlay:
     frames: tuple[int, ...]
     tracked: tuple[int, ...]
     times: tuple[float, ...]
-
-
-def camera_frame_numbers(session, times, frame_index) -> dict[str, np.ndarray]:
-    """Per camera name, the video frame number shown at each tracked time (module docstring)."""
-    names = list(session.camera_names)
-    times = np.asarray(times, dtype=np.float64)
-    if session.sync is None:
-        ref, offsets, drifts = names[0], {}, {}
-        if len(names) > 1:
-            log.warning("session %s has no [sync] section: other cameras' frames are taken at offset 0",
-                        session.folder)
-    else:
-        ref, offsets, drifts = session.sync.reference, session.sync.camera_offsets, session.sync.camera_drifts
-    out = {}
-    for n in names:
-        if n == ref:
-            out[n] = np.asarray(frame_index, dtype=np.int64)
-        else:
-            period = (1.0 + drifts.get(n, 0.0)) / session.camera(n).fps
-            out[n] = np.rint((times - offsets.get(n, 0.0)) / period).astype(np.int64)
-    return out
 
 
 def pick_frames(T: int, count: int) -> np.ndarray:

@@ -37,8 +37,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
-import tempfile
 import tomllib
 import zipfile
 from collections.abc import Mapping
@@ -48,6 +46,8 @@ from typing import Any
 
 import numpy as np
 import tomli_w
+
+from vimocap._files import to_plain, write_atomic_bytes
 
 __all__ = ["RESULT_FORMAT", "RESULT_VERSION", "RESULT_FILE", "ARRAYS_FILE", "MODEL_FILE", "TrackingResult",
            "save_result", "load_result", "write_atomic_bytes"]
@@ -168,42 +168,8 @@ class TrackingResult:
 
 
 # ============================================================================ writing
-def write_atomic_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def _plain(value):
-    if isinstance(value, Mapping):
-        return {str(k): p for k, v in value.items() if (p := _plain(v)) is not None}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    if value is None:
-        return None
-    if dataclasses.is_dataclass(value):
-        return _plain({f.name: getattr(value, f.name) for f in dataclasses.fields(value)})
-    return str(value)
+    return to_plain(value, drop_none=True)
 
 
 def save_result(result: TrackingResult, folder) -> Path:

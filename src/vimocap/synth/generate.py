@@ -47,6 +47,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
+from vimocap._files import to_plain
 from tqdm import tqdm
 
 from vimocap import __version__
@@ -174,28 +176,7 @@ class SynthConfig:
 
 def _plain(value):
     """Config values as TOML data (dataclasses -> tables, tuples -> arrays, None/inf dropped)."""
-    if dataclasses.is_dataclass(value):
-        value = {f.name: getattr(value, f.name) for f in dataclasses.fields(value)}
-    if isinstance(value, dict):
-        out = {}
-        for k, v in value.items():
-            p = _plain(v)
-            if p is not None:
-                out[str(k)] = p
-        return out
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if value is None:
-        return None
-    return str(value)
+    return to_plain(value, drop_none=True)
 
 
 def _streams(seed: int, n_cameras: int) -> dict:
