@@ -178,3 +178,14 @@ def test_sound_source_from_video_is_near_the_clap(processed):
 
     p = sound_source_from_video(processed[0])
     assert np.linalg.norm(p - np.array(processed[3]["clap"]["position_W"])) < 0.6
+
+
+def test_result_with_arrays_of_another_checkpoint_is_refused(processed, tmp_path):
+    r = load_result(processed[1] / "result-hybrid")
+    save_result(r, tmp_path / "a")
+    per_frame = ("times", "frame_index", "poses", "energies", "joints", "q_IS_virtual_wxyz")
+    short = r.with_arrays(arrays={k: (v[:2] if k in per_frame else v) for k, v in r.arrays.items()})
+    save_result(short, tmp_path / "b")
+    shutil.copy(tmp_path / "b" / "result.npz", tmp_path / "a" / "result.npz")  # npz renamed, toml not yet
+    with pytest.raises(ValueError, match="interrupted write"):
+        load_result(tmp_path / "a")

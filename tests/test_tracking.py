@@ -126,3 +126,13 @@ def test_modes_need_their_inputs():
     imu = Tracker(MODEL, cams, TrackerConfig(mode="imu", annealing=AnnealingConfig(particles=10, layers=1)), split)
     pose, _ = imu.step(X[0], FrameInput(None, frames[0].R_IS), 0)
     assert pose.shape == (MODEL.n_dofs,)
+
+
+def test_anneal_goes_on_when_no_particle_is_feasible():
+    def project(x, rng_):
+        return x, np.zeros(x.shape[0], dtype=bool)
+
+    res = anneal(lambda x: np.sum((x - 1.0) ** 2, axis=1), np.zeros((40, 2)), AnnealingConfig(particles=40, layers=6),
+                 0, project=project)
+    assert np.all(np.isfinite(res.estimate)) and np.all(np.isfinite(res.energies))
+    assert np.linalg.norm(res.best - 1.0) < np.sqrt(2.0)  # it still moved towards the minimum

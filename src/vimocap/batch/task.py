@@ -95,10 +95,13 @@ def _remove_stale_temporaries(out: Path, modes) -> None:
 
 
 def _cap_threads(threads: int) -> None:
-    """Numba's threads for this task (a worker started elsewhere may allow more)."""
+    """Numba's and OpenCV's threads for this task (a worker started elsewhere may allow more;
+    OpenCV's pool ignores the environment and would take every core)."""
+    import cv2
     import numba
 
     numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    cv2.setNumThreads(threads)
 
 
 def process_one(session: str, out: str, config, threads: int = 1) -> dict:

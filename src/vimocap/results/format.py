@@ -238,6 +238,10 @@ def load_result(folder) -> TrackingResult:
     model = load_model(mpath) if mpath.is_file() else None
     if model is None:
         raise ValueError(f"{mpath}: body model file not found")
+    n = int(np.asarray(arrays.get("times", ())).shape[0])
+    if isinstance(doc.get("frames"), int) and doc["frames"] != n:
+        raise ValueError(f"{path}: field 'frames' is {doc['frames']} but {apath.name} holds {n} frames: an "
+                         f"interrupted write; track again with --overwrite")
     try:
         return TrackingResult(session=doc["session"], mode=doc["mode"], model=model, arrays=arrays,
                               complete=doc["complete"], seconds=float(doc.get("seconds", 0.0)),

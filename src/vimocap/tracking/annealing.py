@@ -11,12 +11,15 @@ manifold in hybrid tracking) and may mark particles infeasible.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from vimocap._validate import as_rng
+
+log = logging.getLogger(__name__)
 
 __all__ = ["AnnealingConfig", "AnnealingResult", "anneal", "beta_for_survival", "systematic_resample"]
 
@@ -137,6 +140,11 @@ def anneal(
         if project is not None:
             x, feasible = project(x, rng)
         V = np.asarray(energy(x), dtype=np.float64)
+        if not feasible.any():
+            # every particle off the constraint set (e.g. sensor orientations no joint reaches):
+            # weigh them as they are rather than stop; the least-squares poses are the best there is
+            log.warning("anneal: no feasible particle in this layer; using the energies of all")
+            return x, V
         return x, np.where(feasible, V, np.inf)
 
     act = np.arange(x.shape[1]) if active is None else np.asarray(active, dtype=np.int64)

@@ -247,7 +247,11 @@ def edge_distance(image: np.ndarray, *, low: float = 50.0, high: float = 150.0) 
     edges = cv2.Canny(img, low, high)
     if not edges.any():
         return np.full(img.shape, float(np.hypot(*img.shape)), dtype=np.float32)
-    return cv2.distanceTransform((edges == 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE).astype(np.float32)
+    # scipy's exact EDT: OpenCV's DIST_MASK_PRECISE differs by an ulp from call to call, which
+    # would make tracking runs (and resumed checkpoints) not bit-for-bit reproducible
+    from scipy.ndimage import distance_transform_edt
+
+    return distance_transform_edt(edges == 0).astype(np.float32)
 
 
 # ---------------------------------------------------------------------------------------------- videos
