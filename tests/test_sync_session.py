@@ -55,3 +55,16 @@ def test_cli_shorthand_and_errors(session_dir, capsys):
     with pytest.raises(ValueError, match="clap_sensors"):
         sync_session(session_dir, clap_sensors=["nope"], write=False)
     assert np.isfinite(load_session(session_dir).sync.imu_offset)
+
+
+def test_clap_association_ignores_weak_onsets_that_line_up_with_a_punch():
+    """A punch after the clap is seen by both forearms like a clap; a faint speech onset that
+    happens to sit at (punch time - clap gap) must not make the punch the clap."""
+    from vimocap.sync.session_sync import _associate
+
+    audio = np.array([0.535, 1.142, 1.679, 3.67])
+    strength = np.array([0.03, 1.0, 0.03, 0.05])
+    imu = np.array([2.167, 2.741, 4.328])  # clap, punch, punch
+    support = np.array([4.0, 4.0, 3.0])
+    a, i = _associate(audio, strength, imu, support)
+    assert list(a) == [1] and list(i) == [0]

@@ -159,19 +159,25 @@ def _associate(audio_t: np.ndarray, strength: np.ndarray, imu_t: np.ndarray, sup
 
     Score: the sum over matched pairs of ``(audio strength / max)^2 * (IMU support / max)``, so
     a real clap (the sharpest sound, seen by every hand sensor) outweighs speech or footstep
-    onsets that line up with walking impacts by chance. Returns the matched indices.
+    onsets that line up with walking impacts by chance. Only onsets of at least 30 % of the
+    sharpest vote, anchor hypotheses or enter the pairs (a speech onset that happens to line up
+    with a punch must not pull the fit); among equal scores the earliest IMU event wins, as the
+    protocol claps at the start. Returns the matched indices.
     """
     rel = (strength / max(float(strength.max()), 1e-300)) ** 2 if strength.size else strength
     # onsets under 30 % of the sharpest (speech, steps) do not vote
     rel = np.where(rel >= 0.09, rel, 0.0)
     rel_imu = support / max(float(support.max()), 1e-300)
     best = None
+    voting = np.flatnonzero(rel > 0)
     for i, ta in enumerate(audio_t):
-        for ti in imu_t:
+        if rel[i] <= 0:
+            continue  # a weak onset neither anchors a hypothesis nor enters the fit
+        for ti in imu_t:  # in time order: among equal scores the earliest IMU event wins (clap first)
             off = ta - ti
             a_idx, i_idx = [], []
             for j, tj in enumerate(imu_t):
-                k = int(np.argmin(np.abs(audio_t - (tj + off))))
+                k = int(voting[np.argmin(np.abs(audio_t[voting] - (tj + off)))])
                 if abs(audio_t[k] - (tj + off)) <= MATCH_TOL and k not in a_idx:
                     a_idx.append(k)
                     i_idx.append(j)
