@@ -6,10 +6,11 @@ R_WI = Rz(heading) @ R_tilt^T:
   frame by its orientation (``R_IS a_S``), point up; the smallest rotation taking ``e_z`` of I
   onto their mean up (:func:`vimocap.calibration.imu_world.tilt_from_gravity`) — about zero for
   the usual Z-up IMU frames, a check that the IMU frame is level;
-- heading from the images: on frames spread over the session, the pose that the tracking sensors
-  give (closed-form IK, :func:`vimocap.manifold.reconstruct`), placed over the silhouettes'
-  centre with the feet on the floor, is rendered for headings every 2 degrees and then 0.25
-  degrees; the heading of the lowest summed image energy wins. Residual: the spread (degrees) of
+- heading from the images: on frames spread over the session, a video-only first pose
+  (:func:`vimocap.tracking.start.initial_pose`) gives what the tracking sensors leave open
+  (translation, knees, trunk, arms); the tracking sensors give the rest (closed-form IK,
+  :func:`vimocap.manifold.reconstruct`) for headings every 2 degrees and then 0.25 degrees, feet
+  on the floor; the heading of the lowest summed image energy wins. Residual: the spread (degrees) of
   the per-frame best headings, and the energy margin to the best heading more than 30 degrees
   away (an ambiguity warning when it is small).
 
@@ -61,7 +62,21 @@ def _tilt(session, inputs):
     return fit.R_tilt.T, fit
 
 
-def _heading_search(inputs, frames: int, rng) -> tuple[float, dict]:
+def _video_poses(inputs, obs_by_frame: dict, rng) -> dict:
+    """Per frame, a video-only first pose (:func:`vimocap.tracking.start.initial_pose`): the
+    DoFs the tracking sensors do not give (translation, knees, trunk, arms) for the search."""
+    from vimocap.tracking.annealing import AnnealingConfig
+    from vimocap.tracking.start import initial_pose
+    from vimocap.tracking.tracker import FrameInput, Tracker, TrackerConfig
+    from vimocap.vision.energy import EnergyWeights
+
+    cfg = TrackerConfig(mode="video", annealing=AnnealingConfig(particles=150, layers=6),
+                        weights=EnergyWeights(silhouette=1.0, chamfer=0.0), neutral_weight=0.05)
+    tracker = Tracker(inputs.model, inputs.cameras, cfg)
+    return {i: initial_pose(tracker, FrameInput(o), rng, refine=4) for i, o in obs_by_frame.items()}
+
+
+def _heading_search(inputs, frames: int, rng, video_start: bool = False) -> tuple[float, dict]:
     from vimocap.manifold.reconstruct import reconstruct
     from vimocap.manifold.split import split_for_sensors
     from vimocap.tracking.start import on_floor, silhouette_centre
@@ -80,13 +95,20 @@ def _heading_search(inputs, frames: int, rng) -> tuple[float, dict]:
             break
     weights = EnergyWeights(silhouette=1.0, chamfer=0.0)
 
+    starts = {}
+    if video_start:
+        starts = _video_poses(inputs, obs_all, rng)
+
     def energies(headings, tilt):
         E = np.zeros((len(pick), len(headings)))
         for r, i in enumerate(pick):
             obs = obs_all[i]
-            c = silhouette_centre(inputs.cameras, obs)
-            x0 = model.zero_pose()
-            x0[0], x0[1] = c[0], c[1]
+            if i in starts:
+                x0 = starts[i].copy()  # translation, knees, trunk and arms as the images show them
+            else:
+                c = silhouette_centre(inputs.cameras, obs)
+                x0 = model.zero_pose()
+                x0[0], x0[1] = c[0], c[1]
             poses = []
             for h in headings:
                 R_WI = rot_z(h) @ tilt
@@ -99,9 +121,15 @@ def _heading_search(inputs, frames: int, rng) -> tuple[float, dict]:
 
 
 def calibrate_session(folder, *, result=None, frames: int = 30, include_validation: bool = False,
-                      working_width: int = 160, write: bool = True) -> CalibrationResults:
+                      working_width: int = 160, video_frames: int = 6, seed: int = 0,
+                      write: bool = True) -> CalibrationResults:
     """Estimate ``R_WI`` (and with ``result`` the ``R_BS``) of a synchronised session; with
-    ``write`` store them in its ``[calibration]`` section (keeping a ``cameras`` entry)."""
+    ``write`` store them in its ``[calibration]`` section (keeping a ``cameras`` entry).
+
+    video_frames > 0: the heading search runs on that many frames, each with the DoFs that the
+    tracking sensors leave open (translation, knees, trunk, arms) from a video-only first pose;
+    0: on ``frames`` frames with those DoFs at the rest pose over the silhouettes' centre (cheaper,
+    but biased where the knees are bent or the arms raised)."""
     from vimocap.tracking.session_inputs import InputConfig, load_inputs
 
     session = load_session(folder)
@@ -113,7 +141,11 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
     if inputs.tracking.size == 0:
         raise ValueError(f"{session.folder}: no tracking IMUs: R_WI needs at least one")
     tilt, tilt_fit = _tilt(session, inputs)
-    pick, energies = _heading_search(inputs, frames, rng=None)
+    rng = np.random.default_rng(seed)
+    if video_frames > 0:
+        pick, energies = _heading_search(inputs, video_frames, rng, video_start=True)
+    else:
+        pick, energies = _heading_search(inputs, frames, rng)
     coarse = np.deg2rad(np.arange(-180.0, 180.0, 2.0))
     Ec = energies(coarse, tilt)
     k = int(np.argmin(Ec.sum(axis=0)))
