@@ -26,6 +26,8 @@ def add_parser(sub) -> None:
     p.add_argument("--end", type=float, default=None, help="last time to track, s on the reference clock")
     p.add_argument("--masks", choices=("auto", "files", "background"), default="auto",
                    help="person masks: the session's mask folders (files), background subtraction, or auto")
+    p.add_argument("--keypoints", type=float, default=0.0, metavar="WEIGHT",
+                   help="weight of the 2D keypoint term where the cameras have keypoints (default 0: silhouettes only)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--checkpoint-every", type=int, default=TrackConfig.checkpoint_every,
                    help="frames between checkpoints (default %(default)s; 0 none)")
@@ -36,6 +38,7 @@ def add_parser(sub) -> None:
 
 def config_from_args(args) -> TrackConfig:
     return TrackConfig(mode=args.mode, particles=args.particles, layers=args.layers, seed=args.seed,
+                       keypoints=args.keypoints,
                        checkpoint_every=args.checkpoint_every,
                        inputs=InputConfig(working_width=args.width, step=args.step, start=args.start, end=args.end,
                                           masks=args.masks))

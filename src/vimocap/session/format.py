@@ -191,6 +191,9 @@ class CameraEntry:
     fps: the video's frame rate, frames/s.
     masks: optional folder of ground-truth or precomputed person masks, one 8-bit PNG per
         decoded frame (``000000.png``, ...; 0 background, 255 person).
+    keypoints: optional 2D keypoints of the person (a file or folder that
+        :func:`vimocap.vision.keypoints.read_keypoints` reads: COCO-17 / MMPose JSON, MediaPipe
+        JSON, an OpenPose folder), frame numbers = decoded frames, pixels of the video.
 
     The camera's time offset is not part of the entry: it is unknown until the cameras are
     synchronised (audio cross-correlation), and then lives in :class:`SyncResults`.
@@ -201,6 +204,7 @@ class CameraEntry:
     calibration: str
     fps: float
     masks: str | None = None
+    keypoints: str | None = None
 
     def __post_init__(self) -> None:
         _name(self.name, "camera.name")
@@ -209,6 +213,7 @@ class CameraEntry:
         _set(self, "calibration", _relpath(self.calibration, f"{where}: field 'calibration'"))
         _set(self, "fps", _positive(self.fps, f"{where}: field 'fps'"))
         _set(self, "masks", None if self.masks is None else _relpath(self.masks, f"{where}: field 'masks'"))
+        _set(self, "keypoints", None if self.keypoints is None else _relpath(self.keypoints, f"{where}: field 'keypoints'"))
 
 
 @dataclass(frozen=True, eq=False)

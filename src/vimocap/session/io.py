@@ -65,7 +65,7 @@ RESULT_SECTIONS = ("sync", "calibration", "metadata")
 
 _TOP_KEYS = {"format", "version", "name", "subject", "rates", "imu", "cameras", "imus", "sync", "calibration",
              "ground_truth", "metadata"}
-_CAMERA_KEYS = {"name", "video", "calibration", "fps", "masks"}
+_CAMERA_KEYS = {"name", "video", "calibration", "fps", "masks", "keypoints"}
 _IMU_KEYS = {"name", "segment", "data", "role", "format", "R_BS", "position_B", "column"}
 _SUBJECT_KEYS = {"height", "model"}
 _RATES_KEYS = {"imu_hz", "camera_fps", "audio_hz"}
@@ -273,8 +273,8 @@ def session_to_dict(session: Session) -> dict:
     d["rates"] = {"imu_hz": session.rates.imu_hz, "camera_fps": session.rates.camera_fps,
                   "audio_hz": session.rates.audio_hz}
     d["imu"] = {"orientations": session.imu_files.orientations, "raw": session.imu_files.raw}
-    d["cameras"] = [{"name": c.name, "video": c.video, "calibration": c.calibration, "fps": c.fps, "masks": c.masks}
-                    for c in session.cameras]
+    d["cameras"] = [{"name": c.name, "video": c.video, "calibration": c.calibration, "fps": c.fps, "masks": c.masks,
+                     "keypoints": c.keypoints} for c in session.cameras]
     d["imus"] = [{"name": i.name, "segment": i.segment, "role": i.role, "data": i.data, "format": i.format,
                   "column": i.column, "R_BS": i.R_BS, "position_B": i.position_B} for i in session.imus]
     if session.sync is not None:
@@ -335,6 +335,8 @@ def check_files(session: Session, source: str = "", *, check_calibration: bool =
         _exists(session, c.calibration, f"{w}: field 'calibration'")
         if c.masks is not None:
             _exists(session, c.masks, f"{w}: field 'masks'", folder=True)
+        if c.keypoints is not None:
+            _exists(session, c.keypoints, f"{w}: field 'keypoints'", folder=session.path(c.keypoints).is_dir())
     for i, e in enumerate(session.imus):
         _exists(session, e.data, f"{where}: imus[{i}] ({e.name!r}): field 'data'")
     if session.calibration is not None and session.calibration.cameras is not None:

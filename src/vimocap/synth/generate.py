@@ -102,7 +102,9 @@ class SynthConfig:
     to this long after ``duration``, s. path, path_radius: see :class:`~vimocap.synth.motion.PathConfig`.
     loop: repeat the clip (None: as the clip says). audio_rate: Hz. crf, preset: x264 quality.
     rig, scene, audio, imu, clap: full option sets; ``rig``/``imu`` None means built from the
-    fields above. name: session name (default ``synth-<motion>-seed<seed>``).
+    fields above. name: session name (default ``synth-<motion>-seed<seed>``). keypoints: write
+    synthetic COCO-17 detections per camera (:mod:`vimocap.synth.detections`) with
+    ``keypoint_noise_px`` RMS pixel noise per axis.
     """
 
     motion: str = "walk"
@@ -130,6 +132,8 @@ class SynthConfig:
     imu: ImuConfig | None = None
     clap: ClapConfig = field(default_factory=ClapConfig)
     name: str | None = None
+    keypoints: bool = True
+    keypoint_noise_px: float = 2.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.motion, (str, os.PathLike)):
@@ -387,6 +391,14 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
                     bar.update(1)
             t_render += clock() - tr
             cam_truth[cam.name] = (scene_t, poses)
+            if cfg.keypoints:
+                from vimocap.synth.detections import coco_detections, write_coco_detections
+
+                (root / "keypoints").mkdir(exist_ok=True)
+                # a stream of its own: sessions made before keypoints existed keep every other output
+                det = coco_detections(model, cam, poses, np.random.default_rng([int(cfg.seed), 17, k]),
+                                      noise_px=float(cfg.keypoint_noise_px))
+                write_coco_detections(root / "keypoints" / f"{cam.name}.json", det)
     finally:
         bar.close()
     timings["audio_tracks"] = t_audio
@@ -454,7 +466,8 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
 
     # ---------------------------------------------------------------- session.toml
     cam_entries = tuple(CameraEntry(c.name, f"videos/{c.name}.mp4", "calibration/cameras.toml", fps,
-                                    masks=f"masks/{c.name}") for c in cams)
+                                    masks=f"masks/{c.name}",
+                                    keypoints=f"keypoints/{c.name}.json" if cfg.keypoints else None) for c in cams)
     imu_entries = tuple(ImuEntry(p.name, p.segment, f"imu/{imu_files['sensors'][p.name]}", p.role, "xsens_txt",
                                  p.R_BS, p.position_B) for p in nominal)
     session = Session(

@@ -41,8 +41,9 @@ class TrackConfig:
     inputs: the session reading options. seed: random seed. checkpoint_every: frames between
     checkpoints (0: none). init: "search" (the coarse search of :mod:`vimocap.tracking.start`) or
     "truth" (a synthetic session's true first pose: a known first pose). init_refine: annealing
-    passes on the first frame after the search. The other fields go
-    to :class:`~vimocap.tracking.TrackerConfig`."""
+    passes on the first frame after the search. keypoints, keypoint_tau: weight of the 2D
+    keypoint term (0: silhouettes only; used where every camera has keypoints) and its robust
+    scale in working pixels. The other fields go to :class:`~vimocap.tracking.TrackerConfig`."""
 
     mode: str = "hybrid"
     particles: int = 200
@@ -58,6 +59,8 @@ class TrackConfig:
     prior_weight: float = 0.0
     neutral_weight: float = 0.05
     neutral_std: float = 0.5
+    keypoints: float = 0.0
+    keypoint_tau: float = 3.0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -74,7 +77,8 @@ class TrackConfig:
 
     def tracker_config(self) -> TrackerConfig:
         return TrackerConfig(mode=self.mode, annealing=AnnealingConfig(particles=self.particles, layers=self.layers),
-                             weights=EnergyWeights(silhouette=self.silhouette, chamfer=self.chamfer),
+                             weights=EnergyWeights(silhouette=self.silhouette, chamfer=self.chamfer,
+                                                   keypoints=self.keypoints, keypoint_tau=self.keypoint_tau),
                              orientation_sigma_deg=self.orientation_sigma_deg, prior_weight=self.prior_weight,
                              neutral_weight=self.neutral_weight, neutral_std=self.neutral_std)
 
@@ -91,7 +95,9 @@ def tracker_for(inputs: SessionInputs, config: TrackConfig) -> Tracker:
         if inputs.R_IS is None or inputs.tracking.size == 0:
             raise ValueError(f"mode {config.mode!r}: the session has no tracking IMUs; use --mode video")
         split = split_for_sensors(inputs.model, inputs.tracking_sensors())
-    return Tracker(inputs.model, inputs.cameras, config.tracker_config(), split=split, R_WI=inputs.R_WI)
+    mapping = inputs.keypoint_mapping if config.keypoints > 0 else None
+    return Tracker(inputs.model, inputs.cameras, config.tracker_config(), split=split, R_WI=inputs.R_WI,
+                   keypoint_mapping=mapping)
 
 
 def _true_first_pose(inputs: SessionInputs) -> np.ndarray:

@@ -53,7 +53,8 @@ class InputConfig:
     or "background". need_imus: restrict the timeline to the IMUs' coverage and load them (False:
     video alone). edges: the chamfer term's edges: "mask" (the mask outline), "image" (Canny edges
     of the video frames at the working resolution: limbs in front of the trunk have edges there,
-    not in the mask) or None."""
+    not in the mask) or None. keypoints: use the cameras' 2D keypoints where every camera has them
+    (below ``keypoint_min_confidence`` a keypoint counts as missing)."""
 
     working_width: int = 160
     step: int = 1
@@ -62,6 +63,8 @@ class InputConfig:
     masks: str = "auto"
     need_imus: bool = True
     edges: str | None = "mask"
+    keypoints: bool = True
+    keypoint_min_confidence: float = 0.5
 
     def __post_init__(self) -> None:
         if isinstance(self.working_width, bool) or not isinstance(self.working_width, int) or not 16 <= self.working_width <= 4096:
@@ -153,6 +156,8 @@ class SessionInputs:
     R_IS: np.ndarray | None
     R_WI: np.ndarray
     sources: list[_CameraSource]
+    keypoint_mapping: object = None
+    keypoint_tracks: list | None = None
 
     @property
     def frames(self) -> int:
@@ -186,7 +191,17 @@ class SessionInputs:
                     dts[c] = edge_distance(cv2.resize(grey, (W, H), interpolation=cv2.INTER_AREA))
                 elif dts is not None:
                     dts[c] = edge_distance(masks[c])
-            yield FrameObservation(masks, dts)
+            kps = None
+            if self.keypoint_tracks is not None:
+                from vimocap.vision.keypoints import to_working_pixels
+
+                kps = np.zeros((len(readers), len(self.keypoint_mapping), 3))
+                for c, tr in enumerate(self.keypoint_tracks):
+                    k = self.keypoint_mapping.apply(tr.at(int(self.camera_frames[i, c])))
+                    k = to_working_pixels(k, self.sources[c].size, (W, H))
+                    k[~(k[:, 2] >= self.config.keypoint_min_confidence), 2] = 0.0
+                    kps[c] = k
+            yield FrameObservation(masks, dts, kps)
 
 
 def _sources(session: Session, mode: str) -> list[_CameraSource]:
@@ -279,9 +294,19 @@ def load_inputs(folder_or_session, config: InputConfig = InputConfig()) -> Sessi
     ref_size = sources[ci].size
     h = max(8, int(round(w * ref_size[1] / ref_size[0])))
     cams = working_cameras(cams_full, [s.size for s in sources], (w, h))
+    mapping, tracks = None, None
+    if config.keypoints and all(c.keypoints is not None for c in session.cameras):
+        from vimocap.vision.keypoints import keypoint_mapping, read_keypoints
+
+        tracks = [read_keypoints(session.path(c.keypoints)) for c in session.cameras]
+        formats = {t.format for t in tracks}
+        if len(formats) > 1:
+            raise ValueError(f"{session.folder}: the cameras' keypoints are in different formats {sorted(formats)}")
+        mapping = keypoint_mapping(formats.pop(), model, feet=False)
     log.info("session %s: %d frames (%.2f-%.2f s, every %d), %d cameras at %dx%d, %d IMUs", session.name, sel.size,
              t[0], t[-1], config.step, len(cams), w, h, len(session.imus) if use_imus else 0)
     return SessionInputs(session=session, model=model, cameras=cams, config=config, frame_times=t,
                          frame_index=n_ref[sel], camera_frames=cam_frames[sel], sensor_names=list(session.imu_names),
                          sensor_roles=[e.role for e in session.imus], sensor_segments=[e.segment for e in session.imus],
-                         R_BS=np.array(R_BS).reshape(-1, 3, 3), R_IS=R_IS, R_WI=R_WI, sources=sources)
+                         R_BS=np.array(R_BS).reshape(-1, 3, 3), R_IS=R_IS, R_WI=R_WI, sources=sources,
+                         keypoint_mapping=mapping, keypoint_tracks=tracks)
