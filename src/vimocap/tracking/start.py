@@ -5,8 +5,10 @@
 2. How it stands: with IMUs (hybrid, imu), the sensor orientations give the root orientation and
    the instrumented limbs by the closed-form IK (:func:`vimocap.manifold.reconstruct`); video
    alone tries headings every 30 degrees of the rest pose and keeps the lowest image energy.
-3. Refined by a few annealing passes on the first frame: the first half with twice the particles
-   and layers and a wide spread (0.4 rad per joint), then the tracker's own.
+3. A few annealing passes on the first frame: the first half with twice the particles and
+   layers and a wide spread (0.4 rad per joint), then the tracker's own; then each arm searched
+   on its own over a coarse grid (shoulder swing x elbow bend, :func:`limb_grid`) and, where that
+   finds a clearly better arm, the passes again, kept if the whole pose then fits better.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from vimocap.vision.energy import FrameObservation
 
 log = logging.getLogger(__name__)
 
-__all__ = ["silhouette_centre", "on_floor", "initial_pose"]
+__all__ = ["silhouette_centre", "on_floor", "initial_pose", "limb_grid"]
 
 
 def silhouette_centre(cameras, obs: FrameObservation) -> np.ndarray:
@@ -56,6 +58,53 @@ def on_floor(model: BodyModel, pose: np.ndarray, floor_z: float = 0.0) -> np.nda
     return x
 
 
+def _limb_grids(tracker: Tracker) -> list[np.ndarray]:
+    """Per active ball joint with an active hinge child (shoulder + elbow): the DoF indices
+    (two non-twist axes, the hinge) and a grid of their values, (G, 3) radians."""
+    from vimocap.tracking.tracker import twist_dofs
+
+    model = tracker.model
+    active = set(tracker.active.tolist())
+    twist = set(twist_dofs(model).tolist())
+    out = []
+    for j in model.joints[1:]:
+        if j.rotation_dofs.size != 3 or not set(j.rotation_dofs.tolist()) <= active:
+            continue
+        hinges = [c for c in model.joints if c.parent_segment == j.segment and c.rotation_dofs.size == 1
+                  and int(c.rotation_dofs[0]) in active]
+        swing = [int(d) for d in j.rotation_dofs if int(d) not in twist]
+        if not hinges or len(swing) != 2:
+            continue
+        dofs = np.array(swing + [int(hinges[0].rotation_dofs[0])])
+        a = np.linspace(-2.4, 2.4, 7)
+        grid = np.array(np.meshgrid(a, a, [0.0, 0.8, 1.6], indexing="ij")).reshape(3, -1).T
+        lo, hi = model.lower[dofs], model.upper[dofs]
+        out.append((dofs, np.clip(grid, np.where(np.isfinite(lo), lo, -np.inf), np.where(np.isfinite(hi), hi, np.inf))))
+    return out
+
+
+def limb_grid(tracker: Tracker, x: np.ndarray, obs: FrameObservation, passes: int = 2,
+              margin: float = 0.01) -> np.ndarray:
+    """Coarse search of each limb on its own (shoulder swing x elbow, 147 candidates per arm, the
+    rest of the pose fixed), kept where it lowers the image energy by more than ``margin``: raised
+    or stretched arms are beyond the reach of the annealing's diffusion from the rest pose, while
+    arms near the rest pose only trade small energy differences the coarse grid cannot judge."""
+    x = np.array(x, dtype=np.float64)
+    grids = _limb_grids(tracker)
+    if not grids:
+        return x
+    e0 = float(tracker._energy(obs, x[None])[0])
+    for _ in range(passes):
+        for dofs, grid in grids:
+            cands = np.broadcast_to(x, (grid.shape[0] + 1, x.size)).copy()
+            cands[1:, dofs] = grid
+            E = tracker._energy(obs, cands)
+            k = int(np.argmin(E))
+            if E[k] < e0 - margin:
+                x, e0 = cands[k], float(E[k])
+    return x
+
+
 def initial_pose(tracker: Tracker, frame: FrameInput, rng, *, refine: int = 4, headings: int = 12) -> np.ndarray:
     """A first pose for ``tracker`` on ``frame`` (see the module docstring); (D,)."""
     model = tracker.model
@@ -71,12 +120,22 @@ def initial_pose(tracker: Tracker, frame: FrameInput, rng, *, refine: int = 4, h
         annealing=dataclasses.replace(cfg.annealing, particles=2 * cfg.annealing.particles,
                                       layers=2 * cfg.annealing.layers)), split=tracker.split, R_WI=tracker.R_WI)
 
-    def refined(x0):
+    def passes(x0):
         # a wide search first: the rest pose's arms and trunk may be far from the first frame's
         e = float("nan")
         for k in range(refine):
             x0, e = (wide if k < refine // 2 else tracker).step(x0, frame, rng)
         return x0, e
+
+    def refined(x0):
+        x1, e1 = passes(x0)
+        # arms the annealing did not reach (raised, stretched): a coarse grid per arm, refined again
+        # and kept only if the whole pose then fits better
+        x2 = limb_grid(tracker, x1, frame.obs)
+        if np.array_equal(x2, x1):
+            return x1, e1
+        x2, e2 = passes(x2)
+        return (x2, e2) if e2 < e1 else (x1, e1)
 
     if cfg.mode in ("hybrid", "imu"):
         from vimocap.manifold.reconstruct import reconstruct
