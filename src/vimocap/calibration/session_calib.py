@@ -73,7 +73,8 @@ def _video_poses(inputs, obs_by_frame: dict, rng) -> dict:
     cfg = TrackerConfig(mode="video", annealing=AnnealingConfig(particles=150, layers=6),
                         weights=EnergyWeights(silhouette=1.0, chamfer=0.0), neutral_weight=0.05)
     tracker = Tracker(inputs.model, inputs.cameras, cfg)
-    return {i: initial_pose(tracker, FrameInput(o), rng, refine=4) for i, o in obs_by_frame.items()}
+    # without the arm grid: measured 1.4-8 deg on five clips; the grid moved a 3-camera test session's heading
+    return {i: initial_pose(tracker, FrameInput(o), rng, refine=4, arm_grid=False) for i, o in obs_by_frame.items()}
 
 
 def _heading_search(inputs, frames: int, rng, video_start: bool = False) -> tuple[float, dict]:

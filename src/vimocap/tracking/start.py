@@ -105,8 +105,10 @@ def limb_grid(tracker: Tracker, x: np.ndarray, obs: FrameObservation, passes: in
     return x
 
 
-def initial_pose(tracker: Tracker, frame: FrameInput, rng, *, refine: int = 4, headings: int = 12) -> np.ndarray:
-    """A first pose for ``tracker`` on ``frame`` (see the module docstring); (D,)."""
+def initial_pose(tracker: Tracker, frame: FrameInput, rng, *, refine: int = 4, headings: int = 12,
+                 arm_grid: bool = True) -> np.ndarray:
+    """A first pose for ``tracker`` on ``frame`` (see the module docstring); (D,). arm_grid: try
+    :func:`limb_grid` after the passes."""
     model = tracker.model
     if frame.obs is None:
         raise ValueError("frame: the coarse search needs image observations")
@@ -129,6 +131,8 @@ def initial_pose(tracker: Tracker, frame: FrameInput, rng, *, refine: int = 4, h
 
     def refined(x0):
         x1, e1 = passes(x0)
+        if not arm_grid:
+            return x1, e1
         # arms the annealing did not reach (raised, stretched): a coarse grid per arm, refined again
         # and kept only if the whole pose then fits better
         x2 = limb_grid(tracker, x1, frame.obs)
