@@ -7,7 +7,6 @@ import pytest
 
 from vimocap.geometry import geodesic_angle, quat_to_matrix, rot_z
 from vimocap.io import ImuRecording, fuse_orientations, initial_orientation, read_xsens_txt
-from vimocap.io.fusion import acc_to_imufusion, gyr_to_imufusion, quat_from_imufusion
 
 G = 9.81
 

@@ -14,7 +14,6 @@ Convention: ``t_ref = t_k + offset_k`` for camera k and ``t_ref = t_imu + imu_of
 from __future__ import annotations
 
 import logging
-from pathlib import Path
 
 import numpy as np
 
