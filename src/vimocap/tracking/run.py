@@ -43,7 +43,9 @@ class TrackConfig:
     "truth" (a synthetic session's true first pose: a known first pose). init_refine: annealing
     passes on the first frame after the search. keypoints, keypoint_tau: weight of the 2D
     keypoint term (0: silhouettes only; used where every camera has keypoints) and its robust
-    scale in working pixels. The other fields go to :class:`~vimocap.tracking.TrackerConfig`."""
+    scale in working pixels. velocity: each frame's search starts from the last pose with its root
+    moved on by this fraction of its last step (0: a random walk); velocity_joints: the joint
+    angles too, not only the root position. The other fields go to :class:`~vimocap.tracking.TrackerConfig`."""
 
     mode: str = "hybrid"
     particles: int = 200
@@ -61,6 +63,8 @@ class TrackConfig:
     neutral_std: float = 0.5
     keypoints: float = 0.0
     keypoint_tau: float = 3.0
+    velocity: float = 0.5
+    velocity_joints: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -179,6 +183,7 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
                                      "particles_x_layers": f"{config.particles}x{config.layers}",
                                      "working_size": list(inputs.cameras[0].size)})
 
+    trans = np.flatnonzero(~inputs.model.dof_is_rotation)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -192,7 +197,18 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
             if i == 0:
                 x = (_true_first_pose(inputs) if config.init == "truth"
                      else initial_pose(tracker, frame, rng, refine=config.init_refine))
-            x, e = tracker.step(x if i == 0 else poses[-1], frame, rng)
+            if i == 0:
+                centre = x
+            else:
+                centre = np.array(poses[-1], dtype=np.float64)
+                if len(poses) >= 2 and config.velocity > 0:
+                    # constant-velocity prediction: a runner moves 10+ cm and bends a knee by 0.3 rad
+                    # per frame at 25 fps, beyond the per-frame spread of the search
+                    step = np.array(poses[-1]) - np.array(poses[-2])
+                    if not config.velocity_joints:
+                        step[~np.isin(np.arange(step.size), trans)] = 0.0
+                    centre += config.velocity * step
+            x, e = tracker.step(centre, frame, rng)
             seconds += time.perf_counter() - t0
             poses.append(x)
             energies.append(e)
