@@ -167,7 +167,7 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
         "tilt_deg": 0.0 if tilt_fit is None else float(tilt_fit.tilt_deg),
         "tilt_spread_deg": None if tilt_fit is None else float(tilt_fit.spread_deg),
     }
-    if margin < 0.02:
+    if margin < 0.01:
         log.warning("R_WI heading is ambiguous: another heading >30 deg away is within %.3f in energy", margin)
     R_BS = {}
     method = "R_WI: tilt from gravity, heading by silhouette search over IMU poses"
