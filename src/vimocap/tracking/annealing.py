@@ -143,7 +143,7 @@ def anneal(
         if not feasible.any():
             # every particle off the constraint set (e.g. sensor orientations no joint reaches):
             # weigh them as they are rather than stop; the least-squares poses are the best there is
-            log.warning("anneal: no feasible particle in this layer; using the energies of all")
+            log.debug("anneal: no feasible particle in this layer; using the energies of all")
             return x, V
         return x, np.where(feasible, V, np.inf)
 
