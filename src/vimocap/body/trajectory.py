@@ -15,7 +15,7 @@ import numpy as np
 from vimocap.body.fk import joint_rotation
 from vimocap.body.joint_angles import joint_angles, joint_angles_sequence
 from vimocap.body.model import BodyModel
-from vimocap.geometry.quaternions import matrix_to_quat, quat_to_matrix
+from vimocap.geometry.quaternions import matrix_to_quat, quat_slerp, quat_to_matrix
 
 logger = logging.getLogger(__name__)
 
@@ -80,21 +80,6 @@ class PoseTrajectory:
             )
 
 
-def _slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Shortest-path slerp of (T, 4) quaternions with weights u (T,)."""
-    d = np.sum(q0 * q1, axis=-1)
-    q1 = np.where(d[:, None] < 0, -q1, q1)
-    d = np.abs(d)
-    theta = np.arccos(np.clip(d, -1.0, 1.0))
-    sin_t = np.sin(theta)
-    small = sin_t < 1e-9
-    safe = np.where(small, 1.0, sin_t)
-    w0 = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / safe)
-    w1 = np.where(small, u, np.sin(u * theta) / safe)
-    q = w0[:, None] * q0 + w1[:, None] * q1
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
-
-
 def _interpolate(model: BodyModel, poses: np.ndarray, times: np.ndarray, t_new: np.ndarray) -> np.ndarray:
     i1 = np.clip(np.searchsorted(times, t_new, side="right"), 1, len(times) - 1)
     i0 = i1 - 1
@@ -105,7 +90,7 @@ def _interpolate(model: BodyModel, poses: np.ndarray, times: np.ndarray, t_new: 
             continue
         rd = info.rotation_dofs
         q = matrix_to_quat(joint_rotation(model, poses, info.segment))
-        R = quat_to_matrix(_slerp(q[i0], q[i1], u))
+        R = quat_to_matrix(quat_slerp(q[i0], q[i1], u))
         # back to angles, on the branch nearest the linear blend (continuous, unwrapped like the input)
         out[:, rd] = joint_angles(model, info.segment, R, reference=out[:, rd])
     return out

@@ -22,7 +22,6 @@ residuals; validation sensors are left at their nominal ``R_BS`` unless ``includ
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 
@@ -38,15 +37,14 @@ log = logging.getLogger(__name__)
 __all__ = ["calibrate_session"]
 
 
-def _tilt(session, inputs):
-    from vimocap.tracking.session_inputs import _read_sensors
+def _tilt(session):
+    from vimocap.geometry.quaternions import quat_to_matrix
+    from vimocap.tracking.session_inputs import read_sensor_recordings
 
     acc, R = [], []
-    for e, rec in zip(session.imus, _read_sensors(session)):
+    for e, rec in zip(session.imus, read_sensor_recordings(session)):
         if e.role != "tracking" or rec.acc is None or rec.q_IS_wxyz is None:
             continue
-        from vimocap.geometry.quaternions import quat_to_matrix
-
         # static: turning slower than 0.1 rad/s (the magnitude test alone passes mid-stride samples)
         still = np.ones(rec.t.shape, dtype=bool) if rec.gyr is None else np.linalg.norm(rec.gyr, axis=1) < 0.1
         acc.append(rec.acc[still])
@@ -77,7 +75,8 @@ def _video_poses(inputs, obs_by_frame: dict, rng) -> dict:
     return {i: initial_pose(tracker, FrameInput(o), rng, refine=4, arm_grid=False) for i, o in obs_by_frame.items()}
 
 
-def _heading_search(inputs, frames: int, rng, video_start: bool = False) -> tuple[float, dict]:
+def _heading_search(inputs, frames: int, rng, video_start: bool = False):
+    """(frame indices, energies(headings, tilt) -> (frames, headings)) for the heading search."""
     from vimocap.manifold.reconstruct import reconstruct
     from vimocap.manifold.split import split_for_sensors
     from vimocap.tracking.start import on_floor, silhouette_centre
@@ -141,7 +140,7 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
     inputs = load_inputs(bare, InputConfig(working_width=working_width, edges=None))
     if inputs.tracking.size == 0:
         raise ValueError(f"{session.folder}: no tracking IMUs: R_WI needs at least one")
-    tilt, tilt_fit = _tilt(session, inputs)
+    tilt, tilt_fit = _tilt(session)
     rng = np.random.default_rng(seed)
     if video_frames > 0:
         pick, energies = _heading_search(inputs, video_frames, rng, video_start=True)
@@ -195,4 +194,4 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
         update_calibration(session.folder, cal)
     log.info("R_WI heading %.2f deg (spread %.2f deg over %d frames), tilt %.2f deg", details["heading_deg"],
              details["heading_spread_deg"], len(pick), details["tilt_deg"])
-    return dataclasses.replace(cal)
+    return cal

@@ -35,11 +35,11 @@ def _num(x) -> float | None:
 def measured_orientations(session, names, times) -> tuple[np.ndarray, np.ndarray]:
     """(T, n, 3, 3) measured ``R_IS`` of sensors ``names`` at reference-clock ``times`` (T,) and a
     (T,) mask of the times every one of them covers (NaN-free rows)."""
-    from vimocap.tracking.session_inputs import _read_sensors
+    from vimocap.tracking.session_inputs import read_sensor_recordings
 
     if session.sync is None or session.sync.imu_offset is None:
         raise ValueError(f"{session.folder}: no [sync] imu_offset: run 'vimocap sync {session.folder}' first")
-    recs = {r_name: rec for r_name, rec in zip(session.imu_names, _read_sensors(session)) if r_name in set(names)}
+    recs = {r_name: rec for r_name, rec in zip(session.imu_names, read_sensor_recordings(session)) if r_name in set(names)}
     T = len(times)
     out = np.full((T, len(names), 3, 3), np.nan)
     ok = np.ones(T, dtype=bool)

@@ -41,16 +41,16 @@ def as_result(result) -> TrackingResult:
     return result
 
 
-def check_output_path(path) -> Path:
-    """The output file path; ValueError when its folder does not exist or it names a folder."""
+def check_output_path(path, name: str = "path") -> Path:
+    """The output file path; ValueError (naming ``name``) when its folder does not exist or it names a folder."""
     if path is None or str(path) == "":
-        raise ValueError("path: expected an output file path, got none")
+        raise ValueError(f"{name}: expected an output file path, got none")
     p = Path(path)
     folder = p.parent if str(p.parent) else Path(".")
     if not folder.is_dir():
-        raise ValueError(f"path: output folder {str(folder)!r} does not exist (create it first)")
+        raise ValueError(f"{name}: output folder {str(folder)!r} does not exist (create it first)")
     if p.is_dir():
-        raise ValueError(f"path: {str(p)!r} is a folder; expected a file name")
+        raise ValueError(f"{name}: {str(p)!r} is a folder; expected a file name")
     return p
 
 

@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from vimocap.export._common import check_output_path
+from vimocap.geometry.quaternions import resample_quaternions
 from vimocap.io import FORMATS, c3d_imu_sensors, detect_format, fuse_orientations, read_imu, read_opensense_sto
 from vimocap.io.imu_data import ImuRecording
 from vimocap.io.opensense_sto import write_opensense_sto
@@ -157,19 +159,8 @@ def slerp_resample(t_src, q_src, t_new) -> np.ndarray:
         return np.repeat(q, t_new.shape[0], axis=0)
     flip = np.cumprod(np.where(np.sum(q[1:] * q[:-1], axis=1) < 0, -1.0, 1.0))
     q[1:] *= flip[:, None]
-    i1 = np.clip(np.searchsorted(t_src, t_new, side="right"), 1, len(t_src) - 1)
-    i0 = i1 - 1
-    u = np.clip((t_new - t_src[i0]) / (t_src[i1] - t_src[i0]), 0.0, 1.0)
-    a, b = q[i0], q[i1]
-    d = np.clip(np.sum(a * b, axis=1), -1.0, 1.0)
-    theta = np.arccos(d)
-    s = np.sin(theta)
-    small = s < 1e-9
-    safe = np.where(small, 1.0, s)
-    w0 = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / safe)
-    w1 = np.where(small, u, np.sin(u * theta) / safe)
-    out = w0[:, None] * a + w1[:, None] * b
-    return out / np.linalg.norm(out, axis=1, keepdims=True)
+    # held at the ends: clamp the times, then the shared slerp
+    return resample_quaternions(t_src, q, np.clip(t_new, t_src[0], t_src[-1]))
 
 
 def import_imu_files(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *, format: str = "auto",
@@ -180,12 +171,7 @@ def import_imu_files(paths: Sequence[str | os.PathLike], out: str | os.PathLike,
     rate_hz: the output rate (default: the lowest sensor rate). Raises ValueError naming the file
     for bad input, when the recordings share no time span, or when ``out``'s folder is missing.
     """
-    out_path = Path(out)
-    folder = out_path.parent if str(out_path.parent) else Path(".")
-    if not folder.is_dir():
-        raise ValueError(f"out: output folder {str(folder)!r} does not exist")
-    if out_path.is_dir():
-        raise ValueError(f"out: {str(out_path)!r} is a folder; expected a .sto file name")
+    out_path = check_output_path(out, name="out")
     recs = read_imu_files(paths, format=format, fuse=fuse, gain=gain)
     rate = min(s.rate_hz for _, s in recs) if rate_hz is None else float(rate_hz)
     if not (np.isfinite(rate) and rate > 0):

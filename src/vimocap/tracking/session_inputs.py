@@ -28,6 +28,7 @@ import numpy as np
 from vimocap.geometry.quaternions import quat_to_matrix, resample_quaternions
 from vimocap.session.format import Session
 from vimocap.session.io import load_cameras, load_session, load_subject_model
+from vimocap.session.timing import camera_frame_numbers
 from vimocap.vision.energy import FrameObservation
 from vimocap.vision.observations import (
     BackgroundConfig,
@@ -42,7 +43,7 @@ from vimocap.vision.observations import (
 
 log = logging.getLogger(__name__)
 
-__all__ = ["InputConfig", "SessionInputs", "load_inputs", "video_frame_count"]
+__all__ = ["InputConfig", "SessionInputs", "load_inputs", "read_sensor_recordings", "video_frame_count"]
 
 
 @dataclass(frozen=True)
@@ -222,7 +223,9 @@ def _sources(session: Session, mode: str) -> list[_CameraSource]:
     return out
 
 
-def _read_sensors(session: Session):
+def read_sensor_recordings(session: Session) -> list:
+    """Every sensor's :class:`~vimocap.io.ImuRecording` in session order, on the IMU clock; sensors
+    without orientations get them fused from their accelerometer and gyroscope."""
     from vimocap.io import read_imu
 
     recs = []
@@ -259,13 +262,12 @@ def load_inputs(folder_or_session, config: InputConfig = InputConfig()) -> Sessi
     if use_imus and imu_offset is None:
         raise ValueError(f"{session.folder}: [sync] has no imu_offset: run 'vimocap sync {session.folder}' (clap) first")
     ci = names.index(ref)
-    fps = [session.camera(n).fps for n in names]
-    period = [(1.0 + drifts.get(n, 0.0)) / fps[k] for k, n in enumerate(names)]
     n_ref = np.arange(sources[ci].count)
-    t = n_ref * period[ci] + offsets[ref]
-    cam_frames = np.stack([np.rint((t - offsets[n]) / period[k]).astype(np.int64) for k, n in enumerate(names)], axis=1)
+    t = n_ref * (1.0 + drifts.get(ref, 0.0)) / session.camera(ref).fps + offsets[ref]
+    by_camera = camera_frame_numbers(session, t, n_ref)
+    cam_frames = np.stack([by_camera[n] for n in names], axis=1)
     ok = np.all((cam_frames >= 0) & (cam_frames < np.array([s.count for s in sources])), axis=1)
-    recs = _read_sensors(session) if use_imus else []
+    recs = read_sensor_recordings(session) if use_imus else []
     for rec in recs:
         t_imu = rec.t + imu_offset
         ok &= (t >= t_imu[0]) & (t <= t_imu[-1])
