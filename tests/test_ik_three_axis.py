@@ -179,6 +179,36 @@ def test_single_target_path_matches_batch_path():
         assert one.count == batch.count[i] and one.is_ls == batch.is_ls[i]
 
 
+def test_single_target_fast_path_takes_any_layout_and_type():
+    """The single-target call (numba with float64 signatures) against the batch path for
+    inputs it must hand on or accept: ints, lists, Fortran order, strided views, noisy
+    targets, non-unit axes and a least-squares target of non-orthogonal axes."""
+    rng = np.random.default_rng(5)
+    w1, w2, w3 = np.eye(3)[[2, 1, 0]]
+    R = random_rotation(rng)
+    noisy = R + 1e-6 * rng.normal(size=(3, 3))
+    strided = np.zeros((3, 6))
+    strided[:, ::2] = R
+    skew = (np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.6, 0.8]), np.array([1.0, 0.0, 0.0]))
+    cases = [
+        ((w1, w2, w3), R),
+        ((w1.astype(int), w2.astype(int), w3.astype(int)), R),
+        ((list(w1), list(w2), list(w3)), R.tolist()),
+        ((w1, w2, w3), np.asfortranarray(R)),
+        ((w1, w2, w3), strided[:, ::2]),
+        ((w1, w2, w3), noisy),
+        ((3 * w1, 0.5 * w2, w3), R),
+        (skew, R),
+    ]
+    for axes, target in cases:
+        one = three_axis_ik(*axes, target)
+        batch = three_axis_ik(*(np.asarray(a, float)[None] for a in axes), np.asarray(target, float)[None])
+        assert type(one.count) is int and type(one.is_ls) is bool
+        assert one.count == batch.count[0] and one.is_ls == batch.is_ls[0]
+        np.testing.assert_allclose(one.angles, batch.angles[0], atol=1e-12, equal_nan=True)
+    assert any(three_axis_ik(*skew, random_rotation(rng)).is_ls for _ in range(50))
+
+
 def test_batch_shapes_and_per_target_axes():
     rng = np.random.default_rng(4)
     axes = [orthogonal_axes(rng) for _ in range(6)]

@@ -396,19 +396,25 @@ def _load_axis(w, W, a):
     return True
 
 
-@njit(cache=True)
-def single_kernel(w1, w2, w3, R):
+def _single_into(w1, w2, w3, R, ang):
     """One target, with the boundary checks done here so a single call stays cheap.
 
-    Returns (angles (2, 3), count, is_ls, code); code 1 means invalid input, and the caller
-    reruns the general path, which raises the descriptive ValueError.
+    Writes the solutions into ``ang`` (2, 3) and returns ``count | is_ls << 2``, or -1 for
+    invalid input (the caller reruns the general path, which raises the descriptive
+    ValueError). An int return and a caller-owned output keep the call free of boxing.
     """
-    ang = np.full((2, 3), np.nan)
+    for i in range(2):
+        for j in range(3):
+            ang[i, j] = np.nan
     if w1.shape[0] != 3 or w2.shape[0] != 3 or w3.shape[0] != 3 or R.shape[0] != 3 or R.shape[1] != 3:
-        return ang, 0, False, 1
-    W = np.empty((1, 3, 3))
+        return -1
+    # one heap allocation for all scratch (each costs ~0.1 us, a tenth of the call)
+    buf = np.empty(50)
+    W = buf[:9].reshape((1, 3, 3))
+    Rt = buf[9:18].reshape((1, 3, 3))
+    pre = buf[18:]
     if not (_load_axis(w1, W, 0) and _load_axis(w2, W, 1) and _load_axis(w3, W, 2)):
-        return ang, 0, False, 1
+        return -1
     for a in range(2):
         x = W[0, a]
         y = W[0, a + 1]
@@ -416,24 +422,39 @@ def single_kernel(w1, w2, w3, R):
         c1 = x[2] * y[0] - x[0] * y[2]
         c2 = x[0] * y[1] - x[1] * y[0]
         if math.sqrt(c0 * c0 + c1 * c1 + c2 * c2) < 1e-9:
-            return ang, 0, False, 1
-    Rt = np.empty((1, 3, 3))
+            return -1
     for a in range(3):
         for b in range(3):
             if not math.isfinite(R[a, b]):
-                return ang, 0, False, 1
+                return -1
             Rt[0, a, b] = R[a, b]
     st = _target_status(Rt[0])
     if st >= 2:
-        return ang, 0, False, 1
+        return -1
     if st == 1:
         U, _, Vt = np.linalg.svd(Rt[0])
         P = U @ Vt
         Rt[0] = P
-    pre = np.empty(32)
     _precompute(W[0], pre)
     out = ang.reshape((1, 2, 3))
     count, is_ls = _solve_one(W[0], pre, Rt[0], out, out, out, 0, True)
     if is_ls:
         ls_refine_kernel(W, Rt, out, np.zeros(1, dtype=np.int64), 50)
-    return ang, count, is_ls, 0
+    return count | (4 if is_ls else 0)
+
+
+#: float64 signatures only (C-contiguous and any layout): other types raise TypeError in the
+#: dispatcher, cheaply, and the caller takes the general path that converts them.
+_SINGLE_SIGS = [
+    "int64(float64[::1], float64[::1], float64[::1], float64[:, ::1], float64[:, ::1])",
+    "int64(float64[:], float64[:], float64[:], float64[:, :], float64[:, ::1])",
+]
+_single_dispatcher = None
+
+
+def single_into():
+    """The compiled single-target kernel (compiled, or loaded from the cache, on first use)."""
+    global _single_dispatcher
+    if _single_dispatcher is None:
+        _single_dispatcher = njit(_SINGLE_SIGS, cache=True)(_single_into)
+    return _single_dispatcher

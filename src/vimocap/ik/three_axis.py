@@ -101,30 +101,11 @@ def _run_kernel(Wf, Rf):
     return ang, count, is_ls, status
 
 
-_F64 = np.dtype(np.float64)
 _new_tuple = tuple.__new__
-
-
-def _is_single(w1, w2, w3, R) -> bool:
-    """Plain float64 arrays of one target's rank: take the cheap path.
-
-    Shapes and values are checked inside numba; anything it rejects goes through the
-    general path, which raises the descriptive error.
-    """
-    return (
-        type(R) is np.ndarray
-        and type(w1) is np.ndarray
-        and type(w2) is np.ndarray
-        and type(w3) is np.ndarray
-        and R.ndim == 2
-        and w1.ndim == 1
-        and w2.ndim == 1
-        and w3.ndim == 1
-        and R.dtype is _F64
-        and w1.dtype is _F64
-        and w2.dtype is _F64
-        and w3.dtype is _F64
-    )
+_ndarray = np.ndarray
+_empty = np.empty
+_SHAPE_23 = (2, 3)
+_single = None
 
 
 def three_axis_ik(w1, w2, w3, R) -> ThreeAxisIKResult:
@@ -146,11 +127,20 @@ def three_axis_ik(w1, w2, w3, R) -> ThreeAxisIKResult:
     Convention: rotations compose left to right from the parent side: w1 is the axis
     nearest the root and the axes are given at the zero pose in the frame of ``R``.
     """
-    if _is_single(w1, w2, w3, R):
-        ang, count, is_ls, code = _k.single_kernel(w1, w2, w3, R)
-        if code == 0:
+    if type(R) is _ndarray and R.ndim == 2:
+        # one target: float64 arrays go straight to numba, which checks them; anything else
+        # (TypeError: no float64 signature) or invalid (-1) takes the general path below
+        global _single
+        if _single is None:
+            _single = _k.single_into()
+        ang = _empty(_SHAPE_23)
+        try:
+            code = _single(w1, w2, w3, R, ang)
+        except TypeError:
+            code = -1
+        if code >= 0:
             # tuple.__new__ skips the named tuple's Python-level __new__ (a third of the call)
-            return _new_tuple(ThreeAxisIKResult, (ang, count, is_ls))
+            return _new_tuple(ThreeAxisIKResult, (ang, code & 3, code > 3))
     w1, w2, w3, R, axes_batch, batch = _validate(w1, w2, w3, R, finite_R=False)
     n = int(np.prod(batch)) if batch else 1
     W = np.stack(np.broadcast_arrays(w1, w2, w3), axis=-2)
@@ -166,6 +156,8 @@ def three_axis_ik(w1, w2, w3, R) -> ThreeAxisIKResult:
         if (bad == 3).any():
             check_matrices(R, "R")  # raises, naming the first NaN or inf
         _raise_reflection(bad, batch)
+    if not batch:  # one target: plain int and bool, as the fast path gives
+        return ThreeAxisIKResult(ang.reshape(2, 3), int(count[0]), bool(is_ls[0]))
     return ThreeAxisIKResult(ang.reshape(batch + (2, 3)), count.reshape(batch), is_ls.reshape(batch))
 
 
