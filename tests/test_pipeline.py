@@ -95,7 +95,8 @@ def test_hybrid_track_is_close_to_the_truth_and_evaluated(processed):
     _, out, summary, _ = processed
     res = summary["results"]["hybrid"]
     assert res["frames"] > 5 and res["fps"] > 0
-    assert res["mpjpe_mm"] < 120.0 and res["pa_mpjpe_mm"] <= res["mpjpe_mm"] + 1e-9
+    # Procrustes minimises the squared error, not the mean distance: PA-MPJPE may exceed MPJPE a little
+    assert res["mpjpe_mm"] < 120.0 and 0 < res["pa_mpjpe_mm"] <= 1.25 * res["mpjpe_mm"]
     assert res["validation_deg_mean"] is not None and res["validation_per_sensor"]
     assert finished(out, ("hybrid",)) and not finished(out, ("hybrid", "video"))
     r = load_result(out / "result-hybrid")

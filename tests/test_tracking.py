@@ -136,3 +136,53 @@ def test_anneal_goes_on_when_no_particle_is_feasible():
                  0, project=project)
     assert np.all(np.isfinite(res.estimate)) and np.all(np.isfinite(res.energies))
     assert np.linalg.norm(res.best - 1.0) < np.sqrt(2.0)  # it still moved towards the minimum
+
+
+def test_limb_groups_partition_the_sampled_dofs_by_limb():
+    from vimocap.tracking import limb_groups
+
+    groups = limb_groups(MODEL, np.arange(MODEL.n_dofs))
+    names = [[MODEL.dof_names[d] for d in g] for g in groups]
+    # root translation, chest, then one group per limb hanging off the trunk; no DoF twice
+    assert names[0] == [MODEL.dof_names[d] for d in MODEL.joints[0].dofs if not MODEL.dof_is_rotation[d]]
+    assert all(n.startswith("chest") for n in names[1])
+    flat = np.concatenate(groups)
+    assert flat.size == np.unique(flat).size
+    assert set(flat.tolist()) == set(range(MODEL.n_dofs)) - set(MODEL.joints[0].rotation_dofs.tolist())
+    r_arm = next(g for g in groups if MODEL.dof_index("r_elbow_y") in g)
+    assert {MODEL.dof_names[d].split("_")[1] for d in r_arm} == {"shoulder", "elbow"}
+    # only the sampled DoFs are kept (hybrid: the knee alone of a leg)
+    knee = MODEL.dof_index("r_knee_y")
+    assert any(g.tolist() == [knee] for g in limb_groups(MODEL, np.array([knee, 0])))
+
+
+@pytest.mark.parametrize("mode", ["hybrid", "video"])
+def test_limb_refinement_never_raises_the_energy_and_finds_a_misplaced_arm(mode):
+    cams, split, sens, X, frames = _scene(1)
+    start = X[0].copy()
+    arm = [MODEL.dof_index(n) for n in ("r_shoulder_x", "r_shoulder_y", "r_elbow_y")]
+    start[arm] += [0.5, -0.6, 0.7]  # the right arm well off
+    base = TrackerConfig(mode=mode, annealing=AnnealingConfig(particles=40, layers=3), orientation_sigma_deg=0.0)
+    refined = TrackerConfig(mode=mode, annealing=AnnealingConfig(particles=40, layers=3), orientation_sigma_deg=0.0,
+                            refine_particles=40, refine_layers=4, refine_spread=6.0)
+    trk0 = Tracker(MODEL, cams, base, split=split)
+    trk1 = Tracker(MODEL, cams, refined, split=split)
+    assert len(trk1.limb_groups) >= 4 and not trk0.limb_groups
+    x0, e0 = trk0.step(start, frames[0], np.random.default_rng(7))
+    x1, e1 = trk1.step(start, frames[0], np.random.default_rng(7))
+    # same random numbers up to the refinement, which keeps a limb only where it lowers the energy
+    assert e1 <= e0 + 1e-12
+    hand = MODEL.joint_position_names.index("r_hand")
+    err = lambda x: np.linalg.norm(joint_positions(MODEL, x)[hand] - joint_positions(MODEL, X[0])[hand])  # noqa: E731
+    assert err(x1) < err(x0)
+    if mode == "hybrid":  # the IMU constraints still hold after the refinement
+        R, _ = forward_kinematics(MODEL, x1)
+        virt = np.stack([R[MODEL.segment_index(s)] @ R_BS for _, s, R_BS in sens])
+        assert np.rad2deg(geodesic_angle(virt, frames[0].R_IS)).max() < 1e-6
+
+
+def test_refine_config_is_checked():
+    with pytest.raises(ValueError, match="refine_particles"):
+        TrackerConfig(refine_particles=1)
+    with pytest.raises(ValueError, match="refine_spread"):
+        TrackerConfig(refine_particles=10, refine_spread=0.0)

@@ -10,7 +10,10 @@ R_WI = Rz(heading) @ R_tilt^T:
   (:func:`vimocap.tracking.start.initial_pose`) gives what the tracking sensors leave open
   (translation, knees, trunk, arms); the tracking sensors give the rest (closed-form IK,
   :func:`vimocap.manifold.reconstruct`) for headings every 2 degrees and then 0.25 degrees, feet
-  on the floor; the heading of the lowest summed image energy wins. Residual: the spread (degrees) of
+  on the floor; the heading of the lowest summed image energy wins; then refined on two grids
+  around it (4 then 1.5 degrees, each closed by a parabola) where every heading gets its own hybrid
+  annealing fit of those open DoFs (the video-only poses' errors otherwise bias the heading by up
+  to ~10 degrees: measured 7-9 deg on the run and kick clips, 1 deg after). Residual: the spread (degrees) of
   the per-frame best headings, and the energy margin to the best heading more than 30 degrees
   away (an ambiguity warning when it is small).
 
@@ -117,11 +120,49 @@ def _heading_search(inputs, frames: int, rng, video_start: bool = False):
             E[r] = image_energy(project_capsules(model, inputs.cameras, np.array(poses)), obs, weights)
         return E
 
+    energies.starts = starts
+    energies.obs = obs_all
+    energies.split = split
     return pick, energies
 
 
+def _quadratic_min(h: np.ndarray, E: np.ndarray) -> float:
+    """Vertex of a least-squares parabola through the lowest grid point and its two neighbours
+    on each side; the grid minimum where the fit is not convex or its vertex leaves that span."""
+    k = int(np.argmin(E))
+    lo, hi = max(0, k - 2), min(len(h), k + 3)
+    if hi - lo >= 3:
+        a, b, _ = np.polyfit(h[lo:hi] - h[k], E[lo:hi], 2)
+        if a > 0:
+            v = h[k] - b / (2 * a)
+            if h[lo] <= v <= h[hi - 1]:
+                return float(v)
+    return float(h[k])
+
+
+def _hybrid_energies(inputs, pick, search, tilt, headings, seed: int) -> np.ndarray:
+    """(frames, headings) lowest image energies of hybrid annealing (the IMUs give the passive
+    joints under ``R_WI = Rz(h) tilt``; translation, knees, trunk and arms are re-fitted from the
+    video-only pose for each heading). The same random numbers per frame for every heading keep
+    the curve smooth."""
+    from vimocap.tracking.annealing import AnnealingConfig
+    from vimocap.tracking.tracker import FrameInput, Tracker, TrackerConfig
+    from vimocap.vision.energy import EnergyWeights
+
+    cfg = TrackerConfig(mode="hybrid", annealing=AnnealingConfig(particles=200, layers=8),
+                        weights=EnergyWeights(silhouette=1.0, chamfer=0.0), neutral_weight=0.05,
+                        orientation_sigma_deg=0.0)
+    E = np.zeros((len(pick), len(headings)))
+    for j, h in enumerate(headings):
+        tracker = Tracker(inputs.model, inputs.cameras, cfg, split=search.split, R_WI=rot_z(h) @ tilt)
+        for r, i in enumerate(pick):
+            frame = FrameInput(search.obs[i], inputs.R_IS[i, inputs.tracking])
+            E[r, j] = tracker.step(search.starts[i], frame, np.random.default_rng([seed, r]))[1]
+    return E
+
+
 def calibrate_session(folder, *, result=None, frames: int = 30, include_validation: bool = False,
-                      working_width: int = 160, video_frames: int = 6, seed: int = 0,
+                      working_width: int = 160, video_frames: int = 8, refine: bool = True, seed: int = 0,
                       write: bool = True) -> CalibrationResults:
     """Estimate ``R_WI`` (and with ``result`` the ``R_BS``) of a synchronised session; with
     ``write`` store them in its ``[calibration]`` section (keeping a ``cameras`` entry).
@@ -129,7 +170,9 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
     video_frames > 0: the heading search runs on that many frames, each with the DoFs that the
     tracking sensors leave open (translation, knees, trunk, arms) from a video-only first pose;
     0: on ``frames`` frames with those DoFs at the rest pose over the silhouettes' centre (cheaper,
-    but biased where the knees are bent or the arms raised)."""
+    but biased where the knees are bent or the arms raised). refine (with video_frames > 0): the
+    heading is then refined by hybrid annealing at each heading of a grid around it (the video
+    poses' own errors bias the first search by up to ~10 degrees; the re-fitted poses do not)."""
     from vimocap.tracking.session_inputs import InputConfig, load_inputs
 
     session = load_session(folder)
@@ -153,6 +196,19 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
     Ef = energies(fine, tilt)
     heading = float(fine[int(np.argmin(Ef.sum(axis=0)))])
     per_frame = np.rad2deg(fine[np.argmin(Ef, axis=1)])
+    refined = {}
+    if refine and video_frames > 0:
+        # two grids (4 then 1.5 degrees) of hybrid fits, each closed by a parabola through its minimum
+        coarse_heading = heading
+        grid = heading + np.deg2rad(np.arange(-16.0, 16.001, 4.0))
+        Eh = _hybrid_energies(inputs, pick, energies, tilt, grid, seed)
+        h1 = _quadratic_min(grid, Eh.sum(axis=0))
+        grid2 = h1 + np.deg2rad(np.arange(-3.0, 3.001, 1.5))
+        Eh2 = _hybrid_energies(inputs, pick, energies, tilt, grid2, seed)
+        heading = _quadratic_min(grid2, Eh2.sum(axis=0))
+        per_frame = np.rad2deg(grid2[np.argmin(Eh2, axis=1)])
+        refined = {"heading_first_search_deg": math.degrees(coarse_heading),
+                   "heading_refined_energy": float(Eh2.sum(axis=0).min() / len(pick))}
     far = np.abs(np.angle(np.exp(1j * (coarse - heading)))) > np.deg2rad(30)
     total = Ec.sum(axis=0) / len(pick)
     margin = float(total[far].min() - Ef.sum(axis=0).min() / len(pick))
@@ -165,11 +221,14 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
         "heading_margin": margin,
         "tilt_deg": 0.0 if tilt_fit is None else float(tilt_fit.tilt_deg),
         "tilt_spread_deg": None if tilt_fit is None else float(tilt_fit.spread_deg),
+        **refined,
     }
     if margin < 0.01:
         log.warning("R_WI heading is ambiguous: another heading >30 deg away is within %.3f in energy", margin)
     R_BS = {}
     method = "R_WI: tilt from gravity, heading by silhouette search over IMU poses"
+    if refined:
+        method += ", refined by hybrid fits"
     if result is not None:
         from vimocap.body.fk import forward_kinematics
         from vimocap.evaluate.result_eval import measured_orientations

@@ -1,7 +1,7 @@
 """Tracking: interacting simulated annealing on the IMU pose manifold with image cues."""
 
 from vimocap.tracking.annealing import AnnealingConfig, AnnealingResult, anneal, beta_for_survival, systematic_resample
-from vimocap.tracking.tracker import MODES, FrameInput, Tracker, TrackerConfig, TrackResult
+from vimocap.tracking.tracker import MODES, FrameInput, Tracker, TrackerConfig, TrackResult, limb_groups
 
 __all__ = [
     "MODES",
@@ -13,5 +13,6 @@ __all__ = [
     "TrackerConfig",
     "anneal",
     "beta_for_survival",
+    "limb_groups",
     "systematic_resample",
 ]

@@ -65,6 +65,8 @@ class TrackConfig:
     keypoint_tau: float = 3.0
     velocity: float = 0.5
     velocity_joints: bool = False
+    refine_particles: int = 0
+    refine_layers: int = 4
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -84,7 +86,8 @@ class TrackConfig:
                              weights=EnergyWeights(silhouette=self.silhouette, chamfer=self.chamfer,
                                                    keypoints=self.keypoints, keypoint_tau=self.keypoint_tau),
                              orientation_sigma_deg=self.orientation_sigma_deg, prior_weight=self.prior_weight,
-                             neutral_weight=self.neutral_weight, neutral_std=self.neutral_std)
+                             neutral_weight=self.neutral_weight, neutral_std=self.neutral_std,
+                             refine_particles=self.refine_particles, refine_layers=self.refine_layers)
 
     def as_table(self) -> dict:
         d = dataclasses.asdict(self)

@@ -162,5 +162,11 @@ def initial_pose(tracker: Tracker, frame: FrameInput, rng, *, refine: int = 4, h
         x, e = (xa, ea) if ea <= eb else (xb, eb)
         log.info("initial heading %.0f deg (energies after refinement %.4f / %.4f for the flipped heading)",
                  np.rad2deg(x[h_dof]), ea, eb)
+    if tracker.limb_groups:
+        # each limb from anywhere within its limits: what the passes and the grid missed
+        x1, e1 = tracker.search_limbs(x, frame, rng)
+        if e1 < e:
+            x, e = tracker.step(x1, frame, rng)
+            x, e = (x, e) if e < e1 else (x1, e1)
     log.info("initial pose: root at %s, energy %.4f", np.round(x[:3], 3).tolist(), e)
     return x

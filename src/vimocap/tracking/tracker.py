@@ -61,7 +61,7 @@ from vimocap.vision.render import project_capsules
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MODES", "TrackerConfig", "FrameInput", "TrackResult", "Tracker", "twist_dofs"]
+__all__ = ["MODES", "TrackerConfig", "FrameInput", "TrackResult", "Tracker", "limb_groups", "twist_dofs"]
 
 MODES = ("hybrid", "video", "imu")
 
@@ -74,6 +74,9 @@ class TrackerConfig:
     prior_weight: weight of the motion-prior energy term (0: none; see the module docstring).
     keypoint_prediction: predict each frame's pose from the keypoints (module docstring);
     keypoint_max_error_px: the triangulation's outlier threshold in working pixels.
+    refine_particles, refine_layers, refine_spread: limb refinement after each frame's annealing
+    (0 particles: off; see :func:`limb_groups`): a small annealing per limb over that limb's DoFs
+    alone, started ``refine_spread`` prior spreads around the estimate.
     neutral_weight, neutral_std, neutral_dofs: the pose prior (module docstring): weight, spread
     (rad) about the rest pose, and which sampled DoFs it holds ("twist": the rotations of ball
     joints about their own bone, :func:`twist_dofs`; "all": every joint angle but the root's)."""
@@ -92,6 +95,9 @@ class TrackerConfig:
     neutral_weight: float = 0.0
     neutral_std: float = 0.5
     neutral_dofs: str = "twist"
+    refine_particles: int = 0
+    refine_layers: int = 4
+    refine_spread: float = 2.0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -107,6 +113,11 @@ class TrackerConfig:
         if not (self.neutral_weight >= 0 and self.neutral_std > 0):
             raise ValueError(f"neutral_weight, neutral_std: expected >= 0 and > 0, got {self.neutral_weight}, "
                              f"{self.neutral_std}")
+        if self.refine_particles < 0 or (self.refine_particles and (self.refine_particles < 2 or self.refine_layers < 1)):
+            raise ValueError(f"refine_particles, refine_layers: expected 0 (off) or >= 2 particles and >= 1 layer, got "
+                             f"{self.refine_particles}, {self.refine_layers}")
+        if not self.refine_spread > 0:
+            raise ValueError(f"refine_spread: expected > 0, got {self.refine_spread}")
         if not self.keypoint_max_error_px > 0:
             raise ValueError(f"keypoint_max_error_px: expected > 0, got {self.keypoint_max_error_px}")
 
@@ -165,6 +176,52 @@ def twist_dofs(model: BodyModel, min_cos: float = 0.8) -> np.ndarray:
     return np.array(sorted(out), dtype=np.int64)
 
 
+def _limb_subtrees(model: BodyModel) -> list[np.ndarray]:
+    """The refinement groups' DoFs: the root translation, each spine joint's own DoFs (3-DoF
+    joints from the root that branch: the chest), then every DoF of the subtree of each joint
+    hanging off that trunk (neck, shoulders, hips)."""
+    joints = model.joints
+    n_kids = {j.segment: sum(1 for jj in joints if jj.parent_segment == j.segment) for j in joints}
+    trunk = {joints[0].segment}
+    seg = joints[0].segment
+    while True:
+        spine = [j for j in joints if j.parent_segment == seg and j.rotation_dofs.size >= 3 and n_kids[j.segment] >= 2]
+        if len(spine) != 1:
+            break
+        seg = spine[0].segment
+        trunk.add(seg)
+    # the root translation, then each spine joint's own rotation (its subtree follows rigidly)
+    out = [np.array([int(d) for d in joints[0].dofs if not model.dof_is_rotation[d]], dtype=np.int64)]
+    out += [np.array(j.dofs, dtype=np.int64) for j in joints[1:] if j.segment in trunk]
+    for j in joints[1:]:
+        if j.parent_segment not in trunk or j.segment in trunk:
+            continue
+        sub, stack = [], [j.segment]
+        while stack:
+            sgm = stack.pop()
+            for jj in joints:
+                if jj.segment == sgm:
+                    sub.extend(int(d) for d in jj.dofs)
+                if jj.parent_segment == sgm:
+                    stack.append(jj.segment)
+        out.append(np.array(sorted(set(sub)), dtype=np.int64))
+    return out
+
+
+def limb_groups(model: BodyModel, sampled: np.ndarray) -> list[np.ndarray]:
+    """DoF groups for the per-limb refinement, in refinement order: the root translation, the
+    spine joints (the chest), then for each joint hanging off the trunk (neck, shoulders, hips of
+    the humanoid) the ``sampled`` DoFs of its whole subtree.
+
+    Why: the image energy is nearly a sum over limbs, but the annealing weighs whole particles,
+    so a particle with a good left arm and a bad right one is lost with both; per limb, with the
+    rest held, the images decide each limb alone (the partitioned sampling of MacCormick and
+    Isard, as a last stage of each frame's annealing)."""
+    sampled = np.asarray(sampled, dtype=np.int64)
+    groups = [np.intersect1d(sub, sampled) for sub in _limb_subtrees(model)]
+    return [g for g in groups if g.size]
+
+
 class Tracker:
     """Tracks a body model through frames with the configured mode.
 
@@ -210,6 +267,17 @@ class Tracker:
         self._site_seg = np.array([model.segment_index(st.segment) for st in model.sites], dtype=np.int64)
         self._site_pos = np.array([st.position for st in model.sites]).reshape(-1, 3)
         self._x_prev: np.ndarray | None = None
+        self.limb_groups: list[np.ndarray] = []
+        fixed = None
+        if config.refine_particles and config.mode != "imu":
+            if split is not None and config.mode == "hybrid":
+                fixed = np.unique(np.concatenate([np.concatenate([g.dofs, g.before, g.between1, g.between2, g.after])
+                                                  for g in split.groups]).astype(np.int64))
+            self.limb_groups = limb_groups(model, self.active)
+        # a group whose subtree holds passive DoFs (a leg under shank and foot sensors) is refined
+        # through the hybrid projection; arms and head are not on any IMU chain
+        subs = [sub for sub in _limb_subtrees(model) if np.intersect1d(sub, self.active).size]
+        self._group_on_chain = [fixed is not None and bool(np.intersect1d(sub, fixed).size) for sub in subs]
 
     # ------------------------------------------------------------------ energy
     def _energy(self, obs: FrameObservation, poses: np.ndarray) -> np.ndarray:
@@ -331,13 +399,84 @@ class Tracker:
         est = res.estimate if cfg.estimate == "mean" else res.best
         if cfg.mode != "video":
             est = project(est[None], rng)[0][0]
+        noise = est[D:]
         est = est[:D]
         energy = float(self._energy(frame.obs, est[None])[0])
+        if self.limb_groups:
+            def project_fixed(x, rng_):
+                # the estimate's own sensor-noise hypotheses, held while one limb is refined
+                out, feasible = project(np.concatenate([x, np.broadcast_to(noise, (x.shape[0], K))], axis=1), rng_)
+                return out[:, :D], feasible
+            est, energy = self._refine_limbs(est, energy, frame.obs, rng,
+                                             None if cfg.mode == "video" else project_fixed)
         if x_pred is not None and cfg.mode == "video":
             e_pred = float(self._energy(frame.obs, x_pred[None])[0])
             if e_pred < energy:
                 est, energy = x_pred.copy(), e_pred
         return est, energy
+
+    def _refine_limbs(self, est: np.ndarray, energy: float, obs: FrameObservation, rng, project=None, *,
+                      particles: int | None = None, layers: int | None = None,
+                      uniform: bool = False) -> tuple[np.ndarray, float]:
+        """Per limb group, a small annealing over its DoFs with the rest of ``est`` held; a limb's
+        result is kept where it lowers the energy (see :func:`limb_groups`). ``project``: the
+        hybrid projection (D-dim particles), for groups on an IMU chain (a knee between a passive
+        hip and a shank sensor). uniform: start the group's particles anywhere within its joint
+        limits (the first frame's search) instead of ``refine_spread`` prior spreads around
+        ``est``."""
+        cfg = self.config
+        ann = AnnealingConfig(particles=particles or cfg.refine_particles, layers=layers or cfg.refine_layers,
+                              survival_rate=cfg.annealing.survival_rate, diffusion=cfg.annealing.diffusion,
+                              diffusion_decay=cfg.annealing.diffusion_decay, min_std=cfg.annealing.min_std)
+        t0 = time.perf_counter()
+        inner_before = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"]
+        for g, on_chain in zip(self.limb_groups, self._group_on_chain):
+            x0 = np.broadcast_to(est, (ann.particles, est.size)).copy()
+            if uniform:
+                lo = np.where(np.isfinite(self.lower[g]), self.lower[g], est[g] - np.pi)
+                hi = np.where(np.isfinite(self.upper[g]), self.upper[g], est[g] + np.pi)
+                if not self.model.dof_is_rotation[g].all():  # translations: around the estimate
+                    lo = np.where(self.model.dof_is_rotation[g], lo, est[g] - 0.2)
+                    hi = np.where(self.model.dof_is_rotation[g], hi, est[g] + 0.2)
+                x0[1:, g] = rng.uniform(lo, hi, size=(ann.particles - 1, g.size))
+            else:
+                x0[1:, g] += rng.normal(size=(ann.particles - 1, g.size)) * (cfg.refine_spread * self.prior_std[g])
+            x0 = _reflect_rows(x0, self.lower, self.upper)
+            pj = project if on_chain else None
+            res = anneal(lambda x: self._energy(obs, x), x0, ann, rng, project=pj, lower=self.lower,
+                         upper=self.upper, active=g)
+            cand = res.estimate if cfg.estimate == "mean" else res.best
+            if pj is not None:
+                cand = pj(cand[None], rng)[0][0]
+            e = float(self._energy(obs, cand[None])[0])
+            if e < energy:
+                est, energy = cand, e
+        inner = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"] - inner_before
+        self.timings["resampling"] += time.perf_counter() - t0 - inner
+        return est, energy
+
+    def search_limbs(self, x: np.ndarray, frame: FrameInput, rng, *, particles: int = 300,
+                     layers: int = 6) -> tuple[np.ndarray, float]:
+        """A global search of each limb group from anywhere within its joint limits, the rest of
+        ``x`` held (the first frame: an arm tucked against the body is a local minimum that the
+        diffusion does not leave); returns ``(pose, energy)``, never worse than ``x``. Needs
+        ``refine_particles > 0`` (the groups)."""
+        rng = as_rng(rng)
+        x = np.asarray(x, dtype=np.float64)
+        if frame.obs is None:
+            raise ValueError("frame: the limb search needs image observations")
+        project = None
+        if self.config.mode == "hybrid":
+            if frame.R_IS is None:
+                raise ValueError("frame: mode 'hybrid' needs the tracking sensors' orientations R_IS")
+
+            def project(p, rng_):
+                t0 = time.perf_counter()
+                res = reconstruct(self.split, p, frame.R_IS, R_WI=self.R_WI, reference=x)
+                self.timings["ik"] += time.perf_counter() - t0
+                return res.poses.reshape(-1, p.shape[1]), res.feasible.reshape(-1)
+        e = float(self._energy(frame.obs, x[None])[0])
+        return self._refine_limbs(x, e, frame.obs, rng, project, particles=particles, layers=layers, uniform=True)
 
     def track(self, frames: Iterable[FrameInput], x0: np.ndarray, rng=None, *, progress: bool = False,
               total: int | None = None) -> TrackResult:
@@ -359,3 +498,9 @@ class Tracker:
             energies.append(e)
         dt = time.perf_counter() - t0
         return TrackResult(np.array(poses), np.array(energies), dict(self.timings), len(poses), dt)
+
+
+def _reflect_rows(x: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    x = np.where(x < lower, 2 * lower - x, x)
+    x = np.where(x > upper, 2 * upper - x, x)
+    return np.clip(x, lower, upper)
