@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 
 from vimocap.body import default_humanoid
 from vimocap.vision.camera import Camera, intrinsic_matrix
-from vimocap.vision.energy import EnergyWeights, FrameObservation, image_energy, image_energy_reference, keypoint_energy
+from vimocap.vision.energy import (EnergyWeights, FrameObservation, image_energy, image_energy_moving,
+                                   image_energy_reference, keypoint_energy)
 from vimocap.vision.render import project_capsules, render_silhouettes, render_silhouettes_reference
 
 MODEL = default_humanoid()
@@ -77,6 +78,39 @@ def test_energy_kernel_matches_reference(seed):
     assert np.all(terms[0, :, 0] == 0.0)
     assert np.all(terms[0, :, 1] <= 0.1 + 1e-12)
     assert np.all(fast[1:] > fast[0])
+
+
+@settings(max_examples=10)
+@given(st.integers(0, 2**32 - 1), st.sampled_from(["r_shoulder", "l_hip", "neck", "chest"]), st.booleans())
+def test_moving_energy_matches_the_full_kernel(seed, joint, chamfer):
+    """Only one joint's subtree differs between particles: drawing the rest once gives the same
+    energies as drawing every particle whole (also where the limb crosses the body or leaves the
+    image, and with or without the chamfer term)."""
+    rng = np.random.default_rng(seed)
+    cams = cameras()
+    truth = poses(rng, 1)
+    mask = render_silhouettes(project_capsules(MODEL, cams, truth))[0]
+    edges = np.stack([cv2.Canny(m * 255, 50, 150) for m in mask])
+    dt = np.stack([cv2.distanceTransform((e == 0).astype(np.uint8), cv2.DIST_L2, 3) for e in edges])
+    obs = FrameObservation(mask, dt if chamfer else None)
+    j = next(jj for jj in MODEL.joints if jj.name == joint)
+    x = np.repeat(poses(rng, 1), 12, axis=0)
+    x[1:, j.dofs] += rng.normal(scale=1.2, size=(11, j.dofs.size))
+    subtree, stack = set(), [j.segment]
+    while stack:
+        sg = stack.pop()
+        subtree.add(sg)
+        stack.extend(k.segment for k in MODEL.joints if k.parent_segment == sg)
+    moving = np.isin(MODEL.capsule_arrays()[0], sorted(subtree))
+    proj = project_capsules(MODEL, cams, x)
+    w = EnergyWeights(silhouette=1.0, chamfer=0.5)
+    full, tf = image_energy(proj, obs, w, return_terms=True)
+    fast, tm = image_energy_moving(proj, obs, moving, w, return_terms=True)
+    np.testing.assert_allclose(fast, full, atol=1e-12)
+    np.testing.assert_allclose(tm, tf, atol=1e-12)
+    assert np.ptp(full) > 0  # the particles do differ
+    with pytest.raises(ValueError, match="moving"):
+        image_energy_moving(proj, obs, moving[:-1], w)
 
 
 def test_energy_grows_with_pose_error():

@@ -76,9 +76,19 @@ def _weights(V: np.ndarray, beta: float) -> np.ndarray:
     return w / w.sum()
 
 
-def beta_for_survival(V, survival_rate: float, beta_max: float = 1e8) -> float:
-    """The ``beta`` at which ``exp(-beta V)`` weights have ESS = survival_rate * N (bisection on log beta).
+def _ess_of_betas(dV: np.ndarray, log_betas: np.ndarray) -> np.ndarray:
+    """ESS (B,) of the weights exp(-beta dV) for each beta = 10**log_betas; dV (N,) >= 0, inf allowed."""
+    lw = -(10.0 ** log_betas)[:, None] * dV[None, :]
+    w = np.exp(lw)
+    s1 = w.sum(axis=1)
+    return s1 * s1 / np.maximum((w * w).sum(axis=1), 1e-300)
 
+
+def beta_for_survival(V, survival_rate: float, beta_max: float = 1e8) -> float:
+    """The ``beta`` at which ``exp(-beta V)`` weights have ESS = survival_rate * N.
+
+    The ESS falls monotonically with beta; the largest beta on a log grid whose ESS still reaches
+    the target, refined on two more grids inside its bracket (three vectorised passes: 0.02% in beta).
     Infinite energies (infeasible particles) get zero weight. With all energies equal any
     beta works and ``beta_max`` is returned.
     """
@@ -86,20 +96,19 @@ def beta_for_survival(V, survival_rate: float, beta_max: float = 1e8) -> float:
     finite = np.isfinite(V)
     if not finite.any():
         raise ValueError("V: every particle has an infinite energy (all infeasible)")
-    n = V.size
-    target = survival_rate * n
-    if _ess(_weights(V, beta_max)) >= target:
-        return beta_max
-    lo, hi = -12.0, np.log10(beta_max)
-    if _ess(_weights(V, 10**lo)) < target:
-        return 10**lo
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        if _ess(_weights(V, 10**mid)) >= target:
-            lo = mid
-        else:
-            hi = mid
-    return 10**lo
+    target = survival_rate * V.size
+    dV = np.where(finite, V - np.min(V[finite]), np.inf)
+    lo, hi = -12.0, float(np.log10(beta_max))
+    for _ in range(3):
+        grid = np.linspace(lo, hi, 65)
+        ok = _ess_of_betas(dV, grid) >= target * (1.0 - 1e-12)
+        if ok[-1]:
+            return 10.0 ** grid[-1]
+        if not ok[0]:
+            return 10.0 ** grid[0]
+        k = int(np.flatnonzero(ok)[-1])  # ESS is monotone: the last grid beta that keeps the target
+        lo, hi = grid[k], grid[k + 1]
+    return 10.0 ** lo
 
 
 def systematic_resample(w: np.ndarray, rng) -> np.ndarray:

@@ -55,7 +55,7 @@ from vimocap.manifold.reconstruct import reconstruct
 from vimocap.manifold.split import ManifoldSplit
 from vimocap.stats.orientation_noise import sample_rotation_noise
 from vimocap.tracking.annealing import AnnealingConfig, anneal
-from vimocap.vision.energy import EnergyWeights, FrameObservation, image_energy, keypoint_energy
+from vimocap.vision.energy import EnergyWeights, FrameObservation, image_energy, image_energy_moving, keypoint_energy
 from vimocap.vision.keypoints import KeypointMapping
 from vimocap.vision.render import project_capsules
 
@@ -208,6 +208,17 @@ def _limb_subtrees(model: BodyModel) -> list[np.ndarray]:
     return out
 
 
+def _subtree_segments(model: BodyModel, roots: set) -> set:
+    out, stack = set(), list(roots)
+    while stack:
+        sgm = stack.pop()
+        if sgm in out:
+            continue
+        out.add(sgm)
+        stack.extend(j.segment for j in model.joints if j.parent_segment == sgm)
+    return out
+
+
 def limb_groups(model: BodyModel, sampled: np.ndarray) -> list[np.ndarray]:
     """DoF groups for the per-limb refinement, in refinement order: the root translation, the
     spine joints (the chest), then for each joint hanging off the trunk (neck, shoulders, hips of
@@ -278,14 +289,26 @@ class Tracker:
         # through the hybrid projection; arms and head are not on any IMU chain
         subs = [sub for sub in _limb_subtrees(model) if np.intersect1d(sub, self.active).size]
         self._group_on_chain = [fixed is not None and bool(np.intersect1d(sub, fixed).size) for sub in subs]
+        # the capsules a group moves (its joints' subtrees): the rest is drawn once per group
+        cap_seg = model.capsule_arrays()[0]
+        self._group_moving = []
+        for g in self.limb_groups:
+            segs = _subtree_segments(model, {j.segment for j in model.joints if np.intersect1d(j.dofs, g).size})
+            mv = np.isin(cap_seg, sorted(segs))
+            self._group_moving.append(None if mv.all() else mv)
 
     # ------------------------------------------------------------------ energy
-    def _energy(self, obs: FrameObservation, poses: np.ndarray) -> np.ndarray:
+    def _energy(self, obs: FrameObservation, poses: np.ndarray, moving: np.ndarray | None = None) -> np.ndarray:
+        """Energies (P,) of poses (P, D); ``moving``: (K,) capsule flags when the poses differ only
+        in those capsules (:func:`vimocap.vision.energy.image_energy_moving`)."""
         t0 = time.perf_counter()
         fk = forward_kinematics(self.model, poses)
         t1 = time.perf_counter()
         proj = project_capsules(self.model, self.cameras, fk=fk)
-        V = image_energy(proj, obs, self.config.weights)
+        if moving is None:
+            V = image_energy(proj, obs, self.config.weights)
+        else:
+            V = image_energy_moving(proj, obs, moving, self.config.weights)
         w = self.config.weights
         if obs.keypoints is not None and w.keypoints > 0 and self.keypoint_mapping is not None:
             V = V + w.keypoints * self._keypoint_energy(fk, obs.keypoints)
@@ -430,7 +453,7 @@ class Tracker:
                               diffusion_decay=cfg.annealing.diffusion_decay, min_std=cfg.annealing.min_std)
         t0 = time.perf_counter()
         inner_before = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"]
-        for g, on_chain in zip(self.limb_groups, self._group_on_chain):
+        for g, on_chain, mv in zip(self.limb_groups, self._group_on_chain, self._group_moving):
             x0 = np.broadcast_to(est, (ann.particles, est.size)).copy()
             if uniform:
                 lo = np.where(np.isfinite(self.lower[g]), self.lower[g], est[g] - np.pi)
@@ -443,7 +466,8 @@ class Tracker:
                 x0[1:, g] += rng.normal(size=(ann.particles - 1, g.size)) * (cfg.refine_spread * self.prior_std[g])
             x0 = _reflect_rows(x0, self.lower, self.upper)
             pj = project if on_chain else None
-            res = anneal(lambda x: self._energy(obs, x), x0, ann, rng, project=pj, lower=self.lower,
+            # outside the group's subtree every particle holds est's pose: its capsules are drawn once
+            res = anneal(lambda x, mv=mv: self._energy(obs, x, mv), x0, ann, rng, project=pj, lower=self.lower,
                          upper=self.upper, active=g)
             cand = res.estimate if cfg.estimate == "mean" else res.best
             if pj is not None:

@@ -22,7 +22,8 @@ from numba import njit, prange
 
 from vimocap.vision.render import ProjectedCapsules, _bbox, _fill
 
-__all__ = ["EnergyWeights", "FrameObservation", "image_energy", "image_energy_reference", "keypoint_energy"]
+__all__ = ["EnergyWeights", "FrameObservation", "image_energy", "image_energy_moving", "image_energy_reference",
+           "keypoint_energy"]
 
 
 @dataclass(frozen=True)
@@ -119,6 +120,163 @@ def _energy_kernel(ends, radius, valid, masks, obs_count, dt, use_dt, w_sil, w_c
             terms[p, c, 1] = e_cham if use_dt else 0.0
             total += w_sil * e_sil + (w_cham * e_cham if use_dt else 0.0)
         out[p] = total / C
+
+
+@njit(cache=True)
+def _static_base(ends, radius, valid, moving, masks, dt, use_dt, cham_scale, base, cont_sat, stats):
+    """Per camera, the capsules that do not move (particle 0's) rendered into ``base`` (C, H, W),
+    summed-area tables (C, 2, H+1, W+1) of their contour's chamfer terms and counts, and
+    stats (C, 4): pixels, overlap with the mask, contour sum, contour count."""
+    C = base.shape[0]
+    H = base.shape[1]
+    W = base.shape[2]
+    K = valid.shape[2]
+    for c in range(C):
+        buf = base[c]
+        for k in range(K):
+            if moving[k] or not valid[0, c, k]:
+                continue
+            e = ends[0, c, k]
+            ra = radius[0, c, k, 0]
+            rb = radius[0, c, k, 1]
+            u0, u1, v0, v1 = _bbox(e[0, 0], e[0, 1], e[1, 0], e[1, 1], ra, rb, W, H)
+            if u1 < u0 or v1 < v0:
+                continue
+            _fill(buf, e[0, 0], e[0, 1], e[1, 0], e[1, 1], ra, rb, u0, u1, v0, v1)
+        px = 0
+        ov = 0
+        csum = 0.0
+        ccnt = 0
+        for v in range(H):
+            rs = 0.0
+            rn = 0.0
+            for u in range(W):
+                if buf[v, u]:
+                    px += 1
+                    if masks[c, v, u]:
+                        ov += 1
+                    if use_dt:
+                        edge = (u == 0 or v == 0 or u == W - 1 or v == H - 1 or buf[v, u - 1] == 0
+                                or buf[v, u + 1] == 0 or buf[v - 1, u] == 0 or buf[v + 1, u] == 0)
+                        if edge:
+                            d = dt[c, v, u] / cham_scale
+                            d = d if d < 1.0 else 1.0
+                            rs += d
+                            rn += 1.0
+                            csum += d
+                            ccnt += 1
+                cont_sat[c, 0, v + 1, u + 1] = cont_sat[c, 0, v, u + 1] + rs
+                cont_sat[c, 1, v + 1, u + 1] = cont_sat[c, 1, v, u + 1] + rn
+        stats[c, 0] = px
+        stats[c, 1] = ov
+        stats[c, 2] = csum
+        stats[c, 3] = ccnt
+
+
+@njit(cache=True, parallel=True)
+def _moving_energy_kernel(ends, radius, valid, moving, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale,
+                          base, cont_sat, stats, out, terms):
+    P, C, K = valid.shape
+    H = masks.shape[1]
+    W = masks.shape[2]
+    for p in prange(P):
+        buf = np.zeros((H, W), dtype=np.uint8)
+        total = 0.0
+        for c in range(C):
+            S = base[c]
+            bu0, bu1, bv0, bv1 = W, -1, H, -1
+            for k in range(K):
+                if not moving[k] or not valid[p, c, k]:
+                    continue
+                e = ends[p, c, k]
+                ra = radius[p, c, k, 0]
+                rb = radius[p, c, k, 1]
+                u0, u1, v0, v1 = _bbox(e[0, 0], e[0, 1], e[1, 0], e[1, 1], ra, rb, W, H)
+                if u1 < u0 or v1 < v0:
+                    continue
+                _fill(buf, e[0, 0], e[0, 1], e[1, 0], e[1, 1], ra, rb, u0, u1, v0, v1)
+                bu0 = min(bu0, u0)
+                bu1 = max(bu1, u1)
+                bv0 = min(bv0, v0)
+                bv1 = max(bv1, v1)
+            model_px = int(stats[c, 0])
+            overlap = int(stats[c, 1])
+            cham = stats[c, 2]
+            ncont = int(stats[c, 3])
+            if bu1 >= bu0:
+                for v in range(bv0, bv1 + 1):
+                    for u in range(bu0, bu1 + 1):
+                        if buf[v, u] and not S[v, u]:
+                            model_px += 1
+                            if masks[c, v, u]:
+                                overlap += 1
+                if use_dt:
+                    # contour status changes only within one pixel of the moving capsules: swap the
+                    # static contour's share of that region for the union's
+                    r0 = max(bv0 - 1, 0)
+                    r1 = min(bv1 + 1, H - 1)
+                    c0 = max(bu0 - 1, 0)
+                    c1 = min(bu1 + 1, W - 1)
+                    cham -= (cont_sat[c, 0, r1 + 1, c1 + 1] - cont_sat[c, 0, r0, c1 + 1]
+                             - cont_sat[c, 0, r1 + 1, c0] + cont_sat[c, 0, r0, c0])
+                    ncont -= int(cont_sat[c, 1, r1 + 1, c1 + 1] - cont_sat[c, 1, r0, c1 + 1]
+                                 - cont_sat[c, 1, r1 + 1, c0] + cont_sat[c, 1, r0, c0] + 0.5)
+                    for v in range(r0, r1 + 1):
+                        for u in range(c0, c1 + 1):
+                            if buf[v, u] or S[v, u]:
+                                edge = (u == 0 or v == 0 or u == W - 1 or v == H - 1
+                                        or (buf[v, u - 1] == 0 and S[v, u - 1] == 0)
+                                        or (buf[v, u + 1] == 0 and S[v, u + 1] == 0)
+                                        or (buf[v - 1, u] == 0 and S[v - 1, u] == 0)
+                                        or (buf[v + 1, u] == 0 and S[v + 1, u] == 0))
+                                if edge:
+                                    d = dt[c, v, u] / cham_scale
+                                    cham += d if d < 1.0 else 1.0
+                                    ncont += 1
+                for v in range(bv0, bv1 + 1):
+                    for u in range(bu0, bu1 + 1):
+                        buf[v, u] = 0
+            oc = obs_count[c]
+            e_sil = 0.5 * ((model_px - overlap) / max(model_px, 1) + (oc - overlap) / max(oc, 1))
+            if model_px == 0:
+                e_sil = 1.0
+            e_cham = cham / ncont if ncont > 0 else 1.0
+            terms[p, c, 0] = e_sil
+            terms[p, c, 1] = e_cham if use_dt else 0.0
+            total += w_sil * e_sil + (w_cham * e_cham if use_dt else 0.0)
+        out[p] = total / C
+
+
+def image_energy_moving(proj: ProjectedCapsules, obs: FrameObservation, moving,
+                        weights: EnergyWeights = EnergyWeights(), *, return_terms: bool = False):
+    """:func:`image_energy` for particles that differ only in the ``moving`` capsules (K,) bool
+    (e.g. one limb while the rest of the pose is held): the other capsules are rendered once,
+    from particle 0, and each particle only draws its moving ones over them (with the contour
+    terms swapped near them). Equal to :func:`image_energy` where that premise holds; faster by
+    about the ratio of the body's image area to the limb's.
+    """
+    _check(proj, obs)
+    P, C, K = proj.valid.shape
+    moving = np.asarray(moving, dtype=np.bool_)
+    if moving.shape != (K,):
+        raise ValueError(f"moving: expected shape ({K},) (one flag per capsule), got {moving.shape}")
+    H, W = obs.masks.shape[1:]
+    use_dt = obs.edge_dt is not None and weights.chamfer > 0
+    dt = obs.edge_dt if obs.edge_dt is not None else np.zeros((1, 1, 1), dtype=np.float32)
+    obs_count = obs.masks.reshape(C, -1).sum(axis=1).astype(np.int64)
+    ends = np.ascontiguousarray(proj.ends)
+    radius = np.ascontiguousarray(proj.radius)
+    valid = np.ascontiguousarray(proj.valid)
+    base = np.zeros((C, H, W), dtype=np.uint8)
+    cont_sat = np.zeros((C, 2, H + 1, W + 1))
+    stats = np.zeros((C, 4))
+    _static_base(ends, radius, valid, moving, obs.masks, dt, use_dt, float(weights.chamfer_scale), base, cont_sat,
+                 stats)
+    out = np.empty(P)
+    terms = np.empty((P, C, 2))
+    _moving_energy_kernel(ends, radius, valid, moving, obs.masks, obs_count, dt, use_dt, float(weights.silhouette),
+                          float(weights.chamfer), float(weights.chamfer_scale), base, cont_sat, stats, out, terms)
+    return (out, terms) if return_terms else out
 
 
 def _check(proj: ProjectedCapsules, obs: FrameObservation):
