@@ -127,7 +127,8 @@ def run_left_out(left_out: int, names, cams_cal, sizes, tracks, obs, mapping, mo
                         prior_std_translation=args.std_translation, prior_std_root=args.std_root,
                         prior_std_joint=args.std_joint, prior_weight=args.prior_weight,
                         keypoint_prediction=args.keypoints > 0 and not args.no_prediction,
-                        keypoint_max_error_px=25.0 * px)
+                        keypoint_max_error_px=25.0 * px, refine_particles=args.refine_particles,
+                        refine_layers=args.refine_layers)
     tracker = Tracker(model, tcams, cfg, keypoint_mapping=mapping if args.keypoints > 0 else None)
     frames = [FrameInput(o) for o in tobs]
     res = tracker.track(frames, init.pose, rng=rng)
@@ -175,6 +176,9 @@ def main() -> None:
     ap.add_argument("--scale", type=float, default=0.125, help="working resolution / full resolution")
     ap.add_argument("--particles", type=int, default=100)
     ap.add_argument("--layers", type=int, default=5)
+    ap.add_argument("--refine-particles", type=int, default=0,
+                    help="per-limb refinement particles after each frame (0: off)")
+    ap.add_argument("--refine-layers", type=int, default=4)
     ap.add_argument("--keypoints", type=float, default=0.5, help="weight of the keypoint term (0: off)")
     ap.add_argument("--keypoint-tau", type=float, default=4.0, help="keypoint robust scale, working pixels")
     ap.add_argument("--chamfer", type=float, default=0.3)
@@ -219,6 +223,7 @@ def main() -> None:
         "particles": args.particles,
         "layers": args.layers,
         "particles_x_layers": f"{args.particles}x{args.layers}",
+        "refine_particles_x_layers": f"{args.refine_particles}x{args.refine_layers}",
         "runs": runs,
         "iou_left_out_mean_over_runs": round(float(np.mean(iou_means)), 4),
         "iou_left_out_min_over_runs": round(float(min(r["iou_left_out"]["min"] for r in runs)), 4),

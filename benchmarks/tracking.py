@@ -8,8 +8,8 @@ mode with the same particle budget, evaluation against the ground truth. Prints 
 per clip and mode MPJPE, PA-MPJPE, validation error (mean/median), frames over 100 mm, fps and the
 time split (render+energy, IK, resampling, FK), plus the hybrid/video ratios.
 
-``python benchmarks/tracking.py [--clips walk run] [--duration 5] [--particles 200] [--layers 8]
-[--step 2] [--width 160] [--out DIR]``
+``python benchmarks/tracking.py [--clips walk run] [--duration 5] [--particles 150] [--layers 6]
+[--refine-particles 60] [--refine-layers 4] [--step 2] [--working-width 160] [--out DIR]``
 """
 
 from __future__ import annotations
@@ -44,17 +44,21 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=5.0)
     ap.add_argument("--width", type=int, default=640, help="video width (default 640)")
     ap.add_argument("--working-width", type=int, default=160)
-    ap.add_argument("--particles", type=int, default=200)
-    ap.add_argument("--layers", type=int, default=8)
+    ap.add_argument("--particles", type=int, default=TrackConfig.particles)
+    ap.add_argument("--layers", type=int, default=TrackConfig.layers)
+    ap.add_argument("--refine-particles", type=int, default=TrackConfig.refine_particles)
+    ap.add_argument("--refine-layers", type=int, default=TrackConfig.refine_layers)
     ap.add_argument("--step", type=int, default=2, help="track every STEP-th frame (default 2: 25 fps of 50)")
     ap.add_argument("--modes", nargs="+", default=["hybrid", "video"])
     ap.add_argument("--out", default=None, help="keep the sessions and results here (default: a temporary folder)")
     args = ap.parse_args()
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="vimocap-bench-tracking-"))
-    track = TrackConfig(particles=args.particles, layers=args.layers,
+    track = TrackConfig(particles=args.particles, layers=args.layers, refine_particles=args.refine_particles,
+                        refine_layers=args.refine_layers,
                         inputs=InputConfig(working_width=args.working_width, step=args.step))
     report = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
               "date": time.strftime("%Y-%m-%d"), "particles_x_layers": f"{args.particles}x{args.layers}",
+              "refine_particles_x_layers": f"{args.refine_particles}x{args.refine_layers}",
               "working_width": args.working_width, "step": args.step, "clips": {}}
     for clip in _clips(args.clips):
         name = Path(clip).stem

@@ -19,6 +19,10 @@ def add_parser(sub) -> None:
     p.add_argument("--out", required=True, help="RESULT folder to write (resumed if unfinished)")
     p.add_argument("--particles", type=int, default=TrackConfig.particles, help="particles per layer (default %(default)s)")
     p.add_argument("--layers", type=int, default=TrackConfig.layers, help="annealing layers (default %(default)s)")
+    p.add_argument("--refine-particles", type=int, default=TrackConfig.refine_particles,
+                   help="particles of the per-limb refinement after each frame (default %(default)s; 0 off)")
+    p.add_argument("--refine-layers", type=int, default=TrackConfig.refine_layers,
+                   help="layers of the per-limb refinement (default %(default)s)")
     p.add_argument("--width", type=int, default=InputConfig.working_width,
                    help="working image width, pixels (default %(default)s)")
     p.add_argument("--step", type=int, default=1, help="track every STEP-th reference frame (default 1)")
@@ -38,6 +42,7 @@ def add_parser(sub) -> None:
 
 def config_from_args(args) -> TrackConfig:
     return TrackConfig(mode=args.mode, particles=args.particles, layers=args.layers, seed=args.seed,
+                       refine_particles=args.refine_particles, refine_layers=args.refine_layers,
                        keypoints=args.keypoints,
                        checkpoint_every=args.checkpoint_every,
                        inputs=InputConfig(working_width=args.width, step=args.step, start=args.start, end=args.end,

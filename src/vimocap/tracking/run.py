@@ -45,11 +45,13 @@ class TrackConfig:
     keypoint term (0: silhouettes only; used where every camera has keypoints) and its robust
     scale in working pixels. velocity: each frame's search starts from the last pose with its root
     moved on by this fraction of its last step (0: a random walk); velocity_joints: the joint
-    angles too, not only the root position. The other fields go to :class:`~vimocap.tracking.TrackerConfig`."""
+    angles too, not only the root position. refine_particles x refine_layers: the per-limb refinement
+    after each frame's annealing (root translation, chest, then each limb alone; 0: off) and the
+    uniform limb search of the first frame. The other fields go to :class:`~vimocap.tracking.TrackerConfig`."""
 
     mode: str = "hybrid"
-    particles: int = 200
-    layers: int = 8
+    particles: int = 150
+    layers: int = 6
     inputs: InputConfig = field(default_factory=InputConfig)
     seed: int = 0
     checkpoint_every: int = 25
@@ -59,13 +61,13 @@ class TrackConfig:
     silhouette: float = 1.0
     chamfer: float = 0.3
     prior_weight: float = 0.0
-    neutral_weight: float = 0.05
+    neutral_weight: float = 0.02
     neutral_std: float = 0.5
     keypoints: float = 0.0
     keypoint_tau: float = 3.0
     velocity: float = 0.5
     velocity_joints: bool = False
-    refine_particles: int = 0
+    refine_particles: int = 60
     refine_layers: int = 4
 
     def __post_init__(self) -> None:
