@@ -106,9 +106,11 @@ def limb_grid(tracker: Tracker, x: np.ndarray, obs: FrameObservation, passes: in
 
 
 def initial_pose(tracker: Tracker, frame: FrameInput, rng, *, refine: int = 4, headings: int = 12,
-                 arm_grid: bool = True) -> np.ndarray:
+                 arm_grid: bool = True, search_rounds: int = 3) -> np.ndarray:
     """A first pose for ``tracker`` on ``frame`` (see the module docstring); (D,). arm_grid: try
-    :func:`limb_grid` after the passes."""
+    :func:`limb_grid` after the passes. search_rounds: at most this many rounds of the uniform
+    limb search (:meth:`Tracker.search_limbs`, with a tracker that refines limbs) and whole-pose
+    steps."""
     model = tracker.model
     if frame.obs is None:
         raise ValueError("frame: the coarse search needs image observations")
@@ -163,10 +165,20 @@ def initial_pose(tracker: Tracker, frame: FrameInput, rng, *, refine: int = 4, h
         log.info("initial heading %.0f deg (energies after refinement %.4f / %.4f for the flipped heading)",
                  np.rad2deg(x[h_dof]), ea, eb)
     if tracker.limb_groups:
-        # each limb from anywhere within its limits: what the passes and the grid missed
-        x1, e1 = tracker.search_limbs(x, frame, rng)
-        if e1 < e:
-            x, e = tracker.step(x1, frame, rng)
-            x, e = (x, e) if e < e1 else (x1, e1)
+        # each limb from anywhere within its limits (what the passes and the grid missed: raised,
+        # crossed arms), then whole-pose steps, alternated while the energy still falls by 2%:
+        # a wrong chest hides the right arm and the other way round (dance: 82 -> 30 mm)
+        for _ in range(search_rounds):
+            x1, e1 = tracker.search_limbs(x, frame, rng, particles=1000, layers=10)
+            for _ in range(3):
+                xs, es = tracker.step(x1, frame, rng)
+                if es < e1:
+                    x1, e1 = xs, es
+            if not e1 < e:
+                break
+            improved = e1 < 0.98 * e
+            x, e = x1, e1
+            if not improved:
+                break
     log.info("initial pose: root at %s, energy %.4f", np.round(x[:3], 3).tolist(), e)
     return x
