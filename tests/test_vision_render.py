@@ -58,16 +58,21 @@ def test_convention_render_pixel_centres():
     assert sil[v, u] == 1  # the pelvis centre lies inside its own silhouette
 
 
+def _observation(cams, truth, chamfer: bool = True) -> FrameObservation:
+    """The truth's own silhouettes, with the distance transform of their Canny edges."""
+    mask = render_silhouettes(project_capsules(MODEL, cams, truth))[0]
+    edges = np.stack([cv2.Canny(m * 255, 50, 150) for m in mask])
+    dt = np.stack([cv2.distanceTransform((e == 0).astype(np.uint8), cv2.DIST_L2, 3) for e in edges])
+    return FrameObservation(mask, dt if chamfer else None)
+
+
 @settings(max_examples=8)
 @given(st.integers(0, 2**32 - 1))
 def test_energy_kernel_matches_reference(seed):
     rng = np.random.default_rng(seed)
     cams = cameras()
     truth = poses(rng, 1)
-    mask = render_silhouettes(project_capsules(MODEL, cams, truth))[0]
-    edges = np.stack([cv2.Canny(m * 255, 50, 150) for m in mask])
-    dt = np.stack([cv2.distanceTransform((e == 0).astype(np.uint8), cv2.DIST_L2, 3) for e in edges])
-    obs = FrameObservation(mask, dt)
+    obs = _observation(cams, truth)
     proj = project_capsules(MODEL, cams, np.concatenate([truth, poses(rng, 5)]))
     w = EnergyWeights(silhouette=1.0, chamfer=0.5)
     fast, terms = image_energy(proj, obs, w, return_terms=True)
@@ -89,10 +94,7 @@ def test_moving_energy_matches_the_full_kernel(seed, joint, chamfer):
     rng = np.random.default_rng(seed)
     cams = cameras()
     truth = poses(rng, 1)
-    mask = render_silhouettes(project_capsules(MODEL, cams, truth))[0]
-    edges = np.stack([cv2.Canny(m * 255, 50, 150) for m in mask])
-    dt = np.stack([cv2.distanceTransform((e == 0).astype(np.uint8), cv2.DIST_L2, 3) for e in edges])
-    obs = FrameObservation(mask, dt if chamfer else None)
+    obs = _observation(cams, truth, chamfer)
     j = next(jj for jj in MODEL.joints if jj.name == joint)
     x = np.repeat(poses(rng, 1), 12, axis=0)
     x[1:, j.dofs] += rng.normal(scale=1.2, size=(11, j.dofs.size))

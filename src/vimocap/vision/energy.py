@@ -67,6 +67,46 @@ class FrameObservation:
             object.__setattr__(self, "keypoints", k)
 
 
+_ALL = np.zeros(0, dtype=np.bool_)
+
+
+@njit(cache=True, inline="always")
+def _draw(buf, ends, radius, valid, p, c, select, want):
+    """Fill particle p's capsules in camera c into buf (H, W): all of them where ``select`` is
+    empty, else those with ``select[k] == want``; returns their pixel bounding box (u0, u1, v0, v1),
+    empty (u1 < u0) when none is in view."""
+    H = buf.shape[0]
+    W = buf.shape[1]
+    bu0, bu1, bv0, bv1 = W, -1, H, -1
+    for k in range(valid.shape[2]):
+        if not valid[p, c, k] or (select.size > 0 and select[k] != want):
+            continue
+        e = ends[p, c, k]
+        ra = radius[p, c, k, 0]
+        rb = radius[p, c, k, 1]
+        u0, u1, v0, v1 = _bbox(e[0, 0], e[0, 1], e[1, 0], e[1, 1], ra, rb, W, H)
+        if u1 < u0 or v1 < v0:
+            continue
+        _fill(buf, e[0, 0], e[0, 1], e[1, 0], e[1, 1], ra, rb, u0, u1, v0, v1)
+        bu0 = min(bu0, u0)
+        bu1 = max(bu1, u1)
+        bv0 = min(bv0, v0)
+        bv1 = max(bv1, v1)
+    return bu0, bu1, bv0, bv1
+
+
+@njit(cache=True, inline="always")
+def _camera_terms(model_px, overlap, oc, cham, ncont, use_dt, w_sil, w_cham, out):
+    """One camera's silhouette and chamfer terms into out (2,); returns their weighted sum."""
+    e_sil = 0.5 * ((model_px - overlap) / max(model_px, 1) + (oc - overlap) / max(oc, 1))
+    if model_px == 0:
+        e_sil = 1.0
+    e_cham = cham / ncont if ncont > 0 else 1.0
+    out[0] = e_sil
+    out[1] = e_cham if use_dt else 0.0
+    return w_sil * e_sil + (w_cham * e_cham if use_dt else 0.0)
+
+
 @njit(cache=True, parallel=True)
 def _energy_kernel(ends, radius, valid, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale, out, terms):
     P, C, K = valid.shape
@@ -76,21 +116,7 @@ def _energy_kernel(ends, radius, valid, masks, obs_count, dt, use_dt, w_sil, w_c
         buf = np.zeros((H, W), dtype=np.uint8)
         total = 0.0
         for c in range(C):
-            bu0, bu1, bv0, bv1 = W, -1, H, -1
-            for k in range(K):
-                if not valid[p, c, k]:
-                    continue
-                e = ends[p, c, k]
-                ra = radius[p, c, k, 0]
-                rb = radius[p, c, k, 1]
-                u0, u1, v0, v1 = _bbox(e[0, 0], e[0, 1], e[1, 0], e[1, 1], ra, rb, W, H)
-                if u1 < u0 or v1 < v0:
-                    continue
-                _fill(buf, e[0, 0], e[0, 1], e[1, 0], e[1, 1], ra, rb, u0, u1, v0, v1)
-                bu0 = min(bu0, u0)
-                bu1 = max(bu1, u1)
-                bv0 = min(bv0, v0)
-                bv1 = max(bv1, v1)
+            bu0, bu1, bv0, bv1 = _draw(buf, ends, radius, valid, p, c, _ALL, False)
             model_px = 0
             overlap = 0
             cham = 0.0
@@ -111,14 +137,7 @@ def _energy_kernel(ends, radius, valid, masks, obs_count, dt, use_dt, w_sil, w_c
             for v in range(bv0, bv1 + 1):
                 for u in range(bu0, bu1 + 1):
                     buf[v, u] = 0
-            oc = obs_count[c]
-            e_sil = 0.5 * ((model_px - overlap) / max(model_px, 1) + (oc - overlap) / max(oc, 1))
-            if model_px == 0:
-                e_sil = 1.0
-            e_cham = cham / ncont if ncont > 0 else 1.0
-            terms[p, c, 0] = e_sil
-            terms[p, c, 1] = e_cham if use_dt else 0.0
-            total += w_sil * e_sil + (w_cham * e_cham if use_dt else 0.0)
+            total += _camera_terms(model_px, overlap, obs_count[c], cham, ncont, use_dt, w_sil, w_cham, terms[p, c])
         out[p] = total / C
 
 
@@ -130,19 +149,9 @@ def _static_base(ends, radius, valid, moving, masks, dt, use_dt, cham_scale, bas
     C = base.shape[0]
     H = base.shape[1]
     W = base.shape[2]
-    K = valid.shape[2]
     for c in range(C):
         buf = base[c]
-        for k in range(K):
-            if moving[k] or not valid[0, c, k]:
-                continue
-            e = ends[0, c, k]
-            ra = radius[0, c, k, 0]
-            rb = radius[0, c, k, 1]
-            u0, u1, v0, v1 = _bbox(e[0, 0], e[0, 1], e[1, 0], e[1, 1], ra, rb, W, H)
-            if u1 < u0 or v1 < v0:
-                continue
-            _fill(buf, e[0, 0], e[0, 1], e[1, 0], e[1, 1], ra, rb, u0, u1, v0, v1)
+        _draw(buf, ends, radius, valid, 0, c, moving, False)
         px = 0
         ov = 0
         csum = 0.0
@@ -184,21 +193,7 @@ def _moving_energy_kernel(ends, radius, valid, moving, masks, obs_count, dt, use
         total = 0.0
         for c in range(C):
             S = base[c]
-            bu0, bu1, bv0, bv1 = W, -1, H, -1
-            for k in range(K):
-                if not moving[k] or not valid[p, c, k]:
-                    continue
-                e = ends[p, c, k]
-                ra = radius[p, c, k, 0]
-                rb = radius[p, c, k, 1]
-                u0, u1, v0, v1 = _bbox(e[0, 0], e[0, 1], e[1, 0], e[1, 1], ra, rb, W, H)
-                if u1 < u0 or v1 < v0:
-                    continue
-                _fill(buf, e[0, 0], e[0, 1], e[1, 0], e[1, 1], ra, rb, u0, u1, v0, v1)
-                bu0 = min(bu0, u0)
-                bu1 = max(bu1, u1)
-                bv0 = min(bv0, v0)
-                bv1 = max(bv1, v1)
+            bu0, bu1, bv0, bv1 = _draw(buf, ends, radius, valid, p, c, moving, True)
             model_px = int(stats[c, 0])
             overlap = int(stats[c, 1])
             cham = stats[c, 2]
@@ -236,14 +231,7 @@ def _moving_energy_kernel(ends, radius, valid, moving, masks, obs_count, dt, use
                 for v in range(bv0, bv1 + 1):
                     for u in range(bu0, bu1 + 1):
                         buf[v, u] = 0
-            oc = obs_count[c]
-            e_sil = 0.5 * ((model_px - overlap) / max(model_px, 1) + (oc - overlap) / max(oc, 1))
-            if model_px == 0:
-                e_sil = 1.0
-            e_cham = cham / ncont if ncont > 0 else 1.0
-            terms[p, c, 0] = e_sil
-            terms[p, c, 1] = e_cham if use_dt else 0.0
-            total += w_sil * e_sil + (w_cham * e_cham if use_dt else 0.0)
+            total += _camera_terms(model_px, overlap, obs_count[c], cham, ncont, use_dt, w_sil, w_cham, terms[p, c])
         out[p] = total / C
 
 
