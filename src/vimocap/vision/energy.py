@@ -96,6 +96,19 @@ def _draw(buf, ends, radius, valid, p, c, select, want):
 
 
 @njit(cache=True, inline="always")
+def _contour_d(buf, dt, c, v, u, cham_scale):
+    """Chamfer term of a silhouette pixel (v, u) of buf on its contour (a 4-neighbour outside or the
+    image border): its edge distance over ``cham_scale``, capped at 1; -1 for an interior pixel."""
+    H = buf.shape[0]
+    W = buf.shape[1]
+    if (u == 0 or v == 0 or u == W - 1 or v == H - 1 or buf[v, u - 1] == 0 or buf[v, u + 1] == 0
+            or buf[v - 1, u] == 0 or buf[v + 1, u] == 0):
+        d = dt[c, v, u] / cham_scale
+        return d if d < 1.0 else 1.0
+    return -1.0
+
+
+@njit(cache=True, inline="always")
 def _camera_terms(model_px, overlap, oc, cham, ncont, use_dt, w_sil, w_cham, out):
     """One camera's silhouette and chamfer terms into out (2,); returns their weighted sum."""
     e_sil = 0.5 * ((model_px - overlap) / max(model_px, 1) + (oc - overlap) / max(oc, 1))
@@ -128,11 +141,9 @@ def _energy_kernel(ends, radius, valid, masks, obs_count, dt, use_dt, w_sil, w_c
                         if masks[c, v, u]:
                             overlap += 1
                         if use_dt:
-                            edge = (u == 0 or v == 0 or u == W - 1 or v == H - 1 or buf[v, u - 1] == 0
-                                    or buf[v, u + 1] == 0 or buf[v - 1, u] == 0 or buf[v + 1, u] == 0)
-                            if edge:
-                                d = dt[c, v, u] / cham_scale
-                                cham += d if d < 1.0 else 1.0
+                            d = _contour_d(buf, dt, c, v, u, cham_scale)
+                            if d >= 0.0:
+                                cham += d
                                 ncont += 1
             for v in range(bv0, bv1 + 1):
                 for u in range(bu0, bu1 + 1):
@@ -165,11 +176,8 @@ def _static_base(ends, radius, valid, moving, masks, dt, use_dt, cham_scale, bas
                     if masks[c, v, u]:
                         ov += 1
                     if use_dt:
-                        edge = (u == 0 or v == 0 or u == W - 1 or v == H - 1 or buf[v, u - 1] == 0
-                                or buf[v, u + 1] == 0 or buf[v - 1, u] == 0 or buf[v + 1, u] == 0)
-                        if edge:
-                            d = dt[c, v, u] / cham_scale
-                            d = d if d < 1.0 else 1.0
+                        d = _contour_d(buf, dt, c, v, u, cham_scale)
+                        if d >= 0.0:
                             rs += d
                             rn += 1.0
                             csum += d
