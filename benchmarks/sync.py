@@ -302,13 +302,16 @@ def imu_bench(rng, sessions: int, speech):
 # ----------------------------------------------------------------------------- main
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="fewer pairs (about a third)")
+    ap.add_argument("--quick", action="store_true", help="fewer pairs (6 instead of 30 per room cell)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-peers", action="store_true")
     args = ap.parse_args()
     q = args.quick
-    n_room, n_hall, n_long, n_clap, n_prop, n_imu = (3, 3, 1, 4, 2, 2) if q else (6, 6, 2, 8, 4, 4)
+    # 30 room pairs per cell: the median |error| of ~0.003 ms is then known to about +-0.001 ms
+    # (bootstrap 90 % range); with 6 pairs it moved by +-0.002 ms between seeds.
+    n_room, n_hall, n_long, n_clap, n_prop, n_imu = (6, 3, 1, 4, 2, 2) if q else (30, 6, 2, 8, 4, 4)
     rng = np.random.default_rng(args.seed)
+    load_start = round(os.getloadavg()[0], 2)
     speech, used = load_speech()
     out = {"benchmark": "audio sync (cameras) and clap sync (IMUs)", "sources": used,
            "source_seconds": round(speech.size / FS, 1), "failure_threshold_ms": FAIL_MS,
@@ -406,12 +409,14 @@ def main() -> None:
         out["peers"] = {p: None for p in PEERS}
         out["peers_reason"] = {p: "--no-peers" for p in PEERS}
     else:
-        peers, reasons = run_peers(jobs, truths, groups, tmp, timeout=150 if q else 240)
+        # syncstart takes ~1.3 s a pair: the timeout grows with the number of pairs
+        peers, reasons = run_peers(jobs, truths, groups, tmp, timeout=max(150 if q else 240, 4.0 * len(jobs)))
         out["peers"] = peers
         out["peers_reason"] = reasons
     out["imu_clap_sync"] = imu_bench(rng, n_imu, speech)
     out["env"] = {"vimocap": vimocap.__version__, "numpy": np.__version__, "python": platform.python_version(),
-                  "cpu_count": os.cpu_count(), "load_average_1min": round(os.getloadavg()[0], 2)}
+                  "cpu_count": os.cpu_count(), "load_average_1min_start": load_start,
+                  "load_average_1min": round(os.getloadavg()[0], 2)}
     print(json.dumps(out, indent=2))
 
 

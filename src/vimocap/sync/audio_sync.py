@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from vimocap._validate import check_positive
-from vimocap.sync.audio_io import AudioTrack, as_track, read_audio, resample
+from vimocap.sync.audio_io import AudioTrack, as_track, read_audio
 from vimocap.sync.offsets import (SPEED_OF_SOUND, PairMeasurement, propagation_delays, remove_propagation,
                                   solve_offsets, speed_of_sound)
-from vimocap.sync.pairwise import PairOptions, pair_offset
+from vimocap.sync.pairwise import PairOptions, pair_offset, prepare_track
 
 log = logging.getLogger(__name__)
 
@@ -147,11 +147,12 @@ def sync_audio(files_or_arrays, *, rate: float | None = None, names: list[str] |
         opt = replace(opt, max_offset=opt.max_offset if max_offset is None else check_positive(max_offset, "max_offset"),
                       drift=opt.drift and drift)
     common = min(t.rate for t in tracks) if rate is None else check_positive(rate, "rate")
-    tracks = [resample(t, common) for t in tracks]
     n = len(tracks)
+    # each track resampled once, straight to the analysis rate, and shared by all its pairs
+    prepared = [prepare_track(t, opt, rate=common) for t in tracks]
     pairs, meas = [], []
     for i, j in combinations(range(n), 2):
-        r = pair_offset(tracks[i], tracks[j], opt)
+        r = pair_offset(prepared[i], prepared[j], opt)
         log.info("%s <- %s: offset %.6f s, drift %.2f ppm, PSR %.1f (%s)", tracks[i].name, tracks[j].name,
                  r.offset, r.drift_ppm, r.confidence, r.method)
         pairs.append(r)

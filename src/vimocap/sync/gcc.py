@@ -135,7 +135,7 @@ def weighted_cross_spectrum(a: np.ndarray, b: np.ndarray, rate: float, nfft: int
         W = mask / (den + floor) ** beta
     else:
         raise ValueError(f"weighting: expected one of {WEIGHTINGS}, got {weighting!r}")
-    return W * R
+    return W.astype(R.real.dtype, copy=False) * R
 
 
 def _newton_refine(G: np.ndarray, nfft: int, ym: float, y0: float, yp: float, iters: int = 8,
@@ -149,47 +149,75 @@ def _newton_refine(G: np.ndarray, nfft: int, ym: float, y0: float, yp: float, it
     (within ``|tau| <= 1`` sample a group's phases differ by under ``pi / blocks``, which
     changes the maximum by far less than 1e-6 sample).
     """
-    c = np.where(np.arange(G.shape[0]) % (nfft // 2) == 0, 1.0, 2.0) * G
-    k = np.arange(G.shape[0], dtype=np.float64)
-    q = max(1, G.shape[0] // blocks)
-    n = (G.shape[0] // q) * q
-    cb = c[:n].reshape(-1, q).sum(axis=1)
+    tau = newton_refine_batch(np.asarray(G)[None, :], nfft, np.array([ym]), np.array([y0]), np.array([yp]),
+                              iters=iters, blocks=blocks)
+    return float(tau[0])
+
+
+def newton_refine_batch(G: np.ndarray, nfft: int, ym, y0, yp, *, iters: int = 8, blocks: int = 4096) -> np.ndarray:
+    """:func:`_newton_refine` for each row of ``G`` ``(K, nfft // 2 + 1)``: ``(K,)`` sub-sample maxima, samples.
+
+    ``ym, y0, yp``: ``(K,)`` correlation values at lags -1, 0, +1 of each row's integer peak.
+    """
+    G = np.asarray(G)
+    K, nb = G.shape
+    cw = np.full(nb, 2.0)
+    cw[0] = 1.0
+    if nfft % 2 == 0 and nb == nfft // 2 + 1:
+        cw[-1] = 1.0
+    c = G * cw
+    k = np.arange(nb, dtype=np.float64)
+    q = max(1, nb // blocks)
+    n = (nb // q) * q
+    cb = c[:, :n].reshape(K, -1, q).sum(axis=2)
     kb = k[:n].reshape(-1, q).mean(axis=1)
-    if n < G.shape[0]:
-        cb = np.append(cb, c[n:].sum())
+    if n < nb:
+        cb = np.concatenate([cb, c[:, n:].sum(axis=1, keepdims=True)], axis=1)
         kb = np.append(kb, k[n:].mean())
-    keep = cb != 0
-    cb, w = cb[keep], 2.0 * np.pi * kb[keep] / nfft
-    if cb.size == 0:
-        return 0.0
+    keep = np.any(cb != 0, axis=0)
+    cb = cb[:, keep].astype(np.complex128)
+    w = 2.0 * np.pi * kb[keep] / nfft
+    tau = np.zeros(K)
+    if cb.shape[1] == 0:
+        return tau
+    ym, y0, yp = (np.asarray(v, dtype=np.float64).reshape(K) for v in (ym, y0, yp))
     den = ym - 2 * y0 + yp
-    tau = 0.5 * (ym - yp) / den if den < 0 else 0.0
-    tau = float(np.clip(tau, -0.5, 0.5))
+    ok = den < 0
+    tau[ok] = 0.5 * (ym[ok] - yp[ok]) / den[ok]
+    tau = np.clip(tau, -0.5, 0.5)
+    active = np.ones(K, bool)
+    w2 = w * w
     for _ in range(iters):
-        e = cb * np.exp(1j * w * tau)
-        d1 = float(np.dot(w, -e.imag))
-        d2 = float(np.dot(w * w, -e.real))
-        if not d2 < 0:
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
             break
-        step = float(np.clip(-d1 / d2, -0.25, 0.25))
-        tau += step
-        if abs(step) < 1e-7:
-            break
-    return float(np.clip(tau, -1.0, 1.0))
+        e = cb[idx] * np.exp(1j * w[None, :] * tau[idx, None])
+        d1 = -(e.imag @ w)
+        d2 = -(e.real @ w2)
+        good = d2 < 0
+        step = np.zeros(idx.size)
+        step[good] = np.clip(-d1[good] / d2[good], -0.25, 0.25)
+        tau[idx] += step
+        active[idx] = good & (np.abs(step) >= 1e-7)
+    return np.clip(tau, -1.0, 1.0)
 
 
 def correlate(a, b, rate: float, *, lag_range: tuple[float, float] | None = None, weighting: str = "scot",
               beta: float = 0.8, band: tuple[float, float] = (100.0, 8000.0), smooth_hz: float = 30.0,
-              exclude: float = 0.005, refine: bool = True, center: float | None = None) -> Peak:
+              exclude: float = 0.005, refine: bool = True, center: float | None = None,
+              single: bool = False) -> Peak:
     """GCC peak of ``b`` against ``a`` (both ``(n,)`` at ``rate`` Hz); lag convention in the module doc.
 
     ``lag_range`` (s): the lags searched, ``(lo, hi)``; default every lag where the tracks overlap.
     ``exclude`` (s): half-width around the peak left out of the sidelobe statistics.
     ``center`` (s): the expected lag, for ``weighting="ml"`` (default: the middle of ``lag_range``).
+    ``refine``: refine the peak to a fraction of a sample (else the integer peak).
+    ``single``: single-precision FFTs (faster; for a coarse search: lags to about 1e-3 sample).
     The inputs are used as given: fade their ends first (:func:`fade`).
     """
-    a = np.asarray(a, dtype=np.float64)
-    b = np.asarray(b, dtype=np.float64)
+    dt = np.float32 if single else np.float64
+    a = np.asarray(a, dtype=dt)
+    b = np.asarray(b, dtype=dt)
     na, nb = a.shape[0], b.shape[0]
     if lag_range is None:
         lo, hi = -(nb - 1), na - 1
