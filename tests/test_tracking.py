@@ -186,3 +186,8 @@ def test_refine_config_is_checked():
         TrackerConfig(refine_particles=1)
     with pytest.raises(ValueError, match="refine_spread"):
         TrackerConfig(refine_particles=10, refine_spread=0.0)
+    from vimocap.tracking.run import TrackConfig
+
+    for bad in ({"refine_particles": 60.0}, {"refine_layers": -1}, {"refine_particles": 1}):
+        with pytest.raises(ValueError, match="refine_"):
+            TrackConfig(**bad)

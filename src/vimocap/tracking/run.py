@@ -73,7 +73,8 @@ class TrackConfig:
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode: expected one of {MODES}, got {self.mode!r}")
-        for f in ("particles", "layers", "seed", "checkpoint_every", "init_refine"):
+        for f in ("particles", "layers", "seed", "checkpoint_every", "init_refine", "refine_particles",
+                  "refine_layers"):
             v = getattr(self, f)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ValueError(f"{f}: expected a non-negative integer, got {v!r}")

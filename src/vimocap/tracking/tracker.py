@@ -113,7 +113,8 @@ class TrackerConfig:
         if not (self.neutral_weight >= 0 and self.neutral_std > 0):
             raise ValueError(f"neutral_weight, neutral_std: expected >= 0 and > 0, got {self.neutral_weight}, "
                              f"{self.neutral_std}")
-        if self.refine_particles < 0 or (self.refine_particles and (self.refine_particles < 2 or self.refine_layers < 1)):
+        off_or_ok = self.refine_particles == 0 or (self.refine_particles >= 2 and self.refine_layers >= 1)
+        if self.refine_particles < 0 or not off_or_ok:
             raise ValueError(f"refine_particles, refine_layers: expected 0 (off) or >= 2 particles and >= 1 layer, got "
                              f"{self.refine_particles}, {self.refine_layers}")
         if not self.refine_spread > 0:
