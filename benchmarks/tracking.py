@@ -9,7 +9,7 @@ per clip and mode MPJPE, PA-MPJPE, validation error (mean/median), frames over 1
 time split (render+energy, IK, resampling, FK), plus the hybrid/video ratios.
 
 ``python benchmarks/tracking.py [--clips walk run] [--duration 5] [--particles 150] [--layers 6]
-[--refine-particles 60] [--refine-layers 4] [--step 2] [--working-width 160] [--out DIR]``
+[--refine-particles 60] [--refine-layers 4] [--keypoints 0] [--step 2] [--working-width 160] [--out DIR]``
 """
 
 from __future__ import annotations
@@ -48,17 +48,20 @@ def main() -> None:
     ap.add_argument("--layers", type=int, default=TrackConfig.layers)
     ap.add_argument("--refine-particles", type=int, default=TrackConfig.refine_particles)
     ap.add_argument("--refine-layers", type=int, default=TrackConfig.refine_layers)
+    ap.add_argument("--keypoints", type=float, default=0.0,
+                    help="weight of the 2D keypoint term (the sessions' COCO-17 detections; default 0: silhouettes only)")
     ap.add_argument("--step", type=int, default=2, help="track every STEP-th frame (default 2: 25 fps of 50)")
     ap.add_argument("--modes", nargs="+", default=["hybrid", "video"])
     ap.add_argument("--out", default=None, help="keep the sessions and results here (default: a temporary folder)")
     args = ap.parse_args()
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="vimocap-bench-tracking-"))
     track = TrackConfig(particles=args.particles, layers=args.layers, refine_particles=args.refine_particles,
-                        refine_layers=args.refine_layers,
+                        refine_layers=args.refine_layers, keypoints=args.keypoints,
                         inputs=InputConfig(working_width=args.working_width, step=args.step))
     report = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
               "date": time.strftime("%Y-%m-%d"), "particles_x_layers": f"{args.particles}x{args.layers}",
               "refine_particles_x_layers": f"{args.refine_particles}x{args.refine_layers}",
+              "keypoints": args.keypoints,
               "working_width": args.working_width, "step": args.step, "clips": {}}
     for clip in _clips(args.clips):
         name = Path(clip).stem
