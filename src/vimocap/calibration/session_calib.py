@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 
@@ -78,8 +80,20 @@ def _video_poses(inputs, obs_by_frame: dict, rng) -> dict:
     return {i: initial_pose(tracker, FrameInput(o), rng, refine=4, arm_grid=False) for i, o in obs_by_frame.items()}
 
 
-def _heading_search(inputs, frames: int, rng, video_start: bool = False):
-    """(frame indices, energies(headings, tilt) -> (frames, headings)) for the heading search."""
+class _HeadingSearch(NamedTuple):
+    """pick: frame indices; energies(headings, tilt) -> (frames, headings); starts: per frame the
+    video-only pose (empty without video_start); obs: per frame its observation; split: the
+    tracking sensors' active/passive split."""
+
+    pick: np.ndarray
+    energies: Callable
+    starts: dict
+    obs: dict
+    split: object
+
+
+def _heading_search(inputs, frames: int, rng, video_start: bool = False) -> _HeadingSearch:
+    """The frames and the energy function of the heading search (see :class:`_HeadingSearch`)."""
     from vimocap.manifold.reconstruct import reconstruct
     from vimocap.manifold.split import split_for_sensors
     from vimocap.tracking.start import on_floor, silhouette_centre
@@ -120,10 +134,7 @@ def _heading_search(inputs, frames: int, rng, video_start: bool = False):
             E[r] = image_energy(project_capsules(model, inputs.cameras, np.array(poses)), obs, weights)
         return E
 
-    energies.starts = starts
-    energies.obs = obs_all
-    energies.split = split
-    return pick, energies
+    return _HeadingSearch(pick, energies, starts, obs_all, split)
 
 
 def _quadratic_min(h: np.ndarray, E: np.ndarray) -> float:
@@ -140,7 +151,7 @@ def _quadratic_min(h: np.ndarray, E: np.ndarray) -> float:
     return float(h[k])
 
 
-def _hybrid_energies(inputs, pick, search, tilt, headings, seed: int) -> np.ndarray:
+def _hybrid_energies(inputs, search: _HeadingSearch, tilt, headings, seed: int) -> np.ndarray:
     """(frames, headings) lowest image energies of hybrid annealing (the IMUs give the passive
     joints under ``R_WI = Rz(h) tilt``; translation, knees, trunk and arms are re-fitted from the
     video-only pose for each heading). The same random numbers per frame for every heading keep
@@ -152,10 +163,10 @@ def _hybrid_energies(inputs, pick, search, tilt, headings, seed: int) -> np.ndar
     cfg = TrackerConfig(mode="hybrid", annealing=AnnealingConfig(particles=200, layers=8),
                         weights=EnergyWeights(silhouette=1.0, chamfer=0.0), neutral_weight=0.05,
                         orientation_sigma_deg=0.0)
-    E = np.zeros((len(pick), len(headings)))
+    E = np.zeros((len(search.pick), len(headings)))
     for j, h in enumerate(headings):
         tracker = Tracker(inputs.model, inputs.cameras, cfg, split=search.split, R_WI=rot_z(h) @ tilt)
-        for r, i in enumerate(pick):
+        for r, i in enumerate(search.pick):
             frame = FrameInput(search.obs[i], inputs.R_IS[i, inputs.tracking])
             E[r, j] = tracker.step(search.starts[i], frame, np.random.default_rng([seed, r]))[1]
     return E
@@ -186,9 +197,10 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
     tilt, tilt_fit = _tilt(session)
     rng = np.random.default_rng(seed)
     if video_frames > 0:
-        pick, energies = _heading_search(inputs, video_frames, rng, video_start=True)
+        search = _heading_search(inputs, video_frames, rng, video_start=True)
     else:
-        pick, energies = _heading_search(inputs, frames, rng)
+        search = _heading_search(inputs, frames, rng)
+    pick, energies = search.pick, search.energies
     coarse = np.deg2rad(np.arange(-180.0, 180.0, 2.0))
     Ec = energies(coarse, tilt)
     k = int(np.argmin(Ec.sum(axis=0)))
@@ -201,10 +213,10 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
         # two grids (4 then 1.5 degrees) of hybrid fits, each closed by a parabola through its minimum
         coarse_heading = heading
         grid = heading + np.deg2rad(np.arange(-16.0, 16.001, 4.0))
-        Eh = _hybrid_energies(inputs, pick, energies, tilt, grid, seed)
+        Eh = _hybrid_energies(inputs, search, tilt, grid, seed)
         h1 = _quadratic_min(grid, Eh.sum(axis=0))
         grid2 = h1 + np.deg2rad(np.arange(-3.0, 3.001, 1.5))
-        Eh2 = _hybrid_energies(inputs, pick, energies, tilt, grid2, seed)
+        Eh2 = _hybrid_energies(inputs, search, tilt, grid2, seed)
         heading = _quadratic_min(grid2, Eh2.sum(axis=0))
         per_frame = np.rad2deg(grid2[np.argmin(Eh2, axis=1)])
         refined = {"heading_first_search_deg": math.degrees(coarse_heading),
