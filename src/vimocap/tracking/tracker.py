@@ -54,7 +54,7 @@ from vimocap.geometry.rotations import exp_so3, log_so3
 from vimocap.manifold.reconstruct import reconstruct
 from vimocap.manifold.split import ManifoldSplit
 from vimocap.stats.orientation_noise import sample_rotation_noise
-from vimocap.tracking.annealing import AnnealingConfig, anneal
+from vimocap.tracking.annealing import AnnealingConfig, _reflect, anneal
 from vimocap.vision.energy import EnergyWeights, FrameObservation, image_energy, image_energy_moving, keypoint_energy
 from vimocap.vision.keypoints import KeypointMapping
 from vimocap.vision.render import project_capsules
@@ -177,10 +177,23 @@ def twist_dofs(model: BodyModel, min_cos: float = 0.8) -> np.ndarray:
     return np.array(sorted(out), dtype=np.int64)
 
 
-def _limb_subtrees(model: BodyModel) -> list[np.ndarray]:
-    """The refinement groups' DoFs: the root translation, each spine joint's own DoFs (3-DoF
-    joints from the root that branch: the chest), then every DoF of the subtree of each joint
-    hanging off that trunk (neck, shoulders, hips)."""
+def _subtree_segments(model: BodyModel, roots: set) -> set:
+    """The segments of the subtrees rooted at the segments ``roots`` (themselves included)."""
+    out, stack = set(), list(roots)
+    while stack:
+        sgm = stack.pop()
+        if sgm in out:
+            continue
+        out.add(sgm)
+        stack.extend(j.segment for j in model.joints if j.parent_segment == sgm)
+    return out
+
+
+def _limb_subtrees(model: BodyModel) -> list[tuple[np.ndarray, set]]:
+    """The refinement groups, each as (its DoFs, the segments it moves): the root translation, each
+    spine joint's own DoFs (3-DoF joints from the root that branch: the chest; its subtree follows
+    rigidly), then every DoF of the subtree of each joint hanging off that trunk (neck, shoulders,
+    hips)."""
     joints = model.joints
     n_kids = {j.segment: sum(1 for jj in joints if jj.parent_segment == j.segment) for j in joints}
     trunk = {joints[0].segment}
@@ -191,32 +204,17 @@ def _limb_subtrees(model: BodyModel) -> list[np.ndarray]:
             break
         seg = spine[0].segment
         trunk.add(seg)
-    # the root translation, then each spine joint's own rotation (its subtree follows rigidly)
-    out = [np.array([int(d) for d in joints[0].dofs if not model.dof_is_rotation[d]], dtype=np.int64)]
-    out += [np.array(j.dofs, dtype=np.int64) for j in joints[1:] if j.segment in trunk]
+    root = joints[0]
+    out = [(np.array([int(d) for d in root.dofs if not model.dof_is_rotation[d]], dtype=np.int64),
+            _subtree_segments(model, {root.segment}))]
+    out += [(np.array(j.dofs, dtype=np.int64), _subtree_segments(model, {j.segment}))
+            for j in joints[1:] if j.segment in trunk]
     for j in joints[1:]:
         if j.parent_segment not in trunk or j.segment in trunk:
             continue
-        sub, stack = [], [j.segment]
-        while stack:
-            sgm = stack.pop()
-            for jj in joints:
-                if jj.segment == sgm:
-                    sub.extend(int(d) for d in jj.dofs)
-                if jj.parent_segment == sgm:
-                    stack.append(jj.segment)
-        out.append(np.array(sorted(set(sub)), dtype=np.int64))
-    return out
-
-
-def _subtree_segments(model: BodyModel, roots: set) -> set:
-    out, stack = set(), list(roots)
-    while stack:
-        sgm = stack.pop()
-        if sgm in out:
-            continue
-        out.add(sgm)
-        stack.extend(j.segment for j in model.joints if j.parent_segment == sgm)
+        segs = _subtree_segments(model, {j.segment})
+        dofs = sorted({int(d) for jj in joints if jj.segment in segs for d in jj.dofs})
+        out.append((np.array(dofs, dtype=np.int64), segs))
     return out
 
 
@@ -230,7 +228,7 @@ def limb_groups(model: BodyModel, sampled: np.ndarray) -> list[np.ndarray]:
     rest held, the images decide each limb alone (the partitioned sampling of MacCormick and
     Isard, as a last stage of each frame's annealing)."""
     sampled = np.asarray(sampled, dtype=np.int64)
-    groups = [np.intersect1d(sub, sampled) for sub in _limb_subtrees(model)]
+    groups = [np.intersect1d(dofs, sampled) for dofs, _ in _limb_subtrees(model)]
     return [g for g in groups if g.size]
 
 
@@ -279,24 +277,26 @@ class Tracker:
         self._site_seg = np.array([model.segment_index(st.segment) for st in model.sites], dtype=np.int64)
         self._site_pos = np.array([st.position for st in model.sites]).reshape(-1, 3)
         self._x_prev: np.ndarray | None = None
+        # per-limb refinement groups, with the capsules each moves (None: all; the rest is drawn
+        # once per group) and whether it runs through the hybrid projection (a leg under shank and
+        # foot sensors holds passive DoFs; arms and head are on no IMU chain)
         self.limb_groups: list[np.ndarray] = []
-        fixed = None
+        self._group_moving: list[np.ndarray | None] = []
+        self._group_on_chain: list[bool] = []
         if config.refine_particles and config.mode != "imu":
+            chains = set()
             if split is not None and config.mode == "hybrid":
-                fixed = np.unique(np.concatenate([np.concatenate([g.dofs, g.before, g.between1, g.between2, g.after])
-                                                  for g in split.groups]).astype(np.int64))
-            self.limb_groups = limb_groups(model, self.active)
-        # a group whose subtree holds passive DoFs (a leg under shank and foot sensors) is refined
-        # through the hybrid projection; arms and head are not on any IMU chain
-        subs = [sub for sub in _limb_subtrees(model) if np.intersect1d(sub, self.active).size]
-        self._group_on_chain = [fixed is not None and bool(np.intersect1d(sub, fixed).size) for sub in subs]
-        # the capsules a group moves (its joints' subtrees): the rest is drawn once per group
-        cap_seg = model.capsule_arrays()[0]
-        self._group_moving = []
-        for g in self.limb_groups:
-            segs = _subtree_segments(model, {j.segment for j in model.joints if np.intersect1d(j.dofs, g).size})
-            mv = np.isin(cap_seg, sorted(segs))
-            self._group_moving.append(None if mv.all() else mv)
+                chains = {int(d) for g in split.groups for a in (g.dofs, g.before, g.between1, g.between2, g.after)
+                          for d in a}
+            cap_seg = model.capsule_arrays()[0]
+            for dofs, segs in _limb_subtrees(model):
+                g = np.intersect1d(dofs, self.active)
+                if not g.size:
+                    continue
+                mv = np.isin(cap_seg, sorted(segs))
+                self.limb_groups.append(g)
+                self._group_moving.append(None if mv.all() else mv)
+                self._group_on_chain.append(bool(set(dofs.tolist()) & chains))
 
     # ------------------------------------------------------------------ energy
     def _energy(self, obs: FrameObservation, poses: np.ndarray, moving: np.ndarray | None = None) -> np.ndarray:
@@ -465,7 +465,7 @@ class Tracker:
                 x0[1:, g] = rng.uniform(lo, hi, size=(ann.particles - 1, g.size))
             else:
                 x0[1:, g] += rng.normal(size=(ann.particles - 1, g.size)) * (cfg.refine_spread * self.prior_std[g])
-            x0 = _reflect_rows(x0, self.lower, self.upper)
+            x0 = _reflect(x0, self.lower, self.upper)
             pj = project if on_chain else None
             # outside the group's subtree every particle holds est's pose: its capsules are drawn once
             res = anneal(lambda x, mv=mv: self._energy(obs, x, mv), x0, ann, rng, project=pj, lower=self.lower,
@@ -524,8 +524,3 @@ class Tracker:
         dt = time.perf_counter() - t0
         return TrackResult(np.array(poses), np.array(energies), dict(self.timings), len(poses), dt)
 
-
-def _reflect_rows(x: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    x = np.where(x < lower, 2 * lower - x, x)
-    x = np.where(x > upper, 2 * upper - x, x)
-    return np.clip(x, lower, upper)
