@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from vimocap.body import default_humanoid
 from vimocap.vision.camera import Camera, intrinsic_matrix
 from vimocap.vision.energy import (EnergyWeights, FrameObservation, image_energy, image_energy_moving,
-                                   image_energy_reference, keypoint_energy)
+                                   image_energy_reference, keypoint_energy, moving_base)
 from vimocap.vision.render import project_capsules, render_silhouettes, render_silhouettes_reference
 
 MODEL = default_humanoid()
@@ -113,6 +113,34 @@ def test_moving_energy_matches_the_full_kernel(seed, joint, chamfer):
     assert np.ptp(full) > 0  # the particles do differ
     with pytest.raises(ValueError, match="moving"):
         image_energy_moving(proj, obs, moving[:-1], w)
+    # the held capsules rendered once, from another pose with the same held part, serve every call
+    held = x[:1].copy()
+    held[0, j.dofs] += 0.3  # differs only in the moving subtree
+    base = moving_base(project_capsules(MODEL, cams, held), obs, moving, w)
+    for part in (slice(0, 5), slice(5, 12)):
+        np.testing.assert_allclose(image_energy_moving(project_capsules(MODEL, cams, x[part]), obs, moving, w,
+                                                       base=base), full[part], atol=1e-12)
+    with pytest.raises(ValueError, match="base"):
+        image_energy_moving(proj, obs, ~moving, w, base=base)
+
+
+def test_observation_mask_counts_and_camera_stacks_are_built_once():
+    from vimocap.vision.camera import _stack_kernel_params, kernel_params
+
+    cams = cameras()
+    obs = _observation(cams, poses(np.random.default_rng(0), 1), True)
+    np.testing.assert_array_equal(obs.mask_counts, obs.masks.reshape(len(cams), -1).sum(axis=1))
+    assert obs.mask_counts is obs.mask_counts
+    a, b = kernel_params(cams), kernel_params(list(cams))
+    assert all(u is v for u, v in zip(a, b))  # the same cameras: the same stack
+    for u, v in zip(a, _stack_kernel_params(cams)):
+        np.testing.assert_array_equal(u, v)
+        assert not u.flags.writeable
+    other = kernel_params(cameras(2))
+    assert other[0].shape[0] == 2 and other[0] is not a[0]
+    caps = MODEL.capsule_arrays()
+    assert caps is MODEL.capsule_arrays() and not any(c.flags.writeable for c in caps)
+    assert caps[0].dtype == np.int64
 
 
 def test_energy_grows_with_pose_error():

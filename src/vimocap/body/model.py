@@ -525,7 +525,10 @@ class BodyModel:
 
     def capsule_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """All capsules as flat arrays: segment index (K,), p0 (K, 3), p1 (K, 3) in the segment
-        frames, radius (K,), metres."""
+        frames, radius (K,), metres. Read-only, built once per model (the renderer asks on every call)."""
+        cached = self.__dict__.get("_capsule_cache")
+        if cached is not None:
+            return cached
         seg, p0, p1, r = [], [], [], []
         for k, s in enumerate(self.segments):
             for c in s.capsules:
@@ -533,8 +536,10 @@ class BodyModel:
                 p0.append(c.p0)
                 p1.append(c.p1)
                 r.append(c.radius)
-        return (np.array(seg, dtype=np.int64), np.array(p0).reshape(-1, 3), np.array(p1).reshape(-1, 3),
-                np.array(r, dtype=np.float64))
+        out = (_ro_int(seg), _readonly(np.array(p0, dtype=np.float64).reshape(-1, 3)),
+               _readonly(np.array(p1, dtype=np.float64).reshape(-1, 3)), _readonly(np.array(r, dtype=np.float64)))
+        object.__setattr__(self, "_capsule_cache", out)  # frozen model: its capsules never change
+        return out
 
     def check_poses(self, poses, name: str = "poses") -> np.ndarray:
         """Validate poses ``(..., D)`` (float, finite) and return them as float64."""

@@ -194,8 +194,29 @@ def _project_kernel(P, R, t, fx, fy, cx, cy, d, r2_max, uv, valid):  # pragma: n
         valid[i] = ok
 
 
+_KERNEL_PARAMS: dict = {}
+
+
 def kernel_params(cameras) -> tuple:
-    """Stacked camera parameters for numba kernels: R (C,3,3), t (C,3), fx fy cx cy (C,4), d (C,8), r2_max (C,)."""
+    """Stacked camera parameters for numba kernels: R (C,3,3), t (C,3), fx fy cx cy (C,4), d (C,8), r2_max (C,).
+
+    Cameras are immutable, so the stack of the same camera objects is built once (the tracker
+    asks on every energy call) and returned read-only."""
+    cams = tuple(cameras)
+    key = tuple(map(id, cams))
+    hit = _KERNEL_PARAMS.get(key)
+    if hit is not None and all(a is b for a, b in zip(hit[0], cams)):
+        return hit[1]
+    out = _stack_kernel_params(cams)
+    for a in out:
+        a.setflags(write=False)
+    if len(_KERNEL_PARAMS) >= 32:
+        _KERNEL_PARAMS.clear()
+    _KERNEL_PARAMS[key] = (cams, out)  # holds the cameras, so their ids stay theirs
+    return out
+
+
+def _stack_kernel_params(cameras) -> tuple:
     R = np.ascontiguousarray(np.stack([c.R_CW for c in cameras]))
     t = np.ascontiguousarray(np.stack([c.t_CW for c in cameras]))
     intr = np.array([[c.fx, c.fy, c.cx, c.cy] for c in cameras])

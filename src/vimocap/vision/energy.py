@@ -16,14 +16,15 @@ particle into a scratch image and compares it in one pass (numba, parallel over 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
 from vimocap.vision.render import ProjectedCapsules, _bbox, _fill
 
-__all__ = ["EnergyWeights", "FrameObservation", "image_energy", "image_energy_moving", "image_energy_reference",
-           "keypoint_energy"]
+__all__ = ["EnergyWeights", "FrameObservation", "MovingBase", "image_energy", "image_energy_moving",
+           "image_energy_reference", "keypoint_energy", "moving_base"]
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,15 @@ class FrameObservation:
     masks: np.ndarray
     edge_dt: np.ndarray | None = None
     keypoints: np.ndarray | None = None
+
+    @property
+    def mask_counts(self) -> np.ndarray:
+        """(C,) int64 foreground pixels per camera (computed once; the masks are not changed)."""
+        n = self.__dict__.get("_mask_counts")
+        if n is None:
+            n = self.masks.reshape(self.masks.shape[0], -1).sum(axis=1, dtype=np.int64)
+            object.__setattr__(self, "_mask_counts", n)
+        return n
 
     def __post_init__(self) -> None:
         m = np.asarray(self.masks)
@@ -243,35 +253,67 @@ def _moving_energy_kernel(ends, radius, valid, moving, masks, obs_count, dt, use
         out[p] = total / C
 
 
-def image_energy_moving(proj: ProjectedCapsules, obs: FrameObservation, moving,
-                        weights: EnergyWeights = EnergyWeights(), *, return_terms: bool = False):
-    """:func:`image_energy` for particles that differ only in the ``moving`` capsules (K,) bool
-    (e.g. one limb while the rest of the pose is held): the other capsules are rendered once,
-    from particle 0, and each particle only draws its moving ones over them (with the contour
-    terms swapped near them). Equal to :func:`image_energy` where that premise holds; faster by
-    about the ratio of the body's image area to the limb's.
-    """
+class MovingBase(NamedTuple):
+    """The held capsules of :func:`image_energy_moving`, rendered once: ``moving`` (K,) flags,
+    base (C, H, W) uint8 silhouettes, cont_sat (C, 2, H+1, W+1) summed-area tables of their
+    contour's chamfer terms and counts, stats (C, 4): pixels, mask overlap, contour sum, count."""
+
+    moving: np.ndarray
+    base: np.ndarray
+    cont_sat: np.ndarray
+    stats: np.ndarray
+
+
+def _moving_args(proj: ProjectedCapsules, obs: FrameObservation, moving, weights: EnergyWeights):
     _check(proj, obs)
-    P, C, K = proj.valid.shape
+    K = proj.valid.shape[2]
     moving = np.asarray(moving, dtype=np.bool_)
     if moving.shape != (K,):
         raise ValueError(f"moving: expected shape ({K},) (one flag per capsule), got {moving.shape}")
-    H, W = obs.masks.shape[1:]
     use_dt = obs.edge_dt is not None and weights.chamfer > 0
     dt = obs.edge_dt if obs.edge_dt is not None else np.zeros((1, 1, 1), dtype=np.float32)
-    obs_count = obs.masks.reshape(C, -1).sum(axis=1).astype(np.int64)
-    ends = np.ascontiguousarray(proj.ends)
-    radius = np.ascontiguousarray(proj.radius)
-    valid = np.ascontiguousarray(proj.valid)
+    return (moving, use_dt, dt, np.ascontiguousarray(proj.ends), np.ascontiguousarray(proj.radius),
+            np.ascontiguousarray(proj.valid))
+
+
+def moving_base(proj: ProjectedCapsules, obs: FrameObservation, moving,
+                weights: EnergyWeights = EnergyWeights()) -> MovingBase:
+    """The capsules not flagged in ``moving`` (K,) of particle 0 of ``proj``, rendered once against
+    ``obs``: pass it as ``base`` to every :func:`image_energy_moving` call whose particles hold
+    those capsules where particle 0 has them (e.g. the layers of one limb's annealing)."""
+    moving, use_dt, dt, ends, radius, valid = _moving_args(proj, obs, moving, weights)
+    C, H, W = obs.masks.shape
     base = np.zeros((C, H, W), dtype=np.uint8)
     cont_sat = np.zeros((C, 2, H + 1, W + 1))
     stats = np.zeros((C, 4))
     _static_base(ends, radius, valid, moving, obs.masks, dt, use_dt, float(weights.chamfer_scale), base, cont_sat,
                  stats)
+    return MovingBase(moving, base, cont_sat, stats)
+
+
+def image_energy_moving(proj: ProjectedCapsules, obs: FrameObservation, moving,
+                        weights: EnergyWeights = EnergyWeights(), *, base: MovingBase | None = None,
+                        return_terms: bool = False):
+    """:func:`image_energy` for particles that differ only in the ``moving`` capsules (K,) bool
+    (e.g. one limb while the rest of the pose is held): the other capsules are rendered once,
+    from particle 0 (or taken from ``base``, see :func:`moving_base`), and each particle only
+    draws its moving ones over them (with the contour terms swapped near them). Equal to
+    :func:`image_energy` where that premise holds; faster by about the ratio of the body's image
+    area to the limb's.
+    """
+    moving, use_dt, dt, ends, radius, valid = _moving_args(proj, obs, moving, weights)
+    P, C, K = proj.valid.shape
+    if base is None:
+        base = moving_base(proj, obs, moving, weights)
+    elif not isinstance(base, MovingBase) or base.base.shape != obs.masks.shape or not np.array_equal(base.moving,
+                                                                                                   moving):
+        raise ValueError("base: expected the MovingBase of these moving capsules at this frame's mask shape "
+                         f"{obs.masks.shape}")
     out = np.empty(P)
     terms = np.empty((P, C, 2))
-    _moving_energy_kernel(ends, radius, valid, moving, obs.masks, obs_count, dt, use_dt, float(weights.silhouette),
-                          float(weights.chamfer), float(weights.chamfer_scale), base, cont_sat, stats, out, terms)
+    _moving_energy_kernel(ends, radius, valid, moving, obs.masks, obs.mask_counts, dt, use_dt,
+                          float(weights.silhouette), float(weights.chamfer), float(weights.chamfer_scale), base.base,
+                          base.cont_sat, base.stats, out, terms)
     return (out, terms) if return_terms else out
 
 
@@ -299,7 +341,7 @@ def image_energy(proj: ProjectedCapsules, obs: FrameObservation, weights: Energy
     terms = np.empty((P, C, 2))
     use_dt = obs.edge_dt is not None and weights.chamfer > 0
     dt = obs.edge_dt if obs.edge_dt is not None else np.zeros((1, 1, 1), dtype=np.float32)
-    obs_count = obs.masks.reshape(C, -1).sum(axis=1).astype(np.int64)
+    obs_count = obs.mask_counts
     _energy_kernel(np.ascontiguousarray(proj.ends), np.ascontiguousarray(proj.radius),
                    np.ascontiguousarray(proj.valid), obs.masks, obs_count, dt, use_dt, float(weights.silhouette),
                    float(weights.chamfer), float(weights.chamfer_scale), out, terms)
