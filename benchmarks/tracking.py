@@ -5,8 +5,9 @@ built-in ones): a synthetic session (4 cameras, 5 tracking IMUs with 2.5 deg RMS
 validation IMUs; ``vimocap.synth``), then the whole pipeline (``vimocap.pipeline``): audio/clap
 sync with the clap placed from the silhouettes, R_WI by the heading search, tracking in each
 mode with the same particle budget, evaluation against the ground truth. Prints one JSON object:
-per clip and mode MPJPE, PA-MPJPE, validation error (mean/median), frames over 100 mm, fps and the
-time split (render+energy, IK, resampling, FK), plus the hybrid/video ratios.
+per clip and mode MPJPE, PA-MPJPE, validation error (mean/median), frames over 100 mm, fps (the
+per-frame tracking; the first pose's coarse search is timed apart as init_seconds) and the time
+split (render+energy, IK, resampling, FK), plus the hybrid/video ratios.
 
 ``python benchmarks/tracking.py [--clips walk run] [--duration 5] [--particles 150] [--layers 6]
 [--refine-particles 60] [--refine-layers 4] [--keypoints 0] [--step 2] [--working-width 160] [--out DIR]``
@@ -72,7 +73,7 @@ def main() -> None:
         s = process_session(sdir, root / name, PipelineConfig(modes=tuple(args.modes), track=track))
         row = {}
         for mode, r in s["results"].items():
-            row[mode] = {k: r.get(k) for k in ("frames", "fps", "mpjpe_mm", "pa_mpjpe_mm", "mpjpe_mm_max",
+            row[mode] = {k: r.get(k) for k in ("frames", "fps", "init_seconds", "mpjpe_mm", "pa_mpjpe_mm", "mpjpe_mm_max",
                                                 "frames_over_100mm", "validation_deg_mean", "validation_deg_median",
                                                 "timings")}
         if "hybrid" in row and "video" in row:

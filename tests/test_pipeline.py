@@ -121,6 +121,9 @@ def test_resumed_track_equals_an_uninterrupted_one(processed, tmp_path):
     done = track_session(session, tmp_path / "part", TINY)
     assert done.complete and done.frames == full.frames
     np.testing.assert_array_equal(done.poses, full.poses)
+    # the first pose's search is timed apart from the per-frame tracking, and kept on resuming
+    assert full.details["init_seconds"] > 0 and full.seconds > 0
+    assert done.details["init_seconds"] == part.details["init_seconds"] > 0
     # the same configuration again does nothing; another one is refused
     assert track_session(session, tmp_path / "part", TINY).frames == full.frames
     with pytest.raises(ValueError, match="another configuration"):
@@ -141,8 +144,10 @@ def test_evaluate_cli_json_has_the_keys(processed, capsys):
     out = processed[1]
     assert main(["evaluate", str(out / "result-hybrid"), "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
-    for k in ("frames", "fps", "validation_deg_mean", "validation_deg_median", "mpjpe_mm", "pa_mpjpe_mm"):
+    for k in ("frames", "fps", "init_seconds", "validation_deg_mean", "validation_deg_median", "mpjpe_mm",
+              "pa_mpjpe_mm"):
         assert k in d
+    assert d["init_seconds"] > 0 and d["fps"] > 0
     assert (out / "result-hybrid" / "evaluation.json").is_file()
     assert main(["evaluate", str(out / "result-hybrid"), "--max-mpjpe-mm", "0.001"]) == 1
 

@@ -164,7 +164,8 @@ def test_limb_refinement_never_raises_the_energy_and_finds_a_misplaced_arm(mode)
     start[arm] += [0.5, -0.6, 0.7]  # the right arm well off
     base = TrackerConfig(mode=mode, annealing=AnnealingConfig(particles=40, layers=3), orientation_sigma_deg=0.0)
     refined = TrackerConfig(mode=mode, annealing=AnnealingConfig(particles=40, layers=3), orientation_sigma_deg=0.0,
-                            refine_particles=40, refine_layers=4, refine_spread=6.0)
+                            refine_particles=40, refine_layers=4, refine_spread=6.0, twist_candidates=0,
+                            global_candidates=0)
     trk0 = Tracker(MODEL, cams, base, split=split)
     trk1 = Tracker(MODEL, cams, refined, split=split)
     assert len(trk1.limb_groups) >= 4 and not trk0.limb_groups
@@ -191,3 +192,91 @@ def test_refine_config_is_checked():
     for bad in ({"refine_particles": 60.0}, {"refine_layers": -1}, {"refine_particles": 1}):
         with pytest.raises(ValueError, match="refine_"):
             TrackConfig(**bad)
+
+
+@pytest.mark.parametrize("turn", [2.2, -1.6, 3.0])
+def test_a_limb_twisted_off_is_turned_back_before_its_refinement(turn):
+    from vimocap.tracking.twist_moves import twist_about_bone
+
+    cams, split, sens, X, frames = _scene(1)
+    truth = X[0].copy()
+    truth[MODEL.dof_index("r_elbow_y")] = 1.3  # a bent elbow shows the arm's twist
+    masks = render_silhouettes(project_capsules(MODEL, cams, truth[None]))[0]
+    obs = FrameObservation(masks)
+    trk = Tracker(MODEL, cams, TrackerConfig(mode="video", refine_particles=10, twist_candidates=12,
+                                             global_candidates=0), split=split)
+    k = next(i for i, g in enumerate(trk.limb_groups) if MODEL.dof_index("r_shoulder_x") in g)
+    tj = trk._group_twists[k]
+    assert [MODEL.dof_names[d] for d in tj[0].dofs][0] == "r_shoulder_x"
+    off = twist_about_bone(truth[None], tj[0], turn, MODEL.lower, MODEL.upper)[0]
+    hand = MODEL.joint_position_names.index("r_hand")
+    err = lambda x: np.linalg.norm(joint_positions(MODEL, x)[hand] - joint_positions(MODEL, truth)[hand])  # noqa: E731
+    assert err(off) > 0.1
+    mv = trk._group_moving[k]
+    base = trk._moving_base(obs, off, mv)
+    g = trk.limb_groups[k]
+    back = trk._best_start(obs, off, g, tj, False, mv, base, None)
+    # back within one grid step (30 degrees) of the true twist, and the energy no higher
+    assert err(back) < err(off) / 2
+    assert trk._energy(obs, back[None])[0] <= trk._energy(obs, off[None])[0]
+    # already right: the estimate is kept
+    right = trk._best_start(obs, truth, g, tj, False, mv, trk._moving_base(obs, truth, mv), None)
+    np.testing.assert_allclose(right, truth)
+    # off: nothing is tried
+    trk0 = Tracker(MODEL, cams, TrackerConfig(mode="video", refine_particles=10, twist_candidates=0,
+                                              global_candidates=0), split=split)
+    np.testing.assert_array_equal(trk0._best_start(obs, off, g, tj, False, mv, base, None), off)
+
+
+def test_a_lost_limb_is_found_again_by_draws_within_its_limits():
+    cams, split, sens, X, frames = _scene(1)
+    truth = X[0].copy()
+    truth[MODEL.dof_index("r_elbow_y")] = 1.3
+    obs = FrameObservation(render_silhouettes(project_capsules(MODEL, cams, truth[None]))[0])
+    trk = Tracker(MODEL, cams, TrackerConfig(mode="video", refine_particles=10, twist_candidates=0,
+                                             global_candidates=256), split=split)
+    k = next(i for i, g in enumerate(trk.limb_groups) if MODEL.dof_index("r_shoulder_x") in g)
+    g, mv = trk.limb_groups[k], trk._group_moving[k]
+    lost = truth.copy()
+    lost[[MODEL.dof_index(n) for n in ("r_shoulder_x", "r_shoulder_z", "r_elbow_y")]] = [-2.0, 1.2, 0.1]  # arm up
+    hand = MODEL.joint_position_names.index("r_hand")
+    err = lambda x: np.linalg.norm(joint_positions(MODEL, x)[hand] - joint_positions(MODEL, truth)[hand])  # noqa: E731
+    assert err(lost) > 0.5
+    found = trk._best_start(obs, lost, g, [], False, mv, trk._moving_base(obs, lost, mv), np.random.default_rng(1))
+    # the draws bring the arm near (the annealing that follows refines it)
+    assert err(found) < 0.7 * err(lost) and trk._energy(obs, found[None])[0] < trk._energy(obs, lost[None])[0]
+    others = np.setdiff1d(np.arange(MODEL.n_dofs), g)
+    np.testing.assert_array_equal(found[others], lost[others])
+    # on an IMU chain the draws are not made (the hybrid projection would undo them)
+    same = trk._best_start(obs, lost, g, [], True, mv, trk._moving_base(obs, lost, mv), np.random.default_rng(1))
+    np.testing.assert_array_equal(same, lost)
+
+
+def test_twist_prior_measures_the_turn_about_the_bone_whatever_the_swing():
+    from vimocap.tracking.twist_moves import twist_about_bone, twist_angles
+
+    cams, split, _, X, _ = _scene(1)
+    cfg = TrackerConfig(mode="video", neutral_weight=1.0, neutral_std=1.0, twist_centres=(("r_shoulder", -0.4),))
+    trk = Tracker(MODEL, cams, cfg, split=split)
+    assert {"r_shoulder", "l_shoulder", "chest"} <= {tj.name for tj, _ in trk._twist_prior}
+    tj = next(tj for tj, _ in trk._twist_prior if tj.name == "r_shoulder")
+    raised = X[0].copy()
+    raised[tj.dofs] = [-1.4, 0.3, 0.2]  # a raised arm: a turn about the bone moves all three Euler angles
+    at_centre = twist_about_bone(raised[None], tj, -0.4 - twist_angles(raised[None], tj))[0]
+    np.testing.assert_allclose(twist_angles(at_centre[None], tj), -0.4, atol=1e-9)
+    n = len(trk._twist_prior)
+    base = trk._neutral_term(at_centre[None])[0]
+    # the right shoulder's share grows by pi^2 / n when the arm is turned half round its bone
+    for phi in (np.pi - 1e-9, 1.0, -0.5):
+        turned = twist_about_bone(at_centre[None], tj, phi)[0]
+        assert trk._neutral_term(turned[None])[0] - base == pytest.approx(phi ** 2 / n, rel=1e-6)
+    with pytest.raises(ValueError, match="twist_centres"):
+        TrackerConfig(twist_centres=(("r_shoulder",),))
+    with pytest.raises(ValueError, match="twist_centres"):
+        TrackerConfig(twist_centres=(("r_shoulder", float("nan")),))
+    from vimocap.tracking.run import TrackConfig
+
+    with pytest.raises(ValueError, match="twist_centres_deg"):
+        TrackConfig(twist_centres_deg={"r_shoulder": "a lot"})
+    t = TrackConfig().tracker_config()
+    assert dict(t.twist_centres)["l_shoulder"] == pytest.approx(np.deg2rad(25.0))

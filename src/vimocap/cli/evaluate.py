@@ -36,7 +36,8 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(summary))
     else:
-        print(f"{args.result}: {ev['frames']} frames ({ev['mode']}), {_fmt(ev['fps'], 'fps')}")
+        print(f"{args.result}: {ev['frames']} frames ({ev['mode']}), {_fmt(ev['fps'], 'fps')} "
+              f"(first-pose search {_fmt(ev['init_seconds'], 's', '.1f')} apart)")
         print(f"  validation error  mean {_fmt(ev['validation_deg_mean'], 'deg')}, median "
               f"{_fmt(ev['validation_deg_median'], 'deg')}, RMS {_fmt(ev['validation_deg_rms'], 'deg')}")
         for name, s in ev.get("validation_per_sensor", {}).items():

@@ -70,7 +70,8 @@ def evaluate_result(result) -> dict:
     val = [i for i, r in enumerate(roles) if r == "validation"]
     times = a["times"]
     out: dict = {"session": str(result.session_path()), "mode": result.mode, "frames": result.frames,
-                 "fps": _num(result.fps), "seconds": _num(result.seconds), "complete": result.complete,
+                 "fps": _num(result.fps), "seconds": _num(result.seconds),
+                 "init_seconds": _num(result.details.get("init_seconds", float("nan"))), "complete": result.complete,
                  "particles_x_layers": result.details.get("particles_x_layers"),
                  "timings": {k: _num(v) for k, v in result.timings.items()},
                  "validation_sensors": [names[i] for i in val]}

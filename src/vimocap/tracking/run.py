@@ -35,6 +35,13 @@ log = logging.getLogger(__name__)
 __all__ = ["TrackConfig", "track_session", "tracker_for"]
 
 
+#: Centres of the twist prior (degrees about the bone, :func:`vimocap.tracking.twist_moves.twist_angles`):
+#: a relaxed arm hangs internally rotated, the elbow bending towards the body rather than
+#: straight forward; about 25 degrees (in the six DeepMimic clips the median twist of the
+#: shoulders is +23..+51 (left) and -6..-64 (right) degrees). Joints not named: 0.
+RELAXED_ARM_TWIST_DEG = {"l_shoulder": 25.0, "r_shoulder": -25.0}
+
+
 @dataclass(frozen=True)
 class TrackConfig:
     """mode: hybrid | video | imu. particles x layers: the annealing budget per frame.
@@ -47,7 +54,11 @@ class TrackConfig:
     moved on by this fraction of its last step (0: a random walk); velocity_joints: the joint
     angles too, not only the root position. refine_particles x refine_layers: the per-limb refinement
     after each frame's annealing (root translation, chest, then each limb alone; 0: off) and the
-    uniform limb search of the first frame. The other fields go to :class:`~vimocap.tracking.TrackerConfig`."""
+    uniform limb search of the first frame; twist_centres_deg: the twist prior's centres
+    ({joint name: degrees}, :data:`RELAXED_ARM_TWIST_DEG`); twist_candidates, global_candidates, candidate_margin:
+    the jumps tried before a limb's refinement (turns about its bone, draws within its limits),
+    taken where they lower the energy by that fraction (:meth:`~vimocap.tracking.Tracker._best_start`).
+    The other fields go to :class:`~vimocap.tracking.TrackerConfig`."""
 
     mode: str = "hybrid"
     particles: int = 150
@@ -63,21 +74,29 @@ class TrackConfig:
     prior_weight: float = 0.0
     neutral_weight: float = 0.02
     neutral_std: float = 0.5
+    twist_centres_deg: dict = field(default_factory=lambda: dict(RELAXED_ARM_TWIST_DEG))
     keypoints: float = 0.0
     keypoint_tau: float = 3.0
     velocity: float = 0.5
     velocity_joints: bool = False
     refine_particles: int = 60
     refine_layers: int = 4
+    twist_candidates: int = 12
+    global_candidates: int = 0
+    candidate_margin: float = 0.05
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode: expected one of {MODES}, got {self.mode!r}")
         for f in ("particles", "layers", "seed", "checkpoint_every", "init_refine", "refine_particles",
-                  "refine_layers"):
+                  "refine_layers", "twist_candidates", "global_candidates"):
             v = getattr(self, f)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ValueError(f"{f}: expected a non-negative integer, got {v!r}")
+        if not isinstance(self.twist_centres_deg, dict) or not all(
+                isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
+                for k, v in self.twist_centres_deg.items()):
+            raise ValueError(f"twist_centres_deg: expected {{joint name: degrees}}, got {self.twist_centres_deg!r}")
         if self.init not in ("search", "truth"):
             raise ValueError(f"init: expected 'search' or 'truth', got {self.init!r}")
         if not isinstance(self.inputs, InputConfig):
@@ -90,7 +109,10 @@ class TrackConfig:
                                                    keypoints=self.keypoints, keypoint_tau=self.keypoint_tau),
                              orientation_sigma_deg=self.orientation_sigma_deg, prior_weight=self.prior_weight,
                              neutral_weight=self.neutral_weight, neutral_std=self.neutral_std,
-                             refine_particles=self.refine_particles, refine_layers=self.refine_layers)
+                             twist_centres=tuple((k, float(np.deg2rad(v))) for k, v in self.twist_centres_deg.items()),
+                             refine_particles=self.refine_particles, refine_layers=self.refine_layers,
+                             twist_candidates=self.twist_candidates, global_candidates=self.global_candidates,
+                             candidate_margin=self.candidate_margin)
 
     def as_table(self) -> dict:
         d = dataclasses.asdict(self)
@@ -159,7 +181,8 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
     T = inputs.frames
     start = 0
     poses, energies = [], []
-    seconds = 0.0
+    seconds = 0.0  # tracking time per frame; the first pose's search is counted apart
+    init_seconds = 0.0
     if prev is not None:
         start = prev.frames
         if start > T or not np.array_equal(prev.arrays["frame_index"], inputs.frame_index[:start]):
@@ -167,6 +190,7 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
         poses = list(prev.poses)
         energies = list(prev.arrays["energies"])
         seconds = prev.seconds
+        init_seconds = float(prev.details.get("init_seconds", 0.0))
         rng = _restore_rng(prev.details["rng_state"])
         for k, v in prev.timings.items():
             tracker.timings[k] = float(v)
@@ -185,7 +209,7 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
                             segments=inputs.sensor_segments, R_BS=inputs.R_BS, R_WI=inputs.R_WI,
                             energies=np.array(energies), complete=complete, seconds=seconds, config=table,
                             timings=dict(tracker.timings),
-                            details={"rng_state": _rng_state(rng), "frames_total": T,
+                            details={"rng_state": _rng_state(rng), "frames_total": T, "init_seconds": init_seconds,
                                      "particles_x_layers": f"{config.particles}x{config.layers}",
                                      "working_size": list(inputs.cameras[0].size)})
 
@@ -203,6 +227,8 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
             if i == 0:
                 x = (_true_first_pose(inputs) if config.init == "truth"
                      else initial_pose(tracker, frame, rng, refine=config.init_refine))
+                init_seconds = time.perf_counter() - t0
+                t0 = time.perf_counter()
             if i == 0:
                 centre = x
             else:
@@ -232,5 +258,6 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
             bar.close()
     result = snapshot(True)
     save_result(result, out)
-    log.info("%s: tracked %d frames in %.1f s (%.2f fps)", out, T, seconds, result.fps)
+    log.info("%s: tracked %d frames in %.1f s (%.2f fps; first pose %.1f s)", out, T, seconds, result.fps,
+             init_seconds)
     return load_result(out)

@@ -16,11 +16,15 @@ The motion prior is a Gaussian random walk around the previous estimate (per-DoF
 annealing does not drift where the images are ambiguous.
 
 Pose prior (``TrackerConfig.neutral_weight > 0``): the energy also gets
-``neutral_weight * mean_d (x_d / neutral_std)^2`` over the sampled twist DoFs (or every joint
-angle but the root's): a weak pull towards the rest pose. The images leave
-some rotations nearly free — the twist of a straight arm about its own axis, the head inside its
-small capsule — and without a pull the annealing lets them wander; where the images do decide, a
-few hundredths of energy do not move the estimate.
+``neutral_weight * mean_j (wrap(tau_j - c_j) / neutral_std)^2`` over the sampled ball joints with a
+bone (``neutral_dofs="twist"``), ``tau_j`` the twist of joint j about its bone in the swing-twist
+split of its rotation (:func:`vimocap.tracking.twist_moves.twist_angles`) and ``c_j`` its centre
+(``TrackerConfig.twist_centres``, 0 where not given); or ``mean_d (x_d / neutral_std)^2`` over
+every sampled joint angle but the root's (``"all"``). The images leave some rotations nearly
+free — the twist of a straight arm about its own axis, the head inside its small capsule — and
+without a pull the annealing lets them wander; where the images do decide, a few hundredths of
+energy do not move the estimate. An Euler angle would not do: for a raised arm, a half turn about
+the bone reads as small changes spread over all three angles.
 
 Keypoints: where a frame's observation has 2D keypoints (``obs.keypoints``, (C, J, 3) in working
 pixels), ``weights.keypoints > 0`` and the tracker was given the :class:`KeypointMapping` of those
@@ -55,7 +59,9 @@ from vimocap.manifold.reconstruct import reconstruct
 from vimocap.manifold.split import ManifoldSplit
 from vimocap.stats.orientation_noise import sample_rotation_noise
 from vimocap.tracking.annealing import AnnealingConfig, _reflect, anneal
-from vimocap.vision.energy import EnergyWeights, FrameObservation, image_energy, image_energy_moving, keypoint_energy
+from vimocap.tracking.twist_moves import bone_axes, twist_about_bone, twist_angles, twist_joints
+from vimocap.vision.energy import (EnergyWeights, FrameObservation, MovingBase, image_energy, image_energy_moving,
+                                   keypoint_energy, moving_base)
 from vimocap.vision.keypoints import KeypointMapping
 from vimocap.vision.render import project_capsules
 
@@ -64,6 +70,10 @@ log = logging.getLogger(__name__)
 __all__ = ["MODES", "TrackerConfig", "FrameInput", "TrackResult", "Tracker", "limb_groups", "twist_dofs"]
 
 MODES = ("hybrid", "video", "imu")
+
+
+def _wrap_angle(a):
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
 @dataclass(frozen=True)
@@ -76,10 +86,16 @@ class TrackerConfig:
     keypoint_max_error_px: the triangulation's outlier threshold in working pixels.
     refine_particles, refine_layers, refine_spread: limb refinement after each frame's annealing
     (0 particles: off; see :func:`limb_groups`): a small annealing per limb over that limb's DoFs
-    alone, started ``refine_spread`` prior spreads around the estimate.
-    neutral_weight, neutral_std, neutral_dofs: the pose prior (module docstring): weight, spread
-    (rad) about the rest pose, and which sampled DoFs it holds ("twist": the rotations of ball
-    joints about their own bone, :func:`twist_dofs`; "all": every joint angle but the root's)."""
+    alone, started ``refine_spread`` prior spreads around the estimate, or from a jump
+    (:meth:`Tracker._best_start`): twist_candidates turns of a ball joint about its bone
+    (:mod:`vimocap.tracking.twist_moves`; the twist of a straight arm drifts unseen, and local
+    diffusion does not bring it back when the elbow bends) and global_candidates draws anywhere
+    within the limits (a limb lost for a few frames), taken where the energy falls by the
+    fraction candidate_margin (0 candidates: off).
+    neutral_weight, neutral_std, neutral_dofs, twist_centres: the pose prior (module docstring):
+    weight, spread (rad), what it holds ("twist": each sampled ball joint's twist about its own
+    bone, about its centre in ``twist_centres``, pairs (joint name, rad), 0 for the joints not
+    named; "all": every joint angle but the root's, about the rest pose)."""
 
     mode: str = "hybrid"
     annealing: AnnealingConfig = field(default_factory=AnnealingConfig)
@@ -95,9 +111,13 @@ class TrackerConfig:
     neutral_weight: float = 0.0
     neutral_std: float = 0.5
     neutral_dofs: str = "twist"
+    twist_centres: tuple = ()
     refine_particles: int = 0
     refine_layers: int = 4
     refine_spread: float = 2.0
+    twist_candidates: int = 12
+    global_candidates: int = 0
+    candidate_margin: float = 0.05
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -110,6 +130,13 @@ class TrackerConfig:
             raise ValueError(f"prior_weight: expected >= 0, got {self.prior_weight}")
         if self.neutral_dofs not in ("twist", "all"):
             raise ValueError(f"neutral_dofs: expected 'twist' or 'all', got {self.neutral_dofs!r}")
+        try:
+            centres = [(str(n), float(c)) for n, c in self.twist_centres]
+        except (TypeError, ValueError):
+            raise ValueError(f"twist_centres: expected pairs (joint name, radians), got {self.twist_centres!r}") from None
+        if not all(np.isfinite(c) for _, c in centres):
+            raise ValueError(f"twist_centres: expected finite angles, got {self.twist_centres!r}")
+        object.__setattr__(self, "twist_centres", tuple(centres))
         if not (self.neutral_weight >= 0 and self.neutral_std > 0):
             raise ValueError(f"neutral_weight, neutral_std: expected >= 0 and > 0, got {self.neutral_weight}, "
                              f"{self.neutral_std}")
@@ -119,6 +146,12 @@ class TrackerConfig:
                              f"{self.refine_particles}, {self.refine_layers}")
         if not self.refine_spread > 0:
             raise ValueError(f"refine_spread: expected > 0, got {self.refine_spread}")
+        for f in ("twist_candidates", "global_candidates"):
+            v = getattr(self, f)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"{f}: expected a non-negative integer, got {v!r}")
+        if not 0.0 <= self.candidate_margin < 1.0:
+            raise ValueError(f"candidate_margin: expected a fraction in [0, 1), got {self.candidate_margin}")
         if not self.keypoint_max_error_px > 0:
             raise ValueError(f"keypoint_max_error_px: expected > 0, got {self.keypoint_max_error_px}")
 
@@ -151,29 +184,12 @@ def twist_dofs(model: BodyModel, min_cos: float = 0.8) -> np.ndarray:
     """DoF indices of the ball joints' rotations about their own bone (the axis within
     ``acos(min_cos)`` of the direction from the joint to its child joints, or to the sites of its
     segment where it has none), at the rest pose. Silhouettes hardly see these rotations."""
-    from vimocap.body.fk import joint_positions
-
-    x0 = model.zero_pose()
-    R, _ = forward_kinematics(model, x0)
-    P = joint_positions(model, x0)
-    n_joints = model.n_segments
     out = []
-    for j in model.joints[1:]:
-        if j.rotation_dofs.size < 3:
+    for k, bone in bone_axes(model).items():
+        j = model.joints[k]
+        if k == 0 or j.rotation_dofs.size < 3:
             continue
-        kids = [k for k, jj in enumerate(model.joints) if jj.parent_segment == j.segment]
-        ends = [P[k] for k in kids] or [P[n_joints + i] for i, st in enumerate(model.sites)
-                                        if model.segment_index(st.segment) == j.segment]
-        if not ends:
-            continue
-        bone = np.mean(ends, axis=0) - P[j.segment]
-        if np.linalg.norm(bone) < 1e-9:
-            continue
-        bone /= np.linalg.norm(bone)
-        R_parent = R[j.parent_segment] if j.parent_segment >= 0 else np.eye(3)
-        for d, ax in zip(j.rotation_dofs, j.axes):
-            if abs(float((R_parent @ ax) @ bone)) >= min_cos:
-                out.append(int(d))
+        out += [int(d) for d in j.rotation_dofs if abs(float(model.dof_axis[d] @ bone)) >= min_cos]
     return np.array(sorted(out), dtype=np.int64)
 
 
@@ -261,9 +277,16 @@ class Tracker:
         else:
             self.active = np.flatnonzero(~model.dof_is_rotation)
         root = set(model.joints[0].dofs.tolist())
-        held = set(twist_dofs(model).tolist()) if config.neutral_dofs == "twist" else set(range(D))
-        self._neutral = np.array([d for d in self.active if model.dof_is_rotation[d] and d not in root and d in held],
-                                 dtype=np.int64)
+        self._neutral = np.zeros(0, dtype=np.int64)
+        self._twist_prior: list = []
+        if config.neutral_dofs == "twist":
+            centres = dict(config.twist_centres)
+            act = set(self.active.tolist())
+            self._twist_prior = [(tj, float(centres.get(tj.name, 0.0))) for tj in twist_joints(model)
+                                 if set(tj.dofs.tolist()) <= act]
+        else:
+            self._neutral = np.array([d for d in self.active if model.dof_is_rotation[d] and d not in root],
+                                     dtype=np.int64)
         self.lower = np.where(np.isfinite(model.lower), model.lower, -np.inf)
         self.upper = np.where(np.isfinite(model.upper), model.upper, np.inf)
         self.timings = {"render_energy": 0.0, "ik": 0.0, "resampling": 0.0, "fk": 0.0}
@@ -283,6 +306,7 @@ class Tracker:
         self.limb_groups: list[np.ndarray] = []
         self._group_moving: list[np.ndarray | None] = []
         self._group_on_chain: list[bool] = []
+        self._group_twists: list[list] = []
         if config.refine_particles and config.mode != "imu":
             chains = set()
             if split is not None and config.mode == "hybrid":
@@ -296,12 +320,18 @@ class Tracker:
                 mv = np.isin(cap_seg, sorted(segs))
                 self.limb_groups.append(g)
                 self._group_moving.append(None if mv.all() else mv)
-                self._group_on_chain.append(bool(set(dofs.tolist()) & chains))
+                on_chain = bool(set(dofs.tolist()) & chains)
+                self._group_on_chain.append(on_chain)
+                # a twist move is made on the group's own DoFs; through the hybrid projection it
+                # would be undone by the passive joints
+                self._group_twists.append(twist_joints(model, g) if not on_chain else [])
 
     # ------------------------------------------------------------------ energy
-    def _energy(self, obs: FrameObservation, poses: np.ndarray, moving: np.ndarray | None = None) -> np.ndarray:
+    def _energy(self, obs: FrameObservation, poses: np.ndarray, moving: np.ndarray | None = None,
+                base: MovingBase | None = None) -> np.ndarray:
         """Energies (P,) of poses (P, D); ``moving``: (K,) capsule flags when the poses differ only
-        in those capsules (:func:`vimocap.vision.energy.image_energy_moving`)."""
+        in those capsules (:func:`vimocap.vision.energy.image_energy_moving`), with ``base`` the
+        held capsules already rendered (:meth:`_moving_base`)."""
         t0 = time.perf_counter()
         fk = forward_kinematics(self.model, poses)
         t1 = time.perf_counter()
@@ -309,13 +339,12 @@ class Tracker:
         if moving is None:
             V = image_energy(proj, obs, self.config.weights)
         else:
-            V = image_energy_moving(proj, obs, moving, self.config.weights)
+            V = image_energy_moving(proj, obs, moving, self.config.weights, base=base)
         w = self.config.weights
         if obs.keypoints is not None and w.keypoints > 0 and self.keypoint_mapping is not None:
             V = V + w.keypoints * self._keypoint_energy(fk, obs.keypoints)
-        if self.config.neutral_weight > 0 and self._neutral.size:
-            z = poses[:, self._neutral] / self.config.neutral_std
-            V = V + self.config.neutral_weight * np.mean(z * z, axis=1)
+        if self.config.neutral_weight > 0 and (self._neutral.size or self._twist_prior):
+            V = V + self.config.neutral_weight * self._neutral_term(poses)
         if self.config.prior_weight > 0 and self._x_prev is not None:
             z = (poses[:, self.active] - self._x_prev[self.active]) / self.prior_std[self.active]
             V = V + self.config.prior_weight * np.mean(z * z, axis=1)
@@ -323,6 +352,23 @@ class Tracker:
         self.timings["fk"] += t1 - t0
         self.timings["render_energy"] += t2 - t1
         return V
+
+    def _neutral_term(self, poses: np.ndarray) -> np.ndarray:
+        """(P,) the pose prior's mean squared deviation (module docstring), before its weight."""
+        if self._twist_prior:
+            z = np.stack([_wrap_angle(twist_angles(poses, tj) - c) for tj, c in self._twist_prior], axis=1)
+        else:
+            z = poses[:, self._neutral]
+        z = z / self.config.neutral_std
+        return np.mean(z * z, axis=1)
+
+    def _moving_base(self, obs: FrameObservation, pose: np.ndarray, moving: np.ndarray) -> MovingBase:
+        """The capsules of ``pose`` (D,) outside ``moving``, rendered once for a limb's annealing."""
+        t0 = time.perf_counter()
+        proj = project_capsules(self.model, self.cameras, np.asarray(pose)[None])
+        out = moving_base(proj, obs, moving, self.config.weights)
+        self.timings["render_energy"] += time.perf_counter() - t0
+        return out
 
     def _keypoint_energy(self, fk, keypoints: np.ndarray) -> np.ndarray:
         """(P,) keypoint term for FK results ((P, S, 3, 3), (P, S, 3)) against keypoints (C, J, 3)."""
@@ -454,8 +500,12 @@ class Tracker:
                               diffusion_decay=cfg.annealing.diffusion_decay, min_std=cfg.annealing.min_std)
         t0 = time.perf_counter()
         inner_before = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"]
-        for g, on_chain, mv in zip(self.limb_groups, self._group_on_chain, self._group_moving):
-            x0 = np.broadcast_to(est, (ann.particles, est.size)).copy()
+        for g, on_chain, mv, twists in zip(self.limb_groups, self._group_on_chain, self._group_moving,
+                                           self._group_twists):
+            # outside the group's subtree every particle holds est's pose: its capsules are drawn once
+            base = None if mv is None else self._moving_base(obs, est, mv)
+            centre = est if uniform else self._best_start(obs, est, g, twists, on_chain, mv, base, rng)
+            x0 = np.broadcast_to(centre, (ann.particles, est.size)).copy()
             if uniform:
                 lo = np.where(np.isfinite(self.lower[g]), self.lower[g], est[g] - np.pi)
                 hi = np.where(np.isfinite(self.upper[g]), self.upper[g], est[g] + np.pi)
@@ -467,9 +517,8 @@ class Tracker:
                 x0[1:, g] += rng.normal(size=(ann.particles - 1, g.size)) * (cfg.refine_spread * self.prior_std[g])
             x0 = _reflect(x0, self.lower, self.upper)
             pj = project if on_chain else None
-            # outside the group's subtree every particle holds est's pose: its capsules are drawn once
-            res = anneal(lambda x, mv=mv: self._energy(obs, x, mv), x0, ann, rng, project=pj, lower=self.lower,
-                         upper=self.upper, active=g)
+            res = anneal(lambda x, mv=mv, base=base: self._energy(obs, x, mv, base), x0, ann, rng, project=pj,
+                         lower=self.lower, upper=self.upper, active=g)
             cand = res.estimate if cfg.estimate == "mean" else res.best
             if pj is not None:
                 cand = pj(cand[None], rng)[0][0]
@@ -479,6 +528,34 @@ class Tracker:
         inner = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"] - inner_before
         self.timings["resampling"] += time.perf_counter() - t0 - inner
         return est, energy
+
+    def _best_start(self, obs: FrameObservation, est: np.ndarray, g: np.ndarray, twists, on_chain: bool, moving,
+                    base, rng) -> np.ndarray:
+        """The start of one limb group's refinement: ``est``, or the best of its jumps where that
+        lowers the energy by the fraction ``candidate_margin``: each ball joint of ``twists`` turned
+        about its bone to ``twist_candidates`` evenly spaced angles, and ``global_candidates``
+        draws of the group's DoFs anywhere within their limits (a limb lost behind the body is
+        found again; off the IMU chains only, as the hybrid projection would undo the draws)."""
+        cfg = self.config
+        cands = [est[None]]
+        if twists and cfg.twist_candidates >= 2:
+            phi = np.linspace(-np.pi, np.pi, cfg.twist_candidates, endpoint=False)
+            phi = phi[np.abs(phi) > 1e-12]
+            for tj in twists:
+                cands.append(twist_about_bone(np.broadcast_to(est, (phi.size, est.size)), tj, phi, self.lower,
+                                              self.upper))
+        if (cfg.global_candidates and not on_chain and self.model.dof_is_rotation[g].all()
+                and np.isfinite(self.lower[g]).all() and np.isfinite(self.upper[g]).all()):
+            x = np.broadcast_to(est, (cfg.global_candidates, est.size)).copy()
+            x[:, g] = rng.uniform(self.lower[g], self.upper[g], size=(cfg.global_candidates, g.size))
+            cands.append(x)
+        if len(cands) == 1:
+            return est
+        X = np.concatenate(cands)
+        E = self._energy(obs, X, moving, base)
+        k = int(np.argmin(E))
+        # a straight limb looks the same at every twist: pixel noise alone must not turn it
+        return X[k] if E[k] < E[0] * (1.0 - cfg.candidate_margin) else est
 
     def search_limbs(self, x: np.ndarray, frame: FrameInput, rng, *, particles: int = 300,
                      layers: int = 6) -> tuple[np.ndarray, float]:

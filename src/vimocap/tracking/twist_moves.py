@@ -1,0 +1,136 @@
+"""Twist moves: rotate a ball joint's segment about its own bone, keeping the bone's direction.
+
+A straight arm's twist about its bone is invisible in silhouettes, so the annealing's local
+diffusion lets it wander; when the elbow bends again, the forearm shows the twist, but the
+estimate may sit 90-180 degrees away from it, a distance no local move crosses. A twist move
+proposes that jump directly: for a ball joint ``R_J = exp(th1 w1^) exp(th2 w2^) exp(th3 w3^)``
+(zero-pose world axes) with bone direction ``b`` (world, zero pose),
+
+    R_J' = R_J exp(phi b^)      (so R_J' b = R_J b: the child joint does not move)
+
+and the new angles are the closed-form three-axis IK of ``R_J'`` (:func:`vimocap.ik.three_axis_ik`),
+the solution within the joint limits closest to the old angles.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from vimocap.body.fk import forward_kinematics, joint_positions
+from vimocap.body.model import BodyModel
+from vimocap.geometry.rotations import exp_so3
+from vimocap.ik.three_axis import three_axis_ik
+
+__all__ = ["TwistJoint", "bone_axes", "twist_angles", "twist_joints", "twist_about_bone"]
+
+
+class TwistJoint(NamedTuple):
+    """A ball joint with a bone: its three DoF indices (3,), their axes (3, 3) (rows, zero-pose
+    world frame), the unit bone direction (3,) (zero-pose world frame) and the joint's name."""
+
+    dofs: np.ndarray
+    axes: np.ndarray
+    bone: np.ndarray
+    name: str = ""
+
+
+def bone_axes(model: BodyModel) -> dict[int, np.ndarray]:
+    """Unit bone direction at the zero pose (world frame) of every joint whose segment has child
+    joints (the mean direction to them) or, failing those, sites; keyed by joint index."""
+    x0 = model.zero_pose()
+    P = joint_positions(model, x0)
+    n_joints = model.n_segments
+    out = {}
+    for k, j in enumerate(model.joints):
+        kids = [i for i, jj in enumerate(model.joints) if jj.parent_segment == j.segment]
+        ends = [P[i] for i in kids] or [P[n_joints + i] for i, st in enumerate(model.sites)
+                                        if model.segment_index(st.segment) == j.segment]
+        if not ends:
+            continue
+        bone = np.mean(ends, axis=0) - P[j.segment]
+        if np.linalg.norm(bone) > 1e-9:
+            out[k] = bone / np.linalg.norm(bone)
+    return out
+
+
+def twist_joints(model: BodyModel, dofs=None) -> list[TwistJoint]:
+    """The 3-DoF rotational joints with a bone (:func:`bone_axes`), each as a :class:`TwistJoint`;
+    with ``dofs`` given, only the joints all of whose rotation DoFs are among them."""
+    R, _ = forward_kinematics(model, model.zero_pose())
+    keep = None if dofs is None else {int(d) for d in np.asarray(dofs).reshape(-1)}
+    out = []
+    for k, bone in bone_axes(model).items():
+        j = model.joints[k]
+        if k == 0 or j.rotation_dofs.size != 3:
+            continue
+        if keep is not None and not set(j.rotation_dofs.tolist()) <= keep:
+            continue
+        axes = np.stack([model.dof_axis[d] for d in j.rotation_dofs])
+        out.append(TwistJoint(np.asarray(j.rotation_dofs, dtype=np.int64), axes, bone, j.name))
+    return out
+
+
+def _wrap(a):
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def twist_about_bone(poses, joint: TwistJoint, phi, lower=None, upper=None) -> np.ndarray:
+    """Poses (N, D) with ``joint`` turned by ``phi`` (N,) radians about its bone (module
+    docstring); the other DoFs unchanged. Of the IK solutions, the one within ``lower``/``upper``
+    (D,) limits (when given) nearest the old angles; where none is within them, the pose is left
+    as it was (a clipped solution would move the bone). Convention: positive ``phi`` turns the
+    segment counter-clockwise looking down the bone from its tip (right-hand rule about ``b``)."""
+    x = np.array(poses, dtype=np.float64, copy=True)
+    if x.ndim != 2:
+        raise ValueError(f"poses: expected shape (N, D), got {x.shape}")
+    phi = np.broadcast_to(np.asarray(phi, dtype=np.float64), x.shape[:1])
+    th = x[:, joint.dofs]
+    w1, w2, w3 = joint.axes
+    R = exp_so3(th[:, :1] * w1) @ exp_so3(th[:, 1:2] * w2) @ exp_so3(th[:, 2:3] * w3)
+    R_new = R @ exp_so3(phi[:, None] * joint.bone)
+    sol = three_axis_ik(w1, w2, w3, R_new)
+    ang = sol.angles  # (N, 2, 3), NaN past count
+    # angles equal modulo 2 pi: take the representative nearest the old angles
+    ang = th[:, None, :] + _wrap(ang - th[:, None, :])
+    valid = np.isfinite(ang).all(axis=-1)
+    cost = np.where(valid, np.abs(_wrap(ang - th[:, None, :])).sum(axis=-1), np.inf)
+    if lower is not None and upper is not None:
+        lo = np.asarray(lower, dtype=np.float64)[joint.dofs]
+        hi = np.asarray(upper, dtype=np.float64)[joint.dofs]
+        for shift in (-2.0 * np.pi, 2.0 * np.pi):  # per angle, a representative inside its limits
+            alt = ang + shift
+            better = (alt >= lo) & (alt <= hi) & ~((ang >= lo) & (ang <= hi))
+            ang = np.where(better, alt, ang)
+        inside = ((ang >= lo) & (ang <= hi)).all(axis=-1)
+        cost = np.where(inside, cost, np.inf)
+        pick = np.argmin(cost, axis=1)
+        rows = np.flatnonzero(np.isfinite(cost[np.arange(x.shape[0]), pick]))
+        x[np.ix_(rows, joint.dofs)] = ang[rows, pick[rows]]
+    else:
+        pick = np.argmin(cost, axis=1)
+        x[:, joint.dofs] = ang[np.arange(x.shape[0]), pick]
+    return x
+
+
+def twist_angles(poses, joint: TwistJoint) -> np.ndarray:
+    """(N,) twist of ``joint`` about its bone, radians in (-pi, pi]: the twist part of the
+    swing-twist split ``R_J = R_swing R_twist`` of its rotation, ``R_twist`` about the rest bone
+    ``b``, read off the quaternion ``q`` of ``R_J`` as ``2 atan2(q_xyz . b, q_w)``. Unlike an
+    Euler angle it measures the turn about the bone whatever the swing: a raised arm turned half
+    round reads pi.
+
+    The quaternion comes from the three axis-angle factors multiplied directly (Hamilton product,
+    ``(w, x, y, z)``), no matrices."""
+    x = np.asarray(poses, dtype=np.float64)
+    th = x[..., joint.dofs]
+    h = 0.5 * th
+    c, s = np.cos(h), np.sin(h)
+    q = np.concatenate([c[..., :1], s[..., :1] * joint.axes[0]], axis=-1)
+    for k in (1, 2):
+        w2, v2 = c[..., k:k + 1], s[..., k:k + 1] * joint.axes[k]
+        w1, v1 = q[..., :1], q[..., 1:]
+        q = np.concatenate([w1 * w2 - np.sum(v1 * v2, axis=-1, keepdims=True),
+                            w1 * v2 + w2 * v1 + np.cross(v1, v2)], axis=-1)
+    return _wrap(2.0 * np.arctan2(q[..., 1:] @ joint.bone, q[..., 0]))
