@@ -63,6 +63,23 @@ def test_numba_kernel_matches_numpy_reference_batched():
     np.testing.assert_allclose(small, uv_fast[0, :10], rtol=1e-12, atol=1e-7, equal_nan=True)
 
 
+@pytest.mark.parametrize("n", [1, 40])
+def test_projection_into_many_cameras_matches_each_reference(n):
+    from vimocap.vision.camera import project_to_cameras
+
+    cams = [_camera(d, seed=s) for s, d in enumerate([None, D5, D8])]
+    rng = np.random.default_rng(5)
+    pts = rng.normal(scale=3.0, size=(n, 17, 3))  # some behind some cameras
+    uv = project_to_cameras(cams, pts)
+    assert uv.shape == (n, 3, 17, 2)
+    for c, cam in enumerate(cams):
+        ref, ok = project_points_reference(cam.world_to_camera(pts), cam.K, cam.dist, cam.max_r2)
+        np.testing.assert_array_equal(np.isfinite(uv[:, c, :, 0]), ok)
+        np.testing.assert_allclose(uv[:, c][ok], ref[ok], rtol=1e-12, atol=1e-7)
+    with pytest.raises(ValueError, match="points_W"):
+        project_to_cameras(cams, pts[0])
+
+
 def test_nan_points_are_invalid_not_errors():
     cam = _camera()
     uv, ok = cam.project_with_mask(np.array([[np.nan, 0.0, 1.0], [0.0, 0.0, np.inf]]))

@@ -63,6 +63,7 @@ from vimocap.tracking.twist_moves import bone_axes, twist_about_bone, twist_angl
 from vimocap.vision.energy import (EnergyWeights, FrameObservation, MovingBase, image_energy, image_energy_moving,
                                    keypoint_energy, moving_base)
 from vimocap.vision.keypoints import KeypointMapping
+from vimocap.vision.camera import project_to_cameras
 from vimocap.vision.render import project_capsules
 
 log = logging.getLogger(__name__)
@@ -379,7 +380,7 @@ class Tracker:
         R, p = fk
         sites = p[:, self._site_seg] + np.einsum("pkij,kj->pki", R[:, self._site_seg], self._site_pos)
         pts = mapping.model_points(np.concatenate([p, sites], axis=1))  # (P, J, 3)
-        uv = np.stack([cam.project(pts) for cam in self.cameras], axis=1)  # (P, C, J, 2)
+        uv = project_to_cameras(self.cameras, pts)  # (P, C, J, 2)
         return keypoint_energy(uv, keypoints, self.config.weights.keypoint_tau)
 
     def _predict_from_keypoints(self, x_prev: np.ndarray, obs: FrameObservation, rng) -> np.ndarray | None:

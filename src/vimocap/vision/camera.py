@@ -52,6 +52,7 @@ __all__ = [
     "MIN_DEPTH",
     "intrinsic_matrix",
     "project_points_reference",
+    "project_to_cameras",
     "triangulate",
 ]
 
@@ -192,6 +193,31 @@ def _project_kernel(P, R, t, fx, fy, cx, cy, d, r2_max, uv, valid):  # pragma: n
         uv[i, 0] = u
         uv[i, 1] = v
         valid[i] = ok
+
+
+@njit(cache=True, fastmath={"contract"})
+def _project_many_kernel(P, R, t, intr, d, r2_max, uv):  # pragma: no cover - numba
+    N, J = P.shape[0], P.shape[1]
+    for n in range(N):
+        for c in range(R.shape[0]):
+            for j in range(J):
+                u, v, _, ok = project_point(P[n, j, 0], P[n, j, 1], P[n, j, 2], R[c], t[c], intr[c, 0], intr[c, 1],
+                                            intr[c, 2], intr[c, 3], d[c], r2_max[c])
+                uv[n, c, j, 0] = u
+                uv[n, c, j, 1] = v
+
+
+def project_to_cameras(cameras, points_W) -> np.ndarray:
+    """World points (N, J, 3) into every camera at once: (N, C, J, 2) pixels, NaN where a point
+    cannot be projected (numba; the same model as :meth:`Camera.project`). For hot loops (the
+    keypoint term of every particle): the points are not checked beyond their shape."""
+    P = np.ascontiguousarray(points_W, dtype=np.float64)
+    if P.ndim != 3 or P.shape[-1] != 3:
+        raise ValueError(f"points_W: expected shape (N, J, 3), got {P.shape}")
+    R, t, intr, d, r2 = kernel_params(cameras)
+    uv = np.empty((P.shape[0], R.shape[0], P.shape[1], 2))
+    _project_many_kernel(P, R, t, intr, d, r2, uv)
+    return uv
 
 
 _KERNEL_PARAMS: dict = {}
