@@ -10,7 +10,7 @@ per-frame tracking; the first pose's coarse search is timed apart as init_second
 split (render+energy, IK, resampling, FK), plus the hybrid/video ratios.
 
 ``python benchmarks/tracking.py [--clips walk run] [--duration 5] [--particles 150] [--layers 6]
-[--refine-particles 60] [--refine-layers 4] [--keypoints 0] [--step 2] [--working-width 160] [--out DIR]``
+[--refine-particles 60] [--refine-layers 4] [--keypoints 0] [--step 2] [--working-width 200] [--out DIR]``
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ def main() -> None:
     ap.add_argument("--clips", nargs="*", help="clip names or DeepMimic files (default: every real clip)")
     ap.add_argument("--duration", type=float, default=5.0)
     ap.add_argument("--width", type=int, default=640, help="video width (default 640)")
-    ap.add_argument("--working-width", type=int, default=160)
+    ap.add_argument("--working-width", type=int, default=InputConfig.working_width)
     ap.add_argument("--particles", type=int, default=TrackConfig.particles)
     ap.add_argument("--layers", type=int, default=TrackConfig.layers)
     ap.add_argument("--refine-particles", type=int, default=TrackConfig.refine_particles)

@@ -41,7 +41,7 @@ class DemoConfig:
     height: int = 360
     seed: int = 0
     modes: tuple[str, ...] = ("hybrid", "video")
-    track: TrackConfig = field(default_factory=lambda: TrackConfig(inputs=InputConfig(working_width=160, step=2)))
+    track: TrackConfig = field(default_factory=lambda: TrackConfig(inputs=InputConfig(step=2)))
 
 
 def default_out_dir(base=".") -> Path:

@@ -73,7 +73,7 @@ class TrackConfig:
     chamfer: float = 0.3
     prior_weight: float = 0.0
     neutral_weight: float = 0.02
-    neutral_std: float = 0.5
+    neutral_std: float = 1.0
     twist_centres_deg: dict = field(default_factory=lambda: dict(RELAXED_ARM_TWIST_DEG))
     keypoints: float = 0.0
     keypoint_tau: float = 3.0

@@ -57,7 +57,7 @@ class InputConfig:
     not in the mask) or None. keypoints: use the cameras' 2D keypoints where every camera has them
     (below ``keypoint_min_confidence`` a keypoint counts as missing)."""
 
-    working_width: int = 160
+    working_width: int = 200
     step: int = 1
     start: float | None = None
     end: float | None = None
