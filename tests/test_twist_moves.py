@@ -140,3 +140,17 @@ def test_twist_angle_of_a_pure_bone_rotation_is_the_rotation():
     phi = np.array([-2.5, -0.7, 0.0, 0.4, 3.0])
     y = twist_about_bone(x, tj, phi)
     np.testing.assert_allclose(twist_angles(y, tj), phi, atol=1e-9)
+
+
+def test_convention_twist_turns_right_handed_about_the_bone():
+    """Positive phi turns the segment by the right-hand rule about the bone (joint -> child):
+    counter-clockwise seen from the bone's tip looking back at the joint."""
+    rng = np.random.default_rng(11)
+    x, tj = _bent_arm_poses(rng, 6)
+    y = twist_about_bone(x, tj, np.full(6, 0.8))
+    P0, P1 = joint_positions(MODEL, x), joint_positions(MODEL, y)
+    sh, el, ha = MODEL.segment_index("l_upper_arm"), NAMES.index("l_elbow"), NAMES.index("l_hand")
+    bone = P0[:, el] - P0[:, sh]
+    bone /= np.linalg.norm(bone, axis=-1, keepdims=True)
+    d0, d1 = P0[:, ha] - P0[:, el], P1[:, ha] - P1[:, el]
+    assert np.all(np.sum(np.cross(d0, d1) * bone, axis=-1) > 0)
