@@ -124,6 +124,10 @@ def test_resumed_track_equals_an_uninterrupted_one(processed, tmp_path):
     # the first pose's search is timed apart from the per-frame tracking, and kept on resuming
     assert full.details["init_seconds"] > 0 and full.seconds > 0
     assert done.details["init_seconds"] == part.details["init_seconds"] > 0
+    # the time split covers the per-frame tracking only; the search's split is kept apart
+    assert sum(full.timings.values()) <= full.seconds
+    assert sum(full.details["init_timings"].values()) <= full.details["init_seconds"]
+    assert dict(done.details["init_timings"]) == dict(part.details["init_timings"])
     # the same configuration again does nothing; another one is refused
     assert track_session(session, tmp_path / "part", TINY).frames == full.frames
     with pytest.raises(ValueError, match="another configuration"):

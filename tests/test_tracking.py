@@ -280,3 +280,26 @@ def test_twist_prior_measures_the_turn_about_the_bone_whatever_the_swing():
         TrackConfig(twist_centres_deg={"r_shoulder": "a lot"})
     t = TrackConfig().tracker_config()
     assert dict(t.twist_centres)["l_shoulder"] == pytest.approx(np.deg2rad(25.0))
+
+
+def test_the_chest_refinement_holds_the_arms_and_head_directions():
+    cams, split, _, X, _ = _scene(1)
+    trk = Tracker(MODEL, cams, TrackerConfig(mode="hybrid", refine_particles=10, refine_hold_children=True),
+                  split=split)
+    held = [(h[0].name, sorted(c.name for c in h[1])) for h in trk._group_held if h is not None]
+    assert held == [("chest", ["l_shoulder", "neck", "r_shoulder"])]
+    off = Tracker(MODEL, cams, TrackerConfig(mode="hybrid", refine_particles=10), split=split)
+    assert all(h is None for h in off._group_held)
+
+
+def test_the_euler_twist_prior_of_the_heading_search_is_kept():
+    from vimocap.tracking.tracker import twist_dofs
+
+    cams, split, _, X, _ = _scene(1)
+    trk = Tracker(MODEL, cams, TrackerConfig(mode="video", neutral_weight=0.05, neutral_dofs="twist_euler"))
+    assert not trk._twist_prior and set(trk._neutral.tolist()) == set(twist_dofs(MODEL).tolist()) - {0, 1, 2, 3, 4, 5}
+    x = X[0].copy()
+    x[trk._neutral] = 0.5
+    np.testing.assert_allclose(trk._neutral_term(x[None]), (0.5 / trk.config.neutral_std) ** 2)
+    with pytest.raises(ValueError, match="neutral_dofs"):
+        TrackerConfig(neutral_dofs="euler")

@@ -154,3 +154,27 @@ def test_convention_twist_turns_right_handed_about_the_bone():
     bone /= np.linalg.norm(bone, axis=-1, keepdims=True)
     d0, d1 = P0[:, ha] - P0[:, el], P1[:, ha] - P1[:, el]
     assert np.all(np.sum(np.cross(d0, d1) * bone, axis=-1) > 0)
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_holding_children_keeps_the_limbs_world_orientation_while_the_trunk_turns(seed):
+    from vimocap.tracking.twist_moves import hold_children
+
+    rng = np.random.default_rng(seed)
+    chest, kids = _joint("chest"), [_joint("l_shoulder"), _joint("r_shoulder"), _joint("neck")]
+    ref = MODEL.zero_pose()
+    for j in [chest] + kids:
+        ref[j.dofs] = rng.uniform(-0.4, 0.4, 3)
+    x = np.tile(ref, (6, 1))
+    x[:, chest.dofs] += rng.uniform(-0.3, 0.3, (6, 3))
+    y, done = hold_children(x, chest, kids, ref, MODEL.lower, MODEL.upper)
+    assert done.all()
+    R_ref, _ = forward_kinematics(MODEL, ref)
+    R_y, _ = forward_kinematics(MODEL, y)
+    for seg in ("l_upper_arm", "r_upper_arm", "l_forearm", "head"):
+        k = MODEL.segment_index(seg)
+        np.testing.assert_allclose(R_y[:, k], np.broadcast_to(R_ref[k], R_y[:, k].shape), atol=1e-9)
+    k = MODEL.segment_index("chest")
+    assert np.all(geodesic_angle(R_y[:, k], R_ref[k]) > 1e-3)  # the chest did turn
+    np.testing.assert_array_equal(y[:, chest.dofs], x[:, chest.dofs])

@@ -65,6 +65,12 @@ def _tilt(session):
     return fit.R_tilt.T, fit
 
 
+#: The pose prior of the heading search's fits: the Euler twist angles it was measured with
+#: (R_WI within 0.6-3.8 deg on the six benchmark clips); the tracker's swing-twist prior moved
+#: the kick's heading from 1.5 to 6.7 deg off (4.6 with the relaxed-arm centres).
+HEADING_PRIOR = "twist_euler"
+
+
 def _video_poses(inputs, obs_by_frame: dict, rng) -> dict:
     """Per frame, a video-only first pose (:func:`vimocap.tracking.start.initial_pose`): the
     DoFs the tracking sensors do not give (translation, knees, trunk, arms) for the search."""
@@ -74,7 +80,8 @@ def _video_poses(inputs, obs_by_frame: dict, rng) -> dict:
     from vimocap.vision.energy import EnergyWeights
 
     cfg = TrackerConfig(mode="video", annealing=AnnealingConfig(particles=150, layers=6),
-                        weights=EnergyWeights(silhouette=1.0, chamfer=0.0), neutral_weight=0.05)
+                        weights=EnergyWeights(silhouette=1.0, chamfer=0.0), neutral_weight=0.05,
+                        neutral_dofs=HEADING_PRIOR)
     tracker = Tracker(inputs.model, inputs.cameras, cfg)
     # without the arm grid: measured 1.4-8 deg on five clips; the grid moved a 3-camera test session's heading
     return {i: initial_pose(tracker, FrameInput(o), rng, refine=4, arm_grid=False) for i, o in obs_by_frame.items()}
@@ -162,7 +169,7 @@ def _hybrid_energies(inputs, search: _HeadingSearch, tilt, headings, seed: int) 
 
     cfg = TrackerConfig(mode="hybrid", annealing=AnnealingConfig(particles=200, layers=8),
                         weights=EnergyWeights(silhouette=1.0, chamfer=0.0), neutral_weight=0.05,
-                        orientation_sigma_deg=0.0)
+                        neutral_dofs=HEADING_PRIOR, orientation_sigma_deg=0.0)
     E = np.zeros((len(search.pick), len(headings)))
     for j, h in enumerate(headings):
         tracker = Tracker(inputs.model, inputs.cameras, cfg, split=search.split, R_WI=rot_z(h) @ tilt)

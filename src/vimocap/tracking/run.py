@@ -57,7 +57,8 @@ class TrackConfig:
     uniform limb search of the first frame; twist_centres_deg: the twist prior's centres
     ({joint name: degrees}, :data:`RELAXED_ARM_TWIST_DEG`); twist_candidates, global_candidates, candidate_margin:
     the jumps tried before a limb's refinement (turns about its bone, draws within its limits),
-    taken where they lower the energy by that fraction (:meth:`~vimocap.tracking.Tracker._best_start`).
+    taken where they lower the energy by that fraction (:meth:`~vimocap.tracking.Tracker._best_start`);
+    refine_hold_children: the limbs keep their directions while the chest is refined.
     The other fields go to :class:`~vimocap.tracking.TrackerConfig`."""
 
     mode: str = "hybrid"
@@ -84,6 +85,7 @@ class TrackConfig:
     twist_candidates: int = 12
     global_candidates: int = 0
     candidate_margin: float = 0.05
+    refine_hold_children: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -97,6 +99,8 @@ class TrackConfig:
                 isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
                 for k, v in self.twist_centres_deg.items()):
             raise ValueError(f"twist_centres_deg: expected {{joint name: degrees}}, got {self.twist_centres_deg!r}")
+        if not isinstance(self.refine_hold_children, bool):
+            raise ValueError(f"refine_hold_children: expected True or False, got {self.refine_hold_children!r}")
         if self.init not in ("search", "truth"):
             raise ValueError(f"init: expected 'search' or 'truth', got {self.init!r}")
         if not isinstance(self.inputs, InputConfig):
@@ -112,7 +116,8 @@ class TrackConfig:
                              twist_centres=tuple((k, float(np.deg2rad(v))) for k, v in self.twist_centres_deg.items()),
                              refine_particles=self.refine_particles, refine_layers=self.refine_layers,
                              twist_candidates=self.twist_candidates, global_candidates=self.global_candidates,
-                             candidate_margin=self.candidate_margin)
+                             candidate_margin=self.candidate_margin,
+                             refine_hold_children=self.refine_hold_children)
 
     def as_table(self) -> dict:
         d = dataclasses.asdict(self)
@@ -183,6 +188,7 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
     poses, energies = [], []
     seconds = 0.0  # tracking time per frame; the first pose's search is counted apart
     init_seconds = 0.0
+    init_timings: dict = {}
     if prev is not None:
         start = prev.frames
         if start > T or not np.array_equal(prev.arrays["frame_index"], inputs.frame_index[:start]):
@@ -191,6 +197,7 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
         energies = list(prev.arrays["energies"])
         seconds = prev.seconds
         init_seconds = float(prev.details.get("init_seconds", 0.0))
+        init_timings.update(prev.details.get("init_timings", {}))
         rng = _restore_rng(prev.details["rng_state"])
         for k, v in prev.timings.items():
             tracker.timings[k] = float(v)
@@ -210,6 +217,7 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
                             energies=np.array(energies), complete=complete, seconds=seconds, config=table,
                             timings=dict(tracker.timings),
                             details={"rng_state": _rng_state(rng), "frames_total": T, "init_seconds": init_seconds,
+                                     "init_timings": dict(init_timings),
                                      "particles_x_layers": f"{config.particles}x{config.layers}",
                                      "working_size": list(inputs.cameras[0].size)})
 
@@ -228,6 +236,10 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
                 x = (_true_first_pose(inputs) if config.init == "truth"
                      else initial_pose(tracker, frame, rng, refine=config.init_refine))
                 init_seconds = time.perf_counter() - t0
+                # the split of the per-frame tracking starts here; the search's own is kept apart
+                init_timings.update(tracker.timings)
+                for k in tracker.timings:
+                    tracker.timings[k] = 0.0
                 t0 = time.perf_counter()
             if i == 0:
                 centre = x

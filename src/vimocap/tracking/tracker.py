@@ -59,7 +59,7 @@ from vimocap.manifold.reconstruct import reconstruct
 from vimocap.manifold.split import ManifoldSplit
 from vimocap.stats.orientation_noise import sample_rotation_noise
 from vimocap.tracking.annealing import AnnealingConfig, _reflect, anneal
-from vimocap.tracking.twist_moves import bone_axes, twist_about_bone, twist_angles, twist_joints
+from vimocap.tracking.twist_moves import bone_axes, hold_children, twist_about_bone, twist_angles, twist_joints
 from vimocap.vision.energy import (EnergyWeights, FrameObservation, MovingBase, image_energy, image_energy_moving,
                                    keypoint_energy, moving_base)
 from vimocap.vision.keypoints import KeypointMapping
@@ -92,11 +92,17 @@ class TrackerConfig:
     (:mod:`vimocap.tracking.twist_moves`; the twist of a straight arm drifts unseen, and local
     diffusion does not bring it back when the elbow bends) and global_candidates draws anywhere
     within the limits (a limb lost for a few frames), taken where the energy falls by the
-    fraction candidate_margin (0 candidates: off).
+    fraction candidate_margin (0 candidates: off). refine_hold_children: while a spine joint (the
+    chest) is refined, the ball joints hanging off it (neck, shoulders) counter-turn so that the
+    limbs keep their world directions (:func:`vimocap.tracking.twist_moves.hold_children`): the
+    chest is then judged by where it puts the shoulders and the head, not by dragging the arms
+    off their silhouettes.
     neutral_weight, neutral_std, neutral_dofs, twist_centres: the pose prior (module docstring):
     weight, spread (rad), what it holds ("twist": each sampled ball joint's twist about its own
     bone, about its centre in ``twist_centres``, pairs (joint name, rad), 0 for the joints not
-    named; "all": every joint angle but the root's, about the rest pose)."""
+    named; "twist_euler": the Euler angles nearest each bone at rest (:func:`twist_dofs`), about 0,
+    as before the swing-twist measure (the heading search keeps it); "all": every joint angle but
+    the root's, about the rest pose)."""
 
     mode: str = "hybrid"
     annealing: AnnealingConfig = field(default_factory=AnnealingConfig)
@@ -118,6 +124,7 @@ class TrackerConfig:
     refine_spread: float = 2.0
     twist_candidates: int = 12
     global_candidates: int = 0
+    refine_hold_children: bool = False
     candidate_margin: float = 0.05
 
     def __post_init__(self) -> None:
@@ -129,8 +136,8 @@ class TrackerConfig:
             raise ValueError(f"orientation_sigma_deg: expected >= 0, got {self.orientation_sigma_deg}")
         if not self.prior_weight >= 0:
             raise ValueError(f"prior_weight: expected >= 0, got {self.prior_weight}")
-        if self.neutral_dofs not in ("twist", "all"):
-            raise ValueError(f"neutral_dofs: expected 'twist' or 'all', got {self.neutral_dofs!r}")
+        if self.neutral_dofs not in ("twist", "twist_euler", "all"):
+            raise ValueError(f"neutral_dofs: expected 'twist', 'twist_euler' or 'all', got {self.neutral_dofs!r}")
         try:
             centres = [(str(n), float(c)) for n, c in self.twist_centres]
         except (TypeError, ValueError):
@@ -286,8 +293,9 @@ class Tracker:
             self._twist_prior = [(tj, float(centres.get(tj.name, 0.0))) for tj in twist_joints(model)
                                  if set(tj.dofs.tolist()) <= act]
         else:
-            self._neutral = np.array([d for d in self.active if model.dof_is_rotation[d] and d not in root],
-                                     dtype=np.int64)
+            held = set(twist_dofs(model).tolist()) if config.neutral_dofs == "twist_euler" else set(range(D))
+            self._neutral = np.array([d for d in self.active if model.dof_is_rotation[d] and d not in root
+                                      and d in held], dtype=np.int64)
         self.lower = np.where(np.isfinite(model.lower), model.lower, -np.inf)
         self.upper = np.where(np.isfinite(model.upper), model.upper, np.inf)
         self.timings = {"render_energy": 0.0, "ik": 0.0, "resampling": 0.0, "fk": 0.0}
@@ -308,6 +316,7 @@ class Tracker:
         self._group_moving: list[np.ndarray | None] = []
         self._group_on_chain: list[bool] = []
         self._group_twists: list[list] = []
+        self._group_held: list = []
         if config.refine_particles and config.mode != "imu":
             chains = set()
             if split is not None and config.mode == "hybrid":
@@ -326,6 +335,8 @@ class Tracker:
                 # a twist move is made on the group's own DoFs; through the hybrid projection it
                 # would be undone by the passive joints
                 self._group_twists.append(twist_joints(model, g) if not on_chain else [])
+                self._group_held.append(self._held_children(g) if config.refine_hold_children and not on_chain
+                                        else None)
 
     # ------------------------------------------------------------------ energy
     def _energy(self, obs: FrameObservation, poses: np.ndarray, moving: np.ndarray | None = None,
@@ -501,8 +512,8 @@ class Tracker:
                               diffusion_decay=cfg.annealing.diffusion_decay, min_std=cfg.annealing.min_std)
         t0 = time.perf_counter()
         inner_before = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"]
-        for g, on_chain, mv, twists in zip(self.limb_groups, self._group_on_chain, self._group_moving,
-                                           self._group_twists):
+        for g, on_chain, mv, twists, held in zip(self.limb_groups, self._group_on_chain, self._group_moving,
+                                                 self._group_twists, self._group_held):
             # outside the group's subtree every particle holds est's pose: its capsules are drawn once
             base = None if mv is None else self._moving_base(obs, est, mv)
             centre = est if uniform else self._best_start(obs, est, g, twists, on_chain, mv, base, rng)
@@ -518,6 +529,10 @@ class Tracker:
                 x0[1:, g] += rng.normal(size=(ann.particles - 1, g.size)) * (cfg.refine_spread * self.prior_std[g])
             x0 = _reflect(x0, self.lower, self.upper)
             pj = project if on_chain else None
+            if held is not None and not uniform:
+                def pj(x, rng_, held=held, ref=centre):
+                    # the trunk turns under the limbs: they keep their world directions
+                    return hold_children(x, held[0], held[1], ref, self.lower, self.upper)
             res = anneal(lambda x, mv=mv, base=base: self._energy(obs, x, mv, base), x0, ann, rng, project=pj,
                          lower=self.lower, upper=self.upper, active=g)
             cand = res.estimate if cfg.estimate == "mean" else res.best
@@ -529,6 +544,19 @@ class Tracker:
         inner = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"] - inner_before
         self.timings["resampling"] += time.perf_counter() - t0 - inner
         return est, energy
+
+    def _held_children(self, g: np.ndarray):
+        """(parent, children) when group ``g`` is one ball joint's own three DoFs (a spine joint:
+        the chest) with sampled ball joints hanging off its segment (neck, shoulders); else None."""
+        joints = {tj.name: tj for tj in twist_joints(self.model)}
+        parent = next((tj for tj in joints.values() if sorted(tj.dofs.tolist()) == sorted(g.tolist())), None)
+        if parent is None:
+            return None
+        seg = self.model.joint(parent.name).segment
+        act = set(self.active.tolist())
+        kids = [joints[j.name] for j in self.model.joints if j.parent_segment == seg and j.name in joints
+                and set(joints[j.name].dofs.tolist()) <= act]
+        return (parent, kids) if kids else None
 
     def _best_start(self, obs: FrameObservation, est: np.ndarray, g: np.ndarray, twists, on_chain: bool, moving,
                     base, rng) -> np.ndarray:

@@ -23,7 +23,8 @@ from vimocap.body.model import BodyModel
 from vimocap.geometry.rotations import exp_so3
 from vimocap.ik.three_axis import three_axis_ik
 
-__all__ = ["TwistJoint", "bone_axes", "twist_angles", "twist_joints", "twist_about_bone"]
+__all__ = ["TwistJoint", "bone_axes", "hold_children", "joint_rotation", "set_joint_rotation", "twist_angles",
+           "twist_joints", "twist_about_bone"]
 
 
 class TwistJoint(NamedTuple):
@@ -76,26 +77,25 @@ def _wrap(a):
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def twist_about_bone(poses, joint: TwistJoint, phi, lower=None, upper=None) -> np.ndarray:
-    """Poses (N, D) with ``joint`` turned by ``phi`` (N,) radians about its bone (module
-    docstring); the other DoFs unchanged. Of the IK solutions, the one within ``lower``/``upper``
-    (D,) limits (when given) nearest the old angles; where none is within them, the pose is left
-    as it was (a clipped solution would move the bone). Convention: positive ``phi`` turns the
-    segment counter-clockwise looking down the bone from its tip (right-hand rule about ``b``)."""
+def joint_rotation(poses, joint: TwistJoint) -> np.ndarray:
+    """(N, 3, 3) ``R_J = exp(th1 w1^) exp(th2 w2^) exp(th3 w3^)`` of ``joint`` (zero-pose world axes)."""
+    th = np.asarray(poses, dtype=np.float64)[:, joint.dofs]
+    w1, w2, w3 = joint.axes
+    return exp_so3(th[:, :1] * w1) @ exp_so3(th[:, 1:2] * w2) @ exp_so3(th[:, 2:3] * w3)
+
+
+def set_joint_rotation(poses, joint: TwistJoint, R, lower=None, upper=None) -> tuple[np.ndarray, np.ndarray]:
+    """Poses (N, D) with ``joint``'s angles set so that its rotation is ``R`` (N, 3, 3), by the
+    closed-form three-axis IK; of its solutions the one within ``lower``/``upper`` (D,) (when
+    given) nearest the old angles. Returns (poses, done (N,) bool); where no solution lies within
+    the limits the pose keeps its old angles and ``done`` is False."""
     x = np.array(poses, dtype=np.float64, copy=True)
-    if x.ndim != 2:
-        raise ValueError(f"poses: expected shape (N, D), got {x.shape}")
-    phi = np.broadcast_to(np.asarray(phi, dtype=np.float64), x.shape[:1])
     th = x[:, joint.dofs]
     w1, w2, w3 = joint.axes
-    R = exp_so3(th[:, :1] * w1) @ exp_so3(th[:, 1:2] * w2) @ exp_so3(th[:, 2:3] * w3)
-    R_new = R @ exp_so3(phi[:, None] * joint.bone)
-    sol = three_axis_ik(w1, w2, w3, R_new)
-    ang = sol.angles  # (N, 2, 3), NaN past count
+    ang = three_axis_ik(w1, w2, w3, R).angles  # (N, 2, 3), NaN past count
     # angles equal modulo 2 pi: take the representative nearest the old angles
     ang = th[:, None, :] + _wrap(ang - th[:, None, :])
-    valid = np.isfinite(ang).all(axis=-1)
-    cost = np.where(valid, np.abs(_wrap(ang - th[:, None, :])).sum(axis=-1), np.inf)
+    cost = np.where(np.isfinite(ang).all(axis=-1), np.abs(ang - th[:, None, :]).sum(axis=-1), np.inf)
     if lower is not None and upper is not None:
         lo = np.asarray(lower, dtype=np.float64)[joint.dofs]
         hi = np.asarray(upper, dtype=np.float64)[joint.dofs]
@@ -103,15 +103,44 @@ def twist_about_bone(poses, joint: TwistJoint, phi, lower=None, upper=None) -> n
             alt = ang + shift
             better = (alt >= lo) & (alt <= hi) & ~((ang >= lo) & (ang <= hi))
             ang = np.where(better, alt, ang)
-        inside = ((ang >= lo) & (ang <= hi)).all(axis=-1)
-        cost = np.where(inside, cost, np.inf)
-        pick = np.argmin(cost, axis=1)
-        rows = np.flatnonzero(np.isfinite(cost[np.arange(x.shape[0]), pick]))
-        x[np.ix_(rows, joint.dofs)] = ang[rows, pick[rows]]
-    else:
-        pick = np.argmin(cost, axis=1)
-        x[:, joint.dofs] = ang[np.arange(x.shape[0]), pick]
-    return x
+        cost = np.where(((ang >= lo) & (ang <= hi)).all(axis=-1), cost, np.inf)
+    pick = np.argmin(cost, axis=1)
+    done = np.isfinite(cost[np.arange(x.shape[0]), pick])
+    rows = np.flatnonzero(done)
+    x[np.ix_(rows, joint.dofs)] = ang[rows, pick[rows]]
+    return x, done
+
+
+def twist_about_bone(poses, joint: TwistJoint, phi, lower=None, upper=None) -> np.ndarray:
+    """Poses (N, D) with ``joint`` turned by ``phi`` (N,) radians about its bone (module
+    docstring); the other DoFs unchanged. Of the IK solutions, the one within ``lower``/``upper``
+    (D,) limits (when given) nearest the old angles; where none is within them, the pose is left
+    as it was (a clipped solution would move the bone). Convention: positive ``phi`` turns the
+    segment counter-clockwise looking down the bone from its tip (right-hand rule about ``b``)."""
+    x = np.asarray(poses, dtype=np.float64)
+    if x.ndim != 2:
+        raise ValueError(f"poses: expected shape (N, D), got {x.shape}")
+    phi = np.broadcast_to(np.asarray(phi, dtype=np.float64), x.shape[:1])
+    R_new = joint_rotation(x, joint) @ exp_so3(phi[:, None] * joint.bone)
+    return set_joint_rotation(x, joint, R_new, lower, upper)[0]
+
+
+def hold_children(poses, parent: TwistJoint, children, reference: np.ndarray, lower=None, upper=None):
+    """Poses (N, D) whose ``parent`` joint differs from ``reference`` (D,), with each of
+    ``children`` (ball joints whose parent segment is ``parent``'s, nothing between them) set so
+    that ``R_parent R_child`` is the reference's: the child segments keep their world orientation
+    (with the rest of the chain held) while the parent turns under them, e.g. the arms' directions
+    while the chest turns. Returns (poses, done (N,) bool: every child within its limits)."""
+    x = np.array(poses, dtype=np.float64, copy=True)
+    ref = np.asarray(reference, dtype=np.float64)[None]
+    Rp = joint_rotation(x, parent)
+    A = joint_rotation(ref, parent)
+    done = np.ones(x.shape[0], dtype=bool)
+    for ch in children:
+        target = np.swapaxes(Rp, -1, -2) @ (A @ joint_rotation(ref, ch))
+        x, ok = set_joint_rotation(x, ch, target, lower, upper)
+        done &= ok
+    return x, done
 
 
 def twist_angles(poses, joint: TwistJoint) -> np.ndarray:
