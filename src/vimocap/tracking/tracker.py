@@ -59,7 +59,8 @@ from vimocap.manifold.reconstruct import reconstruct
 from vimocap.manifold.split import ManifoldSplit
 from vimocap.stats.orientation_noise import sample_rotation_noise
 from vimocap.tracking.annealing import AnnealingConfig, _reflect, anneal
-from vimocap.tracking.twist_moves import bone_axes, hold_children, twist_about_bone, twist_angles, twist_joints
+from vimocap.tracking.twist_moves import (bone_axes, hold_children, twist_about_bone, twist_angles, twist_joints,
+                                         wrap_angle)
 from vimocap.vision.energy import (EnergyWeights, FrameObservation, MovingBase, image_energy, image_energy_moving,
                                    keypoint_energy, moving_base)
 from vimocap.vision.keypoints import KeypointMapping
@@ -71,10 +72,6 @@ log = logging.getLogger(__name__)
 __all__ = ["MODES", "TrackerConfig", "FrameInput", "TrackResult", "Tracker", "limb_groups", "twist_dofs"]
 
 MODES = ("hybrid", "video", "imu")
-
-
-def _wrap_angle(a):
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
 @dataclass(frozen=True)
@@ -287,10 +284,11 @@ class Tracker:
         root = set(model.joints[0].dofs.tolist())
         self._neutral = np.zeros(0, dtype=np.int64)
         self._twist_prior: list = []
+        self._twist_joints = twist_joints(model)
         if config.neutral_dofs == "twist":
             centres = dict(config.twist_centres)
             act = set(self.active.tolist())
-            self._twist_prior = [(tj, float(centres.get(tj.name, 0.0))) for tj in twist_joints(model)
+            self._twist_prior = [(tj, float(centres.get(tj.name, 0.0))) for tj in self._twist_joints
                                  if set(tj.dofs.tolist()) <= act]
         else:
             held = set(twist_dofs(model).tolist()) if config.neutral_dofs == "twist_euler" else set(range(D))
@@ -334,7 +332,9 @@ class Tracker:
                 self._group_on_chain.append(on_chain)
                 # a twist move is made on the group's own DoFs; through the hybrid projection it
                 # would be undone by the passive joints
-                self._group_twists.append(twist_joints(model, g) if not on_chain else [])
+                in_g = set(g.tolist())
+                self._group_twists.append([] if on_chain else
+                                          [tj for tj in self._twist_joints if set(tj.dofs.tolist()) <= in_g])
                 self._group_held.append(self._held_children(g) if config.refine_hold_children and not on_chain
                                         else None)
 
@@ -368,7 +368,7 @@ class Tracker:
     def _neutral_term(self, poses: np.ndarray) -> np.ndarray:
         """(P,) the pose prior's mean squared deviation (module docstring), before its weight."""
         if self._twist_prior:
-            z = np.stack([_wrap_angle(twist_angles(poses, tj) - c) for tj, c in self._twist_prior], axis=1)
+            z = np.stack([wrap_angle(twist_angles(poses, tj) - c) for tj, c in self._twist_prior], axis=1)
         else:
             z = poses[:, self._neutral]
         z = z / self.config.neutral_std
@@ -528,11 +528,12 @@ class Tracker:
             else:
                 x0[1:, g] += rng.normal(size=(ann.particles - 1, g.size)) * (cfg.refine_spread * self.prior_std[g])
             x0 = _reflect(x0, self.lower, self.upper)
-            pj = project if on_chain else None
-            if held is not None and not uniform:
+            if held is not None and not uniform:  # never on an IMU chain (see __init__)
                 def pj(x, rng_, held=held, ref=centre):
                     # the trunk turns under the limbs: they keep their world directions
                     return hold_children(x, held[0], held[1], ref, self.lower, self.upper)
+            else:
+                pj = project if on_chain else None
             res = anneal(lambda x, mv=mv, base=base: self._energy(obs, x, mv, base), x0, ann, rng, project=pj,
                          lower=self.lower, upper=self.upper, active=g)
             cand = res.estimate if cfg.estimate == "mean" else res.best
@@ -548,7 +549,7 @@ class Tracker:
     def _held_children(self, g: np.ndarray):
         """(parent, children) when group ``g`` is one ball joint's own three DoFs (a spine joint:
         the chest) with sampled ball joints hanging off its segment (neck, shoulders); else None."""
-        joints = {tj.name: tj for tj in twist_joints(self.model)}
+        joints = {tj.name: tj for tj in self._twist_joints}
         parent = next((tj for tj in joints.values() if sorted(tj.dofs.tolist()) == sorted(g.tolist())), None)
         if parent is None:
             return None

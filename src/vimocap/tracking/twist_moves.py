@@ -18,13 +18,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from vimocap.body.fk import forward_kinematics, joint_positions
+from vimocap.body.fk import joint_positions
 from vimocap.body.model import BodyModel
 from vimocap.geometry.rotations import exp_so3
 from vimocap.ik.three_axis import three_axis_ik
 
 __all__ = ["TwistJoint", "bone_axes", "hold_children", "joint_rotation", "set_joint_rotation", "twist_angles",
-           "twist_joints", "twist_about_bone"]
+           "twist_joints", "twist_about_bone", "wrap_angle"]
 
 
 class TwistJoint(NamedTuple):
@@ -59,7 +59,6 @@ def bone_axes(model: BodyModel) -> dict[int, np.ndarray]:
 def twist_joints(model: BodyModel, dofs=None) -> list[TwistJoint]:
     """The 3-DoF rotational joints with a bone (:func:`bone_axes`), each as a :class:`TwistJoint`;
     with ``dofs`` given, only the joints all of whose rotation DoFs are among them."""
-    R, _ = forward_kinematics(model, model.zero_pose())
     keep = None if dofs is None else {int(d) for d in np.asarray(dofs).reshape(-1)}
     out = []
     for k, bone in bone_axes(model).items():
@@ -73,7 +72,8 @@ def twist_joints(model: BodyModel, dofs=None) -> list[TwistJoint]:
     return out
 
 
-def _wrap(a):
+def wrap_angle(a):
+    """Angles (radians) wrapped to [-pi, pi)."""
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
@@ -94,7 +94,7 @@ def set_joint_rotation(poses, joint: TwistJoint, R, lower=None, upper=None) -> t
     w1, w2, w3 = joint.axes
     ang = three_axis_ik(w1, w2, w3, R).angles  # (N, 2, 3), NaN past count
     # angles equal modulo 2 pi: take the representative nearest the old angles
-    ang = th[:, None, :] + _wrap(ang - th[:, None, :])
+    ang = th[:, None, :] + wrap_angle(ang - th[:, None, :])
     cost = np.where(np.isfinite(ang).all(axis=-1), np.abs(ang - th[:, None, :]).sum(axis=-1), np.inf)
     if lower is not None and upper is not None:
         lo = np.asarray(lower, dtype=np.float64)[joint.dofs]
@@ -144,7 +144,7 @@ def hold_children(poses, parent: TwistJoint, children, reference: np.ndarray, lo
 
 
 def twist_angles(poses, joint: TwistJoint) -> np.ndarray:
-    """(N,) twist of ``joint`` about its bone, radians in (-pi, pi]: the twist part of the
+    """(N,) twist of ``joint`` about its bone, radians in [-pi, pi): the twist part of the
     swing-twist split ``R_J = R_swing R_twist`` of its rotation, ``R_twist`` about the rest bone
     ``b``, read off the quaternion ``q`` of ``R_J`` as ``2 atan2(q_xyz . b, q_w)``. Unlike an
     Euler angle it measures the turn about the bone whatever the swing: a raised arm turned half
@@ -162,4 +162,4 @@ def twist_angles(poses, joint: TwistJoint) -> np.ndarray:
         w1, v1 = q[..., :1], q[..., 1:]
         q = np.concatenate([w1 * w2 - np.sum(v1 * v2, axis=-1, keepdims=True),
                             w1 * v2 + w2 * v1 + np.cross(v1, v2)], axis=-1)
-    return _wrap(2.0 * np.arctan2(q[..., 1:] @ joint.bone, q[..., 0]))
+    return wrap_angle(2.0 * np.arctan2(q[..., 1:] @ joint.bone, q[..., 0]))

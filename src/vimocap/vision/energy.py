@@ -281,7 +281,11 @@ def moving_base(proj: ProjectedCapsules, obs: FrameObservation, moving,
     """The capsules not flagged in ``moving`` (K,) of particle 0 of ``proj``, rendered once against
     ``obs``: pass it as ``base`` to every :func:`image_energy_moving` call whose particles hold
     those capsules where particle 0 has them (e.g. the layers of one limb's annealing)."""
-    moving, use_dt, dt, ends, radius, valid = _moving_args(proj, obs, moving, weights)
+    return _render_base(_moving_args(proj, obs, moving, weights), obs, weights)
+
+
+def _render_base(args, obs: FrameObservation, weights: EnergyWeights) -> MovingBase:
+    moving, use_dt, dt, ends, radius, valid = args
     C, H, W = obs.masks.shape
     base = np.zeros((C, H, W), dtype=np.uint8)
     cont_sat = np.zeros((C, 2, H + 1, W + 1))
@@ -301,10 +305,11 @@ def image_energy_moving(proj: ProjectedCapsules, obs: FrameObservation, moving,
     :func:`image_energy` where that premise holds; faster by about the ratio of the body's image
     area to the limb's.
     """
-    moving, use_dt, dt, ends, radius, valid = _moving_args(proj, obs, moving, weights)
+    args = _moving_args(proj, obs, moving, weights)
+    moving, use_dt, dt, ends, radius, valid = args
     P, C, K = proj.valid.shape
     if base is None:
-        base = moving_base(proj, obs, moving, weights)
+        base = _render_base(args, obs, weights)
     elif not isinstance(base, MovingBase) or base.base.shape != obs.masks.shape or not np.array_equal(base.moving,
                                                                                                    moving):
         raise ValueError("base: expected the MovingBase of these moving capsules at this frame's mask shape "
