@@ -303,3 +303,23 @@ def test_the_euler_twist_prior_of_the_heading_search_is_kept():
     np.testing.assert_allclose(trk._neutral_term(x[None]), (0.5 / trk.config.neutral_std) ** 2)
     with pytest.raises(ValueError, match="neutral_dofs"):
         TrackerConfig(neutral_dofs="euler")
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_uniform_limb_search_unfolds_a_raised_arm(seed):
+    # a raised straight arm (as at the start of the dance) started folded: the search's particles
+    # gather round more than one arm pose, and their weighted mean is none of them; the search keeps
+    # the better of the mean and the best particle
+    cams, split, _, X, frames = _scene(1)
+    truth = X[0].copy()
+    truth[[MODEL.dof_index(n) for n in ("l_shoulder_x", "l_shoulder_z", "l_elbow_y")]] = [2.3, 0.45, 0.1]
+    obs = FrameObservation(render_silhouettes(project_capsules(MODEL, cams, truth[None]))[0])
+    folded = truth.copy()
+    folded[MODEL.dof_index("l_elbow_y")] = 1.5
+    trk = Tracker(MODEL, cams, TrackerConfig(mode="video", refine_particles=10, twist_candidates=0), split=split)
+    hand = MODEL.joint_position_names.index("l_hand")
+    err = lambda x: np.linalg.norm(joint_positions(MODEL, x)[hand] - joint_positions(MODEL, truth)[hand])  # noqa: E731
+    assert err(folded) > 0.2
+    found, e = trk.search_limbs(folded, FrameInput(obs, None), np.random.default_rng(seed), particles=300, layers=6)
+    assert e == pytest.approx(trk._energy(obs, found[None])[0])
+    assert e < trk._energy(obs, folded[None])[0] and err(found) < 0.06

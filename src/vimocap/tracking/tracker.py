@@ -315,6 +315,7 @@ class Tracker:
         self._group_on_chain: list[bool] = []
         self._group_twists: list[list] = []
         self._group_held: list = []
+        self._group_hold_options: list = []
         if config.refine_particles and config.mode != "imu":
             chains = set()
             if split is not None and config.mode == "hybrid":
@@ -335,8 +336,9 @@ class Tracker:
                 in_g = set(g.tolist())
                 self._group_twists.append([] if on_chain else
                                           [tj for tj in self._twist_joints if set(tj.dofs.tolist()) <= in_g])
-                self._group_held.append(self._held_children(g) if config.refine_hold_children and not on_chain
-                                        else None)
+                held = None if on_chain else self._held_children(g)
+                self._group_hold_options.append(held)
+                self._group_held.append(held if config.refine_hold_children else None)
 
     # ------------------------------------------------------------------ energy
     def _energy(self, obs: FrameObservation, poses: np.ndarray, moving: np.ndarray | None = None,
@@ -499,13 +501,15 @@ class Tracker:
 
     def _refine_limbs(self, est: np.ndarray, energy: float, obs: FrameObservation, rng, project=None, *,
                       particles: int | None = None, layers: int | None = None,
-                      uniform: bool = False) -> tuple[np.ndarray, float]:
+                      uniform: bool = False, hold: bool = False) -> tuple[np.ndarray, float]:
         """Per limb group, a small annealing over its DoFs with the rest of ``est`` held; a limb's
         result is kept where it lowers the energy (see :func:`limb_groups`). ``project``: the
         hybrid projection (D-dim particles), for groups on an IMU chain (a knee between a passive
         hip and a shank sensor). uniform: start the group's particles anywhere within its joint
         limits (the first frame's search) instead of ``refine_spread`` prior spreads around
-        ``est``."""
+        ``est``; its particles end round several poses, whose weighted mean may be none of them,
+        so the best particle is tried too (the dance's raised arm: 49 -> 31 mm). hold: the
+        chest's group holds its children's world directions even in the uniform search."""
         cfg = self.config
         ann = AnnealingConfig(particles=particles or cfg.refine_particles, layers=layers or cfg.refine_layers,
                               survival_rate=cfg.annealing.survival_rate, diffusion=cfg.annealing.diffusion,
@@ -513,7 +517,8 @@ class Tracker:
         t0 = time.perf_counter()
         inner_before = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"]
         for g, on_chain, mv, twists, held in zip(self.limb_groups, self._group_on_chain, self._group_moving,
-                                                 self._group_twists, self._group_held):
+                                                 self._group_twists,
+                                                 self._group_hold_options if hold else self._group_held):
             # outside the group's subtree every particle holds est's pose: its capsules are drawn once
             base = None if mv is None else self._moving_base(obs, est, mv)
             centre = est if uniform else self._best_start(obs, est, g, twists, on_chain, mv, base, rng)
@@ -528,7 +533,7 @@ class Tracker:
             else:
                 x0[1:, g] += rng.normal(size=(ann.particles - 1, g.size)) * (cfg.refine_spread * self.prior_std[g])
             x0 = _reflect(x0, self.lower, self.upper)
-            if held is not None and not uniform:  # never on an IMU chain (see __init__)
+            if held is not None and (hold or not uniform):  # never on an IMU chain (see __init__)
                 def pj(x, rng_, held=held, ref=centre):
                     # the trunk turns under the limbs: they keep their world directions
                     return hold_children(x, held[0], held[1], ref, self.lower, self.upper)
@@ -536,12 +541,13 @@ class Tracker:
                 pj = project if on_chain else None
             res = anneal(lambda x, mv=mv, base=base: self._energy(obs, x, mv, base), x0, ann, rng, project=pj,
                          lower=self.lower, upper=self.upper, active=g)
-            cand = res.estimate if cfg.estimate == "mean" else res.best
-            if pj is not None:
-                cand = pj(cand[None], rng)[0][0]
-            e = float(self._energy(obs, cand[None])[0])
-            if e < energy:
-                est, energy = cand, e
+            cands = [res.estimate if cfg.estimate == "mean" else res.best] + ([res.best] if uniform else [])
+            for cand in cands:
+                if pj is not None:
+                    cand = pj(cand[None], rng)[0][0]
+                e = float(self._energy(obs, cand[None])[0])
+                if e < energy:
+                    est, energy = cand, e
         inner = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"] - inner_before
         self.timings["resampling"] += time.perf_counter() - t0 - inner
         return est, energy
@@ -588,11 +594,14 @@ class Tracker:
         return X[k] if E[k] < E[0] * (1.0 - cfg.candidate_margin) else est
 
     def search_limbs(self, x: np.ndarray, frame: FrameInput, rng, *, particles: int = 300,
-                     layers: int = 6) -> tuple[np.ndarray, float]:
+                     layers: int = 6, hold: bool = True) -> tuple[np.ndarray, float]:
         """A global search of each limb group from anywhere within its joint limits, the rest of
         ``x`` held (the first frame: an arm tucked against the body is a local minimum that the
         diffusion does not leave); returns ``(pose, energy)``, never worse than ``x``. Needs
-        ``refine_particles > 0`` (the groups)."""
+        ``refine_particles > 0`` (the groups). hold: the chest turns under the limbs hanging off
+        it, which keep their world directions (:func:`vimocap.tracking.twist_moves.hold_children`),
+        whatever ``refine_hold_children`` says: a trunk drawn anywhere would swing the arms off
+        their silhouettes."""
         rng = as_rng(rng)
         x = np.asarray(x, dtype=np.float64)
         if frame.obs is None:
@@ -608,7 +617,8 @@ class Tracker:
                 self.timings["ik"] += time.perf_counter() - t0
                 return res.poses.reshape(-1, p.shape[1]), res.feasible.reshape(-1)
         e = float(self._energy(frame.obs, x[None])[0])
-        return self._refine_limbs(x, e, frame.obs, rng, project, particles=particles, layers=layers, uniform=True)
+        return self._refine_limbs(x, e, frame.obs, rng, project, particles=particles, layers=layers, uniform=True,
+                                  hold=hold)
 
     def track(self, frames: Iterable[FrameInput], x0: np.ndarray, rng=None, *, progress: bool = False,
               total: int | None = None) -> TrackResult:
