@@ -323,3 +323,25 @@ def test_the_uniform_limb_search_unfolds_a_raised_arm(seed):
     found, e = trk.search_limbs(folded, FrameInput(obs, None), np.random.default_rng(seed), particles=300, layers=6)
     assert e == pytest.approx(trk._energy(obs, found[None])[0])
     assert e < trk._energy(obs, folded[None])[0] and err(found) < 0.06
+
+
+def test_the_first_pose_search_keeps_the_best_of_its_restarts():
+    from vimocap.tracking.start import initial_pose
+
+    cams, split, _, X, frames = _scene(1)
+    cfg = TrackerConfig(mode="hybrid", annealing=AnnealingConfig(particles=30, layers=2), orientation_sigma_deg=0.0)
+    trk = Tracker(MODEL, cams, cfg, split=split)
+    E = lambda x: trk._energy(frames[0].obs, x[None])[0]  # noqa: E731
+    one = initial_pose(trk, frames[0], np.random.default_rng(5), refine=2)
+    # the first search of the restarts draws the same random numbers as the single search
+    again = initial_pose(trk, frames[0], np.random.default_rng(5), refine=2, restarts=1)
+    np.testing.assert_array_equal(one, again)
+    three = initial_pose(trk, frames[0], np.random.default_rng(5), refine=2, restarts=3)
+    assert E(three) <= E(one)
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="restarts"):
+            initial_pose(trk, frames[0], 0, restarts=bad)
+    from vimocap.tracking.run import TrackConfig
+
+    with pytest.raises(ValueError, match="init_restarts"):
+        TrackConfig(init_restarts=0)

@@ -48,7 +48,8 @@ class TrackConfig:
     inputs: the session reading options. seed: random seed. checkpoint_every: frames between
     checkpoints (0: none). init: "search" (the coarse search of :mod:`vimocap.tracking.start`) or
     "truth" (a synthetic session's true first pose: a known first pose). init_refine: annealing
-    passes on the first frame after the search. keypoints, keypoint_tau: weight of the 2D
+    passes on the first frame after the search; init_restarts: the search made this many
+    times (independent random numbers), the lowest image energy kept. keypoints, keypoint_tau: weight of the 2D
     keypoint term (0: silhouettes only; used where every camera has keypoints) and its robust
     scale in working pixels. velocity: each frame's search starts from the last pose with its root
     moved on by this fraction of its last step (0: a random walk); velocity_joints: the joint
@@ -68,6 +69,7 @@ class TrackConfig:
     seed: int = 0
     checkpoint_every: int = 25
     init_refine: int = 4
+    init_restarts: int = 2
     init: str = "search"
     orientation_sigma_deg: float = 2.5
     silhouette: float = 1.0
@@ -90,6 +92,8 @@ class TrackConfig:
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode: expected one of {MODES}, got {self.mode!r}")
+        if isinstance(self.init_restarts, bool) or not isinstance(self.init_restarts, int) or self.init_restarts < 1:
+            raise ValueError(f"init_restarts: expected a positive integer, got {self.init_restarts!r}")
         for f in ("particles", "layers", "seed", "checkpoint_every", "init_refine", "refine_particles",
                   "refine_layers", "twist_candidates", "global_candidates"):
             v = getattr(self, f)
@@ -234,7 +238,7 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
             frame = frame_input(i, obs)
             if i == 0:
                 x = (_true_first_pose(inputs) if config.init == "truth"
-                     else initial_pose(tracker, frame, rng, refine=config.init_refine))
+                     else initial_pose(tracker, frame, rng, refine=config.init_refine, restarts=config.init_restarts))
                 init_seconds = time.perf_counter() - t0
                 # the split of the per-frame tracking starts here; the search's own is kept apart
                 init_timings.update(tracker.timings)

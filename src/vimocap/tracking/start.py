@@ -18,6 +18,7 @@ import logging
 
 import numpy as np
 
+from vimocap._validate import as_rng
 from vimocap.body.fk import joint_positions
 from vimocap.body.model import BodyModel
 from vimocap.tracking.tracker import FrameInput, Tracker
@@ -106,11 +107,29 @@ def limb_grid(tracker: Tracker, x: np.ndarray, obs: FrameObservation, passes: in
 
 
 def initial_pose(tracker: Tracker, frame: FrameInput, rng, *, refine: int = 4, headings: int = 12,
-                 arm_grid: bool = True, search_rounds: int = 3) -> np.ndarray:
+                 arm_grid: bool = True, search_rounds: int = 3, restarts: int = 1) -> np.ndarray:
     """A first pose for ``tracker`` on ``frame`` (see the module docstring); (D,). arm_grid: try
     :func:`limb_grid` after the passes. search_rounds: at most this many rounds of the uniform
     limb search (:meth:`Tracker.search_limbs`, with a tracker that refines limbs) and whole-pose
-    steps."""
+    steps. restarts: the whole search made this many times, the first with ``rng`` itself (so
+    ``restarts=1`` is one search), the others with streams seeded from it; the lowest image
+    energy is kept (the search is stochastic: on the dance's first frame one search ends at an
+    energy of 0.08, another at 0.12 with an arm behind the body)."""
+    if isinstance(restarts, bool) or not isinstance(restarts, (int, np.integer)) or restarts < 1:
+        raise ValueError(f"restarts: expected a positive integer, got {restarts!r}")
+    rng = as_rng(rng)
+    best, e_best = _search_once(tracker, frame, rng, refine, headings, arm_grid, search_rounds)
+    for k in range(1, int(restarts)):
+        x, e = _search_once(tracker, frame, np.random.default_rng(rng.integers(2**63)), refine, headings, arm_grid,
+                            search_rounds)
+        log.info("initial pose: restart %d ends at energy %.4f (best so far %.4f)", k, e, e_best)
+        if e < e_best:
+            best, e_best = x, e
+    return best
+
+
+def _search_once(tracker: Tracker, frame: FrameInput, rng, refine: int, headings: int, arm_grid: bool,
+                 search_rounds: int) -> tuple[np.ndarray, float]:
     model = tracker.model
     if frame.obs is None:
         raise ValueError("frame: the coarse search needs image observations")
@@ -181,4 +200,4 @@ def initial_pose(tracker: Tracker, frame: FrameInput, rng, *, refine: int = 4, h
             if not improved:
                 break
     log.info("initial pose: root at %s, energy %.4f", np.round(x[:3], 3).tolist(), e)
-    return x
+    return x, e
