@@ -345,3 +345,29 @@ def test_the_first_pose_search_keeps_the_best_of_its_restarts():
 
     with pytest.raises(ValueError, match="init_restarts"):
         TrackConfig(init_restarts=0)
+    with pytest.raises(ValueError, match="limb_prediction"):
+        TrackConfig(limb_prediction=1)
+
+
+def test_a_limb_swung_beyond_the_search_spread_starts_from_its_predicted_angles():
+    cams, split, _, X, frames = _scene(1)
+    truth = X[0].copy()
+    arm = [MODEL.dof_index(n) for n in ("r_shoulder_x", "r_shoulder_y", "r_elbow_y")]
+    truth[arm] = [-0.6, -1.2, 1.0]
+    obs = FrameObservation(render_silhouettes(project_capsules(MODEL, cams, truth[None]))[0])
+    trk = Tracker(MODEL, cams, TrackerConfig(mode="video", refine_particles=10, twist_candidates=0), split=split)
+    k = next(i for i, g in enumerate(trk.limb_groups) if MODEL.dof_index("r_shoulder_x") in g)
+    g, mv = trk.limb_groups[k], trk._group_moving[k]
+    behind = truth.copy()
+    behind[arm] = [-0.2, -0.4, 0.4]  # last frame's arm, a swing of 0.8 rad ago
+    predicted = truth + 0.02  # a constant-velocity prediction, a little off; the other limbs too
+    base = trk._moving_base(obs, behind, mv)
+    start = trk._best_start(obs, behind, g, [], False, mv, base, None, predicted)
+    # the group's own DoFs jump to the prediction, the rest of the pose stays
+    np.testing.assert_allclose(start[g], np.clip(predicted[g], MODEL.lower[g], MODEL.upper[g]))
+    others = np.setdiff1d(np.arange(MODEL.n_dofs), g)
+    np.testing.assert_array_equal(start[others], behind[others])
+    # a prediction no better than the estimate is not taken, nor one on an IMU chain
+    np.testing.assert_array_equal(trk._best_start(obs, behind, g, [], False, mv, base, None, behind.copy()), behind)
+    np.testing.assert_array_equal(trk._best_start(obs, behind, g, [], True, mv, base, None, predicted), behind)
+    np.testing.assert_array_equal(trk._best_start(obs, behind, g, [], False, mv, base, None, None), behind)

@@ -59,7 +59,9 @@ class TrackConfig:
     ({joint name: degrees}, :data:`RELAXED_ARM_TWIST_DEG`); twist_candidates, global_candidates, candidate_margin:
     the jumps tried before a limb's refinement (turns about its bone, draws within its limits),
     taken where they lower the energy by that fraction (:meth:`~vimocap.tracking.Tracker._best_start`);
-    refine_hold_children: the limbs keep their directions while the chest is refined.
+    refine_hold_children: the limbs keep their directions while the chest is refined;
+    limb_prediction: each limb's refinement also tries the limb at the angles of a
+    constant-velocity prediction from the last two frames (:class:`~vimocap.tracking.FrameInput`).
     The other fields go to :class:`~vimocap.tracking.TrackerConfig`."""
 
     mode: str = "hybrid"
@@ -88,6 +90,7 @@ class TrackConfig:
     global_candidates: int = 0
     candidate_margin: float = 0.05
     refine_hold_children: bool = False
+    limb_prediction: bool = True
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -103,8 +106,9 @@ class TrackConfig:
                 isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
                 for k, v in self.twist_centres_deg.items()):
             raise ValueError(f"twist_centres_deg: expected {{joint name: degrees}}, got {self.twist_centres_deg!r}")
-        if not isinstance(self.refine_hold_children, bool):
-            raise ValueError(f"refine_hold_children: expected True or False, got {self.refine_hold_children!r}")
+        for f in ("refine_hold_children", "limb_prediction"):
+            if not isinstance(getattr(self, f), bool):
+                raise ValueError(f"{f}: expected True or False, got {getattr(self, f)!r}")
         if self.init not in ("search", "truth"):
             raise ValueError(f"init: expected 'search' or 'truth', got {self.init!r}")
         if not isinstance(self.inputs, InputConfig):
@@ -256,6 +260,8 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
                     if not config.velocity_joints:
                         step[~np.isin(np.arange(step.size), trans)] = 0.0
                     centre += config.velocity * step
+            if config.limb_prediction and len(poses) >= 2:
+                frame = dataclasses.replace(frame, predicted=2.0 * np.array(poses[-1]) - np.array(poses[-2]))
             x, e = tracker.step(centre, frame, rng)
             seconds += time.perf_counter() - t0
             poses.append(x)

@@ -164,10 +164,14 @@ class TrackerConfig:
 @dataclass(frozen=True)
 class FrameInput:
     """One frame: observations at the working resolution (or None) and the tracking sensors'
-    orientations R_IS (S, 3, 3) in the split's sensor order (or None)."""
+    orientations R_IS (S, 3, 3) in the split's sensor order (or None). predicted: (D,) a
+    prediction of the frame's pose (constant velocity of every DoF), or None: each limb's
+    refinement also tries the limb at its predicted angles (a fast arm swing outruns the
+    per-frame spread of the search)."""
 
     obs: FrameObservation | None
     R_IS: np.ndarray | None = None
+    predicted: np.ndarray | None = None
 
 
 @dataclass
@@ -492,7 +496,8 @@ class Tracker:
                 out, feasible = project(np.concatenate([x, np.broadcast_to(noise, (x.shape[0], K))], axis=1), rng_)
                 return out[:, :D], feasible
             est, energy = self._refine_limbs(est, energy, frame.obs, rng,
-                                             None if cfg.mode == "video" else project_fixed)
+                                             None if cfg.mode == "video" else project_fixed,
+                                             predicted=frame.predicted)
         if x_pred is not None and cfg.mode == "video":
             e_pred = float(self._energy(frame.obs, x_pred[None])[0])
             if e_pred < energy:
@@ -501,7 +506,8 @@ class Tracker:
 
     def _refine_limbs(self, est: np.ndarray, energy: float, obs: FrameObservation, rng, project=None, *,
                       particles: int | None = None, layers: int | None = None,
-                      uniform: bool = False, hold: bool = False) -> tuple[np.ndarray, float]:
+                      uniform: bool = False, hold: bool = False,
+                      predicted: np.ndarray | None = None) -> tuple[np.ndarray, float]:
         """Per limb group, a small annealing over its DoFs with the rest of ``est`` held; a limb's
         result is kept where it lowers the energy (see :func:`limb_groups`). ``project``: the
         hybrid projection (D-dim particles), for groups on an IMU chain (a knee between a passive
@@ -521,7 +527,7 @@ class Tracker:
                                                  self._group_hold_options if hold else self._group_held):
             # outside the group's subtree every particle holds est's pose: its capsules are drawn once
             base = None if mv is None else self._moving_base(obs, est, mv)
-            centre = est if uniform else self._best_start(obs, est, g, twists, on_chain, mv, base, rng)
+            centre = est if uniform else self._best_start(obs, est, g, twists, on_chain, mv, base, rng, predicted)
             x0 = np.broadcast_to(centre, (ann.particles, est.size)).copy()
             if uniform:
                 lo = np.where(np.isfinite(self.lower[g]), self.lower[g], est[g] - np.pi)
@@ -566,7 +572,7 @@ class Tracker:
         return (parent, kids) if kids else None
 
     def _best_start(self, obs: FrameObservation, est: np.ndarray, g: np.ndarray, twists, on_chain: bool, moving,
-                    base, rng) -> np.ndarray:
+                    base, rng, predicted: np.ndarray | None = None) -> np.ndarray:
         """The start of one limb group's refinement: ``est``, or the best of its jumps where that
         lowers the energy by the fraction ``candidate_margin``: each ball joint of ``twists`` turned
         about its bone to ``twist_candidates`` evenly spaced angles, and ``global_candidates``
@@ -585,6 +591,10 @@ class Tracker:
             x = np.broadcast_to(est, (cfg.global_candidates, est.size)).copy()
             x[:, g] = rng.uniform(self.lower[g], self.upper[g], size=(cfg.global_candidates, g.size))
             cands.append(x)
+        if predicted is not None and not on_chain:
+            p = est.copy()
+            p[g] = np.clip(predicted[g], self.lower[g], self.upper[g])
+            cands.append(p[None])
         if len(cands) == 1:
             return est
         X = np.concatenate(cands)
