@@ -33,9 +33,10 @@ from vimocap.tracking.session_inputs import InputConfig  # noqa: E402
 # edge-distance maps, is not deterministic (a few pixels differ by an ulp from call to call), and that
 # makes two runs of the same session differ by ~1e-11 in the poses: bit-for-bit checks need it off.
 CONFIG = PipelineConfig(modes=("hybrid",), track=TrackConfig(
-    particles=40, layers=3, init_refine=2, checkpoint_every=10,
+    particles=40, layers=3, init_refine=2, init_restarts=1, checkpoint_every=10,
     inputs=InputConfig(working_width=80, step=4, edges=None)))
-CLI_TRACK = ["--particles", "40", "--layers", "3", "--init-refine", "2", "--checkpoint-every", "10",
+CLI_TRACK = ["--particles", "40", "--layers", "3", "--init-refine", "2", "--init-restarts", "1",
+             "--checkpoint-every", "10",
              "--width", "80", "--step", "4", "--edges", "none"]
 NAMES = ("walk1", "walk2")
 

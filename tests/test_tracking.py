@@ -371,3 +371,24 @@ def test_a_limb_swung_beyond_the_search_spread_starts_from_its_predicted_angles(
     np.testing.assert_array_equal(trk._best_start(obs, behind, g, [], False, mv, base, None, behind.copy()), behind)
     np.testing.assert_array_equal(trk._best_start(obs, behind, g, [], True, mv, base, None, predicted), behind)
     np.testing.assert_array_equal(trk._best_start(obs, behind, g, [], False, mv, base, None, None), behind)
+
+
+def test_the_track_command_passes_its_init_restarts():
+    import argparse
+
+    from vimocap.cli.track import add_parser, config_from_args
+
+    ap = argparse.ArgumentParser()
+    add_parser(ap.add_subparsers())
+    args = ap.parse_args(["track", "S", "--out", "R", "--init-restarts", "3"])
+    assert config_from_args(args).init_restarts == 3
+    assert config_from_args(ap.parse_args(["track", "S", "--out", "R"])).init_restarts == 2
+    args = ap.parse_args(["track", "S", "--out", "R", "--init-restarts", "0"])
+    with pytest.raises(ValueError, match="init_restarts"):
+        config_from_args(args)
+    from vimocap.cli import batch
+
+    bp = argparse.ArgumentParser()
+    batch.add_parser(bp.add_subparsers())
+    args = bp.parse_args(["batch", "S", "--out", "R", "--init-restarts", "1"])
+    assert batch.config_from_args(args).track.init_restarts == 1

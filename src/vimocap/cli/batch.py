@@ -39,6 +39,8 @@ def add_parser(sub) -> None:
                    help="the chamfer term's edges: the masks' outlines, or none (default mask)")
     p.add_argument("--init-refine", type=int, default=TrackConfig.init_refine,
                    help="annealing passes on the first frame (default %(default)s)")
+    p.add_argument("--init-restarts", type=int, default=TrackConfig.init_restarts,
+                   help="the first pose's coarse search made this many times, the best fit kept (default %(default)s)")
     p.add_argument("--checkpoint-every", type=int, default=TrackConfig.checkpoint_every,
                    help="frames between checkpoints (default %(default)s; 0 none)")
     p.add_argument("--seed", type=int, default=TrackConfig.seed, help="random seed (default %(default)s)")
@@ -55,7 +57,7 @@ def config_from_args(args):
     from vimocap.pipeline import PipelineConfig
 
     track = TrackConfig(particles=args.particles, layers=args.layers, seed=args.seed, init_refine=args.init_refine,
-                        checkpoint_every=args.checkpoint_every,
+                        init_restarts=args.init_restarts, checkpoint_every=args.checkpoint_every,
                         inputs=InputConfig(working_width=args.width, step=args.step,
                                            edges=None if args.edges == "none" else args.edges))
     return PipelineConfig(modes=tuple(args.modes), track=track)

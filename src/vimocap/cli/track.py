@@ -33,6 +33,8 @@ def add_parser(sub) -> None:
     p.add_argument("--keypoints", type=float, default=0.0, metavar="WEIGHT",
                    help="weight of the 2D keypoint term where the cameras have keypoints (default 0: silhouettes only)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--init-restarts", type=int, default=TrackConfig.init_restarts,
+                   help="the first pose's coarse search made this many times, the best fit kept (default %(default)s)")
     p.add_argument("--checkpoint-every", type=int, default=TrackConfig.checkpoint_every,
                    help="frames between checkpoints (default %(default)s; 0 none)")
     p.add_argument("--overwrite", action="store_true", help="start afresh even if RESULT holds a result")
@@ -44,7 +46,7 @@ def config_from_args(args) -> TrackConfig:
     return TrackConfig(mode=args.mode, particles=args.particles, layers=args.layers, seed=args.seed,
                        refine_particles=args.refine_particles, refine_layers=args.refine_layers,
                        keypoints=args.keypoints,
-                       checkpoint_every=args.checkpoint_every,
+                       checkpoint_every=args.checkpoint_every, init_restarts=args.init_restarts,
                        inputs=InputConfig(working_width=args.width, step=args.step, start=args.start, end=args.end,
                                           masks=args.masks))
 
