@@ -371,6 +371,8 @@ def test_a_limb_swung_beyond_the_search_spread_starts_from_its_predicted_angles(
     np.testing.assert_array_equal(trk._best_start(obs, behind, g, [], False, mv, base, None, behind.copy()), behind)
     np.testing.assert_array_equal(trk._best_start(obs, behind, g, [], True, mv, base, None, predicted), behind)
     np.testing.assert_array_equal(trk._best_start(obs, behind, g, [], False, mv, base, None, None), behind)
+    with pytest.raises(ValueError, match="frame.predicted"):
+        trk.step(behind, FrameInput(obs, None, predicted=predicted[:5]), np.random.default_rng(0))
 
 
 def test_the_track_command_passes_its_init_restarts():

@@ -229,7 +229,7 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
                                      "particles_x_layers": f"{config.particles}x{config.layers}",
                                      "working_size": list(inputs.cameras[0].size)})
 
-    trans = np.flatnonzero(~inputs.model.dof_is_rotation)
+    joint_dofs = inputs.model.dof_is_rotation  # the velocity start moves the root translation only
     bar = None
     if progress:
         from tqdm import tqdm
@@ -249,19 +249,18 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
                 for k in tracker.timings:
                     tracker.timings[k] = 0.0
                 t0 = time.perf_counter()
-            if i == 0:
-                centre = x
-            else:
-                centre = np.array(poses[-1], dtype=np.float64)
-                if len(poses) >= 2 and config.velocity > 0:
-                    # constant-velocity prediction: a runner moves 10+ cm and bends a knee by 0.3 rad
-                    # per frame at 25 fps, beyond the per-frame spread of the search
-                    step = np.array(poses[-1]) - np.array(poses[-2])
+            centre = x if i == 0 else np.array(poses[-1], dtype=np.float64)
+            if len(poses) >= 2:
+                # constant-velocity prediction: a runner moves 10+ cm and bends a knee by 0.3 rad
+                # per frame at 25 fps, beyond the per-frame spread of the search
+                last, before = np.asarray(poses[-1]), np.asarray(poses[-2])
+                if config.limb_prediction:
+                    frame = dataclasses.replace(frame, predicted=2.0 * last - before)
+                if config.velocity > 0:
+                    step = last - before
                     if not config.velocity_joints:
-                        step[~np.isin(np.arange(step.size), trans)] = 0.0
+                        step[joint_dofs] = 0.0
                     centre += config.velocity * step
-            if config.limb_prediction and len(poses) >= 2:
-                frame = dataclasses.replace(frame, predicted=2.0 * np.array(poses[-1]) - np.array(poses[-2]))
             x, e = tracker.step(centre, frame, rng)
             seconds += time.perf_counter() - t0
             poses.append(x)

@@ -318,8 +318,7 @@ class Tracker:
         self._group_moving: list[np.ndarray | None] = []
         self._group_on_chain: list[bool] = []
         self._group_twists: list[list] = []
-        self._group_held: list = []
-        self._group_hold_options: list = []
+        self._group_holds: list = []  # (parent, children) for a chest-like group, else None
         if config.refine_particles and config.mode != "imu":
             chains = set()
             if split is not None and config.mode == "hybrid":
@@ -340,9 +339,7 @@ class Tracker:
                 in_g = set(g.tolist())
                 self._group_twists.append([] if on_chain else
                                           [tj for tj in self._twist_joints if set(tj.dofs.tolist()) <= in_g])
-                held = None if on_chain else self._held_children(g)
-                self._group_hold_options.append(held)
-                self._group_held.append(held if config.refine_hold_children else None)
+                self._group_holds.append(None if on_chain else self._held_children(g))
 
     # ------------------------------------------------------------------ energy
     def _energy(self, obs: FrameObservation, poses: np.ndarray, moving: np.ndarray | None = None,
@@ -433,6 +430,8 @@ class Tracker:
             raise ValueError(f"frame: mode {cfg.mode!r} needs the tracking sensors' orientations R_IS")
         if cfg.mode in ("hybrid", "video") and frame.obs is None:
             raise ValueError(f"frame: mode {cfg.mode!r} needs image observations")
+        if frame.predicted is not None and np.shape(frame.predicted) != (D,):
+            raise ValueError(f"frame.predicted: expected shape ({D},), got {np.shape(frame.predicted)}")
         sigma = np.deg2rad(cfg.orientation_sigma_deg)
         noisy = cfg.mode == "hybrid" and sigma > 0
         S = 0 if frame.R_IS is None else frame.R_IS.shape[0]
@@ -522,9 +521,10 @@ class Tracker:
                               diffusion_decay=cfg.annealing.diffusion_decay, min_std=cfg.annealing.min_std)
         t0 = time.perf_counter()
         inner_before = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"]
+        # the uniform search holds the limbs where asked to; the per-frame refinement where configured
+        hold = hold or (cfg.refine_hold_children and not uniform)
         for g, on_chain, mv, twists, held in zip(self.limb_groups, self._group_on_chain, self._group_moving,
-                                                 self._group_twists,
-                                                 self._group_hold_options if hold else self._group_held):
+                                                 self._group_twists, self._group_holds):
             # outside the group's subtree every particle holds est's pose: its capsules are drawn once
             base = None if mv is None else self._moving_base(obs, est, mv)
             centre = est if uniform else self._best_start(obs, est, g, twists, on_chain, mv, base, rng, predicted)
@@ -539,7 +539,7 @@ class Tracker:
             else:
                 x0[1:, g] += rng.normal(size=(ann.particles - 1, g.size)) * (cfg.refine_spread * self.prior_std[g])
             x0 = _reflect(x0, self.lower, self.upper)
-            if held is not None and (hold or not uniform):  # never on an IMU chain (see __init__)
+            if held is not None and hold:  # never on an IMU chain (see __init__)
                 def pj(x, rng_, held=held, ref=centre):
                     # the trunk turns under the limbs: they keep their world directions
                     return hold_children(x, held[0], held[1], ref, self.lower, self.upper)
@@ -547,7 +547,9 @@ class Tracker:
                 pj = project if on_chain else None
             res = anneal(lambda x, mv=mv, base=base: self._energy(obs, x, mv, base), x0, ann, rng, project=pj,
                          lower=self.lower, upper=self.upper, active=g)
-            cands = [res.estimate if cfg.estimate == "mean" else res.best] + ([res.best] if uniform else [])
+            # a uniform start may end round several poses: the best particle is tried as well
+            cands = ([res.estimate] if cfg.estimate == "mean" else []) + (
+                [res.best] if uniform or cfg.estimate != "mean" else [])
             for cand in cands:
                 if pj is not None:
                     cand = pj(cand[None], rng)[0][0]
@@ -557,6 +559,11 @@ class Tracker:
         inner = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"] - inner_before
         self.timings["resampling"] += time.perf_counter() - t0 - inner
         return est, energy
+
+    @property
+    def _group_held(self) -> list:
+        """Per limb group, what its per-frame refinement holds (``refine_hold_children``), or None."""
+        return [h if self.config.refine_hold_children else None for h in self._group_holds]
 
     def _held_children(self, g: np.ndarray):
         """(parent, children) when group ``g`` is one ball joint's own three DoFs (a spine joint:
