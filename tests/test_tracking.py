@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -394,3 +396,193 @@ def test_the_track_command_passes_its_init_restarts():
     batch.add_parser(bp.add_subparsers())
     args = bp.parse_args(["batch", "S", "--out", "R", "--init-restarts", "1"])
     assert batch.config_from_args(args).track.init_restarts == 1
+
+
+def test_the_track_and_batch_commands_pass_the_twist_motion_weight():
+    import argparse
+
+    from vimocap.cli import batch
+    from vimocap.cli.track import add_parser, config_from_args
+    from vimocap.tracking.run import TrackConfig
+
+    ap = argparse.ArgumentParser()
+    add_parser(ap.add_subparsers())
+    args = ap.parse_args(["track", "S", "--out", "R", "--twist-motion", "0.5"])
+    assert config_from_args(args).twist_motion_weight == 0.5
+    plain = config_from_args(ap.parse_args(["track", "S", "--out", "R"]))
+    assert plain.twist_motion_weight == TrackConfig().twist_motion_weight
+    assert plain.tracker_config().twist_motion_weight == TrackConfig().twist_motion_weight
+    with pytest.raises(ValueError, match="twist_motion_weight"):
+        config_from_args(ap.parse_args(["track", "S", "--out", "R", "--twist-motion", "-1"]))
+    bp = argparse.ArgumentParser()
+    batch.add_parser(bp.add_subparsers())
+    assert batch.config_from_args(bp.parse_args(["batch", "S", "--out", "R", "--twist-motion", "0"])).track \
+        .twist_motion_weight == 0.0
+
+
+def test_the_twist_motion_prior_measures_each_named_joints_turn_since_the_reference():
+    from vimocap.tracking.twist_moves import twist_about_bone
+
+    cams, split, _, X, _ = _scene(1)
+    cfg = TrackerConfig(mode="video", twist_motion_weight=1.0, twist_motion_std=(("r_shoulder", 0.1), ("chest", 0.05)))
+    trk = Tracker(MODEL, cams, cfg, split=split)
+    ref = X[0].copy()
+    ref[[MODEL.dof_index(n) for n in ("r_shoulder_x", "r_shoulder_z", "r_shoulder_y")]] = [-1.4, 0.3, 0.2]
+    trk._set_reference(ref)
+    joint = {tj.name: tj for tj in trk._active_twists}
+    c2 = cfg.twist_motion_cap ** 2
+    robust = lambda z: c2 * z * z / (c2 + z * z)  # noqa: E731  (quadratic near 0, at most cap^2)
+    assert trk._twist_motion_term(ref[None])[0] == pytest.approx(0.0, abs=1e-18)
+    for phi in (0.02, 0.3, -1.0, np.pi - 1e-9):
+        arm = twist_about_bone(ref[None], joint["r_shoulder"], phi)[0]
+        chest = twist_about_bone(ref[None], joint["chest"], phi)[0]
+        other = twist_about_bone(ref[None], joint["l_shoulder"], phi)[0]  # not named: free
+        assert trk._twist_motion_term(arm[None])[0] == pytest.approx(robust(phi / 0.1) / 2, rel=1e-6)
+        assert trk._twist_motion_term(chest[None])[0] == pytest.approx(robust(phi / 0.05) / 2, rel=1e-6)
+        assert trk._twist_motion_term(other[None])[0] == pytest.approx(0.0, abs=1e-12)
+        # a jump costs at most cap^2 (a twist move the images ask for is not barred)
+        assert trk._twist_motion_term(arm[None])[0] < c2 / 2
+    small = twist_about_bone(ref[None], joint["r_shoulder"], 0.01)[0]
+    assert trk._twist_motion_term(small[None])[0] == pytest.approx((0.01 / 0.1) ** 2 / 2, rel=0.01)
+    # a turn the other way round measures the short way: the term wraps
+    full = twist_about_bone(ref[None], joint["r_shoulder"], 2 * np.pi - 0.2)[0]
+    assert trk._twist_motion_term(full[None])[0] == pytest.approx(robust(0.2 / 0.1) / 2, rel=1e-6)
+    # the energy adds it with its weight, and only once a frame has set the reference
+    arm = twist_about_bone(ref[None], joint["r_shoulder"], 0.3)[0]
+    obs = FrameObservation(render_silhouettes(project_capsules(MODEL, cams, ref[None]))[0])
+    fresh = Tracker(MODEL, cams, cfg, split=split)
+    plain = Tracker(MODEL, cams, TrackerConfig(mode="video"), split=split)
+    e_img = plain._energy(obs, arm[None])[0]
+    assert fresh._energy(obs, arm[None])[0] == pytest.approx(e_img)
+    assert trk._energy(obs, arm[None])[0] == pytest.approx(e_img + robust(0.3 / 0.1) / 2, rel=1e-6)
+
+
+def test_twist_motion_prior_config_is_checked():
+    from vimocap.tracking.run import TrackConfig
+
+    for bad in ((("r_shoulder",),), (("r_shoulder", 0.0),), (("r_shoulder", float("nan")),), 3):
+        with pytest.raises(ValueError, match="twist_motion_std"):
+            TrackerConfig(twist_motion_std=bad)
+    with pytest.raises(ValueError, match="twist_motion_weight"):
+        TrackerConfig(twist_motion_weight=-0.1)
+    with pytest.raises(ValueError, match="twist_motion_cap"):
+        TrackerConfig(twist_motion_cap=0.0)
+    with pytest.raises(ValueError, match="twist_motion_std_deg"):
+        TrackConfig(twist_motion_std_deg={"chest": -1.0})
+    t = TrackConfig(twist_motion_std_deg={"chest": 3.0}).tracker_config()
+    assert t.twist_motion_std == (("chest", pytest.approx(np.deg2rad(3.0))),)
+
+
+def test_the_twist_motion_prior_holds_an_unseen_twist():
+    # a straight arm's turn about its own bone does not show in the silhouettes: without the
+    # motion prior the annealing lets it wander from frame to frame, with it the twist stays
+    from vimocap.tracking.twist_moves import twist_angles
+
+    cams, split, _, X, _ = _scene(1)
+    pose = X[0].copy()
+    pose[[MODEL.dof_index(n) for n in ("r_shoulder_x", "r_elbow_y")]] = [-0.6, 0.0]  # arm out, elbow straight
+    obs = FrameObservation(render_silhouettes(project_capsules(MODEL, cams, pose[None]))[0])
+    drift = {}
+    for w in (0.0, 0.2):
+        cfg = TrackerConfig(mode="video", annealing=AnnealingConfig(particles=40, layers=3), twist_motion_weight=w,
+                            twist_motion_std=(("r_shoulder", 0.02),))
+        trk = Tracker(MODEL, cams, cfg, split=split)
+        tj = next(t for t in trk._active_twists if t.name == "r_shoulder")
+        x, moves = pose.copy(), []
+        for k in range(12):
+            x_new, _ = trk.step(x, FrameInput(obs), np.random.default_rng(k))
+            moves.append(abs(float(twist_angles(x_new[None], tj)[0] - twist_angles(x[None], tj)[0])))
+            x = x_new
+        drift[w] = np.mean(moves)  # the mean turn a frame
+    assert drift[0.2] < 0.5 * drift[0.0], drift
+
+
+@given(st.integers(0, 2**32 - 1), st.floats(0.1, 4.0))
+def test_twist_kernel_equals_the_numpy_twist(seed, scale):
+    from vimocap.geometry.quaternions import quat_to_matrix
+    from vimocap.tracking.twist_moves import (joint_quaternions, joint_rotation, twist_angles, twist_angles_many,
+                                              twist_joints)
+
+    joints = twist_joints(MODEL)
+    x = np.random.default_rng(seed).normal(size=(7, MODEL.n_dofs)) * scale  # angles far outside +-pi too
+    q = joint_quaternions(x, joints)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1.0, atol=1e-12)
+    for k, tj in enumerate(joints):  # the kernel's quaternions against the matrices of the three factors
+        np.testing.assert_allclose(quat_to_matrix(q[:, k]), joint_rotation(x, tj), atol=1e-10)
+    fast = twist_angles_many(x, joints)
+    ref = np.stack([twist_angles(x, tj) for tj in joints], axis=-1)
+    d = (fast - ref + np.pi) % (2 * np.pi) - np.pi  # -pi and pi are the same turn
+    np.testing.assert_allclose(d, 0.0, atol=1e-9)
+    assert np.all((fast >= -np.pi) & (fast < np.pi))
+    trk = Tracker(MODEL, [], TrackerConfig(mode="video"))
+    np.testing.assert_allclose(trk._twists(x), np.stack([twist_angles(x, tj) for tj in trk._active_twists], -1),
+                               atol=1e-9)
+    with pytest.raises(ValueError, match="DoF"):
+        twist_angles_many(x[:, :5], joints)
+
+
+@given(st.integers(0, 2**32 - 1), st.floats(-3.0, 3.0))
+def test_twist_steps_measure_a_turn_about_the_bone_from_any_swing(seed, phi):
+    # from any reference rotation, even an arm swung a half turn from its rest (raised overhead,
+    # where the swing-twist split of R_J itself is singular), a turn by phi about the current bone
+    # reads phi, and a swing that keeps the bone's turn reads ~0
+    from vimocap.tracking.twist_moves import joint_quaternions, twist_about_bone, twist_steps, twist_joints
+
+    rng = np.random.default_rng(seed)
+    tj = next(t for t in twist_joints(MODEL) if t.name == "l_shoulder")
+    ref = MODEL.zero_pose()
+    ref[tj.dofs] = rng.uniform(-np.pi, np.pi, size=3)
+    turned = twist_about_bone(ref[None], tj, phi, lower=None, upper=None)[0]
+    q_ref = joint_quaternions(ref[None], [tj])[0]
+    step = twist_steps(joint_quaternions(turned[None], [tj]), q_ref, tj.bone[None])[0, 0]
+    assert step == pytest.approx(phi, abs=1e-7)
+    # a swing: turn about an axis at right angles to the current bone
+    from vimocap.geometry.quaternions import quat_multiply
+    from vimocap.tracking.twist_moves import joint_rotation
+
+    bone_now = joint_rotation(ref[None], tj)[0] @ tj.bone
+    axis = np.cross(bone_now, rng.normal(size=3))
+    axis /= np.linalg.norm(axis)
+    h = 0.5 * 0.3
+    swing = quat_multiply(np.array([np.cos(h), *(np.sin(h) * axis)]), q_ref)  # world-frame swing of R_J
+    np.testing.assert_allclose(twist_steps(swing[None, None], q_ref, tj.bone[None]), 0.0, atol=1e-9)
+
+
+def test_the_twist_motion_prior_lets_a_bent_arm_turn():
+    # a bent elbow shows the upper arm's turn in the forearm: the shoulder's share is scaled by
+    # cos^2 of the elbow's angle in the reference pose (none past a right angle)
+    from vimocap.tracking.twist_moves import twist_about_bone
+
+    cams, split, _, X, _ = _scene(1)
+    steps = (("r_shoulder", 0.1),)
+    for hinge, elbow, gain in ((True, 0.0, 1.0), (True, np.pi / 3, 0.25), (True, 2.0, 0.0), (False, np.pi / 3, 1.0)):
+        trk = Tracker(MODEL, cams, TrackerConfig(mode="video", twist_motion_weight=1.0, twist_motion_std=steps,
+                                                 twist_motion_hinge=hinge), split=split)
+        ref = X[0].copy()
+        ref[MODEL.dof_index("r_elbow_y")] = elbow
+        trk._set_reference(ref)
+        tj = next(t for t in trk._active_twists if t.name == "r_shoulder")
+        turned = twist_about_bone(ref[None], tj, 0.3)[0]
+        assert trk._twist_motion_term(turned[None])[0] == pytest.approx(gain * 4 * 9 / 13, rel=1e-6, abs=1e-12)
+
+
+def test_the_first_pose_search_has_no_motion_prior():
+    # no previous frame: the search is the same with or without the motion priors, whatever a
+    # step before left as the reference, and the tracker's own priors are back afterwards
+    from vimocap.tracking.start import initial_pose
+
+    cams, split, _, X, frames = _scene(1)
+    base = TrackerConfig(mode="hybrid", annealing=AnnealingConfig(particles=30, layers=2), orientation_sigma_deg=0.0)
+    plain = Tracker(MODEL, cams, base, split=split)
+    held = Tracker(MODEL, cams, dataclasses.replace(base, twist_motion_weight=5.0, prior_weight=1.0,
+                                                    twist_motion_std=(("chest", 0.01), ("l_shoulder", 0.01))),
+                   split=split)
+    stale = X[0].copy()
+    stale[MODEL.dof_index("chest_z")] = 0.6
+    held._set_reference(stale)
+    a = initial_pose(plain, frames[0], np.random.default_rng(5), refine=2, search_rounds=1)
+    b = initial_pose(held, frames[0], np.random.default_rng(5), refine=2, search_rounds=1)
+    np.testing.assert_array_equal(a, b)
+    assert held._motion_prior_on
+    held._set_reference(stale)
+    assert held._energy(frames[0].obs, X[:1])[0] > plain._energy(frames[0].obs, X[:1])[0] + 1.0

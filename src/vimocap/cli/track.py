@@ -32,6 +32,9 @@ def add_parser(sub) -> None:
                    help="person masks: the session's mask folders (files), background subtraction, or auto")
     p.add_argument("--keypoints", type=float, default=0.0, metavar="WEIGHT",
                    help="weight of the 2D keypoint term where the cameras have keypoints (default 0: silhouettes only)")
+    p.add_argument("--twist-motion", type=float, default=TrackConfig.twist_motion_weight, metavar="WEIGHT",
+                   help="weight of the twist motion prior: the chest's and a straight arm's unseen turns about "
+                        "their bones held from frame to frame (default %(default)s; 0 off)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--init-restarts", type=int, default=TrackConfig.init_restarts,
                    help="the first pose's coarse search made this many times, the best fit kept (default %(default)s)")
@@ -47,6 +50,7 @@ def config_from_args(args) -> TrackConfig:
                        refine_particles=args.refine_particles, refine_layers=args.refine_layers,
                        keypoints=args.keypoints,
                        checkpoint_every=args.checkpoint_every, init_restarts=args.init_restarts,
+                       twist_motion_weight=args.twist_motion,
                        inputs=InputConfig(working_width=args.width, step=args.step, start=args.start, end=args.end,
                                           masks=args.masks))
 

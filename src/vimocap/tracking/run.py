@@ -41,6 +41,11 @@ __all__ = ["TrackConfig", "track_session", "tracker_for"]
 #: shoulders is +23..+51 (left) and -6..-64 (right) degrees). Joints not named: 0.
 RELAXED_ARM_TWIST_DEG = {"l_shoulder": 25.0, "r_shoulder": -25.0}
 
+#: Per-frame spreads of the twist motion prior (degrees a frame, :class:`TrackConfig`): the chest's
+#: turn about the vertical, which a sphere-chested model shows only through where it puts the
+#: shoulders; the shoulders' turn about the upper arm, unseen while the elbow is straight.
+TWIST_MOTION_STD_DEG = {"chest": 2.6, "neck": 5.7, "l_shoulder": 5.7, "r_shoulder": 5.7}
+
 
 @dataclass(frozen=True)
 class TrackConfig:
@@ -56,7 +61,10 @@ class TrackConfig:
     angles too, not only the root position. refine_particles x refine_layers: the per-limb refinement
     after each frame's annealing (root translation, chest, then each limb alone; 0: off) and the
     uniform limb search of the first frame; twist_centres_deg: the twist prior's centres
-    ({joint name: degrees}, :data:`RELAXED_ARM_TWIST_DEG`); twist_candidates, global_candidates, candidate_margin:
+    ({joint name: degrees}, :data:`RELAXED_ARM_TWIST_DEG`); twist_motion_weight,
+    twist_motion_std_deg: the twist motion prior's weight and per-frame spreads ({joint name:
+    degrees}, :data:`TWIST_MOTION_STD_DEG`; :mod:`vimocap.tracking.tracker`); twist_candidates,
+    global_candidates, candidate_margin:
     the jumps tried before a limb's refinement (turns about its bone, draws within its limits),
     taken where they lower the energy by that fraction (:meth:`~vimocap.tracking.Tracker._best_start`);
     refine_hold_children: the limbs keep their directions while the chest is refined;
@@ -79,6 +87,8 @@ class TrackConfig:
     prior_weight: float = 0.0
     neutral_weight: float = 0.02
     neutral_std: float = 1.0
+    twist_motion_weight: float = 0.02
+    twist_motion_std_deg: dict = field(default_factory=lambda: dict(TWIST_MOTION_STD_DEG))
     twist_centres_deg: dict = field(default_factory=lambda: dict(RELAXED_ARM_TWIST_DEG))
     keypoints: float = 0.0
     keypoint_tau: float = 3.0
@@ -106,6 +116,11 @@ class TrackConfig:
                 isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
                 for k, v in self.twist_centres_deg.items()):
             raise ValueError(f"twist_centres_deg: expected {{joint name: degrees}}, got {self.twist_centres_deg!r}")
+        steps = self.twist_motion_std_deg
+        if not isinstance(steps, dict) or not all(
+                isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
+                and v > 0 for k, v in steps.items()):
+            raise ValueError(f"twist_motion_std_deg: expected {{joint name: degrees > 0}}, got {steps!r}")
         for f in ("refine_hold_children", "limb_prediction"):
             if not isinstance(getattr(self, f), bool):
                 raise ValueError(f"{f}: expected True or False, got {getattr(self, f)!r}")
@@ -121,6 +136,9 @@ class TrackConfig:
                                                    keypoints=self.keypoints, keypoint_tau=self.keypoint_tau),
                              orientation_sigma_deg=self.orientation_sigma_deg, prior_weight=self.prior_weight,
                              neutral_weight=self.neutral_weight, neutral_std=self.neutral_std,
+                             twist_motion_weight=self.twist_motion_weight,
+                             twist_motion_std=tuple((k, float(np.deg2rad(v)))
+                                                    for k, v in self.twist_motion_std_deg.items()),
                              twist_centres=tuple((k, float(np.deg2rad(v))) for k, v in self.twist_centres_deg.items()),
                              refine_particles=self.refine_particles, refine_layers=self.refine_layers,
                              twist_candidates=self.twist_candidates, global_candidates=self.global_candidates,

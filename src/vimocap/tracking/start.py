@@ -118,13 +118,15 @@ def initial_pose(tracker: Tracker, frame: FrameInput, rng, *, refine: int = 4, h
     if isinstance(restarts, bool) or not isinstance(restarts, (int, np.integer)) or restarts < 1:
         raise ValueError(f"restarts: expected a positive integer, got {restarts!r}")
     rng = as_rng(rng)
-    best, e_best = _search_once(tracker, frame, rng, refine, headings, arm_grid, search_rounds)
-    for k in range(1, int(restarts)):
-        x, e = _search_once(tracker, frame, np.random.default_rng(rng.integers(2**63)), refine, headings, arm_grid,
-                            search_rounds)
-        log.info("initial pose: restart %d ends at energy %.4f (best so far %.4f)", k, e, e_best)
-        if e < e_best:
-            best, e_best = x, e
+    # no previous frame: the motion priors would pull towards the search's own start poses
+    with tracker.without_motion_prior():
+        best, e_best = _search_once(tracker, frame, rng, refine, headings, arm_grid, search_rounds)
+        for k in range(1, int(restarts)):
+            x, e = _search_once(tracker, frame, np.random.default_rng(rng.integers(2**63)), refine, headings, arm_grid,
+                                search_rounds)
+            log.info("initial pose: restart %d ends at energy %.4f (best so far %.4f)", k, e, e_best)
+            if e < e_best:
+                best, e_best = x, e
     return best
 
 
@@ -139,7 +141,8 @@ def _search_once(tracker: Tracker, frame: FrameInput, rng, refine: int, headings
     x = on_floor(model, x)
     cfg = tracker.config
     wide = Tracker(model, tracker.cameras, dataclasses.replace(
-        cfg, prior_std_joint=0.4, prior_std_root=0.15, prior_std_translation=0.05,
+        cfg, prior_std_joint=0.4, prior_std_root=0.15, prior_std_translation=0.05, prior_weight=0.0,
+        twist_motion_weight=0.0,
         annealing=dataclasses.replace(cfg.annealing, particles=2 * cfg.annealing.particles,
                                       layers=2 * cfg.annealing.layers)), split=tracker.split, R_WI=tracker.R_WI)
 

@@ -26,6 +26,21 @@ without a pull the annealing lets them wander; where the images do decide, a few
 energy do not move the estimate. An Euler angle would not do: for a raised arm, a half turn about
 the bone reads as small changes spread over all three angles.
 
+Twist motion prior (``TrackerConfig.twist_motion_weight > 0``): the energy also gets
+``twist_motion_weight * mean_j g_j rho(d_j / s_j)`` over the sampled ball joints named in
+``TrackerConfig.twist_motion_std`` (pairs (joint, s_j in rad)): ``d_j`` the joint's turn about its
+bone since the frame's reference pose (the previous estimate, or the keypoint prediction), the
+twist of ``R_J,ref^T R_J`` (:func:`vimocap.tracking.twist_moves.twist_steps`, defined whatever the
+swing, an arm raised overhead included); ``rho(z) = c^2 z^2 / (c^2 + z^2)``, quadratic for small
+steps and at most ``c^2`` (``twist_motion_cap``), so a turn the images ask for (a twist move, a
+fast dance turn) is never barred; ``g_j = max(cos(hinge), 0)^2`` of the hinge hanging off the
+joint in the reference pose (the elbow under the shoulder, ``twist_motion_hinge``; 1 where
+none): a bent elbow shows the upper arm's turn in the forearm. Where the images do not see a turn
+about the bone (a sphere-chested trunk's turn about the vertical, a straight arm's turn about
+itself) the estimate then keeps the last frame's twist instead of wandering with the diffusion.
+The first frame's search has no previous frame and no motion prior
+(:meth:`Tracker.without_motion_prior`).
+
 Keypoints: where a frame's observation has 2D keypoints (``obs.keypoints``, (C, J, 3) in working
 pixels), ``weights.keypoints > 0`` and the tracker was given the :class:`KeypointMapping` of those
 J keypoints to model points, the energy adds ``weights.keypoints * keypoint_energy(...)``: the
@@ -44,6 +59,7 @@ searches, the 34-DoF pose.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from collections.abc import Iterable, Sequence
@@ -58,9 +74,10 @@ from vimocap.geometry.rotations import exp_so3, log_so3
 from vimocap.manifold.reconstruct import reconstruct
 from vimocap.manifold.split import ManifoldSplit
 from vimocap.stats.orientation_noise import sample_rotation_noise
+from vimocap.tracking._twist_kernel import joint_quaternions_kernel
 from vimocap.tracking.annealing import AnnealingConfig, _reflect, anneal
-from vimocap.tracking.twist_moves import (bone_axes, hold_children, twist_about_bone, twist_angles, twist_joints,
-                                         wrap_angle)
+from vimocap.tracking.twist_moves import (bone_axes, hold_children, twist_about_bone, twist_from_quaternions,
+                                         twist_joints, twist_steps, wrap_angle)
 from vimocap.vision.energy import (EnergyWeights, FrameObservation, MovingBase, image_energy, image_energy_moving,
                                    keypoint_energy, moving_base)
 from vimocap.vision.keypoints import KeypointMapping
@@ -99,7 +116,10 @@ class TrackerConfig:
     bone, about its centre in ``twist_centres``, pairs (joint name, rad), 0 for the joints not
     named; "twist_euler": the Euler angles nearest each bone at rest (:func:`twist_dofs`), about 0,
     as before the swing-twist measure (the heading search keeps it); "all": every joint angle but
-    the root's, about the rest pose)."""
+    the root's, about the rest pose). twist_motion_weight, twist_motion_std, twist_motion_hinge,
+    twist_motion_cap: the twist motion prior (module docstring): weight; per joint its per-frame
+    spread, pairs (joint name, rad), joints not named not held; whether a bent hinge below a joint
+    frees its twist; the robust cap (in spreads)."""
 
     mode: str = "hybrid"
     annealing: AnnealingConfig = field(default_factory=AnnealingConfig)
@@ -114,6 +134,10 @@ class TrackerConfig:
     keypoint_max_error_px: float = 3.0
     neutral_weight: float = 0.0
     neutral_std: float = 0.5
+    twist_motion_weight: float = 0.0
+    twist_motion_std: tuple = ()
+    twist_motion_hinge: bool = True
+    twist_motion_cap: float = 2.0
     neutral_dofs: str = "twist"
     twist_centres: tuple = ()
     refine_particles: int = 0
@@ -157,6 +181,18 @@ class TrackerConfig:
                 raise ValueError(f"{f}: expected a non-negative integer, got {v!r}")
         if not 0.0 <= self.candidate_margin < 1.0:
             raise ValueError(f"candidate_margin: expected a fraction in [0, 1), got {self.candidate_margin}")
+        if not self.twist_motion_weight >= 0:
+            raise ValueError(f"twist_motion_weight: expected >= 0, got {self.twist_motion_weight}")
+        if not self.twist_motion_cap > 0:
+            raise ValueError(f"twist_motion_cap: expected > 0, got {self.twist_motion_cap}")
+        try:
+            steps = [(str(n), float(c)) for n, c in self.twist_motion_std]
+        except (TypeError, ValueError):
+            raise ValueError(f"twist_motion_std: expected pairs (joint name, radians), got "
+                             f"{self.twist_motion_std!r}") from None
+        if not all(np.isfinite(c) and c > 0 for _, c in steps):
+            raise ValueError(f"twist_motion_std: expected finite spreads > 0, got {self.twist_motion_std!r}")
+        object.__setattr__(self, "twist_motion_std", tuple(steps))
         if not self.keypoint_max_error_px > 0:
             raise ValueError(f"keypoint_max_error_px: expected > 0, got {self.keypoint_max_error_px}")
 
@@ -289,11 +325,30 @@ class Tracker:
         self._neutral = np.zeros(0, dtype=np.int64)
         self._twist_prior: list = []
         self._twist_joints = twist_joints(model)
+        act = set(self.active.tolist())
+        # the sampled ball joints' twists, computed once per energy call for both twist terms
+        self._active_twists = [tj for tj in self._twist_joints if set(tj.dofs.tolist()) <= act]
+        self._twist_pack = (np.array([tj.dofs for tj in self._active_twists], dtype=np.int64).reshape(-1, 3),
+                            np.array([tj.axes for tj in self._active_twists], dtype=np.float64).reshape(-1, 3, 3))
+        self._twist_bones = np.array([tj.bone for tj in self._active_twists], dtype=np.float64).reshape(-1, 3)
+        steps = dict(config.twist_motion_std)
+        self._motion_idx = np.array([k for k, tj in enumerate(self._active_twists) if tj.name in steps], dtype=np.int64)
+        self._motion_std = np.array([steps[self._active_twists[k].name] for k in self._motion_idx])
+        # the hinge hanging off each held joint (the elbow under the shoulder), -1 where none
+        self._motion_hinge = np.full(self._motion_idx.size, -1, dtype=np.int64)
+        if config.twist_motion_hinge:
+            for i, k in enumerate(self._motion_idx):
+                seg = model.joint(self._active_twists[k].name).segment
+                hinges = [j.rotation_dofs[0] for j in model.joints
+                          if j.parent_segment == seg and j.rotation_dofs.size == 1]
+                if len(hinges) == 1:
+                    self._motion_hinge[i] = hinges[0]
+        self._motion_gain = np.ones(self._motion_idx.size)
+        self._q_ref: np.ndarray | None = None
+        self._motion_prior_on = True
         if config.neutral_dofs == "twist":
             centres = dict(config.twist_centres)
-            act = set(self.active.tolist())
-            self._twist_prior = [(tj, float(centres.get(tj.name, 0.0))) for tj in self._twist_joints
-                                 if set(tj.dofs.tolist()) <= act]
+            self._twist_prior = [(tj, float(centres.get(tj.name, 0.0))) for tj in self._active_twists]
         else:
             held = set(twist_dofs(model).tolist()) if config.neutral_dofs == "twist_euler" else set(range(D))
             self._neutral = np.array([d for d in self.active if model.dof_is_rotation[d] and d not in root
@@ -358,24 +413,71 @@ class Tracker:
         w = self.config.weights
         if obs.keypoints is not None and w.keypoints > 0 and self.keypoint_mapping is not None:
             V = V + w.keypoints * self._keypoint_energy(fk, obs.keypoints)
-        if self.config.neutral_weight > 0 and (self._neutral.size or self._twist_prior):
-            V = V + self.config.neutral_weight * self._neutral_term(poses)
-        if self.config.prior_weight > 0 and self._x_prev is not None:
+        cfg = self.config
+        neutral = cfg.neutral_weight > 0 and (self._neutral.size or self._twist_prior)
+        motion = (cfg.twist_motion_weight > 0 and self._motion_prior_on and self._q_ref is not None
+                  and self._motion_idx.size)
+        q = self._joint_quats(poses) if (neutral and self._twist_prior) or motion else None
+        if neutral:
+            V = V + cfg.neutral_weight * self._neutral_term(poses, q)
+        if cfg.prior_weight > 0 and self._motion_prior_on and self._x_prev is not None:
             z = (poses[:, self.active] - self._x_prev[self.active]) / self.prior_std[self.active]
-            V = V + self.config.prior_weight * np.mean(z * z, axis=1)
+            V = V + cfg.prior_weight * np.mean(z * z, axis=1)
+        if motion:
+            V = V + cfg.twist_motion_weight * self._twist_motion_term(poses, q)
         t2 = time.perf_counter()
         self.timings["fk"] += t1 - t0
         self.timings["render_energy"] += t2 - t1
         return V
 
-    def _neutral_term(self, poses: np.ndarray) -> np.ndarray:
-        """(P,) the pose prior's mean squared deviation (module docstring), before its weight."""
+    @contextlib.contextmanager
+    def without_motion_prior(self):
+        """A context in which the energy has no motion-prior terms (``prior_weight``,
+        ``twist_motion_weight``): the first frame's search, which has no previous frame."""
+        was, self._motion_prior_on = self._motion_prior_on, False
+        try:
+            yield self
+        finally:
+            self._motion_prior_on = was
+
+    def _set_reference(self, centre: np.ndarray) -> None:
+        """The pose (D,) the motion-prior terms of this frame's energy measure steps from."""
+        self._x_prev = centre
+        self._q_ref = self._joint_quats(centre[None])[0] if self._active_twists else None
+        h = self._motion_hinge
+        self._motion_gain = np.where(h >= 0, np.maximum(np.cos(centre[np.maximum(h, 0)]), 0.0) ** 2, 1.0)
+
+    def _joint_quats(self, poses: np.ndarray) -> np.ndarray:
+        """(P, n, 4) rotations (w, x, y, z) of the sampled ball joints, ``_active_twists``."""
+        x = np.ascontiguousarray(poses, dtype=np.float64)
+        return joint_quaternions_kernel(x, *self._twist_pack, np.empty((x.shape[0], len(self._active_twists), 4)))
+
+    def _twists(self, poses: np.ndarray) -> np.ndarray:
+        """(P, n) twists about their bones (rad) of the sampled ball joints, ``_active_twists``."""
+        return twist_from_quaternions(self._joint_quats(poses), self._twist_bones)
+
+    def _neutral_term(self, poses: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
+        """(P,) the pose prior's mean squared deviation (module docstring), before its weight;
+        ``q``: :meth:`_joint_quats` of ``poses`` where already computed."""
         if self._twist_prior:
-            z = np.stack([wrap_angle(twist_angles(poses, tj) - c) for tj, c in self._twist_prior], axis=1)
+            q = self._joint_quats(poses) if q is None else q
+            tw = twist_from_quaternions(q, self._twist_bones)
+            z = wrap_angle(tw - np.array([c for _, c in self._twist_prior]))
         else:
             z = poses[:, self._neutral]
         z = z / self.config.neutral_std
         return np.mean(z * z, axis=1)
+
+    def _twist_motion_term(self, poses: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
+        """(P,) the twist motion prior's robust mean squared step (module docstring), before its
+        weight: each named joint's turn about its bone since the frame's reference pose
+        (:func:`~vimocap.tracking.twist_moves.twist_steps`), over its spread."""
+        q = self._joint_quats(poses) if q is None else q
+        k = self._motion_idx
+        z = twist_steps(q[:, k], self._q_ref[k], self._twist_bones[k]) / self._motion_std
+        z2 = z * z
+        c2 = self.config.twist_motion_cap ** 2
+        return np.mean(self._motion_gain * (c2 * z2 / (c2 + z2)), axis=1)
 
     def _moving_base(self, obs: FrameObservation, pose: np.ndarray, moving: np.ndarray) -> MovingBase:
         """The capsules of ``pose`` (D,) outside ``moving``, rendered once for a limb's annealing."""
@@ -474,7 +576,7 @@ class Tracker:
             x0 = np.concatenate([x0, v0], axis=1)
             lower, upper = np.concatenate([lower, -bound]), np.concatenate([upper, bound])
             active = np.concatenate([active, D + np.arange(K)])
-        self._x_prev = centre
+        self._set_reference(centre)
         inner_before = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"]
         t0 = time.perf_counter()
         res = anneal(lambda x: self._energy(frame.obs, x[:, :D]), x0, cfg.annealing, rng, project=project,

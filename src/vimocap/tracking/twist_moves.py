@@ -24,6 +24,7 @@ from vimocap.geometry.rotations import exp_so3
 from vimocap.ik.three_axis import three_axis_ik
 
 __all__ = ["TwistJoint", "bone_axes", "hold_children", "joint_rotation", "set_joint_rotation", "twist_angles",
+           "joint_quaternions", "twist_angles_many", "twist_from_quaternions", "twist_steps",
            "twist_joints", "twist_about_bone", "wrap_angle"]
 
 
@@ -163,3 +164,50 @@ def twist_angles(poses, joint: TwistJoint) -> np.ndarray:
         q = np.concatenate([w1 * w2 - np.sum(v1 * v2, axis=-1, keepdims=True),
                             w1 * v2 + w2 * v1 + np.cross(v1, v2)], axis=-1)
     return wrap_angle(2.0 * np.arctan2(q[..., 1:] @ joint.bone, q[..., 0]))
+
+
+def twist_angles_many(poses, joints) -> np.ndarray:
+    """(N, J) :func:`twist_angles` of each of ``joints`` (a sequence of :class:`TwistJoint`) for
+    poses (N, D), the joints' quaternions in one numba pass (:func:`joint_quaternions`)."""
+    joints = list(joints)
+    q = joint_quaternions(poses, joints)
+    bones = np.array([j.bone for j in joints], dtype=np.float64).reshape(-1, 3)
+    return twist_from_quaternions(q, bones)
+
+
+def joint_quaternions(poses, joints) -> np.ndarray:
+    """(N, J, 4) quaternions (w, x, y, z) of the rotations ``R_J`` of ``joints`` for poses (N, D)
+    (:func:`joint_rotation`), one numba pass."""
+    from vimocap.tracking._twist_kernel import joint_quaternions_kernel
+
+    x = np.ascontiguousarray(np.atleast_2d(poses), dtype=np.float64)
+    if x.ndim != 2:
+        raise ValueError(f"poses: expected shape (N, D), got {np.shape(poses)}")
+    joints = list(joints)
+    out = np.empty((x.shape[0], len(joints), 4))
+    if not joints:
+        return out
+    dofs = np.array([j.dofs for j in joints], dtype=np.int64).reshape(-1, 3)
+    if dofs.max() >= x.shape[1]:
+        raise ValueError(f"poses: {x.shape[1]} DoFs, but the joints use DoF {int(dofs.max())}")
+    axes = np.ascontiguousarray(np.array([j.axes for j in joints], dtype=np.float64).reshape(-1, 3, 3))
+    return joint_quaternions_kernel(x, dofs, axes, out)
+
+
+def twist_from_quaternions(q, bones) -> np.ndarray:
+    """(..., J) twist about ``bones`` (J, 3) of rotations ``q`` (..., J, 4) (w, x, y, z):
+    ``2 atan2(q_xyz . b, q_w)`` wrapped to [-pi, pi), as :func:`twist_angles`."""
+    return wrap_angle(2.0 * np.arctan2(np.einsum("...jk,jk->...j", q[..., 1:], bones), q[..., 0]))
+
+
+def twist_steps(q, q_ref, bones) -> np.ndarray:
+    """(..., J) turn about the bone from reference rotations ``q_ref`` (J, 4) to ``q`` (..., J, 4):
+    the twist about ``b`` of ``conj(q_ref) q`` (``R_J = R_J,ref D``, ``D`` in the frame where the
+    bone is ``b``). Unlike a difference of :func:`twist_angles`, it stays defined for a swing
+    near a half turn (an arm raised overhead from a hanging rest), where the swing-twist split
+    of ``R_J`` itself is singular."""
+    w0, v0 = q_ref[..., 0], -q_ref[..., 1:]
+    w1, v1 = q[..., 0], q[..., 1:]
+    dw = w0 * w1 - np.sum(v0 * v1, axis=-1)
+    dv = w0[..., None] * v1 + w1[..., None] * v0 + np.cross(v0, v1)
+    return wrap_angle(2.0 * np.arctan2(np.einsum("...jk,jk->...j", dv, bones), dw))
