@@ -10,7 +10,8 @@ per-frame tracking; the first pose's coarse search is timed apart as init_second
 split (render+energy, IK, resampling, FK), plus the hybrid/video ratios.
 
 ``python benchmarks/tracking.py [--clips walk run] [--duration 5] [--particles 150] [--layers 6]
-[--refine-particles 60] [--refine-layers 4] [--keypoints 0] [--step 2] [--working-width 200] [--out DIR]``
+[--refine-particles 60] [--refine-layers 4] [--keypoints 0] [--twist-motion 0.02] [--step 2] [--working-width 200]
+[--out DIR]``
 """
 
 from __future__ import annotations
@@ -51,6 +52,8 @@ def main() -> None:
     ap.add_argument("--refine-layers", type=int, default=TrackConfig.refine_layers)
     ap.add_argument("--keypoints", type=float, default=0.0,
                     help="weight of the 2D keypoint term (the sessions' COCO-17 detections; default 0: silhouettes only)")
+    ap.add_argument("--twist-motion", type=float, default=TrackConfig.twist_motion_weight,
+                    help="weight of the twist motion prior (default %(default)s; 0 off)")
     ap.add_argument("--step", type=int, default=2, help="track every STEP-th frame (default 2: 25 fps of 50)")
     ap.add_argument("--modes", nargs="+", default=["hybrid", "video"])
     ap.add_argument("--out", default=None, help="keep the sessions and results here (default: a temporary folder)")
@@ -58,11 +61,12 @@ def main() -> None:
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="vimocap-bench-tracking-"))
     track = TrackConfig(particles=args.particles, layers=args.layers, refine_particles=args.refine_particles,
                         refine_layers=args.refine_layers, keypoints=args.keypoints,
+                        twist_motion_weight=args.twist_motion,
                         inputs=InputConfig(working_width=args.working_width, step=args.step))
     report = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
               "date": time.strftime("%Y-%m-%d"), "particles_x_layers": f"{args.particles}x{args.layers}",
               "refine_particles_x_layers": f"{args.refine_particles}x{args.refine_layers}",
-              "keypoints": args.keypoints,
+              "keypoints": args.keypoints, "twist_motion_weight": args.twist_motion,
               "working_width": args.working_width, "step": args.step, "clips": {}}
     for clip in _clips(args.clips):
         name = Path(clip).stem
