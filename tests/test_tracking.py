@@ -500,8 +500,8 @@ def test_the_twist_motion_prior_holds_an_unseen_twist():
 @given(st.integers(0, 2**32 - 1), st.floats(0.1, 4.0))
 def test_twist_kernel_equals_the_numpy_twist(seed, scale):
     from vimocap.geometry.quaternions import quat_to_matrix
-    from vimocap.tracking.twist_moves import (joint_quaternions, joint_rotation, twist_angles, twist_angles_many,
-                                              twist_joints)
+    from vimocap.tracking.twist_moves import (joint_quaternions, joint_rotation, pack_twist_joints, twist_angles,
+                                              twist_from_quaternions, twist_joints)
 
     joints = twist_joints(MODEL)
     x = np.random.default_rng(seed).normal(size=(7, MODEL.n_dofs)) * scale  # angles far outside +-pi too
@@ -509,16 +509,16 @@ def test_twist_kernel_equals_the_numpy_twist(seed, scale):
     np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1.0, atol=1e-12)
     for k, tj in enumerate(joints):  # the kernel's quaternions against the matrices of the three factors
         np.testing.assert_allclose(quat_to_matrix(q[:, k]), joint_rotation(x, tj), atol=1e-10)
-    fast = twist_angles_many(x, joints)
+    fast = twist_from_quaternions(q, pack_twist_joints(joints)[2])
     ref = np.stack([twist_angles(x, tj) for tj in joints], axis=-1)
     d = (fast - ref + np.pi) % (2 * np.pi) - np.pi  # -pi and pi are the same turn
     np.testing.assert_allclose(d, 0.0, atol=1e-9)
     assert np.all((fast >= -np.pi) & (fast < np.pi))
     trk = Tracker(MODEL, [], TrackerConfig(mode="video"))
-    np.testing.assert_allclose(trk._twists(x), np.stack([twist_angles(x, tj) for tj in trk._active_twists], -1),
-                               atol=1e-9)
+    np.testing.assert_allclose(twist_from_quaternions(trk._joint_quats(x), trk._twist_bones),
+                               np.stack([twist_angles(x, tj) for tj in trk._active_twists], -1), atol=1e-9)
     with pytest.raises(ValueError, match="DoF"):
-        twist_angles_many(x[:, :5], joints)
+        joint_quaternions(x[:, :5], joints)
 
 
 @given(st.integers(0, 2**32 - 1), st.floats(-3.0, 3.0))

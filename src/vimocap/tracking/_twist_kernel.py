@@ -1,5 +1,5 @@
 """numba kernel of the ball joints' rotations as quaternions (valid input assumed), for
-:func:`vimocap.tracking.twist_moves.twist_angles_many` and the tracker's twist priors."""
+:func:`vimocap.tracking.twist_moves.joint_quaternions` and the tracker's twist priors."""
 
 from __future__ import annotations
 

@@ -74,10 +74,10 @@ from vimocap.geometry.rotations import exp_so3, log_so3
 from vimocap.manifold.reconstruct import reconstruct
 from vimocap.manifold.split import ManifoldSplit
 from vimocap.stats.orientation_noise import sample_rotation_noise
-from vimocap.tracking._twist_kernel import joint_quaternions_kernel
 from vimocap.tracking.annealing import AnnealingConfig, _reflect, anneal
-from vimocap.tracking.twist_moves import (bone_axes, hold_children, twist_about_bone, twist_from_quaternions,
-                                         twist_joints, twist_steps, wrap_angle)
+from vimocap.tracking.twist_moves import (bone_axes, hold_children, joint_quaternions, pack_twist_joints,
+                                         twist_about_bone, twist_from_quaternions, twist_joints, twist_steps,
+                                         wrap_angle)
 from vimocap.vision.energy import (EnergyWeights, FrameObservation, MovingBase, image_energy, image_energy_moving,
                                    keypoint_energy, moving_base)
 from vimocap.vision.keypoints import KeypointMapping
@@ -328,9 +328,8 @@ class Tracker:
         act = set(self.active.tolist())
         # the sampled ball joints' twists, computed once per energy call for both twist terms
         self._active_twists = [tj for tj in self._twist_joints if set(tj.dofs.tolist()) <= act]
-        self._twist_pack = (np.array([tj.dofs for tj in self._active_twists], dtype=np.int64).reshape(-1, 3),
-                            np.array([tj.axes for tj in self._active_twists], dtype=np.float64).reshape(-1, 3, 3))
-        self._twist_bones = np.array([tj.bone for tj in self._active_twists], dtype=np.float64).reshape(-1, 3)
+        self._twist_pack = pack_twist_joints(self._active_twists)
+        self._twist_bones = self._twist_pack[2]
         steps = dict(config.twist_motion_std)
         self._motion_idx = np.array([k for k, tj in enumerate(self._active_twists) if tj.name in steps], dtype=np.int64)
         self._motion_std = np.array([steps[self._active_twists[k].name] for k in self._motion_idx])
@@ -349,6 +348,7 @@ class Tracker:
         if config.neutral_dofs == "twist":
             centres = dict(config.twist_centres)
             self._twist_prior = [(tj, float(centres.get(tj.name, 0.0))) for tj in self._active_twists]
+            self._twist_centres = np.array([c for _, c in self._twist_prior])
         else:
             held = set(twist_dofs(model).tolist()) if config.neutral_dofs == "twist_euler" else set(range(D))
             self._neutral = np.array([d for d in self.active if model.dof_is_rotation[d] and d not in root
@@ -449,20 +449,14 @@ class Tracker:
 
     def _joint_quats(self, poses: np.ndarray) -> np.ndarray:
         """(P, n, 4) rotations (w, x, y, z) of the sampled ball joints, ``_active_twists``."""
-        x = np.ascontiguousarray(poses, dtype=np.float64)
-        return joint_quaternions_kernel(x, *self._twist_pack, np.empty((x.shape[0], len(self._active_twists), 4)))
-
-    def _twists(self, poses: np.ndarray) -> np.ndarray:
-        """(P, n) twists about their bones (rad) of the sampled ball joints, ``_active_twists``."""
-        return twist_from_quaternions(self._joint_quats(poses), self._twist_bones)
+        return joint_quaternions(poses, self._active_twists, self._twist_pack)
 
     def _neutral_term(self, poses: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
         """(P,) the pose prior's mean squared deviation (module docstring), before its weight;
         ``q``: :meth:`_joint_quats` of ``poses`` where already computed."""
         if self._twist_prior:
             q = self._joint_quats(poses) if q is None else q
-            tw = twist_from_quaternions(q, self._twist_bones)
-            z = wrap_angle(tw - np.array([c for _, c in self._twist_prior]))
+            z = wrap_angle(twist_from_quaternions(q, self._twist_bones) - self._twist_centres)
         else:
             z = poses[:, self._neutral]
         z = z / self.config.neutral_std

@@ -20,11 +20,12 @@ import numpy as np
 
 from vimocap.body.fk import joint_positions
 from vimocap.body.model import BodyModel
+from vimocap.geometry.quaternions import _qmul
 from vimocap.geometry.rotations import exp_so3
 from vimocap.ik.three_axis import three_axis_ik
 
 __all__ = ["TwistJoint", "bone_axes", "hold_children", "joint_rotation", "set_joint_rotation", "twist_angles",
-           "joint_quaternions", "twist_angles_many", "twist_from_quaternions", "twist_steps",
+           "joint_quaternions", "pack_twist_joints", "twist_from_quaternions", "twist_steps",
            "twist_joints", "twist_about_bone", "wrap_angle"]
 
 
@@ -166,31 +167,30 @@ def twist_angles(poses, joint: TwistJoint) -> np.ndarray:
     return wrap_angle(2.0 * np.arctan2(q[..., 1:] @ joint.bone, q[..., 0]))
 
 
-def twist_angles_many(poses, joints) -> np.ndarray:
-    """(N, J) :func:`twist_angles` of each of ``joints`` (a sequence of :class:`TwistJoint`) for
-    poses (N, D), the joints' quaternions in one numba pass (:func:`joint_quaternions`)."""
+def pack_twist_joints(joints) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``joints`` (a sequence of :class:`TwistJoint`) as arrays for the numba kernel: DoF indices
+    (J, 3) int, axes (J, 3, 3) and bones (J, 3); built once where the same joints are used often."""
     joints = list(joints)
-    q = joint_quaternions(poses, joints)
-    bones = np.array([j.bone for j in joints], dtype=np.float64).reshape(-1, 3)
-    return twist_from_quaternions(q, bones)
+    return (np.array([j.dofs for j in joints], dtype=np.int64).reshape(-1, 3),
+            np.ascontiguousarray(np.array([j.axes for j in joints], dtype=np.float64).reshape(-1, 3, 3)),
+            np.ascontiguousarray(np.array([j.bone for j in joints], dtype=np.float64).reshape(-1, 3)))
 
 
-def joint_quaternions(poses, joints) -> np.ndarray:
+def joint_quaternions(poses, joints, packed=None) -> np.ndarray:
     """(N, J, 4) quaternions (w, x, y, z) of the rotations ``R_J`` of ``joints`` for poses (N, D)
-    (:func:`joint_rotation`), one numba pass."""
+    (:func:`joint_rotation`), one numba pass; ``packed``: :func:`pack_twist_joints` of ``joints``
+    where already built."""
     from vimocap.tracking._twist_kernel import joint_quaternions_kernel
 
     x = np.ascontiguousarray(np.atleast_2d(poses), dtype=np.float64)
     if x.ndim != 2:
         raise ValueError(f"poses: expected shape (N, D), got {np.shape(poses)}")
-    joints = list(joints)
-    out = np.empty((x.shape[0], len(joints), 4))
-    if not joints:
+    dofs, axes, _ = pack_twist_joints(joints) if packed is None else packed
+    out = np.empty((x.shape[0], dofs.shape[0], 4))
+    if not dofs.size:
         return out
-    dofs = np.array([j.dofs for j in joints], dtype=np.int64).reshape(-1, 3)
     if dofs.max() >= x.shape[1]:
         raise ValueError(f"poses: {x.shape[1]} DoFs, but the joints use DoF {int(dofs.max())}")
-    axes = np.ascontiguousarray(np.array([j.axes for j in joints], dtype=np.float64).reshape(-1, 3, 3))
     return joint_quaternions_kernel(x, dofs, axes, out)
 
 
@@ -206,8 +206,4 @@ def twist_steps(q, q_ref, bones) -> np.ndarray:
     bone is ``b``). Unlike a difference of :func:`twist_angles`, it stays defined for a swing
     near a half turn (an arm raised overhead from a hanging rest), where the swing-twist split
     of ``R_J`` itself is singular."""
-    w0, v0 = q_ref[..., 0], -q_ref[..., 1:]
-    w1, v1 = q[..., 0], q[..., 1:]
-    dw = w0 * w1 - np.sum(v0 * v1, axis=-1)
-    dv = w0[..., None] * v1 + w1[..., None] * v0 + np.cross(v0, v1)
-    return wrap_angle(2.0 * np.arctan2(np.einsum("...jk,jk->...j", dv, bones), dw))
+    return twist_from_quaternions(_qmul(q_ref * np.array([1.0, -1.0, -1.0, -1.0]), q), bones)
