@@ -12,7 +12,8 @@ from vimocap.body import default_humanoid
 from vimocap.vision.camera import Camera, intrinsic_matrix
 from vimocap.vision.energy import (EnergyWeights, FrameObservation, image_energy, image_energy_moving,
                                    image_energy_reference, keypoint_energy, moving_base)
-from vimocap.vision.render import project_capsules, render_silhouettes, render_silhouettes_reference
+from vimocap.vision.render import (ProjectedCapsules, project_capsules, render_silhouettes,
+                                   render_silhouettes_reference)
 
 MODEL = default_humanoid()
 W, H = 96, 54
@@ -45,6 +46,52 @@ def test_render_kernel_matches_reference(seed):
     ref = render_silhouettes_reference(proj)
     np.testing.assert_array_equal(fast, ref)
     assert fast.sum() > 50  # the body is in view
+
+
+_coord = st.one_of(st.floats(-20.0, 60.0), st.integers(-20, 60).map(float))  # integers: ends on pixel centres
+_radius = st.one_of(st.floats(0.0, 12.0), st.sampled_from([0.0, 0.5, 1.0, 2.0]))
+
+
+@settings(max_examples=60)
+@given(st.lists(st.tuples(_coord, _coord, _coord, _coord, _radius, _radius), min_size=1, max_size=6),
+       st.sampled_from(["free", "horizontal", "vertical", "point"]))
+def test_render_row_chords_match_the_full_grid(capsules, shape):
+    """Each row is only tested within its chord of the max-radius stadium: equal to testing every
+    pixel, for strong tapers, zero radii, axis-aligned and zero-length axes, ends on pixel centres
+    and capsules partly or wholly outside the image."""
+    ends = np.array([[[ax, ay], [bx, by]] for ax, ay, bx, by, _, _ in capsules], dtype=np.float64)
+    if shape == "horizontal":
+        ends[:, 1, 1] = ends[:, 0, 1]
+    elif shape == "vertical":
+        ends[:, 1, 0] = ends[:, 0, 0]
+    elif shape == "point":
+        ends[:, 1] = ends[:, 0]
+    radius = np.array([[ra, rb] for *_, ra, rb in capsules], dtype=np.float64)
+    K = len(capsules)
+    proj = ProjectedCapsules(ends=ends.reshape(1, 1, K, 2, 2), radius=radius.reshape(1, 1, K, 2),
+                             valid=np.ones((1, 1, K), dtype=bool), sizes=np.array([[40, 30]]))
+    fast = render_silhouettes(proj)[0, 0]
+    ref = render_silhouettes_reference(proj)[0, 0]
+    # where a boundary passes through a pixel centre (zero radius, ends on pixel centres) the
+    # kernel's and the reference's rounding may differ; anywhere else they must agree exactly
+    vv, uu = np.mgrid[0:30, 0:40].astype(np.float64)
+    margin = np.full((30, 40), np.inf)
+    for k in range(K):
+        (ax, ay), (bx, by) = ends[k]
+        ra, rb = radius[k]
+        dx, dy = bx - ax, by - ay
+        L2 = dx * dx + dy * dy
+        t = np.zeros_like(uu) if L2 <= 1e-12 else np.clip(((uu - ax) * dx + (vv - ay) * dy) / L2, 0, 1)
+        d = np.hypot(uu - ax - t * dx, vv - ay - t * dy) - (ra + t * (rb - ra))
+        margin = np.minimum(margin, np.abs(d))
+    differ = fast != ref
+    assert np.all(margin[differ] < 1e-9), f"pixels {np.argwhere(differ & (margin >= 1e-9)).tolist()} differ"
+    # the energy kernel draws the same rows: its pixel count is the fast render's
+    obs = FrameObservation(np.ones((1, 30, 40), dtype=np.uint8))
+    _, terms = image_energy(proj, obs, EnergyWeights(chamfer=0.0), return_terms=True)
+    n = int(fast.sum())
+    expected = 1.0 if n == 0 else 0.5 * (40 * 30 - n) / (40 * 30)
+    assert terms[0, 0, 0] == pytest.approx(expected, abs=1e-12)
 
 
 def test_convention_render_pixel_centres():

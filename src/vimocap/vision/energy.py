@@ -81,10 +81,11 @@ _ALL = np.zeros(0, dtype=np.bool_)
 
 
 @njit(cache=True, inline="always")
-def _draw(buf, ends, radius, valid, p, c, select, want):
+def _draw(buf, ends, radius, valid, p, c, select, want, rlo, rhi):
     """Fill particle p's capsules in camera c into buf (H, W): all of them where ``select`` is
     empty, else those with ``select[k] == want``; returns their pixel bounding box (u0, u1, v0, v1),
-    empty (u1 < u0) when none is in view."""
+    empty (u1 < u0) when none is in view. rlo / rhi (H,): each row's drawn columns lie within
+    [rlo, rhi] (widened here; start them at W / -1)."""
     H = buf.shape[0]
     W = buf.shape[1]
     bu0, bu1, bv0, bv1 = W, -1, H, -1
@@ -97,7 +98,7 @@ def _draw(buf, ends, radius, valid, p, c, select, want):
         u0, u1, v0, v1 = _bbox(e[0, 0], e[0, 1], e[1, 0], e[1, 1], ra, rb, W, H)
         if u1 < u0 or v1 < v0:
             continue
-        _fill(buf, e[0, 0], e[0, 1], e[1, 0], e[1, 1], ra, rb, u0, u1, v0, v1)
+        _fill(buf, e[0, 0], e[0, 1], e[1, 0], e[1, 1], ra, rb, u0, u1, v0, v1, rlo, rhi)
         bu0 = min(bu0, u0)
         bu1 = max(bu1, u1)
         bv0 = min(bv0, v0)
@@ -137,15 +138,18 @@ def _energy_kernel(ends, radius, valid, masks, obs_count, dt, use_dt, w_sil, w_c
     W = masks.shape[2]
     for p in prange(P):
         buf = np.zeros((H, W), dtype=np.uint8)
+        rlo = np.full(H, W, dtype=np.int64)
+        rhi = np.full(H, -1, dtype=np.int64)
         total = 0.0
         for c in range(C):
-            bu0, bu1, bv0, bv1 = _draw(buf, ends, radius, valid, p, c, _ALL, False)
+            bu0, bu1, bv0, bv1 = _draw(buf, ends, radius, valid, p, c, _ALL, False, rlo, rhi)
             model_px = 0
             overlap = 0
             cham = 0.0
             ncont = 0
+            # only each row's drawn span: a limb's bounding box is mostly empty
             for v in range(bv0, bv1 + 1):
-                for u in range(bu0, bu1 + 1):
+                for u in range(rlo[v], rhi[v] + 1):
                     if buf[v, u]:
                         model_px += 1
                         if masks[c, v, u]:
@@ -156,8 +160,10 @@ def _energy_kernel(ends, radius, valid, masks, obs_count, dt, use_dt, w_sil, w_c
                                 cham += d
                                 ncont += 1
             for v in range(bv0, bv1 + 1):
-                for u in range(bu0, bu1 + 1):
+                for u in range(rlo[v], rhi[v] + 1):
                     buf[v, u] = 0
+                rlo[v] = W
+                rhi[v] = -1
             total += _camera_terms(model_px, overlap, obs_count[c], cham, ncont, use_dt, w_sil, w_cham, terms[p, c])
         out[p] = total / C
 
@@ -170,9 +176,11 @@ def _static_base(ends, radius, valid, moving, masks, dt, use_dt, cham_scale, bas
     C = base.shape[0]
     H = base.shape[1]
     W = base.shape[2]
+    rlo = np.full(H, W, dtype=np.int64)
+    rhi = np.full(H, -1, dtype=np.int64)
     for c in range(C):
         buf = base[c]
-        _draw(buf, ends, radius, valid, 0, c, moving, False)
+        _draw(buf, ends, radius, valid, 0, c, moving, False, rlo, rhi)
         px = 0
         ov = 0
         csum = 0.0
@@ -208,34 +216,43 @@ def _moving_energy_kernel(ends, radius, valid, moving, masks, obs_count, dt, use
     W = masks.shape[2]
     for p in prange(P):
         buf = np.zeros((H, W), dtype=np.uint8)
+        rlo = np.full(H, W, dtype=np.int64)
+        rhi = np.full(H, -1, dtype=np.int64)
         total = 0.0
         for c in range(C):
             S = base[c]
-            bu0, bu1, bv0, bv1 = _draw(buf, ends, radius, valid, p, c, moving, True)
+            bu0, bu1, bv0, bv1 = _draw(buf, ends, radius, valid, p, c, moving, True, rlo, rhi)
             model_px = int(stats[c, 0])
             overlap = int(stats[c, 1])
             cham = stats[c, 2]
             ncont = int(stats[c, 3])
             if bu1 >= bu0:
                 for v in range(bv0, bv1 + 1):
-                    for u in range(bu0, bu1 + 1):
+                    for u in range(rlo[v], rhi[v] + 1):
                         if buf[v, u] and not S[v, u]:
                             model_px += 1
                             if masks[c, v, u]:
                                 overlap += 1
                 if use_dt:
-                    # contour status changes only within one pixel of the moving capsules: swap the
-                    # static contour's share of that region for the union's
-                    r0 = max(bv0 - 1, 0)
-                    r1 = min(bv1 + 1, H - 1)
-                    c0 = max(bu0 - 1, 0)
-                    c1 = min(bu1 + 1, W - 1)
-                    cham -= (cont_sat[c, 0, r1 + 1, c1 + 1] - cont_sat[c, 0, r0, c1 + 1]
-                             - cont_sat[c, 0, r1 + 1, c0] + cont_sat[c, 0, r0, c0])
-                    ncont -= int(cont_sat[c, 1, r1 + 1, c1 + 1] - cont_sat[c, 1, r0, c1 + 1]
-                                 - cont_sat[c, 1, r1 + 1, c0] + cont_sat[c, 1, r0, c0] + 0.5)
-                    for v in range(r0, r1 + 1):
-                        for u in range(c0, c1 + 1):
+                    # contour status changes only at the moving pixels and their 4-neighbours: per
+                    # row, swap the static contour's share of the span that covers them (this
+                    # row's drawn span widened by one, and the rows above and below) for the union's
+                    for v in range(max(bv0 - 1, 0), min(bv1 + 1, H - 1) + 1):
+                        a = W
+                        b = -1
+                        for vv in range(max(v - 1, 0), min(v + 1, H - 1) + 1):
+                            if rlo[vv] <= rhi[vv]:
+                                a = min(a, rlo[vv])
+                                b = max(b, rhi[vv])
+                        if a > b:
+                            continue
+                        a = max(a - 1, 0)
+                        b = min(b + 1, W - 1)
+                        cham -= (cont_sat[c, 0, v + 1, b + 1] - cont_sat[c, 0, v, b + 1]
+                                 - cont_sat[c, 0, v + 1, a] + cont_sat[c, 0, v, a])
+                        ncont -= int(cont_sat[c, 1, v + 1, b + 1] - cont_sat[c, 1, v, b + 1]
+                                     - cont_sat[c, 1, v + 1, a] + cont_sat[c, 1, v, a] + 0.5)
+                        for u in range(a, b + 1):
                             if buf[v, u] or S[v, u]:
                                 edge = (u == 0 or v == 0 or u == W - 1 or v == H - 1
                                         or (buf[v, u - 1] == 0 and S[v, u - 1] == 0)
@@ -247,8 +264,10 @@ def _moving_energy_kernel(ends, radius, valid, moving, masks, obs_count, dt, use
                                     cham += d if d < 1.0 else 1.0
                                     ncont += 1
                 for v in range(bv0, bv1 + 1):
-                    for u in range(bu0, bu1 + 1):
+                    for u in range(rlo[v], rhi[v] + 1):
                         buf[v, u] = 0
+                    rlo[v] = W
+                    rhi[v] = -1
             total += _camera_terms(model_px, overlap, obs_count[c], cham, ncont, use_dt, w_sil, w_cham, terms[p, c])
         out[p] = total / C
 

@@ -151,24 +151,85 @@ def _bbox(ax, ay, bx, by, ra, rb, w, h):
 
 
 @njit(cache=True, inline="always")
-def _fill(buf, ax, ay, bx, by, ra, rb, u0, u1, v0, v1):
-    """Set buf[v, u] = 1 for the pixel centres inside the stadium, within its bounding box."""
+def _fill(buf, ax, ay, bx, by, ra, rb, u0, u1, v0, v1, rlo, rhi):
+    """Set buf[v, u] = 1 for the pixel centres inside the stadium, within its bounding box.
+
+    Only each row's chord of the stadium of radius ``R = max(ra, rb)`` about a -> b is tested
+    (the union of the end discs' chords and the band's, widened to whole pixels: a pixel of
+    margin either side for rounding); every pixel of the tapered stadium lies in it, since its
+    disc at ``t`` has radius at most ``R``. rlo / rhi (H,) int64 widen to the columns tested in
+    each row (the caller's bounds for reading and clearing buf)."""
     dx = bx - ax
     dy = by - ay
     L2 = dx * dx + dy * dy
     inv = 1.0 / L2 if L2 > 1e-12 else 0.0
     dr = rb - ra
+    R = ra if ra > rb else rb
+    R2 = R * R
+    band = L2 > 1e-12
+    L = np.sqrt(L2)
+    ux = dx / L if band else 1.0
+    uy = dy / L if band else 0.0
+    # the band (along-axis s = (x - ax) ux + dya uy in [0, L], across |dya ux - (x - ax) uy| <= R)
+    # as x - ax in [s_off + s_k dya, s_off2 + s_k dya] and [h_off1 + h_k dya, h_off2 + h_k dya]
+    use_s = abs(ux) > 1e-12
+    use_h = abs(uy) > 1e-12
+    isx = 1.0 / ux if use_s else 0.0
+    isy = 1.0 / uy if use_h else 0.0
     for v in range(v0, v1 + 1):
-        for u in range(u0, u1 + 1):
+        lo = np.inf
+        hi = -np.inf
+        dya = v - ay
+        if dya * dya <= R2:
+            h = np.sqrt(R2 - dya * dya)
+            lo = ax - h
+            hi = ax + h
+        dyb = v - by
+        if dyb * dyb <= R2:
+            h = np.sqrt(R2 - dyb * dyb)
+            lo = min(lo, bx - h)
+            hi = max(hi, bx + h)
+        if band:
+            xl = -np.inf
+            xr = np.inf
+            if use_s:
+                p = -dya * uy * isx
+                q = p + L * isx
+                xl = min(p, q)
+                xr = max(p, q)
+            elif dya * uy < 0.0 or dya * uy > L:
+                xl = np.inf
+            if use_h:
+                p = (dya * ux - R) * isy
+                q = (dya * ux + R) * isy
+                xl = max(xl, min(p, q))
+                xr = min(xr, max(p, q))
+            elif abs(dya * ux) > R:
+                xl = np.inf
+            if xl <= xr:
+                lo = min(lo, ax + xl)
+                hi = max(hi, ax + xr)
+        if lo > hi:
+            continue
+        s = max(int(np.floor(lo)), u0)
+        e = min(int(np.ceil(hi)), u1)
+        if s > e:
+            continue
+        if s < rlo[v]:
+            rlo[v] = s
+        if e > rhi[v]:
+            rhi[v] = e
+        qy = v - ay
+        row = buf[v]
+        for u in range(s, e + 1):
             qx = u - ax
-            qy = v - ay
             t = (qx * dx + qy * dy) * inv
-            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+            t = min(max(t, 0.0), 1.0)
             ex = qx - t * dx
             ey = qy - t * dy
             rr = ra + t * dr
-            if ex * ex + ey * ey <= rr * rr:
-                buf[v, u] = 1
+            # branch-free, so the loop vectorises
+            row[u] |= np.uint8(ex * ex + ey * ey <= rr * rr)
 
 
 @njit(cache=True)
@@ -179,13 +240,15 @@ def _render_kernel(ends, radius, valid, sizes, out):
             w = sizes[c, 0]
             h = sizes[c, 1]
             buf = out[p, c]
+            rlo = np.full(h, w, dtype=np.int64)
+            rhi = np.full(h, -1, dtype=np.int64)
             for k in range(K):
                 if valid[p, c, k]:
                     e = ends[p, c, k]
                     ra = radius[p, c, k, 0]
                     rb = radius[p, c, k, 1]
                     u0, u1, v0, v1 = _bbox(e[0, 0], e[0, 1], e[1, 0], e[1, 1], ra, rb, w, h)
-                    _fill(buf, e[0, 0], e[0, 1], e[1, 0], e[1, 1], ra, rb, u0, u1, v0, v1)
+                    _fill(buf, e[0, 0], e[0, 1], e[1, 0], e[1, 1], ra, rb, u0, u1, v0, v1, rlo, rhi)
 
 
 def render_silhouettes(proj: ProjectedCapsules) -> np.ndarray:
