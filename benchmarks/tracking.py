@@ -7,11 +7,13 @@ sync with the clap placed from the silhouettes, R_WI by the heading search, trac
 mode with the same particle budget, evaluation against the ground truth. Prints one JSON object:
 per clip and mode MPJPE, PA-MPJPE, validation error (mean/median), frames over 100 mm, fps (the
 per-frame tracking; the first pose's coarse search is timed apart as init_seconds) and the time
-split (render+energy, IK, resampling, FK), plus the hybrid/video ratios.
+split (render+energy, IK, resampling, FK), plus the hybrid/video ratios; and the same for each
+result smoothed offline (``<mode>_smoothed``: ``vimocap smooth``, LOESS over ``--smooth-window``
+seconds; the fps stays the tracker's).
 
 ``python benchmarks/tracking.py [--clips walk run] [--duration 5] [--particles 150] [--layers 6]
 [--refine-particles 60] [--refine-layers 4] [--keypoints 0] [--twist-motion 0.02] [--step 2] [--working-width 200]
-[--out DIR]``
+[--smooth-window 0.4] [--out DIR]``
 """
 
 from __future__ import annotations
@@ -24,7 +26,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from vimocap.evaluate.result_eval import evaluate_result
 from vimocap.pipeline import PipelineConfig, process_session
+from vimocap.results.smooth import SmoothConfig, smooth_result_folder
 from vimocap.synth import SynthConfig, builtin_clip_names, synthesize
 from vimocap.tracking.run import TrackConfig
 from vimocap.tracking.session_inputs import InputConfig
@@ -56,6 +60,8 @@ def main() -> None:
                     help="weight of the twist motion prior (default %(default)s; 0 off)")
     ap.add_argument("--step", type=int, default=2, help="track every STEP-th frame (default 2: 25 fps of 50)")
     ap.add_argument("--modes", nargs="+", default=["hybrid", "video"])
+    ap.add_argument("--smooth-window", type=float, default=SmoothConfig.window_s,
+                    help="also evaluate each result smoothed offline over this window, s (default %(default)s; 0 off)")
     ap.add_argument("--out", default=None, help="keep the sessions and results here (default: a temporary folder)")
     args = ap.parse_args()
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="vimocap-bench-tracking-"))
@@ -67,7 +73,8 @@ def main() -> None:
               "date": time.strftime("%Y-%m-%d"), "particles_x_layers": f"{args.particles}x{args.layers}",
               "refine_particles_x_layers": f"{args.refine_particles}x{args.refine_layers}",
               "keypoints": args.keypoints, "twist_motion_weight": args.twist_motion,
-              "working_width": args.working_width, "step": args.step, "clips": {}}
+              "working_width": args.working_width, "step": args.step, "smooth_window_s": args.smooth_window,
+              "clips": {}}
     for clip in _clips(args.clips):
         name = Path(clip).stem
         sdir = root / name / "session"
@@ -75,15 +82,22 @@ def main() -> None:
         synthesize(SynthConfig(motion=clip, duration=args.duration, width=args.width,
                                height=args.width * 9 // 16, seed=0), sdir, progress=False, overwrite=True)
         s = process_session(sdir, root / name, PipelineConfig(modes=tuple(args.modes), track=track))
+        keys = ("frames", "fps", "init_seconds", "mpjpe_mm", "pa_mpjpe_mm", "mpjpe_mm_max", "frames_over_100mm",
+                "validation_deg_mean", "validation_deg_median", "timings")
         row = {}
         for mode, r in s["results"].items():
-            row[mode] = {k: r.get(k) for k in ("frames", "fps", "init_seconds", "mpjpe_mm", "pa_mpjpe_mm", "mpjpe_mm_max",
-                                                "frames_over_100mm", "validation_deg_mean", "validation_deg_median",
-                                                "timings")}
-        if "hybrid" in row and "video" in row:
-            h, v = row["hybrid"], row["video"]
-            row["video_over_hybrid"] = {"mpjpe": v["mpjpe_mm"] / h["mpjpe_mm"],
-                                        "validation": v["validation_deg_mean"] / h["validation_deg_mean"]}
+            row[mode] = {k: r.get(k) for k in keys}
+        if args.smooth_window > 0:
+            for mode in list(row):
+                out = smooth_result_folder(root / name / f"result-{mode}", root / name / f"result-{mode}-smoothed",
+                                           SmoothConfig(window_s=args.smooth_window), overwrite=True)
+                ev = evaluate_result(out.folder)
+                row[f"{mode}_smoothed"] = {k: ev.get(k) for k in keys}
+        for suffix in ("", "_smoothed"):
+            if f"hybrid{suffix}" in row and f"video{suffix}" in row:
+                h, v = row[f"hybrid{suffix}"], row[f"video{suffix}"]
+                row[f"video_over_hybrid{suffix}"] = {"mpjpe": v["mpjpe_mm"] / h["mpjpe_mm"],
+                                                     "validation": v["validation_deg_mean"] / h["validation_deg_mean"]}
         report["clips"][name] = row
         print(json.dumps({name: row}), flush=True)
     print(json.dumps(report, indent=1))
