@@ -16,7 +16,6 @@ import argparse
 import json
 import os
 import platform
-import time
 
 import cv2
 import numpy as np
@@ -26,17 +25,9 @@ from vimocap.vision.camera import Camera, intrinsic_matrix
 from vimocap.vision.energy import (EnergyWeights, FrameObservation, image_energy, image_energy_moving,
                                    image_energy_reference, moving_base)
 from vimocap.vision.render import project_capsules, render_silhouettes
+from _timing import best_and_median_ms
 
 W, H = 200, 112
-
-
-def _time(fn, repeats: int) -> tuple[float, float]:
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return 1e3 * float(np.min(ts)), 1e3 * float(np.median(ts))
 
 
 def _cameras():
@@ -87,9 +78,9 @@ def main() -> None:
         arm = image_energy_moving(proj_a, obs, moving, weights, base=base)
         ref_full = image_energy_reference(proj, obs, weights)
         ref_arm = image_energy_reference(proj_a, obs, weights)
-        nb_best, nb_med = _time(lambda: image_energy(proj, obs, weights), args.repeats)
-        mv_best, mv_med = _time(lambda: image_energy_moving(proj_a, obs, moving, weights, base=base), args.repeats)
-        np_best, np_med = _time(lambda: image_energy_reference(proj, obs, weights), max(1, args.repeats // 10))
+        nb_best, nb_med = best_and_median_ms(lambda: image_energy(proj, obs, weights), args.repeats)
+        mv_best, mv_med = best_and_median_ms(lambda: image_energy_moving(proj_a, obs, moving, weights, base=base), args.repeats)
+        np_best, np_med = best_and_median_ms(lambda: image_energy_reference(proj, obs, weights), max(1, args.repeats // 10))
         out["results"].append({
             "particles": n,
             "numba_ms_best": round(nb_best, 3), "numba_ms_median": round(nb_med, 3),

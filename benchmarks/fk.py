@@ -13,20 +13,11 @@ import argparse
 import json
 import os
 import platform
-import time
 
 import numpy as np
 
 from vimocap.body import default_humanoid, forward_kinematics, forward_kinematics_reference
-
-
-def _time(fn, repeats: int) -> tuple[float, float]:
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return 1e3 * float(np.min(ts)), 1e3 * float(np.median(ts))
+from _timing import best_and_median_ms
 
 
 def main() -> None:
@@ -42,11 +33,11 @@ def main() -> None:
     for n in (1, 1000, 100000):
         x = rng.uniform(-1.5, 1.5, size=(n, model.n_dofs))
         reps = args.repeats or {1: 2000, 1000: 300, 100000: 10}[n]
-        nb_best, nb_med = _time(lambda: forward_kinematics(model, x), reps)
+        nb_best, nb_med = best_and_median_ms(lambda: forward_kinematics(model, x), reps)
         buf = (np.empty((n, model.n_segments, 3, 3)), np.empty((n, model.n_segments, 3)))
-        out_best, out_med = _time(lambda: forward_kinematics(model, x, out=buf), reps)
+        out_best, out_med = best_and_median_ms(lambda: forward_kinematics(model, x, out=buf), reps)
         ref_reps = max(1, min(reps, {1: 200, 1000: 10, 100000: 1}[n]))
-        np_best, np_med = _time(lambda: forward_kinematics_reference(model, x), ref_reps)
+        np_best, np_med = best_and_median_ms(lambda: forward_kinematics_reference(model, x), ref_reps)
         R1, p1 = forward_kinematics(model, x[:100])
         R2, p2 = forward_kinematics_reference(model, x[:100])
         out["results"].append({

@@ -18,7 +18,8 @@ For each left-out camera (default: all four, in turn), with only the other three
 5. video-only tracking (silhouette + chamfer + keypoints, annealed particle filter) of every frame;
 6. the silhouette IoU of the tracked model in the left-out camera (rendered at the working
    resolution against its mask resized to it) per frame: mean and min; the same for the
-   tracking cameras.
+   tracking cameras; and the left-out IoU of the trajectory smoothed offline
+   (``vimocap smooth``, ``--smooth-window`` seconds).
 
 Prints one JSON object. ``python benchmarks/real_video.py [--left-out cam04] [--frames 100]
 [--scale 0.125] [--particles 100] [--layers 5]``; the data folder defaults to
@@ -38,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from vimocap.body import default_humanoid, joint_positions
+from vimocap.results.smooth import SmoothConfig, smooth_poses
 from vimocap.tracking import AnnealingConfig, FrameInput, Tracker, TrackerConfig
 from vimocap.tracking.init import (
     correct_left_right_swaps,
@@ -136,6 +138,14 @@ def run_left_out(left_out: int, names, cams_cal, sizes, tracks, obs, mapping, mo
     masks = np.stack([o.masks for o in obs.observations])  # (T, C, H, W)
     iou_out = silhouette_iou(model, [wcams[left_out]], res.poses, masks[:, [left_out]])[:, 0]
     iou_trk = silhouette_iou(model, tcams, res.poses, masks[:, idx])
+    # the same trajectory smoothed offline (vimocap smooth), at the video's frame times
+    smoothed = {}
+    if args.smooth_window > 0 and res.poses.shape[0] > 2:
+        sm = smooth_poses(model, res.poses, np.arange(res.poses.shape[0]) * args.step / (tracks[0].fps or 60.0),
+                          SmoothConfig(window_s=args.smooth_window))
+        smoothed = {"iou_left_out_smoothed": _stats(silhouette_iou(model, [wcams[left_out]], sm,
+                                                                   masks[:, [left_out]])[:, 0]),
+                    "smooth_window_s": args.smooth_window}
     jp = joint_positions(model, res.poses)
     # keypoint reprojection of the tracked model in the left-out camera (working px -> full-res px)
     pts = mapping.model_points(jp)
@@ -154,6 +164,7 @@ def run_left_out(left_out: int, names, cams_cal, sizes, tracks, obs, mapping, mo
         "iou_left_out": _stats(iou_out),
         "iou_tracking": {**_stats(iou_trk), "per_camera": {names[c]: _stats(iou_trk[:, j]) for j, c in enumerate(idx)}},
         "iou_left_out_per_frame": [round(float(v), 3) for v in iou_out],
+        **smoothed,
         "keypoint_error_left_out_px_full_res": {"median": round(float(np.median(d)), 2),
                                                 "p90": round(float(np.percentile(d, 90)), 2)},
         "fps": round(res.fps, 3),
@@ -190,6 +201,9 @@ def main() -> None:
     ap.add_argument("--no-radii", action="store_true", help="keep the default capsule radii (trunk still filled)")
     ap.add_argument("--align", choices=("auto", "left", "center"), default="auto",
                     help="how the 1080-px videos sit in the 1088-px calibration (auto: by keypoint reprojection)")
+    ap.add_argument("--smooth-window", type=float, default=0.2,
+                    help="also measure the left-out IoU of the trajectory smoothed offline over this window, s "
+                         "(vimocap smooth; default %(default)s; 0 off)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args()
