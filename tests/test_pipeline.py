@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import tomllib
@@ -11,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from vimocap.body.fk import joint_positions
 from vimocap.cli.main import main
 from vimocap.geometry import geodesic_angle
 from vimocap.geometry.quaternions import quat_slerp, quat_to_matrix, resample_quaternions, rotvec_to_quat
@@ -111,6 +113,41 @@ def test_truth_result_has_zero_joint_error_and_noise_level_validation_error(proc
     ev = evaluate_result(tmp_path / "truth")
     assert ev["mpjpe_mm"] == pytest.approx(0.0, abs=1e-9)
     assert 0.5 < ev["validation_deg_mean"] < 6.0  # vMF noise + drift, nothing else
+
+
+def test_two_passes_average_a_backward_pass_and_resume_exactly(processed, tmp_path):
+    """passes=2: after the forward pass a backward one from its own search of the last frame;
+    each frame is the mean of the two (the forward pass alone is the passes=1 result). A run
+    stopped in the backward pass keeps the forward pass as its checkpoint and, resumed, ends
+    bit for bit where an uninterrupted run does."""
+    from vimocap.results.smooth import average_poses
+
+    session = processed[0]
+    two = dataclasses.replace(TINY, passes=2)
+    one = track_session(session, tmp_path / "one", TINY)
+    full = track_session(session, tmp_path / "full", two)
+    assert full.complete and full.frames == one.frames and full.config["passes"] == 2
+    assert full.details["passes"] == 2 and full.details["pass_difference_mm"]["mean"] > 0
+    # the combined estimate lies between the forward pass (= the one-pass result) and a backward one
+    model = full.model
+    fwd_j = joint_positions(model, one.poses)
+    comb_j = joint_positions(model, full.poses)
+    gap = np.linalg.norm(comb_j - fwd_j, axis=-1).mean(axis=1)
+    assert 0 < 1e3 * gap.mean() < full.details["pass_difference_mm"]["mean"]
+    assert np.all(np.isfinite(full.arrays["energies"]))
+    assert full.details["backward_init_seconds"] > 0
+    assert full.details["init_seconds"] > full.details["backward_init_seconds"]
+    # interrupted in the backward pass: the checkpoint is the forward pass
+    part = track_session(session, tmp_path / "part", two, stop_after=one.frames + 2)
+    assert not part.complete and part.frames == one.frames
+    np.testing.assert_array_equal(part.poses, one.poses)
+    done = track_session(session, tmp_path / "part", two)
+    assert done.complete
+    np.testing.assert_array_equal(done.poses, full.poses)
+    # averaging a pass with itself changes nothing
+    np.testing.assert_allclose(average_poses(model, one.poses, one.poses), one.poses, atol=1e-9)
+    with pytest.raises(ValueError, match="passes"):
+        dataclasses.replace(TINY, passes=3)
 
 
 def test_resumed_track_equals_an_uninterrupted_one(processed, tmp_path):

@@ -282,3 +282,32 @@ def test_smooth_result_refuses_a_checkpoint(synth_session):
         smooth_result(dataclasses.replace(truth, complete=False))
     with pytest.raises(ValueError, match="TrackingResult"):
         smooth_result("not a result")
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_average_poses_takes_the_geodesic_midpoint(seed):
+    """Two estimates of the same frames: each three-axis joint's mean is the midpoint of the
+    geodesic between its two rotations (slerp at 1/2), whichever estimate comes first; hinges and
+    translations the plain mean."""
+    from vimocap.geometry.quaternions import matrix_to_quat, quat_slerp, quat_to_matrix
+    from vimocap.results.smooth import average_poses
+
+    rng = np.random.default_rng(seed)
+    _, a = _motion(12, rng)
+    b = np.clip(a + np.r_[np.zeros(3), np.ones(HUMAN.n_dofs - 3)] * rng.normal(0.0, 0.15, a.shape),
+                HUMAN.lower, HUMAN.upper)
+    b[:, :3] += rng.normal(0.0, 0.02, (a.shape[0], 3))
+    m, m2 = average_poses(HUMAN, a, b), average_poses(HUMAN, b, a)
+    for j in _three_axis(HUMAN):
+        qa, qb = matrix_to_quat(joint_rotation(a, j)), matrix_to_quat(joint_rotation(b, j))
+        mid = quat_to_matrix(quat_slerp(qa, qb, 0.5))
+        assert np.max(geodesic_angle(joint_rotation(m, j), mid)) < 1e-7, j.name
+        assert np.max(geodesic_angle(joint_rotation(m2, j), mid)) < 1e-7, j.name
+    hinge = [HUMAN.dof_names.index(n) for n in ("r_knee_y", "l_elbow_y")]
+    np.testing.assert_allclose(m[:, hinge], 0.5 * (a[:, hinge] + b[:, hinge]), atol=1e-12)
+    np.testing.assert_allclose(m[:, :3], 0.5 * (a[:, :3] + b[:, :3]), atol=1e-12)
+    with pytest.raises(ValueError, match="shape"):
+        average_poses(HUMAN, a, b[:-1])
+    with pytest.raises(ValueError, match="weight_b"):
+        average_poses(HUMAN, a, b, weight_b=1.5)

@@ -35,6 +35,10 @@ def add_parser(sub) -> None:
     p.add_argument("--twist-motion", type=float, default=TrackConfig.twist_motion_weight, metavar="WEIGHT",
                    help="weight of the twist motion prior: the chest's and a straight arm's unseen turns about "
                         "their bones held from frame to frame (default %(default)s; 0 off)")
+    p.add_argument("--passes", type=int, choices=(1, 2), default=TrackConfig.passes,
+                   help="1: forward in time (default); 2: offline, also backward from a search of the last frame, "
+                        "each frame the mean of the two passes (twice the time; the MPJPE ~10-20 %% lower on the "
+                        "benchmark sessions)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--init-restarts", type=int, default=TrackConfig.init_restarts,
                    help="the first pose's coarse search made this many times, the best fit kept (default %(default)s)")
@@ -50,7 +54,7 @@ def config_from_args(args) -> TrackConfig:
                        refine_particles=args.refine_particles, refine_layers=args.refine_layers,
                        keypoints=args.keypoints,
                        checkpoint_every=args.checkpoint_every, init_restarts=args.init_restarts,
-                       twist_motion_weight=args.twist_motion,
+                       twist_motion_weight=args.twist_motion, passes=getattr(args, "passes", TrackConfig.passes),
                        inputs=InputConfig(working_width=args.width, step=args.step, start=args.start, end=args.end,
                                           masks=args.masks))
 

@@ -42,7 +42,7 @@ from vimocap.body.model import BodyModel
 
 log = logging.getLogger(__name__)
 
-__all__ = ["SmoothConfig", "loess_weights", "smooth_poses", "smooth_result", "smooth_result_folder"]
+__all__ = ["SmoothConfig", "average_poses", "loess_weights", "smooth_poses", "smooth_result", "smooth_result_folder"]
 
 
 @dataclass(frozen=True)
@@ -128,8 +128,8 @@ def _three_axis_joints(model: BodyModel):
 def smooth_poses(model: BodyModel, poses, times, config: SmoothConfig = SmoothConfig()) -> np.ndarray:
     """Smoothed poses (T, D) of ``poses`` (T, D) at ``times`` (T,) seconds (module docstring);
     translations in metres, angles in radians, the model's DoF order."""
-    from vimocap.geometry.quaternions import matrix_to_quat, quat_to_matrix
-    from vimocap.tracking.twist_moves import joint_rotation, set_joint_rotation
+    from vimocap.geometry.quaternions import matrix_to_quat
+    from vimocap.tracking.twist_moves import joint_rotation
 
     if not isinstance(config, SmoothConfig):
         raise ValueError(f"config: expected a SmoothConfig, got {type(config).__name__}")
@@ -153,23 +153,65 @@ def smooth_poses(model: BodyModel, poses, times, config: SmoothConfig = SmoothCo
     lin = np.where(rot, np.unwrap(x, axis=0), x)
     fitted = _apply(idx, w, lin)
     out = np.where(in3[None, :], x, fitted)
-    lower, upper = np.asarray(model.lower, dtype=np.float64), np.asarray(model.upper, dtype=np.float64)
     fallback = 0
     for j in joints3:
         q = matrix_to_quat(joint_rotation(x, j))
         # continuous signs: q and -q are one rotation
         flips = np.cumsum(np.r_[False, np.sum(q[1:] * q[:-1], axis=1) < 0]) % 2 == 1
         q = np.where(flips[:, None], -q, q)
-        qs = _apply(idx, w, q)
-        qs /= np.linalg.norm(qs, axis=1, keepdims=True)
-        out, done = set_joint_rotation(out, j, quat_to_matrix(qs), lower, upper)
-        if not done.all():
-            bad = np.flatnonzero(~done)
-            out[np.ix_(bad, j.dofs)] = np.clip(fitted[np.ix_(bad, j.dofs)], lower[j.dofs], upper[j.dofs])
-            fallback += bad.size
+        out, n = _set_three_axis(model, out, j, _apply(idx, w, q), fitted)
+        fallback += n
     if fallback:
         log.info("smooth: %d joint-frames had no in-limit angles for the smoothed rotation; their angles were "
                  "smoothed instead", fallback)
+    return out
+
+
+def _set_three_axis(model: BodyModel, out: np.ndarray, j, q: np.ndarray, fallback_angles: np.ndarray):
+    """``out`` with joint ``j``'s angles set to the rotations ``q`` (T, 4, renormalised here) by the
+    closed-form IK (the in-limit solution nearest ``out``'s angles); where none is within the
+    limits, ``fallback_angles`` (T, D) clipped to them. Returns (poses, number of fallbacks)."""
+    from vimocap.geometry.quaternions import quat_to_matrix
+    from vimocap.tracking.twist_moves import set_joint_rotation
+
+    lower, upper = np.asarray(model.lower, dtype=np.float64), np.asarray(model.upper, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    out, done = set_joint_rotation(out, j, quat_to_matrix(q), lower, upper)
+    bad = np.flatnonzero(~done)
+    if bad.size:
+        out[np.ix_(bad, j.dofs)] = np.clip(fallback_angles[np.ix_(bad, j.dofs)], lower[j.dofs], upper[j.dofs])
+    return out, int(bad.size)
+
+
+def average_poses(model: BodyModel, a, b, weight_b: float = 0.5) -> np.ndarray:
+    """The frame-by-frame weighted mean (T, D) of two estimates ``a`` and ``b`` (T, D) of the
+    same frames (e.g. a forward and a backward tracking pass): translations and angles of
+    hinges linearly (``b``'s angles taken within pi of ``a``'s), three-axis joints as the
+    normalised weighted sum of their quaternions (``b``'s sign matched to ``a``'s), which for
+    ``weight_b = 0.5`` is the midpoint of the geodesic between the two rotations, turned back
+    into angles by the closed-form IK nearest ``a``'s."""
+    from vimocap.geometry.quaternions import matrix_to_quat
+    from vimocap.tracking.twist_moves import joint_rotation, wrap_angle
+
+    A = np.asarray(a, dtype=np.float64)
+    B = np.asarray(b, dtype=np.float64)
+    if A.ndim != 2 or A.shape[1] != model.n_dofs or B.shape != A.shape:
+        raise ValueError(f"a, b: expected two arrays of shape (T, {model.n_dofs}), got {A.shape} and {B.shape}")
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+        raise ValueError("a, b: expected finite numbers")
+    wb = float(weight_b)
+    if not 0.0 <= wb <= 1.0:
+        raise ValueError(f"weight_b: expected a number in [0, 1], got {weight_b!r}")
+    rot = np.asarray(model.dof_is_rotation, dtype=bool)
+    Bn = np.where(rot, A + wrap_angle(B - A), B)
+    lin = (1.0 - wb) * A + wb * Bn
+    out = lin.copy()
+    for j in _three_axis_joints(model):
+        out[:, j.dofs] = A[:, j.dofs]
+        qa = matrix_to_quat(joint_rotation(A, j))
+        qb = matrix_to_quat(joint_rotation(B, j))
+        qb = np.where((np.sum(qa * qb, axis=1) < 0)[:, None], -qb, qb)
+        out, _ = _set_three_axis(model, out, j, (1.0 - wb) * qa + wb * qb, lin)
     return out
 
 

@@ -22,8 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from vimocap.manifold.split import split_for_sensors
+from vimocap.body.fk import joint_positions
 from vimocap.results.build import build_result
 from vimocap.results.format import RESULT_FILE, TrackingResult, load_result, save_result
+from vimocap.results.smooth import average_poses
 from vimocap.tracking.annealing import AnnealingConfig
 from vimocap.tracking.session_inputs import InputConfig, SessionInputs, load_inputs
 from vimocap.tracking.start import initial_pose
@@ -70,6 +72,8 @@ class TrackConfig:
     refine_hold_children: the limbs keep their directions while the chest is refined;
     limb_prediction: each limb's refinement also tries the limb at the angles of a
     constant-velocity prediction from the last two frames (:class:`~vimocap.tracking.FrameInput`).
+    passes: 1 (forward in time, the paper's filter) or 2 (offline: then backward from a first-pose
+    search of the last frame, each frame's estimate the mean of the two passes; twice the time).
     The other fields go to :class:`~vimocap.tracking.TrackerConfig`."""
 
     mode: str = "hybrid"
@@ -101,6 +105,7 @@ class TrackConfig:
     candidate_margin: float = 0.05
     refine_hold_children: bool = False
     limb_prediction: bool = True
+    passes: int = 1
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -124,6 +129,8 @@ class TrackConfig:
         for f in ("refine_hold_children", "limb_prediction"):
             if not isinstance(getattr(self, f), bool):
                 raise ValueError(f"{f}: expected True or False, got {getattr(self, f)!r}")
+        if isinstance(self.passes, bool) or self.passes not in (1, 2):
+            raise ValueError(f"passes: expected 1 (forward) or 2 (forward and backward), got {self.passes!r}")
         if self.init not in ("search", "truth"):
             raise ValueError(f"init: expected 'search' or 'truth', got {self.init!r}")
         if not isinstance(self.inputs, InputConfig):
@@ -163,12 +170,36 @@ def tracker_for(inputs: SessionInputs, config: TrackConfig) -> Tracker:
                    keypoint_mapping=mapping)
 
 
-def _true_first_pose(inputs: SessionInputs) -> np.ndarray:
+def _true_first_pose(inputs: SessionInputs, i: int = 0) -> np.ndarray:
     s = inputs.session
     if s.ground_truth is None:
         raise ValueError(f"init: 'truth' needs a synthetic session with [ground_truth]; {s.folder} has none")
     with np.load(s.path(s.ground_truth.arrays), allow_pickle=False) as z:
-        return np.array(z["poses_ref"][inputs.frame_index[0]], dtype=np.float64)
+        return np.array(z["poses_ref"][inputs.frame_index[i]], dtype=np.float64)
+
+
+def _search_start(poses: list, frame: FrameInput, config: TrackConfig, joint_dofs) -> tuple[np.ndarray, FrameInput]:
+    """Where a frame's search starts, from the estimates before it in this pass (``poses``,
+    at least one): the last one, its root moved on by ``config.velocity`` of its last step; and the
+    frame with the constant-velocity prediction of the limbs."""
+    centre = np.array(poses[-1], dtype=np.float64)
+    if len(poses) >= 2:
+        # constant-velocity prediction: a runner moves 10+ cm and bends a knee by 0.3 rad
+        # per frame at 25 fps, beyond the per-frame spread of the search
+        last, before = np.asarray(poses[-1]), np.asarray(poses[-2])
+        if config.limb_prediction:
+            frame = dataclasses.replace(frame, predicted=2.0 * last - before)
+        if config.velocity > 0:
+            step = last - before
+            if not config.velocity_joints:
+                step[joint_dofs] = 0.0
+            centre += config.velocity * step
+    return centre, frame
+
+
+#: Frames read at a time by the backward pass (observations are read forward; each chunk is
+#: read, then tracked last frame first).
+_BACKWARD_CHUNK = 50
 
 
 def _rng_state(rng: np.random.Generator) -> str:
@@ -234,6 +265,8 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
     def frame_input(i: int, obs) -> FrameInput:
         return FrameInput(obs, None if inputs.R_IS is None else inputs.R_IS[i, inputs.tracking])
 
+    extra_details: dict = {}
+
     def snapshot(complete: bool) -> TrackingResult:
         n = len(poses)
         return build_result(inputs.model, np.array(poses).reshape(n, -1), inputs.frame_times[:n],
@@ -245,14 +278,14 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
                             details={"rng_state": _rng_state(rng), "frames_total": T, "init_seconds": init_seconds,
                                      "init_timings": dict(init_timings),
                                      "particles_x_layers": f"{config.particles}x{config.layers}",
-                                     "working_size": list(inputs.cameras[0].size)})
+                                     "working_size": list(inputs.cameras[0].size), **extra_details})
 
     joint_dofs = inputs.model.dof_is_rotation  # the velocity start moves the root translation only
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=T, initial=start, desc=f"track ({config.mode})", unit="frame")
+        bar = tqdm(total=T * config.passes, initial=start, desc=f"track ({config.mode})", unit="frame")
     done_now = 0
     try:
         for i, obs in enumerate(inputs.observations(start), start=start):
@@ -267,18 +300,7 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
                 for k in tracker.timings:
                     tracker.timings[k] = 0.0
                 t0 = time.perf_counter()
-            centre = x if i == 0 else np.array(poses[-1], dtype=np.float64)
-            if len(poses) >= 2:
-                # constant-velocity prediction: a runner moves 10+ cm and bends a knee by 0.3 rad
-                # per frame at 25 fps, beyond the per-frame spread of the search
-                last, before = np.asarray(poses[-1]), np.asarray(poses[-2])
-                if config.limb_prediction:
-                    frame = dataclasses.replace(frame, predicted=2.0 * last - before)
-                if config.velocity > 0:
-                    step = last - before
-                    if not config.velocity_joints:
-                        step[joint_dofs] = 0.0
-                    centre += config.velocity * step
+            centre, frame = (x, frame) if i == 0 else _search_start(poses, frame, config, joint_dofs)
             x, e = tracker.step(centre, frame, rng)
             seconds += time.perf_counter() - t0
             poses.append(x)
@@ -288,10 +310,57 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
                 bar.update(1)
             if config.checkpoint_every and len(poses) % config.checkpoint_every == 0 and len(poses) < T:
                 save_result(snapshot(False), out)
-            if stop_after is not None and done_now >= stop_after and len(poses) < T:
+            if stop_after is not None and done_now >= stop_after and (len(poses) < T or config.passes == 2):
                 save_result(snapshot(False), out)
                 log.info("%s: stopped after %d frames (checkpoint written)", out, len(poses))
                 return load_result(out)
+        if config.passes == 2 and T:
+            # the forward pass is kept as a checkpoint: an interrupted backward pass is run again
+            save_result(snapshot(False), out)
+            forward = np.array(poses, dtype=np.float64).reshape(T, -1)
+            back: list = []
+            combined = np.empty_like(forward)
+            comb_e = np.empty(T)
+            for stop in range(T, 0, -_BACKWARD_CHUNK):
+                first = max(0, stop - _BACKWARD_CHUNK)
+                chunk = list(inputs.observations(first, stop))
+                for i in range(stop - 1, first - 1, -1):
+                    if stop_after is not None and done_now >= stop_after:
+                        log.info("%s: stopped in the backward pass (the forward pass is checkpointed)", out)
+                        return load_result(out)
+                    obs = chunk[i - first]
+                    t0 = time.perf_counter()
+                    frame = frame_input(i, obs)
+                    if not back:
+                        # the backward pass starts from its own search of the last frame, so that
+                        # it does not inherit the forward pass's errors there
+                        before = dict(tracker.timings)
+                        xb = (_true_first_pose(inputs, i) if config.init == "truth" else
+                              initial_pose(tracker, frame, rng, refine=config.init_refine,
+                                           restarts=config.init_restarts))
+                        backward_init = time.perf_counter() - t0
+                        init_seconds += backward_init
+                        for k, v in tracker.timings.items():
+                            init_timings[k] = init_timings.get(k, 0.0) + v - before.get(k, 0.0)
+                            tracker.timings[k] = before.get(k, 0.0)
+                        t0 = time.perf_counter()
+                        centre = xb
+                    else:
+                        centre, frame = _search_start(back, frame, config, joint_dofs)
+                    xb, _ = tracker.step(centre, frame, rng)
+                    back.append(xb)
+                    combined[i] = average_poses(inputs.model, forward[i:i + 1], xb[None])[0]
+                    comb_e[i] = float(tracker.pose_energy(obs, combined[i])[0])
+                    seconds += time.perf_counter() - t0
+                    done_now += 1
+                    if bar is not None:
+                        bar.update(1)
+            backward = np.array(back[::-1])
+            gap = np.linalg.norm(joint_positions(inputs.model, forward) - joint_positions(inputs.model, backward),
+                                 axis=-1).mean(axis=1)
+            extra_details.update(passes=2, backward_init_seconds=backward_init,
+                                 pass_difference_mm={"mean": float(1e3 * gap.mean()), "max": float(1e3 * gap.max())})
+            poses, energies = list(combined), list(comb_e)
     finally:
         if bar is not None:
             bar.close()

@@ -172,15 +172,16 @@ class SessionInputs:
         """(name, segment, R_BS) of the tracking sensors, for :func:`vimocap.manifold.split_for_sensors`."""
         return [(self.sensor_names[i], self.sensor_segments[i], self.R_BS[i]) for i in self.tracking]
 
-    def observations(self, start: int = 0) -> Iterator[FrameObservation]:
-        """The observations of frames ``start..T-1`` at the working resolution, in order."""
+    def observations(self, start: int = 0, stop: int | None = None) -> Iterator[FrameObservation]:
+        """The observations of frames ``start..stop-1`` (default: to the last frame) at the working
+        resolution, in order."""
         from vimocap.vision.observations import _FrameCursor
 
         readers = [s.reader() for s in self.sources]
         videos = ([_FrameCursor(self.session.path(c.video)) for c in self.session.cameras]
                   if self.config.edges == "image" else None)
         W, H = self.cameras[0].size
-        for i in range(start, self.frames):
+        for i in range(start, self.frames if stop is None else min(stop, self.frames)):
             masks = np.empty((len(readers), H, W), dtype=np.uint8)
             dts = np.empty((len(readers), H, W), dtype=np.float32) if self.config.edges else None
             for c, rd in enumerate(readers):

@@ -430,6 +430,12 @@ class Tracker:
         self.timings["render_energy"] += t2 - t1
         return V
 
+    def pose_energy(self, obs: FrameObservation, poses: np.ndarray) -> np.ndarray:
+        """Energies (P,) of poses (P, D) against one frame, as the tracker weighs them but without
+        the motion-prior terms (which depend on the last frame): the image terms and the pose prior."""
+        with self.without_motion_prior():
+            return self._energy(obs, np.atleast_2d(np.asarray(poses, dtype=np.float64)))
+
     @contextlib.contextmanager
     def without_motion_prior(self):
         """A context in which the energy has no motion-prior terms (``prior_weight``,
