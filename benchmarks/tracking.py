@@ -13,7 +13,7 @@ seconds; the fps stays the tracker's).
 
 ``python benchmarks/tracking.py [--clips walk run] [--duration 5] [--particles 150] [--layers 6]
 [--refine-particles 60] [--refine-layers 4] [--keypoints 0] [--twist-motion 0.02] [--step 2] [--working-width 200]
-[--smooth-window 0.4] [--out DIR]``
+[--smooth-window 0.4] [--passes 1] [--out DIR]``
 """
 
 from __future__ import annotations
@@ -58,6 +58,8 @@ def main() -> None:
                     help="weight of the 2D keypoint term (the sessions' COCO-17 detections; default 0: silhouettes only)")
     ap.add_argument("--twist-motion", type=float, default=TrackConfig.twist_motion_weight,
                     help="weight of the twist motion prior (default %(default)s; 0 off)")
+    ap.add_argument("--passes", type=int, choices=(1, 2), default=TrackConfig.passes,
+                    help="tracking passes (2: forward and backward, averaged; default %(default)s)")
     ap.add_argument("--step", type=int, default=2, help="track every STEP-th frame (default 2: 25 fps of 50)")
     ap.add_argument("--modes", nargs="+", default=["hybrid", "video"])
     ap.add_argument("--smooth-window", type=float, default=SmoothConfig.window_s,
@@ -67,12 +69,12 @@ def main() -> None:
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="vimocap-bench-tracking-"))
     track = TrackConfig(particles=args.particles, layers=args.layers, refine_particles=args.refine_particles,
                         refine_layers=args.refine_layers, keypoints=args.keypoints,
-                        twist_motion_weight=args.twist_motion,
+                        twist_motion_weight=args.twist_motion, passes=args.passes,
                         inputs=InputConfig(working_width=args.working_width, step=args.step))
     report = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
               "date": time.strftime("%Y-%m-%d"), "particles_x_layers": f"{args.particles}x{args.layers}",
               "refine_particles_x_layers": f"{args.refine_particles}x{args.refine_layers}",
-              "keypoints": args.keypoints, "twist_motion_weight": args.twist_motion,
+              "keypoints": args.keypoints, "twist_motion_weight": args.twist_motion, "passes": args.passes,
               "working_width": args.working_width, "step": args.step, "smooth_window_s": args.smooth_window,
               "clips": {}}
     for clip in _clips(args.clips):

@@ -41,6 +41,8 @@ def add_parser(sub) -> None:
                    help="annealing passes on the first frame (default %(default)s)")
     p.add_argument("--init-restarts", type=int, default=TrackConfig.init_restarts,
                    help="the first pose's coarse search made this many times, the best fit kept (default %(default)s)")
+    p.add_argument("--passes", type=int, choices=(1, 2), default=TrackConfig.passes,
+                   help="tracking passes: 1 forward (default), 2 forward and backward, averaged (twice the time)")
     p.add_argument("--twist-motion", type=float, default=TrackConfig.twist_motion_weight, metavar="WEIGHT",
                    help="weight of the twist motion prior: the chest's and a straight arm's unseen turns about "
                         "their bones held from frame to frame (default %(default)s; 0 off)")
@@ -61,7 +63,7 @@ def config_from_args(args):
 
     track = TrackConfig(particles=args.particles, layers=args.layers, seed=args.seed, init_refine=args.init_refine,
                         init_restarts=args.init_restarts, checkpoint_every=args.checkpoint_every,
-                        twist_motion_weight=args.twist_motion,
+                        twist_motion_weight=args.twist_motion, passes=args.passes,
                         inputs=InputConfig(working_width=args.width, step=args.step,
                                            edges=None if args.edges == "none" else args.edges))
     return PipelineConfig(modes=tuple(args.modes), track=track)
