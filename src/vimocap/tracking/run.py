@@ -73,7 +73,8 @@ class TrackConfig:
     limb_prediction: each limb's refinement also tries the limb at the angles of a
     constant-velocity prediction from the last two frames (:class:`~vimocap.tracking.FrameInput`).
     passes: 1 (forward in time, the paper's filter) or 2 (offline: then backward from a first-pose
-    search of the last frame, each frame's estimate the mean of the two passes; twice the time).
+    search of the last frame, each frame's estimate the mean of the two passes, or the better pass
+    alone where it fits the images better than the mean by ``candidate_margin``; twice the time).
     The other fields go to :class:`~vimocap.tracking.TrackerConfig`."""
 
     mode: str = "hybrid"
@@ -321,6 +322,7 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
             back: list = []
             combined = np.empty_like(forward)
             comb_e = np.empty(T)
+            picked = [0, 0, 0]  # frames taken as the mean, the forward pass, the backward pass
             for stop in range(T, 0, -_BACKWARD_CHUNK):
                 first = max(0, stop - _BACKWARD_CHUNK)
                 chunk = list(inputs.observations(first, stop))
@@ -349,8 +351,14 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
                         centre, frame = _search_start(back, frame, config, joint_dofs)
                     xb, _ = tracker.step(centre, frame, rng)
                     back.append(xb)
-                    combined[i] = average_poses(inputs.model, forward[i:i + 1], xb[None])[0]
-                    comb_e[i] = float(tracker.pose_energy(obs, combined[i])[0])
+                    mean = average_poses(inputs.model, forward[i:i + 1], xb[None])[0]
+                    e3 = tracker.pose_energy(obs, np.stack([mean, forward[i], xb]))
+                    # the mean, unless one pass alone fits the images better by the candidate margin
+                    # (where a pass has lost a limb, the mean of the two is wrong in both)
+                    k = 0 if e3[0] <= (1.0 + config.candidate_margin) * min(e3[1], e3[2]) else 1 + int(e3[2] < e3[1])
+                    combined[i] = (mean, forward[i], xb)[k]
+                    comb_e[i] = float(e3[k])
+                    picked[k] += 1
                     seconds += time.perf_counter() - t0
                     done_now += 1
                     if bar is not None:
@@ -359,6 +367,7 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
             gap = np.linalg.norm(joint_positions(inputs.model, forward) - joint_positions(inputs.model, backward),
                                  axis=-1).mean(axis=1)
             extra_details.update(passes=2, backward_init_seconds=backward_init,
+                                 frames_mean_forward_backward=picked,
                                  pass_difference_mm={"mean": float(1e3 * gap.mean()), "max": float(1e3 * gap.max())})
             poses, energies = list(combined), list(comb_e)
     finally:
