@@ -7,6 +7,16 @@ far with ``complete = false`` and the random generator's state; a later call wit
 configuration resumes after the last saved frame, and the finished result equals an uninterrupted
 run's (same poses, bit for bit). A different configuration on an unfinished RESULT is an error
 (``overwrite=True`` starts afresh).
+
+With ``passes = 2`` (offline) a backward pass follows: a coarse search of the last frame, then
+every frame from the last to the first (the observations read forward in chunks of
+``_BACKWARD_CHUNK`` frames, each chunk tracked last frame first); each frame's estimate is the
+mean of the two passes (:func:`vimocap.results.smooth.average_poses`: along what the images do
+not show, such as a straight arm's turn about itself, the two passes' errors are independent and
+their mean halves the variance), or the pass that fits the images better than the mean by
+``candidate_margin`` where the two disagree (a pass that lost a limb). The forward pass is saved
+as the checkpoint before the backward one starts; an interrupted backward pass is run again from
+its start, and the result again equals an uninterrupted run's.
 """
 
 from __future__ import annotations
@@ -21,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vimocap.manifold.split import split_for_sensors
 from vimocap.body.fk import joint_positions
+from vimocap.manifold.split import split_for_sensors
 from vimocap.results.build import build_result
 from vimocap.results.format import RESULT_FILE, TrackingResult, load_result, save_result
 from vimocap.results.smooth import average_poses
