@@ -236,3 +236,20 @@ def test_result_with_arrays_of_another_checkpoint_is_refused(processed, tmp_path
     shutil.copy(tmp_path / "b" / "result.npz", tmp_path / "a" / "result.npz")  # npz renamed, toml not yet
     with pytest.raises(ValueError, match="interrupted write"):
         load_result(tmp_path / "a")
+
+
+def test_track_and_batch_cli_take_passes(capsys):
+    """--passes 2 reaches the tracking configuration of both commands; other values are refused."""
+    from vimocap.cli import batch as batch_cli
+    from vimocap.cli import track as track_cli
+    from vimocap.cli.main import build_parser
+
+    parser = build_parser()
+    args = parser.parse_args(["track", "S", "--out", "R", "--passes", "2"])
+    assert track_cli.config_from_args(args).passes == 2
+    assert track_cli.config_from_args(parser.parse_args(["track", "S", "--out", "R"])).passes == 1
+    args = parser.parse_args(["batch", "S1", "--out", "D", "--passes", "2"])
+    assert batch_cli.config_from_args(args).track.passes == 2
+    with pytest.raises(SystemExit):
+        parser.parse_args(["track", "S", "--out", "R", "--passes", "3"])
+    assert "--passes" in capsys.readouterr().err
