@@ -50,7 +50,7 @@ import tomli_w
 from vimocap._files import to_plain, write_atomic_bytes
 
 __all__ = ["RESULT_FORMAT", "RESULT_VERSION", "RESULT_FILE", "ARRAYS_FILE", "MODEL_FILE", "TrackingResult",
-           "save_result", "load_result", "write_atomic_bytes"]
+           "save_result", "load_result", "session_reference", "write_atomic_bytes"]
 
 RESULT_FORMAT = "vimocap.result"
 RESULT_VERSION = 1
@@ -168,6 +168,17 @@ class TrackingResult:
 
 
 # ============================================================================ writing
+def session_reference(session_folder, out) -> str:
+    """How a RESULT folder ``out`` names its session: relative to ``out`` where it can be, else
+    the absolute path (another drive on Windows)."""
+    import os
+
+    try:
+        return os.path.relpath(Path(session_folder).resolve(), Path(out).resolve())
+    except ValueError:
+        return str(Path(session_folder).resolve())
+
+
 def _plain(value):
     return to_plain(value, drop_none=True)
 

@@ -234,12 +234,10 @@ def smooth_result(result, config: SmoothConfig = SmoothConfig(), *, session=None
     sess = load_session(result.session_path()) if session is None else session
     a = result.arrays
     names = [str(n) for n in a["sensor_names"]]
-    segments = []
-    for n in names:
-        entry = next((e for e in sess.imus if e.name == n), None)
-        if entry is None:
-            raise ValueError(f"{sess.folder}: the result's sensor {n!r} is not in the session")
-        segments.append(entry.segment)
+    try:
+        segments = [sess.imu(n).segment for n in names]
+    except ValueError as exc:
+        raise ValueError(f"{sess.folder}: the result's sensors are not the session's ({exc})") from None
     poses = smooth_poses(result.model, a["poses"], a["times"], config)
     details = {k: v for k, v in result.details.items() if k != "rng_state"}
     details["smoothing"] = {"method": "loess", "window_s": config.window_s, "degree": config.degree,
@@ -255,9 +253,7 @@ def smooth_result_folder(result_folder, out, config: SmoothConfig = SmoothConfig
     """Read RESULT ``result_folder``, smooth it (:func:`smooth_result`) and write it to the new
     RESULT folder ``out`` (its session reference relative to ``out``); ``out`` must differ from
     the input and, unless ``overwrite``, hold no result yet. Returns the written result."""
-    import os
-
-    from vimocap.results.format import RESULT_FILE, load_result, save_result
+    from vimocap.results.format import RESULT_FILE, load_result, save_result, session_reference
 
     src = Path(result_folder)
     dst = Path(out)
@@ -269,11 +265,7 @@ def smooth_result_folder(result_folder, out, config: SmoothConfig = SmoothConfig
     if dst.exists() and not dst.is_dir():
         raise ValueError(f"{dst}: exists and is not a folder")
     res = smooth_result(load_result(src), config)
-    try:
-        ref = os.path.relpath(res.session, dst.resolve())
-    except ValueError:  # another drive (Windows)
-        ref = res.session
-    res = dataclasses.replace(res, session=ref)
+    res = dataclasses.replace(res, session=session_reference(res.session, dst))
     save_result(res, dst)
     log.info("%s: %d frames smoothed (LOESS, %.3g s window, degree %d)", dst, res.frames, config.window_s,
              config.degree)

@@ -24,7 +24,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,7 +33,7 @@ import numpy as np
 from vimocap.body.fk import joint_positions
 from vimocap.manifold.split import split_for_sensors
 from vimocap.results.build import build_result
-from vimocap.results.format import RESULT_FILE, TrackingResult, load_result, save_result
+from vimocap.results.format import RESULT_FILE, TrackingResult, load_result, save_result, session_reference
 from vimocap.results.smooth import average_poses
 from vimocap.tracking.annealing import AnnealingConfig
 from vimocap.tracking.session_inputs import InputConfig, SessionInputs, load_inputs
@@ -224,13 +223,6 @@ def _restore_rng(state: str) -> np.random.Generator:
     return np.random.Generator(bg)
 
 
-def _session_ref(session_folder: Path, out: Path) -> str:
-    try:
-        return os.path.relpath(session_folder.resolve(), out.resolve())
-    except ValueError:  # another drive (Windows)
-        return str(session_folder.resolve())
-
-
 def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, progress: bool = False,
                   overwrite: bool = False, stop_after: int | None = None) -> TrackingResult:
     """Track a session into the RESULT folder ``out`` (module docstring). ``stop_after``: stop
@@ -281,7 +273,7 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
     def snapshot(complete: bool) -> TrackingResult:
         n = len(poses)
         return build_result(inputs.model, np.array(poses).reshape(n, -1), inputs.frame_times[:n],
-                            inputs.frame_index[:n], session=_session_ref(Path(session_folder), out), mode=config.mode,
+                            inputs.frame_index[:n], session=session_reference(session_folder, out), mode=config.mode,
                             sensor_names=inputs.sensor_names, sensor_roles=inputs.sensor_roles,
                             segments=inputs.sensor_segments, R_BS=inputs.R_BS, R_WI=inputs.R_WI,
                             energies=np.array(energies), complete=complete, seconds=seconds, config=table,
