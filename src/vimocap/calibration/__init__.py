@@ -4,6 +4,8 @@
   from a board or from scene points of known coordinates.
 - :mod:`vimocap.calibration.imu_world`: ``R_WI`` (tilt from gravity, heading / full rotation from
   frames of known pose, or jointly with ``R_BS``) and ``R_BS`` from a calibration pose.
+- :mod:`vimocap.calibration.refine`: a calibrated rig's camera orientations refined from 2D
+  keypoints of the subject.
 """
 
 from vimocap.calibration.cameras import (
@@ -34,6 +36,7 @@ from vimocap.calibration.imu_world import (
     tilt_from_gravity,
     wahba,
 )
+from vimocap.calibration.refine import RotationRefinement, leave_one_out_errors, refine_camera_rotations
 
 __all__ = [
     "Checkerboard",
@@ -58,6 +61,9 @@ __all__ = [
     "estimate_R_WI",
     "estimate_R_WI_and_R_BS",
     "rotation_mean",
+    "RotationRefinement",
+    "refine_camera_rotations",
+    "leave_one_out_errors",
     "tilt_from_gravity",
     "wahba",
 ]

@@ -6,6 +6,8 @@ video file; several image files given by the shell form one camera), writes them
 calibration TOML (each camera at the world origin: no extrinsics yet) and prints the RMS, the
 per-image errors and the focal lengths and principal point. ``--reference FILE`` compares them with
 another calibration (any format :func:`vimocap.vision.calib_io.read_calibration` reads).
+``vimocap calibrate refine`` corrects a calibrated rig's orientations from keypoints
+(:mod:`vimocap.cli.calibrate_refine`); ``vimocap calibrate SESSION`` the IMU frames.
 """
 
 from __future__ import annotations
@@ -64,9 +66,10 @@ def add_parser(sub) -> None:
     c.add_argument("--max-rms", type=float, default=None, metavar="PX", help="exit 1 if a camera's RMS exceeds this")
     c.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     c.set_defaults(func=run)
-    from vimocap.cli import calibrate_session
+    from vimocap.cli import calibrate_refine, calibrate_session
 
     calibrate_session.add_subparser(csub)
+    calibrate_refine.add_subparser(csub)
 
 
 # ---------------------------------------------------------------------------- inputs

@@ -28,7 +28,7 @@ def add_subparser(csub) -> None:
 
 def rewrite_argv(argv: list[str]) -> list[str]:
     """``vimocap calibrate SESSION`` is short for ``vimocap calibrate session SESSION``."""
-    if len(argv) >= 2 and argv[0] == "calibrate" and argv[1] not in ("cameras", "session") \
+    if len(argv) >= 2 and argv[0] == "calibrate" and argv[1] not in ("cameras", "session", "refine") \
             and not argv[1].startswith("-"):
         return [argv[0], "session", *argv[1:]]
     return argv
