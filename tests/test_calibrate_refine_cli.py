@@ -4,8 +4,6 @@ humanoid in each camera; and the real Pose2Sim demo (skipped where ../shared/dat
 from __future__ import annotations
 
 import json
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -113,15 +111,8 @@ def test_refine_refuses_too_few_cameras_and_its_own_input(tmp_path, capsys):
     assert "is the input calibration" in capsys.readouterr().err
 
 
-def _demo() -> Path:
-    env = os.environ.get("VIMOCAP_SHARED_DATA")
-    return (Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "data") / "pose2sim_demo"
-
-
-@pytest.mark.skipif(not (_demo() / "calibration" / "Calib.qca.txt").exists(),
-                    reason="the Pose2Sim demo (../shared/data/pose2sim_demo) is not on this machine")
-def test_refine_the_real_demo_finds_cam03_off(tmp_path, capsys):
-    d = _demo()
+def test_refine_the_real_demo_finds_cam03_off(tmp_path, capsys, shared_data):
+    d = shared_data / "pose2sim_demo"
     out = tmp_path / "refined.toml"
     rc = cli_main(["calibrate", "refine", str(d / "calibration" / "Calib.qca.txt"), "--keypoints",
                    *(str(d / "keypoints" / f"cam0{i}.json") for i in range(1, 5)), "--out", str(out), "--json"])
