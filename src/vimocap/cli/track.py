@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from vimocap.tracking.run import TrackConfig, track_session
+from vimocap.tracking.run import INIT_METHODS, SUBJECT_METHODS, TrackConfig, track_session
 from vimocap.tracking.session_inputs import InputConfig
 from vimocap.tracking.tracker import MODES
 
@@ -39,6 +39,13 @@ def add_parser(sub) -> None:
                    help="1: forward in time (default); 2: offline, also backward from a search of the last frame, "
                         "each frame the mean of the two passes (twice the time; the MPJPE ~10-20 %% lower on the "
                         "benchmark sessions)")
+    p.add_argument("--subject", choices=SUBJECT_METHODS, default=TrackConfig.subject,
+                   help="the body model: the session's (its model file, else the default humanoid at [subject] "
+                        "height), fitted to the first frames' keypoints and masks (size, trunk, capsule radii), or "
+                        "auto: fitted where the session names no model file and every camera has keypoints")
+    p.add_argument("--init", choices=tuple(m for m in INIT_METHODS if m != "truth"), default=TrackConfig.init,
+                   help="the first pose: a coarse search of the images, the least-squares fit to the first frame's "
+                        "triangulated keypoints, or auto: keypoints where the subject was fitted from them")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--init-restarts", type=int, default=TrackConfig.init_restarts,
                    help="the first pose's coarse search made this many times, the best fit kept (default %(default)s)")
@@ -52,7 +59,8 @@ def add_parser(sub) -> None:
 def config_from_args(args) -> TrackConfig:
     return TrackConfig(mode=args.mode, particles=args.particles, layers=args.layers, seed=args.seed,
                        refine_particles=args.refine_particles, refine_layers=args.refine_layers,
-                       keypoints=args.keypoints,
+                       keypoints=args.keypoints, subject=getattr(args, "subject", TrackConfig.subject),
+                       init=getattr(args, "init", TrackConfig.init),
                        checkpoint_every=args.checkpoint_every, init_restarts=args.init_restarts,
                        twist_motion_weight=args.twist_motion, passes=getattr(args, "passes", TrackConfig.passes),
                        inputs=InputConfig(working_width=args.width, step=args.step, start=args.start, end=args.end,

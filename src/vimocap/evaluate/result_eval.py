@@ -6,6 +6,9 @@
   used): geodesic angle in degrees per sensor and frame (the paper's measure).
 - Ground truth (synthetic sessions): the true joint positions of the reference camera's frames:
   MPJPE and PA-MPJPE (mm), and the joint-angle error (degrees) per joint.
+- The images (where every camera has a masks folder; :mod:`vimocap.evaluate.image_eval`): the
+  tracked model's silhouette IoU per camera and, with keypoints, their reprojection error (px):
+  the measure left on a real recording without ground truth or validation sensors.
 
 :func:`evaluate_result` returns a JSON-ready dict; ``per_frame`` holds the series.
 """
@@ -17,6 +20,7 @@ import math
 
 import numpy as np
 
+from vimocap.evaluate.image_eval import image_agreement
 from vimocap.evaluate.metrics import joint_angle_errors_deg, mpjpe_mm, pa_mpjpe_mm, summarize
 from vimocap.geometry.quaternions import quat_to_matrix, resample_quaternions
 from vimocap.geometry.rotations import geodesic_angle
@@ -57,8 +61,11 @@ def _stats(e) -> dict:
     return {"mean": _num(s.mean), "median": _num(s.median), "rms": _num(s.rms), "max": _num(s.max), "count": s.count}
 
 
-def evaluate_result(result) -> dict:
-    """The evaluation of ``result`` (a :class:`TrackingResult` or a RESULT folder); see the module docstring."""
+def evaluate_result(result, *, images: bool = True, images_session=None) -> dict:
+    """The evaluation of ``result`` (a :class:`TrackingResult` or a RESULT folder); see the module
+    docstring. images: also measure the agreement with the session's masks and keypoints;
+    images_session: measure it in this session's cameras instead (a folder: the same recording
+    with a camera the tracking left out, on the same timeline)."""
     from vimocap.session.io import load_session
 
     if not isinstance(result, TrackingResult):
@@ -111,5 +118,21 @@ def evaluate_result(result) -> dict:
         out["joint_angle_deg"] = {s.name: _num(ja[:, k].mean()) for k, s in enumerate(result.model.segments)}
         per_frame["mpjpe_mm"] = [_num(v) for v in m]
         per_frame["pa_mpjpe_mm"] = [_num(v) for v in pa]
+    out.update(silhouette_iou_mean=None, keypoint_error_px_median=None)
+    agree = None
+    if images and result.frames:
+        agree = image_agreement(result, session if images_session is None else load_session(images_session))
+        if images_session is not None:
+            out["images_session"] = str(images_session)
+    if agree is not None:
+        out.update(silhouette_iou_mean=agree["silhouette_iou"]["mean"],
+                   silhouette_iou_min=agree["silhouette_iou"]["min"],
+                   silhouette_iou_per_camera={k: v["mean"] for k, v in agree["silhouette_iou_per_camera"].items()})
+        per_frame["silhouette_iou"] = agree["per_frame"]["silhouette_iou"]
+        if "keypoint_error_px" in agree:
+            out.update(keypoint_error_px_median=agree["keypoint_error_px"]["median"],
+                       keypoint_error_px_per_camera={k: v["median"]
+                                                     for k, v in agree["keypoint_error_px_per_camera"].items()})
+            per_frame["keypoint_error_px"] = agree["per_frame"]["keypoint_error_px"]
     out["per_frame"] = per_frame
     return out

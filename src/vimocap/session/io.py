@@ -388,11 +388,13 @@ def load_cameras(session: Session) -> list:
 
 
 def load_subject_model(session: Session):
-    """The subject's :class:`~vimocap.body.BodyModel` (the default humanoid if none is named)."""
-    from vimocap.body import default_humanoid, load_model
+    """The subject's :class:`~vimocap.body.BodyModel`: the named model file, else the default humanoid
+    scaled to ``[subject] height`` (where given)."""
+    from vimocap.body import default_humanoid, load_model, scale_to_height
 
     if session.subject.model is None:
-        return default_humanoid()
+        model = default_humanoid()
+        return model if session.subject.height is None else scale_to_height(model, session.subject.height)
     return load_model(session.path(session.subject.model))
 
 

@@ -1,8 +1,10 @@
 """Tracking a whole session into a RESULT folder, with checkpoints (``vimocap track``).
 
-:func:`track_session` reads the session (:mod:`vimocap.tracking.session_inputs`), finds the first
-pose by a coarse search (:mod:`vimocap.tracking.start`), tracks every frame and writes the
-RESULT (:mod:`vimocap.results.format`). Every ``checkpoint_every`` frames it saves the frames so
+:func:`track_session` reads the session (:mod:`vimocap.tracking.session_inputs`), fits the
+subject's size and shape to its keypoints where the session names no body model
+(:mod:`vimocap.tracking.subject`), finds the first pose (that fit, or a coarse search,
+:mod:`vimocap.tracking.start`), tracks every frame and writes the RESULT
+(:mod:`vimocap.results.format`). Every ``checkpoint_every`` frames it saves the frames so
 far with ``complete = false`` and the random generator's state; a later call with the same
 configuration resumes after the last saved frame, and the finished result equals an uninterrupted
 run's (same poses, bit for bit). A different configuration on an unfinished RESULT is an error
@@ -37,13 +39,19 @@ from vimocap.results.format import RESULT_FILE, TrackingResult, load_result, sav
 from vimocap.results.smooth import average_poses
 from vimocap.tracking.annealing import AnnealingConfig
 from vimocap.tracking.session_inputs import InputConfig, SessionInputs, load_inputs
+from vimocap.tracking.init import fit_pose_to_points, triangulate_keypoints
 from vimocap.tracking.start import initial_pose
+from vimocap.tracking.subject import fit_subject
 from vimocap.tracking.tracker import MODES, FrameInput, Tracker, TrackerConfig
 from vimocap.vision.energy import EnergyWeights
 
 log = logging.getLogger(__name__)
 
-__all__ = ["TrackConfig", "track_session", "tracker_for"]
+__all__ = ["TrackConfig", "track_session", "tracker_for", "INIT_METHODS", "SUBJECT_METHODS"]
+
+#: First-pose methods of :class:`TrackConfig` and subject methods.
+INIT_METHODS = ("auto", "search", "keypoints", "truth")
+SUBJECT_METHODS = ("auto", "session", "keypoints")
 
 
 #: Centres of the twist prior (degrees about the bone, :func:`vimocap.tracking.twist_moves.twist_angles`):
@@ -62,8 +70,14 @@ TWIST_MOTION_STD_DEG = {"chest": 2.6, "neck": 5.7, "l_shoulder": 5.7, "r_shoulde
 class TrackConfig:
     """mode: hybrid | video | imu. particles x layers: the annealing budget per frame.
     inputs: the session reading options. seed: random seed. checkpoint_every: frames between
-    checkpoints (0: none). init: "search" (the coarse search of :mod:`vimocap.tracking.start`) or
-    "truth" (a synthetic session's true first pose: a known first pose). init_refine: annealing
+    checkpoints (0: none). init: "search" (the coarse search of :mod:`vimocap.tracking.start`),
+    "keypoints" (the least-squares fit to the first frame's triangulated keypoints), "truth" (a
+    synthetic session's true first pose: a known first pose) or "auto" (keypoints where the
+    subject was fitted from them, else search). subject: "session" (the session's model: its
+    file, else the default humanoid at ``[subject] height``), "keypoints" (size, trunk and
+    capsule radii fitted to the first frames' keypoints and masks,
+    :func:`vimocap.tracking.subject.fit_subject`) or "auto" (keypoints where the session names no
+    model file and every camera has keypoints, else session). init_refine: annealing
     passes on the first frame after the search; init_restarts: the search made this many
     times (independent random numbers), the lowest image energy kept. keypoints, keypoint_tau: weight of the 2D
     keypoint term (0: silhouettes only; used where every camera has keypoints) and its robust
@@ -94,7 +108,8 @@ class TrackConfig:
     checkpoint_every: int = 25
     init_refine: int = 4
     init_restarts: int = 2
-    init: str = "search"
+    init: str = "auto"
+    subject: str = "auto"
     orientation_sigma_deg: float = 2.5
     silhouette: float = 1.0
     chamfer: float = 0.3
@@ -141,8 +156,10 @@ class TrackConfig:
                 raise ValueError(f"{f}: expected True or False, got {getattr(self, f)!r}")
         if isinstance(self.passes, bool) or self.passes not in (1, 2):
             raise ValueError(f"passes: expected 1 (forward) or 2 (forward and backward), got {self.passes!r}")
-        if self.init not in ("search", "truth"):
-            raise ValueError(f"init: expected 'search' or 'truth', got {self.init!r}")
+        if self.init not in INIT_METHODS:
+            raise ValueError(f"init: expected one of {INIT_METHODS}, got {self.init!r}")
+        if self.subject not in SUBJECT_METHODS:
+            raise ValueError(f"subject: expected one of {SUBJECT_METHODS}, got {self.subject!r}")
         if not isinstance(self.inputs, InputConfig):
             raise ValueError(f"inputs: expected an InputConfig, got {type(self.inputs).__name__}")
         self.tracker_config()  # validates the rest
@@ -178,6 +195,36 @@ def tracker_for(inputs: SessionInputs, config: TrackConfig) -> Tracker:
     mapping = inputs.keypoint_mapping if config.keypoints > 0 else None
     return Tracker(inputs.model, inputs.cameras, config.tracker_config(), split=split, R_WI=inputs.R_WI,
                    keypoint_mapping=mapping)
+
+
+def _subject_method(inputs: SessionInputs, config: TrackConfig) -> str:
+    if config.subject != "auto":
+        return config.subject
+    usable = inputs.keypoint_mapping is not None and len(inputs.cameras) >= 2
+    return "keypoints" if usable and inputs.session.subject.model is None else "session"
+
+
+def _use_model(inputs: SessionInputs, model) -> None:
+    """Put ``model`` into ``inputs`` (the keypoint mapping follows the model's proportions)."""
+    from vimocap.vision.keypoints import keypoint_mapping
+
+    inputs.model = model
+    if inputs.keypoint_mapping is not None:
+        inputs.keypoint_mapping = keypoint_mapping(inputs.keypoint_mapping.format, model, feet=False)
+
+
+def _keypoint_pose(inputs: SessionInputs, obs, rng, x0=None) -> np.ndarray:
+    """The model's least-squares pose to one frame's triangulated keypoints (init ``keypoints``)."""
+    if inputs.keypoint_mapping is None or obs.keypoints is None:
+        raise ValueError(f"init: 'keypoints' needs 2D keypoints in every camera of {inputs.session.folder}")
+    px = inputs.cameras[0].width / inputs.sources[0].size[0]
+    X, _, used = triangulate_keypoints(inputs.cameras, obs.keypoints, max_error_px=25.0 * px)
+    ok = used.sum(axis=0) >= 2
+    if ok.sum() < 6:
+        raise ValueError(f"init: 'keypoints': only {int(ok.sum())} keypoints are seen by two cameras in the first "
+                         f"frame; use init 'search'")
+    return fit_pose_to_points(inputs.model, inputs.keypoint_mapping, X, ok, fit_scale=False, scale=1.0, x0=x0,
+                              rng=rng).pose
 
 
 def _true_first_pose(inputs: SessionInputs, i: int = 0) -> np.ndarray:
@@ -242,6 +289,22 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
             raise ValueError(f"{out}: holds an unfinished result of another configuration ({prev.config}); pass "
                              f"--overwrite to start afresh")
     inputs = load_inputs(session_folder, config.inputs)
+    t_subject = time.perf_counter()
+    subject_method = _subject_method(inputs, config)
+    subject_details: dict = {"method": "session"}
+    first_pose = None
+    if subject_method == "keypoints":
+        if prev is not None:  # resuming: the subject the run started with
+            _use_model(inputs, prev.model)
+            subject_details = dict(prev.details.get("subject", {"method": "keypoints"}))
+        else:
+            # its own random stream: the tracking's is the same with or without it
+            fit = fit_subject(inputs, rng=np.random.default_rng([config.seed, 1]))
+            _use_model(inputs, fit.model)
+            first_pose, subject_details = fit.pose, fit.details
+    t_subject = time.perf_counter() - t_subject
+    init_method = config.init if config.init != "auto" else ("keypoints" if subject_method == "keypoints"
+                                                              else "search")
     tracker = tracker_for(inputs, config)
     T = inputs.frames
     start = 0
@@ -281,7 +344,8 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
                             details={"rng_state": _rng_state(rng), "frames_total": T, "init_seconds": init_seconds,
                                      "init_timings": dict(init_timings),
                                      "particles_x_layers": f"{config.particles}x{config.layers}",
-                                     "working_size": list(inputs.cameras[0].size), **extra_details})
+                                     "working_size": list(inputs.cameras[0].size), "init_method": init_method,
+                                     "subject": subject_details, **extra_details})
 
     joint_dofs = inputs.model.dof_is_rotation  # the velocity start moves the root translation only
     bar = None
@@ -295,9 +359,13 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
             t0 = time.perf_counter()
             frame = frame_input(i, obs)
             if i == 0:
-                x = (_true_first_pose(inputs) if config.init == "truth"
-                     else initial_pose(tracker, frame, rng, refine=config.init_refine, restarts=config.init_restarts))
-                init_seconds = time.perf_counter() - t0
+                if init_method == "truth":
+                    x = _true_first_pose(inputs)
+                elif init_method == "keypoints":
+                    x = first_pose if first_pose is not None else _keypoint_pose(inputs, obs, rng)
+                else:
+                    x = initial_pose(tracker, frame, rng, refine=config.init_refine, restarts=config.init_restarts)
+                init_seconds = time.perf_counter() - t0 + t_subject
                 # the split of the per-frame tracking starts here; the search's own is kept apart
                 init_timings.update(tracker.timings)
                 for k in tracker.timings:
@@ -339,9 +407,13 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
                         # the backward pass starts from its own search of the last frame, so that
                         # it does not inherit the forward pass's errors there
                         before = dict(tracker.timings)
-                        xb = (_true_first_pose(inputs, i) if config.init == "truth" else
-                              initial_pose(tracker, frame, rng, refine=config.init_refine,
-                                           restarts=config.init_restarts))
+                        if init_method == "truth":
+                            xb = _true_first_pose(inputs, i)
+                        elif init_method == "keypoints":
+                            xb = _keypoint_pose(inputs, obs, rng, x0=forward[i])
+                        else:
+                            xb = initial_pose(tracker, frame, rng, refine=config.init_refine,
+                                              restarts=config.init_restarts)
                         backward_init = time.perf_counter() - t0
                         init_seconds += backward_init
                         for k, v in tracker.timings.items():

@@ -6,9 +6,11 @@
   ``t_ref = t_k + o_k + d_k t_k``): cameras are not genlocked, so a view may lag by up to half a
   frame. Only times that every camera and (where used) the IMUs cover are tracked.
 - Cameras: the calibration (``[calibration] cameras`` if present) fitted to the masks' / video's
-  size and resized to the working resolution.
+  size (a narrower video placed on its sensor where its keypoints reproject best,
+  :func:`vimocap.vision.observations.choose_alignment`) and resized to the working resolution.
 - Observations: the camera's ``masks`` folder (one PNG per decoded frame), else MOG2 background
-  subtraction of its video; edges of the masks (chamfer term).
+  subtraction of its video; edges of the masks (chamfer term); the cameras' 2D keypoints where
+  every camera has them, a detector's left/right swaps undone per frame with 3 or more cameras.
 - IMUs: each sensor's file read with :func:`vimocap.io.read_imu`; its times moved to the reference
   clock by ``[sync] imu_offset`` (``t_ref = t_imu + imu_offset``) and the orientations slerped at
   the frame times. ``R_WI`` from ``[calibration]`` (identity if absent), ``R_BS`` the best known
@@ -29,10 +31,12 @@ from vimocap.geometry.quaternions import quat_to_matrix, resample_quaternions
 from vimocap.session.format import Session
 from vimocap.session.io import load_cameras, load_session, load_subject_model
 from vimocap.session.timing import camera_frame_numbers
+from vimocap.tracking.init import correct_left_right_swaps
 from vimocap.vision.energy import FrameObservation
 from vimocap.vision.observations import (
     BackgroundConfig,
     background_masks,
+    choose_alignment,
     edge_distance,
     mask_files,
     read_mask,
@@ -141,7 +145,8 @@ class SessionInputs:
     frame_times (T,), s, reference clock; frame_index (T,) reference-camera frame numbers;
     camera_frames (T, C) each camera's frame number; cameras: (C) working-resolution cameras.
     sensor_names / roles / segments (n,), R_BS (n, 3, 3), R_IS (T, n, 3, 3) measured (None
-    without IMUs); tracking: indices of the tracking sensors among them; R_WI (3, 3)."""
+    without IMUs); tracking: indices of the tracking sensors among them; R_WI (3, 3). alignment:
+    per camera where its video sits on the calibrated sensor ("left" or "center")."""
 
     session: Session
     model: object
@@ -159,6 +164,7 @@ class SessionInputs:
     sources: list[_CameraSource]
     keypoint_mapping: object = None
     keypoint_tracks: list | None = None
+    alignment: list | None = None
 
     @property
     def frames(self) -> int:
@@ -203,6 +209,11 @@ class SessionInputs:
                     k = to_working_pixels(k, self.sources[c].size, (W, H))
                     k[~(k[:, 2] >= self.config.keypoint_min_confidence), 2] = 0.0
                     kps[c] = k
+                if len(readers) >= 3:
+                    # detectors swap the subject's left and right in some views (MediaPipe: whole
+                    # stretches of the Pose2Sim demo's cam02); the views' agreement undoes it
+                    kps = correct_left_right_swaps(self.cameras, kps, self.keypoint_mapping.names,
+                                                   min_confidence=self.config.keypoint_min_confidence)[0]
             yield FrameObservation(masks, dts, kps)
 
 
@@ -296,7 +307,6 @@ def load_inputs(folder_or_session, config: InputConfig = InputConfig()) -> Sessi
     w = config.working_width
     ref_size = sources[ci].size
     h = max(8, int(round(w * ref_size[1] / ref_size[0])))
-    cams = working_cameras(cams_full, [s.size for s in sources], (w, h))
     mapping, tracks = None, None
     if config.keypoints and all(c.keypoints is not None for c in session.cameras):
         from vimocap.vision.keypoints import keypoint_mapping, read_keypoints
@@ -306,10 +316,21 @@ def load_inputs(folder_or_session, config: InputConfig = InputConfig()) -> Sessi
         if len(formats) > 1:
             raise ValueError(f"{session.folder}: the cameras' keypoints are in different formats {sorted(formats)}")
         mapping = keypoint_mapping(formats.pop(), model, feet=False)
+    sizes = [s.size for s in sources]
+    align = ["left"] * len(names)
+    if tracks is not None and len(names) >= 2 and any(sz != c.size for sz, c in zip(sizes, cams_full)):
+        # a video narrower than its calibrated sensor (the Pose2Sim demo's 1080-px cam01/cam02 on a
+        # 1088-px calibration): placed where the keypoints reproject best
+        sample = cam_frames[sel][:: max(1, sel.size // 10)]
+        kp = [np.stack([tr.at(int(n[c])) for c, tr in enumerate(tracks)]) for n in sample]
+        align, scores = choose_alignment(cams_full, sizes, kp, min_confidence=config.keypoint_min_confidence)
+        log.info("image/calibration alignment by keypoints: %s (scores %s)",
+                 {n: a for n, a, sz, c in zip(names, align, sizes, cams_full) if sz != c.size}, scores)
+    cams = working_cameras(cams_full, sizes, (w, h), align)
     log.info("session %s: %d frames (%.2f-%.2f s, every %d), %d cameras at %dx%d, %d IMUs", session.name, sel.size,
              t[0], t[-1], config.step, len(cams), w, h, len(session.imus) if use_imus else 0)
     return SessionInputs(session=session, model=model, cameras=cams, config=config, frame_times=t,
                          frame_index=n_ref[sel], camera_frames=cam_frames[sel], sensor_names=list(session.imu_names),
                          sensor_roles=[e.role for e in session.imus], sensor_segments=[e.segment for e in session.imus],
                          R_BS=np.array(R_BS).reshape(-1, 3, 3), R_IS=R_IS, R_WI=R_WI, sources=sources,
-                         keypoint_mapping=mapping, keypoint_tracks=tracks)
+                         keypoint_mapping=mapping, keypoint_tracks=tracks, alignment=list(align))

@@ -1,0 +1,121 @@
+"""How well a tracked RESULT agrees with the session's images: the measure left on a real recording
+without ground truth or validation sensors.
+
+- Silhouette IoU per camera and frame: the tracked model's silhouette
+  (:func:`vimocap.vision.render.render_silhouettes`) against the camera's person mask, both at the
+  result's working resolution (``|M and O| / |M or O|``; 1 = identical).
+- Keypoint error per camera: the distance of each detected 2D keypoint (confidence at least the
+  inputs' ``keypoint_min_confidence``) to the tracked model's matching point projected into the
+  camera, in the video's full-resolution pixels.
+
+Only the frames the result holds are read, with the same inputs (working resolution, step,
+window) as the tracking used. Measured where every camera has a ``masks`` folder (keypoints:
+where every camera has ``keypoints``); a camera whose images were used for tracking agrees with
+the model by construction more than one left out would (see ``benchmarks/real_video.py``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+
+import numpy as np
+
+from vimocap.body.fk import joint_positions
+from vimocap.results.format import TrackingResult, load_result
+
+log = logging.getLogger(__name__)
+
+__all__ = ["image_agreement"]
+
+
+def _stats(v: np.ndarray) -> dict:
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"mean": None, "median": None, "min": None, "max": None, "count": 0}
+    return {"mean": float(v.mean()), "median": float(np.median(v)), "min": float(v.min()), "max": float(v.max()),
+            "count": int(v.size)}
+
+
+def image_agreement(result, session=None) -> dict | None:
+    """Silhouette IoU and keypoint error of ``result`` (a :class:`TrackingResult` or RESULT folder)
+    in every camera (module docstring); None where a camera has no mask files.
+
+    Returns ``silhouette_iou`` and, with keypoints, ``keypoint_error_px`` (each ``mean``, ``median``,
+    ``min``, ``max``, ``count`` over cameras and frames), the same ``per_camera``, and ``per_frame``
+    series (the mean over cameras of each frame; NaN-free frames only)."""
+    from vimocap.session.io import load_session
+    from vimocap.tracking.session_inputs import InputConfig, load_inputs
+    from vimocap.vision.render import project_capsules, render_silhouettes
+
+    if not isinstance(result, TrackingResult):
+        result = load_result(result)
+    session = session if session is not None else load_session(result.session_path())
+    if not session.cameras or any(c.masks is None for c in session.cameras):
+        log.info("%s: not every camera has a masks folder: the silhouette IoU is not measured", session.folder)
+        return None
+    stored = dict(result.config.get("inputs", {}))
+    fields = {f.name for f in dataclasses.fields(InputConfig)}
+    cfg = InputConfig(**{k: v for k, v in stored.items() if k in fields})
+    cfg = dataclasses.replace(cfg, masks="files", edges=None, keypoints=True)
+    inputs = load_inputs(session, cfg)
+    times = result.arrays["times"]
+    # the result's frames on the inputs' timeline (a tracked result's are all on it; a ground-truth
+    # result also holds frames some camera does not cover, which are skipped)
+    pos = np.clip(np.searchsorted(inputs.frame_times, times), 0, inputs.frames - 1)
+    on = np.abs(inputs.frame_times[pos] - times) < 1e-6
+    if not on.any():
+        raise ValueError(f"{result.folder}: none of its frame times is on the session's timeline under the result's "
+                         f"inputs (was the session's [sync] changed after tracking?)")
+    if not on.all():
+        log.info("%s: %d of %d frames are not on the session's timeline: not measured", result.folder,
+                 int((~on).sum()), len(times))
+    model = result.model
+    names = list(session.camera_names)
+    C, T = len(names), len(times)
+    iou = np.full((T, C), np.nan)
+    kp_err: list[list[np.ndarray]] = [[] for _ in range(C)]
+    kp_frame = np.full(T, np.nan)
+    full_scale = [src.size[0] / cam.width for src, cam in zip(inputs.sources, inputs.cameras)]
+    mapping = inputs.keypoint_mapping
+    if mapping is not None:  # the matched points of the result's own model (a fitted subject's proportions)
+        from vimocap.vision.keypoints import keypoint_mapping
+
+        mapping = keypoint_mapping(mapping.format, model, feet=False)
+    order = np.flatnonzero(on)[np.argsort(pos[on], kind="stable")]
+    wanted = {int(pos[i]): [] for i in order}
+    for i in order:
+        wanted[int(pos[i])].append(int(i))
+    for k, obs in enumerate(inputs.observations(int(pos[order[0]]), int(pos[order[-1]]) + 1)):
+        frame = int(pos[order[0]]) + k
+        for i in wanted.get(frame, []):
+            x = result.poses[i]
+            sil = render_silhouettes(project_capsules(model, inputs.cameras, x[None]))[0] > 0  # (C, H, W)
+            m = obs.masks > 0
+            union = (sil | m).sum(axis=(1, 2))
+            iou[i] = np.where(union > 0, (sil & m).sum(axis=(1, 2)) / np.maximum(union, 1), np.nan)
+            if mapping is not None and obs.keypoints is not None:
+                pts = mapping.model_points(joint_positions(model, x))
+                errs = []
+                for c, cam in enumerate(inputs.cameras):
+                    kp = obs.keypoints[c]
+                    seen = kp[:, 2] > 0
+                    if seen.any():
+                        d = np.linalg.norm(cam.project(pts[seen]) - kp[seen, :2], axis=-1) * full_scale[c]
+                        kp_err[c].append(d)
+                        errs.append(d)
+                if errs:
+                    kp_frame[i] = float(np.median(np.concatenate(errs)))
+    out: dict = {
+        "working_size": list(inputs.cameras[0].size),
+        "silhouette_iou": _stats(iou.ravel()),
+        "silhouette_iou_per_camera": {n: _stats(iou[:, c]) for c, n in enumerate(names)},
+        "per_frame": {"silhouette_iou": [float(np.nanmean(r)) if np.isfinite(r).any() else None for r in iou]},
+    }
+    if mapping is not None:
+        allk = np.concatenate([np.concatenate(e) for e in kp_err if e]) if any(kp_err) else np.zeros(0)
+        out["keypoint_error_px"] = _stats(allk)
+        out["keypoint_error_px_per_camera"] = {n: _stats(np.concatenate(kp_err[c]) if kp_err[c] else np.zeros(0))
+                                               for c, n in enumerate(names)}
+        out["per_frame"]["keypoint_error_px"] = [None if not np.isfinite(v) else float(v) for v in kp_frame]
+    return out

@@ -1,0 +1,185 @@
+"""The subject fitted to a session's keypoints and masks (vimocap.tracking.subject), the image
+agreement of a result (vimocap.evaluate.image_eval, ``vimocap evaluate``), and the real Pose2Sim
+demo through ``vimocap track`` (skipped where ../shared/data is absent)."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+
+import numpy as np
+import pytest
+
+from vimocap.body import joint_positions, standing_height
+from vimocap.cli.main import main
+from vimocap.evaluate.image_eval import image_agreement
+from vimocap.results import load_result, save_result, truth_result
+from vimocap.session.io import load_session, load_subject_model
+from vimocap.tracking.run import TrackConfig, track_session
+from vimocap.tracking.session_inputs import InputConfig, load_inputs
+
+TINY_VIDEO = TrackConfig(mode="video", particles=40, layers=3, init_refine=2, checkpoint_every=0,
+                         refine_particles=20, refine_layers=2, inputs=InputConfig(working_width=120, step=10))
+
+
+@pytest.fixture(scope="module")
+def synced(tmp_path_factory):
+    """A small synthetic session (3 cameras, COCO-17 detections), synchronised."""
+    from vimocap.synth import SynthConfig, synthesize
+
+    root = tmp_path_factory.mktemp("subject")
+    session = root / "session"
+    synthesize(SynthConfig(duration=2.5, cameras=3, width=320, height=180, seed=5), session, progress=False)
+    assert main(["sync", str(session)]) == 0
+    return session
+
+
+def _without_subject(session, dest, keep_height=False):
+    """A copy of the session whose [subject] names no model file (nor, by default, a height)."""
+    shutil.copytree(session, dest)
+    text = (dest / "session.toml").read_text()
+    text = re.sub(r'(?m)^model = "subject/model.toml"\n', "", text)
+    if not keep_height:
+        text = re.sub(r"(?m)^height = .*\n", "", text)
+    (dest / "session.toml").write_text(text)
+    return dest
+
+
+def test_the_subject_is_fitted_to_keypoints_where_the_session_names_no_model(synced, tmp_path):
+    session = _without_subject(synced, tmp_path / "s")
+    truth = load_subject_model(load_session(synced))
+    res = track_session(session, tmp_path / "r", TINY_VIDEO)
+    sub = res.details["subject"]
+    assert sub["method"] == "keypoints" and res.details["init_method"] == "keypoints"
+    assert abs(standing_height(res.model) - standing_height(truth)) < 0.04 * standing_height(truth)
+    # the first pose from the triangulated keypoints is close to the truth
+    with np.load(synced / "ground_truth" / "truth.npz") as z:
+        true_j = z["joints_ref"][res.arrays["frame_index"][0]]
+    assert np.linalg.norm(res.arrays["joints"][0] - true_j, axis=-1).mean() < 0.08
+    # a synthetic body is made of the default humanoid's own capsules, so the session's model is
+    # its exact shape here: the fitted one (from keypoints with 2 px noise) comes close to it
+    # (the real demo below, a clothed person, is where fitting the shape matters)
+    fitted = image_agreement(res)
+    plain = track_session(session, tmp_path / "r2", TrackConfig(**{**TINY_VIDEO.__dict__, "subject": "session"}))
+    assert plain.details["subject"]["method"] == "session" and plain.details["init_method"] == "search"
+    assert res.details["subject"]["trunk"] == "model"  # the filled trunk fits this body worse
+    assert fitted["silhouette_iou"]["mean"] > 0.65
+    assert fitted["silhouette_iou"]["mean"] > image_agreement(plain)["silhouette_iou"]["mean"] - 0.06
+
+
+def test_the_subject_size_comes_from_the_keypoints_not_the_model_file(synced, tmp_path):
+    from vimocap.body import save_model, scale_model
+
+    session = _without_subject(synced, tmp_path / "s")
+    truth = load_subject_model(load_session(synced))
+    save_model(scale_model(truth, 1.15), session / "subject" / "big.toml")
+    text = (session / "session.toml").read_text().replace("[subject]\n", '[subject]\nmodel = "subject/big.toml"\n')
+    (session / "session.toml").write_text(text)
+    cfg = TrackConfig(**{**TINY_VIDEO.__dict__, "subject": "keypoints"})
+    res = track_session(session, tmp_path / "r", cfg, stop_after=1)
+    assert res.details["subject"]["scale"] == pytest.approx(1 / 1.15, rel=0.04)
+    assert standing_height(res.model) == pytest.approx(standing_height(truth), rel=0.04)
+
+
+def test_subject_keypoints_without_keypoints_is_an_error(synced, tmp_path):
+    session = _without_subject(synced, tmp_path / "s")
+    text = (session / "session.toml").read_text()
+    (session / "session.toml").write_text(re.sub(r'(?m)^keypoints = ".*"\n', "", text))
+    cfg = TrackConfig(**{**TINY_VIDEO.__dict__, "subject": "keypoints"})
+    with pytest.raises(ValueError, match="needs 2D keypoints in every camera"):
+        track_session(session, tmp_path / "r", cfg)
+    # auto falls back to the session's model and the coarse search
+    res = track_session(session, tmp_path / "r", TINY_VIDEO, stop_after=1)
+    assert res.details["subject"]["method"] == "session" and res.details["init_method"] == "search"
+
+
+def test_subject_height_scales_the_default_humanoid(synced, tmp_path):
+    session = _without_subject(synced, tmp_path / "s", keep_height=True)
+    s = load_session(session)
+    assert standing_height(load_subject_model(s)) == pytest.approx(s.subject.height, rel=1e-9)
+
+
+def test_image_agreement_of_the_truth_and_of_a_shifted_truth(synced, tmp_path):
+    truth = truth_result(synced, mode="video")
+    good = image_agreement(truth)
+    # masks are the true silhouettes at full resolution; the keypoints the true points + 2 px noise
+    assert good["silhouette_iou"]["mean"] > 0.9
+    assert good["keypoint_error_px"]["median"] < 4.0
+    assert set(good["silhouette_iou_per_camera"]) == set(load_session(synced).camera_names)
+    shifted = truth.poses.copy()
+    shifted[:, 0] += 0.15  # 15 cm along x
+    from dataclasses import replace
+
+    moved = replace(truth, arrays={**truth.arrays, "joints": joint_positions(truth.model, shifted), "poses": shifted})
+    bad = image_agreement(moved)
+    assert bad["silhouette_iou"]["mean"] < good["silhouette_iou"]["mean"] - 0.2
+    assert bad["keypoint_error_px"]["median"] > 2 * good["keypoint_error_px"]["median"]
+
+
+def test_evaluate_reports_the_image_agreement(synced, tmp_path, capsys):
+    res = track_session(synced, tmp_path / "r", TINY_VIDEO)
+    assert main(["evaluate", str(res.folder), "--json"]) == 0
+    ev = json.loads(capsys.readouterr().out)
+    assert 0.5 < ev["silhouette_iou_mean"] <= 1.0 and ev["keypoint_error_px_median"] > 0
+    assert set(ev["silhouette_iou_per_camera"]) == set(load_session(synced).camera_names)
+    assert main(["evaluate", str(res.folder), "--min-iou", "0.999"]) == 1
+    assert "silhouette IoU" in capsys.readouterr().out
+    assert main(["evaluate", str(res.folder), "--json", "--no-images"]) == 0
+    assert json.loads(capsys.readouterr().out)["silhouette_iou_mean"] is None
+
+
+def test_evaluate_in_a_camera_the_tracking_left_out(synced, tmp_path, capsys):
+    import tomli_w
+    import tomllib
+
+    from vimocap.session.io import session_from_dict
+
+    shutil.copytree(synced, tmp_path / "two")
+    doc = tomllib.loads((tmp_path / "two" / "session.toml").read_text())
+    left = doc["cameras"][-1]["name"]
+    doc["cameras"] = doc["cameras"][:-1]
+    doc["sync"]["camera_offsets"].pop(left)
+    for k in ("camera_drifts",):
+        doc["sync"].get(k, {}).pop(left, None)
+    session_from_dict(doc)  # still a valid session
+    (tmp_path / "two" / "session.toml").write_text(tomli_w.dumps(doc))
+    res = track_session(tmp_path / "two", tmp_path / "r", TINY_VIDEO)
+    assert main(["evaluate", str(res.folder), "--json", "--images-session", str(synced)]) == 0
+    ev = json.loads(capsys.readouterr().out)
+    per = ev["silhouette_iou_per_camera"]
+    assert left in per and len(per) == 3 and ev["images_session"] == str(synced)
+    # the left-out view agrees less well than the views the tracking fitted, yet it is the same body
+    assert 0.3 < per[left] < max(v for k, v in per.items() if k != left) + 0.05
+
+
+def _pose2sim_session(demo, folder, cameras=("cam01", "cam02", "cam03", "cam04")):
+    from vimocap.vision.calib_io import read_qualisys_qca, save_calibration
+
+    folder.mkdir()
+    save_calibration(folder / "calib.toml", read_qualisys_qca(demo / "calibration" / "Calib.qca.txt"))
+    lines = ['format = "vimocap.session"', "version = 1", 'name = "pose2sim-demo"', ""]
+    for c in cameras:
+        lines += ["[[cameras]]", f'name = "{c}"', f'video = "{demo / "videos" / (c + ".mp4")}"',
+                  'calibration = "calib.toml"', "fps = 60.0", f'masks = "{demo / "masks" / c}"',
+                  f'keypoints = "{demo / "keypoints" / (c + ".json")}"', ""]
+    offsets = ", ".join(f"{c} = 0.0" for c in cameras)
+    lines += ["[sync]", f'reference = "{cameras[0]}"', f"camera_offsets = {{ {offsets} }}", 'method = "given"']
+    (folder / "session.toml").write_text("\n".join(lines) + "\n")
+    return folder
+
+
+def test_the_real_demo_through_vimocap_track(shared_data, tmp_path):
+    demo = shared_data / "pose2sim_demo"
+    session = _pose2sim_session(demo, tmp_path / "p2s")
+    inputs = load_inputs(session, InputConfig(working_width=100, need_imus=False))
+    # the 1080-px videos on the 1088-px calibration: as the keypoints say (benchmarks/real_video.py)
+    assert inputs.alignment == ["left", "center", "left", "left"]
+    cfg = TrackConfig(mode="video", particles=60, layers=4, refine_particles=0, checkpoint_every=0,
+                      inputs=InputConfig(working_width=100, end=0.25, need_imus=False))
+    res = track_session(session, tmp_path / "r", cfg)
+    assert res.details["subject"]["method"] == "keypoints"
+    agree = image_agreement(res)
+    # the default humanoid as it is gives ~0.55 here; the fitted subject ~0.8
+    assert agree["silhouette_iou"]["mean"] > 0.7
+    assert agree["keypoint_error_px"]["median"] < 30.0
