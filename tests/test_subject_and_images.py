@@ -82,6 +82,19 @@ def test_the_subject_size_comes_from_the_keypoints_not_the_model_file(synced, tm
     assert standing_height(res.model) == pytest.approx(standing_height(truth), rel=0.04)
 
 
+def test_a_run_with_a_fitted_subject_resumes_exactly(synced, tmp_path):
+    session = _without_subject(synced, tmp_path / "s")
+    cfg = TrackConfig(**{**TINY_VIDEO.__dict__, "checkpoint_every": 2})
+    whole = track_session(session, tmp_path / "whole", cfg)
+    part = track_session(session, tmp_path / "part", cfg, stop_after=3)
+    assert not part.complete and part.frames == 3
+    done = track_session(session, tmp_path / "part", cfg)
+    assert done.complete
+    same = lambda d: {k: v for k, v in d.items() if k != "seconds"}  # noqa: E731
+    assert same(done.details["subject"]) == same(whole.details["subject"])
+    np.testing.assert_array_equal(done.poses, whole.poses)
+
+
 def test_subject_keypoints_without_keypoints_is_an_error(synced, tmp_path):
     session = _without_subject(synced, tmp_path / "s")
     text = (session / "session.toml").read_text()

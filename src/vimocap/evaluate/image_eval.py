@@ -8,8 +8,8 @@ without ground truth or validation sensors.
   inputs' ``keypoint_min_confidence``) to the tracked model's matching point projected into the
   camera, in the video's full-resolution pixels.
 
-Only the frames the result holds are read, with the same inputs (working resolution, step,
-window) as the tracking used. Measured where every camera has a ``masks`` folder (keypoints:
+Only the frames the result holds are read (matched by time), at the working resolution the
+tracking used. Measured where every camera has a ``masks`` folder (keypoints:
 where every camera has ``keypoints``); a camera whose images were used for tracking agrees with
 the model by construction more than one left out would (see ``benchmarks/real_video.py``).
 """
@@ -57,7 +57,8 @@ def image_agreement(result, session=None) -> dict | None:
     stored = dict(result.config.get("inputs", {}))
     fields = {f.name for f in dataclasses.fields(InputConfig)}
     cfg = InputConfig(**{k: v for k, v in stored.items() if k in fields})
-    cfg = dataclasses.replace(cfg, masks="files", edges=None, keypoints=True)
+    # every frame of the window, without the IMUs' restriction: the result's frames are matched by time
+    cfg = dataclasses.replace(cfg, step=1, need_imus=False, masks="files", edges=None, keypoints=True)
     inputs = load_inputs(session, cfg)
     times = result.arrays["times"]
     # the result's frames on the inputs' timeline (a tracked result's are all on it; a ground-truth
@@ -82,13 +83,12 @@ def image_agreement(result, session=None) -> dict | None:
         from vimocap.vision.keypoints import keypoint_mapping
 
         mapping = keypoint_mapping(mapping.format, model, feet=False)
-    order = np.flatnonzero(on)[np.argsort(pos[on], kind="stable")]
-    wanted = {int(pos[i]): [] for i in order}
-    for i in order:
-        wanted[int(pos[i])].append(int(i))
-    for k, obs in enumerate(inputs.observations(int(pos[order[0]]), int(pos[order[-1]]) + 1)):
-        frame = int(pos[order[0]]) + k
-        for i in wanted.get(frame, []):
+    wanted: dict[int, list[int]] = {}
+    for i in np.flatnonzero(on):
+        wanted.setdefault(int(pos[i]), []).append(int(i))
+    for frame in sorted(wanted):
+        obs = next(iter(inputs.observations(frame, frame + 1)))  # mask files: read only the frames wanted
+        for i in wanted[frame]:
             x = result.poses[i]
             sil = render_silhouettes(project_capsules(model, inputs.cameras, x[None]))[0] > 0  # (C, H, W)
             m = obs.masks > 0

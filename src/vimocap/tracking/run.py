@@ -38,8 +38,8 @@ from vimocap.results.build import build_result
 from vimocap.results.format import RESULT_FILE, TrackingResult, load_result, save_result, session_reference
 from vimocap.results.smooth import average_poses
 from vimocap.tracking.annealing import AnnealingConfig
-from vimocap.tracking.session_inputs import InputConfig, SessionInputs, load_inputs
 from vimocap.tracking.init import fit_pose_to_points, triangulate_keypoints
+from vimocap.tracking.session_inputs import InputConfig, SessionInputs, load_inputs
 from vimocap.tracking.start import initial_pose
 from vimocap.tracking.subject import fit_subject
 from vimocap.tracking.tracker import MODES, FrameInput, Tracker, TrackerConfig
