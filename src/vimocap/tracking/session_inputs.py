@@ -318,9 +318,9 @@ def load_inputs(folder_or_session, config: InputConfig = InputConfig()) -> Sessi
         mapping = keypoint_mapping(formats.pop(), model, feet=False)
     sizes = [s.size for s in sources]
     align = ["left"] * len(names)
-    if tracks is not None and len(names) >= 2 and any(sz != c.size for sz, c in zip(sizes, cams_full)):
+    if tracks is not None and len(names) >= 3 and any(sz != c.size for sz, c in zip(sizes, cams_full)):
         # a video narrower than its calibrated sensor (the Pose2Sim demo's 1080-px cam01/cam02 on a
-        # 1088-px calibration): placed where the keypoints reproject best
+        # 1088-px calibration): placed where the keypoints reproject best (scored on points seen in 3 views)
         sample = cam_frames[sel][:: max(1, sel.size // 10)]
         kp = [np.stack([tr.at(int(n[c])) for c, tr in enumerate(tracks)]) for n in sample]
         align, scores = choose_alignment(cams_full, sizes, kp, min_confidence=config.keypoint_min_confidence)
