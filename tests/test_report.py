@@ -23,7 +23,7 @@ from vimocap.session import load_session, update_calibration, update_sync
 from vimocap.session.format import CalibrationResults, SyncResults
 from vimocap.synth import SynthConfig, synthesize
 
-SECTIONS = ("summary", "sync", "calibration", "validation", "joints", "angles", "overlays")
+SECTIONS = ("summary", "sync", "calibration", "validation", "images", "joints", "angles", "overlays")
 C0_BGR = (180, 119, 31)  # matplotlib's C0 (#1f77b4): the primary result's lines and bars
 C1_BGR = (14, 127, 255)  # C1 (#ff7f0e): the comparison
 
@@ -108,8 +108,9 @@ def test_report_is_one_self_contained_file_with_every_section(data):
     pngs = [im for im in page.images if im["src"].startswith("data:image/png;base64,")]
     jpgs = [im for im in page.images if im["src"].startswith("data:image/jpeg;base64,")]
     assert len(pngs) + len(jpgs) == len(page.images)
-    # plots: audio correlation, validation, MPJPE over time, per-joint bars, per-segment bars, joint angles
-    assert len(pngs) == 6 and len(jpgs) == 2  # one overlay strip per camera
+    # plots: audio correlation, validation, silhouette IoU, MPJPE over time, per-joint bars, per-segment
+    # bars, joint angles
+    assert len(pngs) == 7 and len(jpgs) == 2  # one overlay strip per camera
     for im in page.images:
         img = cv2.imdecode(np.frombuffer(base64.b64decode(im["src"].split(",", 1)[1]), np.uint8), cv2.IMREAD_COLOR)
         assert img is not None and img.shape[0] > 50 and img.shape[1] > 100, im["alt"]
@@ -126,6 +127,11 @@ def test_report_is_one_self_contained_file_with_every_section(data):
     assert (video["label"], hybrid["label"]) == ("video", "hybrid")
     assert video["evaluation"]["mpjpe_mm"] > 10.0 and hybrid["evaluation"]["mpjpe_mm"] == pytest.approx(0.0, abs=1e-6)
     assert video["evaluation"]["validation_deg_mean"] > hybrid["evaluation"]["validation_deg_mean"] > 0.0
+    # the image agreement: the truth covers its own masks (within the 160x96 masks' resampling), the
+    # drifting copy less so
+    assert hybrid["evaluation"]["silhouette_iou_mean"] > 0.75
+    assert hybrid["evaluation"]["silhouette_iou_mean"] > video["evaluation"]["silhouette_iou_mean"] + 0.05
+    assert "silhouette IoU mean" in text and "Image agreement" in text
     assert [o["camera"] for o in d["overlays"]] == ["cam0", "cam1"]
     assert all(len(o["frames"]) == 3 for o in d["overlays"])
 

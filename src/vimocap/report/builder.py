@@ -181,6 +181,8 @@ def _summary(entries: Sequence[_Entry]) -> str:
     row("MPJPE max, mm", "mpjpe_mm_max", 1)
     row("joint-angle error mean, deg", "joint_angle_deg_mean")
     row("frames over 100 mm", "frames_over_100mm")
+    row("silhouette IoU mean", "silhouette_iou_mean", 3)
+    row("keypoint error median, px", "keypoint_error_px_median", 1)
     body = [H.table(["", *labels], rows)]
     for e in entries:
         body.append(H.note(f"{e.label}: {e.result.folder or '(in memory)'}; session {e.result.session_path()}"))
@@ -364,6 +366,39 @@ def _validation(entries: Sequence[_Entry]) -> str:
     return H.section("validation", "Validation orientation error", body)
 
 
+def _images(entries: Sequence[_Entry]) -> str:
+    """The tracked model against the images: silhouette IoU and keypoint error (real recordings)."""
+    from vimocap.report import figures as F
+
+    if all(e.evaluation.get("silhouette_iou_mean") is None for e in entries):
+        return H.section("images", "Image agreement",
+                         [H.note("Not measured: the session's cameras have no masks folders.")])
+    series = [F.Series(e.label, e.result.times,
+                       {"silhouette IoU (mean of cameras)": _series(e.evaluation.get("per_frame", {}).get(
+                           "silhouette_iou"), e.result.frames)}) for e in entries]
+    img = F.time_series_grid(series, ["silhouette IoU (mean of cameras)"], ylabel="IoU", cols=1,
+                             title="tracked model's silhouette vs the person masks")
+    cams: list[str] = []
+    for e in entries:
+        for c in e.evaluation.get("silhouette_iou_per_camera") or {}:
+            if c not in cams:
+                cams.append(c)
+    rows = []
+    for c in cams:
+        r = [c]
+        for e in entries:
+            r += [(e.evaluation.get("silhouette_iou_per_camera") or {}).get(c),
+                  (e.evaluation.get("keypoint_error_px_per_camera") or {}).get(c)]
+        rows.append(r)
+    header = ["camera"] + [f"{e.label} {k}" for e in entries for k in ("IoU", "keypoint error, px")]
+    body = [H.image(img, "silhouette IoU over time"), H.table(header, rows, digits=3),
+            H.note("IoU of the tracked model's silhouette and the camera's person mask at the working resolution "
+                   "(1: identical); keypoint error: median distance (full-resolution pixels) of the detected 2D "
+                   "keypoints to the model's matching points. A camera the tracking used agrees by construction "
+                   "better than one left out (vimocap evaluate --images-session).")]
+    return H.section("images", "Image agreement", body)
+
+
 def _joints(entries: Sequence[_Entry]) -> str:
     from vimocap.report import figures as F
 
@@ -503,7 +538,7 @@ def build_report(result, compare=None, config: ReportConfig = ReportConfig()) ->
     meta.append(f"vimocap {__version__}; units: seconds, metres, radians (shown in degrees and millimetres); "
                 "world Z up")
     sections = [_summary(entries), _sync(session, truth, config), _calibration(session, entries, truth),
-                _validation(entries), _joints(entries), _angles(entries, truth)]
+                _validation(entries), _images(entries), _joints(entries), _angles(entries, truth)]
     ov_section, ov_info = _overlays(session, entries, config)
     sections.append(ov_section)
     data = {"format": "vimocap.report", "version": 1,
