@@ -196,3 +196,22 @@ def test_the_real_demo_through_vimocap_track(shared_data, tmp_path):
     # the default humanoid as it is gives ~0.55 here; the fitted subject ~0.8
     assert agree["silhouette_iou"]["mean"] > 0.7
     assert agree["keypoint_error_px"]["median"] < 30.0
+
+
+def test_a_subject_out_of_view_in_the_first_frames_is_named(synced, tmp_path):
+    import json as _json
+
+    session = _without_subject(synced, tmp_path / "s")
+    for f in sorted((session / "keypoints").glob("*.json")):
+        dets = _json.loads(f.read_text())
+        for d in dets:
+            d["keypoints"] = [0.0] * len(d["keypoints"])  # nothing detected
+        f.write_text(_json.dumps(dets))
+    cfg = TrackConfig(**{**TINY_VIDEO.__dict__, "subject": "keypoints"})
+    with pytest.raises(ValueError, match=r"fitting the subject to the keypoints of frames \[0, 3, 6, 9\] failed"):
+        track_session(session, tmp_path / "r", cfg)
+    assert not (tmp_path / "r" / "result.toml").exists()
+    # auto goes on with the session's model and the coarse search, and says why
+    res = track_session(session, tmp_path / "r", TINY_VIDEO, stop_after=1)
+    assert res.details["subject"]["method"] == "session" and res.details["init_method"] == "search"
+    assert "failed" in res.details["subject"]["keypoints_fit_failed"]

@@ -298,10 +298,18 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
             _use_model(inputs, prev.model)
             subject_details = dict(prev.details.get("subject", {"method": "keypoints"}))
         else:
-            # its own random stream: the tracking's is the same with or without it
-            fit = fit_subject(inputs, rng=np.random.default_rng([config.seed, 1]))
-            _use_model(inputs, fit.model)
-            first_pose, subject_details = fit.pose, fit.details
+            try:
+                # its own random stream: the tracking's is the same with or without it
+                fit = fit_subject(inputs, rng=np.random.default_rng([config.seed, 1]))
+            except ValueError as exc:
+                if config.subject != "auto":
+                    raise
+                log.warning("%s; tracking with the session's model and the coarse search instead", exc)
+                subject_method = "session"
+                subject_details = {"method": "session", "keypoints_fit_failed": str(exc)}
+            else:
+                _use_model(inputs, fit.model)
+                first_pose, subject_details = fit.pose, fit.details
     t_subject = time.perf_counter() - t_subject
     init_method = config.init if config.init != "auto" else ("keypoints" if subject_method == "keypoints"
                                                               else "search")

@@ -74,8 +74,14 @@ def fit_subject(inputs, *, init_frames=(0, 3, 6, 9), shape_frames: int = 4, shap
     px = inputs.cameras[0].width / inputs.sources[0].size[0]  # working / full-resolution pixels
     model0 = inputs.model
     height = inputs.session.subject.height
-    init = initialise_from_keypoints(model0, inputs.cameras, [obs[k].keypoints for k in first], inputs.keypoint_mapping,
-                                     fit_scale=height is None, max_error_px=max_error_px * px, rng=rng)
+    try:
+        init = initialise_from_keypoints(model0, inputs.cameras, [obs[k].keypoints for k in first],
+                                         inputs.keypoint_mapping, fit_scale=height is None,
+                                         max_error_px=max_error_px * px, rng=rng)
+    except ValueError as exc:
+        raise ValueError(f"{inputs.session.folder}: fitting the subject to the keypoints of frames {first} failed "
+                         f"({exc}); is the subject in view of two cameras there? (--subject session keeps the "
+                         f"session's model)") from exc
     model = fill_torso(init.model)
     poses, frames_used = [init.pose], [0]
     for k in spread:
