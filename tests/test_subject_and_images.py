@@ -215,3 +215,44 @@ def test_a_subject_out_of_view_in_the_first_frames_is_named(synced, tmp_path):
     res = track_session(session, tmp_path / "r", TINY_VIDEO, stop_after=1)
     assert res.details["subject"]["method"] == "session" and res.details["init_method"] == "search"
     assert "failed" in res.details["subject"]["keypoints_fit_failed"]
+
+
+def test_calibrate_refine_a_session_names_the_refined_cameras(synced, tmp_path, capsys):
+    from scipy.spatial.transform import Rotation
+
+    from vimocap.geometry import rot_z
+    from vimocap.session.format import CalibrationResults
+    from vimocap.session.io import load_cameras, update_calibration
+    from vimocap.vision.calib_io import load_calibration, save_calibration
+
+    session = tmp_path / "s"
+    shutil.copytree(synced, session)
+    s = load_session(session)
+    true = load_cameras(s)
+    calib = session / s.cameras[0].calibration
+    turned = list(load_calibration(calib))
+    k = [c.name for c in turned].index(true[1].name)
+    R = Rotation.from_rotvec(np.radians([0.4, -0.5, 0.3])).as_matrix() @ turned[k].R_CW
+    turned[k] = turned[k].with_pose(R, -R @ turned[k].center_W)
+    save_calibration(calib, turned)
+    update_calibration(session, CalibrationResults(R_WI=rot_z(0.3), method="test"))
+    with np.load(session / "ground_truth" / "truth.npz") as z:
+        pts = z["joints_ref"].reshape(-1, 3)
+
+    def px(a, b):
+        return float(np.max(np.linalg.norm(a.project(pts) - b.project(pts), axis=-1)))
+
+    assert px(load_cameras(load_session(session))[1], true[1]) > 3.0
+    assert main(["calibrate", "refine", str(session), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    s2 = load_session(session)
+    assert s2.calibration.cameras == "calibration/refined.toml" and (session / "calibration" / "refined.toml").is_file()
+    np.testing.assert_allclose(s2.calibration.R_WI, rot_z(0.3))  # the rest of [calibration] is kept
+    cams = load_cameras(s2)
+    assert px(cams[1], true[1]) < 1.0
+    assert max(rep["corrections_deg"], key=rep["corrections_deg"].get) == true[1].name
+    for c in (0, 2):
+        assert px(cams[c], true[c]) < 0.5
+    # a session names its own keypoint files
+    assert main(["calibrate", "refine", str(session), "--keypoints", "a.json"]) == 2
+    assert "names its cameras' keypoint files" in capsys.readouterr().err

@@ -8,8 +8,8 @@ orientation about its own centre (the centres, the intrinsics and so the world f
 a camera's keypoints are compared with the points triangulated from the *other* cameras (DLT,
 :func:`vimocap.vision.camera.triangulate`), and the small rotation ``dR`` with
 ``R_CW' = dR R_CW`` minimising their robust (soft-L1) reprojection error is found by
-``scipy.optimize.least_squares``. Cameras are corrected one at a time, the one that disagrees
-most first, and only while that lowers its error markedly: the rig's orientations are nearly
+``scipy.optimize.least_squares``. Cameras are corrected one at a time, the one whose correction
+lowers the whole rig's error most first, and only while that gain is marked: the rig's orientations are nearly
 free to turn together (the scene shifted a few centimetres, every camera turned to follow it),
 so refitting all of them at once drifts along that direction instead of finding the one
 camera that is off.
@@ -123,6 +123,25 @@ def _median_errors(cams: Sequence[Camera], uv: np.ndarray, max_error_px: float) 
     return out
 
 
+def _fit_rotation(cams, uv_ref, uv, c, consistency_px, loss_scale_px) -> np.ndarray | None:
+    """The rotation dR (R_CW' = dR R_CW) of camera c that best reprojects the others' points onto
+    its keypoints (soft-L1), or None without enough points."""
+    cam = cams[c]
+    X = _loo_points(cams, uv_ref, c, consistency_px)
+    ok = np.isfinite(X).all(axis=1) & np.isfinite(uv[:, c]).all(axis=1)
+    ok[ok] = np.isfinite(cam.project(X[ok])).all(axis=1)  # in front, within the lens model
+    if ok.sum() < 3:
+        return None
+    Xc, target = X[ok], uv[ok, c]
+    scale = loss_scale_px if loss_scale_px is not None else 0.01 * max(cam.width, cam.height)
+
+    def residual(r):
+        return (_with_rotation(cam, Rotation.from_rotvec(r).as_matrix()).project(Xc) - target).ravel()
+
+    fit = least_squares(residual, np.zeros(3), loss="soft_l1", f_scale=scale, x_scale=1e-3)
+    return Rotation.from_rotvec(fit.x).as_matrix()
+
+
 def _with_rotation(cam: Camera, dR: np.ndarray) -> Camera:
     R = dR @ cam.R_CW
     return cam.with_pose(R, -R @ cam.center_W)
@@ -143,9 +162,9 @@ def refine_camera_rotations(cameras: Sequence[Camera], keypoints, *, min_confide
     within this (default 2 % of the larger image side). A camera with fewer than ``min_observations`` usable keypoints is kept; a
     correction above ``max_correction_deg`` is refused (the camera kept, named in
     ``rejected``): that is a wrong calibration, not a small error, and needs recalibrating.
-    Each step refits the camera with the largest error first and keeps the correction only
-    where it lowers that camera's median error by at least the fraction ``min_gain``; it stops
-    when no camera gains that much, or after ``rounds`` refits of every camera.
+    Each step fits every camera's correction and keeps the one that lowers the sum of the
+    cameras' median errors most, if by at least the fraction ``min_gain``; it stops when none
+    does, or after ``rounds`` corrections of every camera.
     """
     cams = list(cameras)
     if len(cams) < 3:
@@ -169,49 +188,40 @@ def refine_camera_rotations(cameras: Sequence[Camera], keypoints, *, min_confide
     uv_ref = uv.copy()  # the observations the cameras are checked against
     errors = [float(np.median(e)) if e.size else 0.0 for e in before]
     for _ in range(rounds * len(cams)):
-        # greedy, worst camera first: one camera off its calibration is put right without
-        # dragging the others (refitting all together drifts along the rig's near-gauge: the
-        # whole scene shifted a little with every camera turned to follow it)
-        accepted = False
-        for c in sorted(range(len(cams)), key=lambda i: -errors[i]):
-            if c in rejected or refits[c] >= rounds:
+        # greedy, one camera a step: each candidate's correction is fitted, and the one that lowers
+        # the whole rig's error most is kept (a camera off its calibration also throws off the
+        # others' triangulations, so its own error need not be the largest; correcting it lowers
+        # everyone's). Refitting all together instead drifts along the rig's near-gauge (the whole
+        # scene shifted a little with every camera turned to follow it).
+        now = float(np.sum(errors))
+        best = None
+        for c in range(len(cams)):
+            if c in rejected or refits[c] >= rounds or counts[c] < min_observations:
                 continue
-            if counts[c] < min_observations:
+            dR = _fit_rotation(cams, uv_ref, uv, c, consistency_px, loss_scale_px)
+            if dR is None:
                 continue
-            cam = cams[c]
-            X = _loo_points(cams, uv_ref, c, consistency_px)
-            ok = np.isfinite(X).all(axis=1) & np.isfinite(uv[:, c]).all(axis=1)
-            ok[ok] = np.isfinite(cam.project(X[ok])).all(axis=1)  # in front, within the lens model
-            Xc, target = X[ok], uv[ok, c]
-            scale = loss_scale_px if loss_scale_px is not None else 0.01 * max(cam.width, cam.height)
-
-            def residual(r, cam=cam, Xc=Xc, target=target):
-                return (_with_rotation(cam, Rotation.from_rotvec(r).as_matrix()).project(Xc) - target).ravel()
-
-            fit = least_squares(residual, np.zeros(3), loss="soft_l1", f_scale=scale, x_scale=1e-3)
-            dR = Rotation.from_rotvec(fit.x).as_matrix()
-            moved = _with_rotation(cam, dR)
-            err = float(np.median(np.linalg.norm(moved.project(Xc) - target, axis=-1)))
-            refits[c] += 1
-            if not err < errors[c] * (1.0 - min_gain):
-                continue
-            angle = math.degrees(Rotation.from_matrix(dR @ total[c]).magnitude())
-            if angle > max_correction_deg:
-                log.warning("camera %s: orientation correction %.2f deg exceeds %.2f deg, kept as calibrated", cam.name,
-                            angle, max_correction_deg)
-                rejected.add(c)
-                # a camera that far off must not be the reference of the others either
-                uv_ref[:, c] = np.nan
-                errors = _median_errors(cams, uv_ref, consistency_px)
-                accepted = True  # go on with the others
-                break
-            total[c] = dR @ total[c]
-            cams[c] = moved
+            trial = list(cams)
+            trial[c] = _with_rotation(cams[c], dR)
+            after_c = _median_errors(trial, uv_ref, consistency_px)
+            if best is None or sum(after_c) < best[0]:
+                best = (float(sum(after_c)), c, dR, after_c)
+        if best is None or not best[0] < now * (1.0 - min_gain):
+            break
+        _, c, dR, after_c = best
+        refits[c] += 1
+        angle = math.degrees(Rotation.from_matrix(dR @ total[c]).magnitude())
+        if angle > max_correction_deg:
+            log.warning("camera %s: orientation correction %.2f deg exceeds %.2f deg, kept as calibrated",
+                        names[c], angle, max_correction_deg)
+            rejected.add(c)
+            # a camera that far off must not be the reference of the others either
+            uv_ref[:, c] = np.nan
             errors = _median_errors(cams, uv_ref, consistency_px)
-            accepted = True
-            break
-        if not accepted:
-            break
+            continue
+        total[c] = dR @ total[c]
+        cams[c] = _with_rotation(cams[c], dR)
+        errors = after_c
     for c in range(len(cams)):
         if counts[c] < min_observations:
             log.warning("camera %s: %d keypoints seen with the others (need %d), orientation kept", names[c],
