@@ -14,7 +14,7 @@ import pytest
 from vimocap.body import joint_positions, standing_height
 from vimocap.cli.main import main
 from vimocap.evaluate.image_eval import image_agreement
-from vimocap.results import load_result, save_result, truth_result
+from vimocap.results import truth_result
 from vimocap.session.io import load_session, load_subject_model
 from vimocap.tracking.run import TrackConfig, track_session
 from vimocap.tracking.session_inputs import InputConfig, load_inputs

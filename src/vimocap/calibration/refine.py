@@ -39,7 +39,8 @@ __all__ = ["RotationRefinement", "refine_camera_rotations", "leave_one_out_error
 @dataclass(frozen=True)
 class RotationRefinement:
     """cameras: the refined cameras (same order); corrections: (C, 3, 3) each camera's total
-    correction ``dR`` (``R_CW' = dR R_CW``); corrections_deg: per camera name its angle; error_before_px / error_after_px: per camera the median distance of
+    correction ``dR`` (``R_CW' = dR R_CW``); corrections_deg: per camera name its angle;
+    error_before_px / error_after_px: per camera the median distance of
     its keypoints to the points triangulated from the other cameras, before and after;
     observations: per camera the number of keypoints compared; rejected: cameras whose
     correction exceeded the limit (kept as given)."""
@@ -99,6 +100,18 @@ def _loo_points(cameras: Sequence[Camera], uv: np.ndarray, c: int, max_error_px:
     return X
 
 
+def _loo_distances(cams: Sequence[Camera], uv_ref: np.ndarray, uv: np.ndarray,
+                   max_error_px: float) -> list[np.ndarray]:
+    """Per camera c, the distances (pixels) of its keypoints ``uv[:, c]`` to the projections of the
+    points triangulated from the other cameras' ``uv_ref``."""
+    out = []
+    for c, cam in enumerate(cams):
+        X = _loo_points(cams, uv_ref, c, max_error_px)
+        ok = np.isfinite(X).all(axis=1) & np.isfinite(uv[:, c]).all(axis=1)
+        out.append(np.linalg.norm(cam.project(X[ok]) - uv[ok, c], axis=-1))
+    return out
+
+
 def leave_one_out_errors(cameras: Sequence[Camera], keypoints, *, min_confidence: float = 0.5,
                          max_error_px: float = math.inf) -> list[np.ndarray]:
     """Per camera, the distances (pixels) of its keypoints to the projections of the points
@@ -106,21 +119,12 @@ def leave_one_out_errors(cameras: Sequence[Camera], keypoints, *, min_confidence
     max_error_px: points whose triangulating views disagree by more are left out."""
     cams = list(cameras)
     uv = _observations(_check_keypoints(cams, keypoints), min_confidence)
-    out = []
-    for c, cam in enumerate(cams):
-        X = _loo_points(cams, uv, c, max_error_px)
-        ok = np.isfinite(X).all(axis=1) & np.isfinite(uv[:, c]).all(axis=1)
-        out.append(np.linalg.norm(cam.project(X[ok]) - uv[ok, c], axis=-1))
-    return out
+    return _loo_distances(cams, uv, uv, max_error_px)
 
 
 def _median_errors(cams: Sequence[Camera], uv: np.ndarray, max_error_px: float) -> list[float]:
-    out = []
-    for c, cam in enumerate(cams):
-        X = _loo_points(cams, uv, c, max_error_px)
-        ok = np.isfinite(X).all(axis=1) & np.isfinite(uv[:, c]).all(axis=1)
-        out.append(float(np.median(np.linalg.norm(cam.project(X[ok]) - uv[ok, c], axis=-1))) if ok.any() else 0.0)
-    return out
+    """Per camera its median leave-one-out distance (0 where it has none: a camera left out)."""
+    return [float(np.median(e)) if e.size else 0.0 for e in _loo_distances(cams, uv, uv, max_error_px)]
 
 
 def _fit_rotation(cams, uv_ref, uv, c, consistency_px, loss_scale_px) -> np.ndarray | None:
@@ -159,7 +163,8 @@ def refine_camera_rotations(cameras: Sequence[Camera], keypoints, *, min_confide
     below ``min_confidence`` for missing ones (left/right swaps of a detector should be undone
     first: they are outliers here). loss_scale_px: soft-L1 scale (default 1 % of the larger
     image side). consistency_px: a point is used only where the views triangulating it agree
-    within this (default 2 % of the larger image side). A camera with fewer than ``min_observations`` usable keypoints is kept; a
+    within this (default 2 % of the larger image side). A camera with fewer than
+    ``min_observations`` usable keypoints is kept; a
     correction above ``max_correction_deg`` is refused (the camera kept, named in
     ``rejected``): that is a wrong calibration, not a small error, and needs recalibrating.
     Each step fits every camera's correction and keeps the one that lowers the sum of the
@@ -180,7 +185,7 @@ def refine_camera_rotations(cameras: Sequence[Camera], keypoints, *, min_confide
     names = [c.name for c in cams]
     if consistency_px is None:
         consistency_px = 0.02 * max(max(c.width, c.height) for c in cams)
-    before = leave_one_out_errors(cams, keypoints, min_confidence=min_confidence, max_error_px=consistency_px)
+    before = _loo_distances(cams, uv, uv, consistency_px)
     total = [np.eye(3) for _ in cams]
     counts = [int(e.size) for e in before]
     refits = [0] * len(cams)
@@ -227,11 +232,7 @@ def refine_camera_rotations(cameras: Sequence[Camera], keypoints, *, min_confide
             log.warning("camera %s: %d keypoints seen with the others (need %d), orientation kept", names[c],
                         counts[c], min_observations)
     # after: against the cameras kept as references (a refused camera is left out of the others')
-    after = []
-    for c, cam in enumerate(cams):
-        X = _loo_points(cams, uv_ref, c, consistency_px)
-        ok = np.isfinite(X).all(axis=1) & np.isfinite(uv[:, c]).all(axis=1)
-        after.append(np.linalg.norm(cam.project(X[ok]) - uv[ok, c], axis=-1))
+    after = _loo_distances(cams, uv_ref, uv, consistency_px)
     corr = {n: round(math.degrees(Rotation.from_matrix(R).magnitude()), 4) for n, R in zip(names, total)}
     med = lambda e: round(float(np.median(e)), 3) if e.size else float("nan")  # noqa: E731
     rep = RotationRefinement(tuple(cams), np.stack(total), corr, {n: med(e) for n, e in zip(names, before)},

@@ -38,10 +38,9 @@ from vimocap.results.build import build_result
 from vimocap.results.format import RESULT_FILE, TrackingResult, load_result, save_result, session_reference
 from vimocap.results.smooth import average_poses
 from vimocap.tracking.annealing import AnnealingConfig
-from vimocap.tracking.init import fit_pose_to_points, triangulate_keypoints
 from vimocap.tracking.session_inputs import InputConfig, SessionInputs, load_inputs
 from vimocap.tracking.start import initial_pose
-from vimocap.tracking.subject import fit_subject
+from vimocap.tracking.subject import fit_subject, keypoint_pose
 from vimocap.tracking.tracker import MODES, FrameInput, Tracker, TrackerConfig
 from vimocap.vision.energy import EnergyWeights
 
@@ -217,14 +216,10 @@ def _keypoint_pose(inputs: SessionInputs, obs, rng, x0=None) -> np.ndarray:
     """The model's least-squares pose to one frame's triangulated keypoints (init ``keypoints``)."""
     if inputs.keypoint_mapping is None or obs.keypoints is None:
         raise ValueError(f"init: 'keypoints' needs 2D keypoints in every camera of {inputs.session.folder}")
-    px = inputs.cameras[0].width / inputs.sources[0].size[0]
-    X, _, used = triangulate_keypoints(inputs.cameras, obs.keypoints, max_error_px=25.0 * px)
-    ok = used.sum(axis=0) >= 2
-    if ok.sum() < 6:
-        raise ValueError(f"init: 'keypoints': only {int(ok.sum())} keypoints are seen by two cameras in the first "
-                         f"frame; use init 'search'")
-    return fit_pose_to_points(inputs.model, inputs.keypoint_mapping, X, ok, fit_scale=False, scale=1.0, x0=x0,
-                              rng=rng).pose
+    try:
+        return keypoint_pose(inputs, obs.keypoints, x0=x0, rng=rng)
+    except ValueError as exc:
+        raise ValueError(f"init: 'keypoints': {exc} in the frame; use init 'search'") from exc
 
 
 def _true_first_pose(inputs: SessionInputs, i: int = 0) -> np.ndarray:

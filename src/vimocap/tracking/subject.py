@@ -36,7 +36,7 @@ from vimocap.tracking.init import (
 
 log = logging.getLogger(__name__)
 
-__all__ = ["SubjectFit", "fit_subject"]
+__all__ = ["SubjectFit", "fit_subject", "keypoint_pose"]
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,20 @@ class SubjectFit:
     model: BodyModel
     pose: np.ndarray
     details: dict = field(default_factory=dict)
+
+
+def keypoint_pose(inputs, keypoints, model: BodyModel | None = None, *, x0=None, headings: int = 4,
+                  restarts: int = 2, max_error_px: float = 25.0, rng=None) -> np.ndarray:
+    """(D,) least-squares pose of ``model`` (default ``inputs.model``) to one frame's keypoints
+    (C, J, 3) in the inputs' working pixels, triangulated first (``max_error_px``: outlier limit in
+    full-resolution pixels); ValueError where fewer than 6 keypoints are seen by two cameras."""
+    px = inputs.cameras[0].width / inputs.sources[0].size[0]  # working / full-resolution pixels
+    X, _, used = triangulate_keypoints(inputs.cameras, keypoints, max_error_px=max_error_px * px)
+    ok = used.sum(axis=0) >= 2
+    if ok.sum() < 6:
+        raise ValueError(f"only {int(ok.sum())} keypoints are seen by two cameras")
+    return fit_pose_to_points(inputs.model if model is None else model, inputs.keypoint_mapping, X, ok,
+                              fit_scale=False, scale=1.0, x0=x0, headings=headings, restarts=restarts, rng=rng).pose
 
 
 def fit_subject(inputs, *, init_frames=(0, 3, 6, 9), shape_frames: int = 4, shape_span: int = 100,
@@ -85,13 +99,12 @@ def fit_subject(inputs, *, init_frames=(0, 3, 6, 9), shape_frames: int = 4, shap
     model = fill_torso(init.model)
     poses, frames_used = [init.pose], [0]
     for k in spread:
-        X, _, used = triangulate_keypoints(inputs.cameras, obs[k].keypoints, max_error_px=max_error_px * px)
-        ok = used.sum(axis=0) >= 2
-        if ok.sum() < 6:
-            log.info("subject: frame %d has %d triangulated keypoints, not used for the shape", k, int(ok.sum()))
+        try:
+            poses.append(keypoint_pose(inputs, obs[k].keypoints, init.model, x0=poses[-1], headings=1, restarts=0,
+                                       max_error_px=max_error_px, rng=rng))
+        except ValueError as exc:
+            log.info("subject: frame %d not used for the shape (%s)", k, exc)
             continue
-        poses.append(fit_pose_to_points(init.model, inputs.keypoint_mapping, X, ok, fit_scale=False, scale=1.0,
-                                        x0=poses[-1], headings=1, restarts=0, rng=rng).pose)
         frames_used.append(k)
     frames_obs = [obs[k] for k in frames_used]
     # the filled trunk against the model's own: a clothed person needs the first, a body made of
