@@ -12,7 +12,7 @@ from vimocap.geometry import exp_so3, geodesic_angle
 from vimocap.manifold import reconstruct, reconstruct_reference, split_for_sensors
 
 MODEL = default_humanoid()
-TRACKING = ("pelvis", "r_shank", "l_shank", "r_foot", "l_foot")
+TRACKING = ("pelvis", "r_shank", "l_shank", "r_forearm", "l_forearm")
 
 
 def sensors(rng, segments=TRACKING):
@@ -41,17 +41,24 @@ def test_default_split_matches_the_paper():
         "imu_pelvis": "root",
         "imu_r_shank": "r_hip",
         "imu_l_shank": "l_hip",
-        "imu_r_foot": "r_ankle",
-        "imu_l_foot": "l_ankle",
+        "imu_r_forearm": "r_shoulder",
+        "imu_l_forearm": "l_shoulder",
     }
     assert sp.passive.sum() == 15
     assert sp.active_dofs.size == MODEL.n_dofs - 15
-    # knees and the root translation stay active
-    for name in ("r_knee_y", "l_knee_y", "root_tx", "root_tz"):
+    # knees, elbows and the root translation stay active
+    for name in ("r_knee_y", "l_knee_y", "r_elbow_y", "l_elbow_y", "root_tx", "root_tz"):
         assert not sp.passive[MODEL.dof_index(name)]
-    # the root orientation is solved before the hips, the hips before the ankles
+    # the root orientation is solved before the hips and shoulders
     order = [g.joint for g in sp.groups]
-    assert order.index("root") < order.index("r_hip") < order.index("r_ankle")
+    assert order.index("root") < order.index("r_hip") and order.index("root") < order.index("l_shoulder")
+
+
+def test_shank_and_foot_sensors_make_hip_then_ankle_passive():
+    sp = split_for_sensors(MODEL, sensors(np.random.default_rng(0), ("pelvis", "r_shank", "r_foot")))
+    order = [g.joint for g in sp.groups]
+    assert order == ["root", "r_hip", "r_ankle"]
+    assert not sp.passive[MODEL.dof_index("r_knee_y")]
 
 
 def test_forearm_sensor_makes_shoulder_passive_and_elbow_active():

@@ -28,8 +28,8 @@ from vimocap.sensors import (
 
 HUMAN = default_humanoid()
 PLACED = default_placement(HUMAN)
-TRACKING = ("pelvis", "r_shank", "l_shank", "r_foot", "l_foot")
-VALIDATION = ("chest", "r_upper_arm", "l_upper_arm", "r_forearm", "l_forearm")
+TRACKING = ("pelvis", "r_shank", "l_shank", "r_forearm", "l_forearm")
+VALIDATION = ("chest", "r_upper_arm", "l_upper_arm", "r_thigh", "l_thigh")
 
 
 def _signed_permutations() -> np.ndarray:
@@ -67,9 +67,9 @@ def test_default_positions_lie_on_the_skin_and_z_points_out():
         dist, normal = min((_capsule_normal(c, p.position_B) for c in caps), key=lambda d: abs(d[0]))
         assert abs(dist) < 1e-12, p.name
         assert abs(surface_distance(HUMAN, p)) < 1e-12
-        # z_S is the outward skin normal up to the strap misalignment (a few degrees; foot instep ~20 deg)
+        # z_S is the outward skin normal up to the strap misalignment (a few degrees)
         tilt = math.degrees(math.acos(np.clip(p.R_BS[:, 2] @ normal, -1, 1)))
-        assert tilt < (25.0 if p.segment.endswith("foot") else 8.0), (p.name, tilt)
+        assert tilt < 8.0, (p.name, tilt)
 
 
 def test_default_positions_are_anatomical():
@@ -77,15 +77,14 @@ def test_default_positions_are_anatomical():
     assert pos["pelvis"][0] < 0  # on the back (model faces +x)
     assert pos["chest"][0] > 0  # on the sternum
     for side, sign in (("r", -1.0), ("l", 1.0)):  # right side is y < 0: lateral straps
-        for seg in ("shank", "upper_arm", "forearm"):
+        for seg in ("thigh", "shank", "upper_arm", "forearm"):
             assert sign * pos[f"{side}_{seg}"][1] > 0.03, (side, seg)
-        assert pos[f"{side}_foot"][2] > HUMAN.segments[HUMAN.segment_index(f"{side}_foot")].capsules[0].p0[2]
         # the forearm sensor sits near the wrist: within 10 cm of the hand site, far from the elbow
         hand = HUMAN.sites[HUMAN.site_index(f"{side}_hand")].position
         assert np.linalg.norm(pos[f"{side}_forearm"] - hand) < 0.1
         assert np.linalg.norm(pos[f"{side}_forearm"]) > 0.15
     # left and right are mirror images in position (y -> -y)
-    for seg in ("shank", "foot", "upper_arm", "forearm"):
+    for seg in ("thigh", "shank", "upper_arm", "forearm"):
         np.testing.assert_allclose(pos[f"l_{seg}"], pos[f"r_{seg}"] * [1, -1, 1], atol=1e-6)  # URDF rounding
 
 

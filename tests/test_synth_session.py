@@ -54,7 +54,7 @@ def test_session_loads_and_is_complete(made, truth):
     again = load_session(s.folder)
     assert again == s
     assert s.camera_names == ("cam0", "cam1") and len(s.imus) == 10
-    assert [i.name for i in s.imus_with_role("tracking")] == ["pelvis", "r_shank", "l_shank", "r_foot", "l_foot"]
+    assert [i.name for i in s.imus_with_role("tracking")] == ["pelvis", "r_shank", "l_shank", "r_forearm", "l_forearm"]
     assert s.rates.imu_hz == 100.0 and s.rates.audio_hz == 48000.0
     assert s.sync is None and s.calibration is None  # offsets and R_WI are unknown to the session
     gt, summary = truth

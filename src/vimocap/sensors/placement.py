@@ -3,9 +3,11 @@
 An :class:`ImuPlacement` fixes one sensor ``S`` rigidly on one body segment ``B``: its mounting
 rotation ``R_BS`` (sensor frame to segment frame) and the position of its origin in the segment
 frame, on the skin (the surface of the segment's capsules). :func:`default_placement` gives the
-paper's ten sensors (Pons-Moll et al. 2011, section 5): five *tracking* sensors on the back and the
-lower limbs (sacrum, both shanks, both feet) and five *validation* sensors on the chest and the
-upper limbs (sternum, both upper arms, both forearms near the wrist).
+paper's ten sensors (Pons-Moll et al. 2011, supplement section 2): five *tracking* sensors on the
+back and the lower limbs (sacrum, both shanks, both forearms near the wrist) and five *validation*
+sensors on the chest and the upper limbs (sternum, both upper arms, both thighs). "Lower" and
+"upper" limbs are the distal and proximal segments of arms and legs: five and five, and the
+supplement's inverse kinematics solves the shoulder from a forearm sensor with the elbow active.
 
 Sensor axes follow the Xsens MTw/MTx housing: ``z_S`` is the normal of the base plate, pointing out
 of the skin; ``x_S`` lies along the long side of the housing. The default mounting adds a few
@@ -183,25 +185,25 @@ def _deg3(a: float, b: float, c: float) -> tuple[float, float, float]:
 
 
 #: The paper's ten sensors on :func:`vimocap.body.default_humanoid` (faces +x, y to its left, z up;
-#: right side at y < 0). Tracking: sacrum, lateral shanks (upper third), instep of the feet
-#: (the instep slopes ~20 deg, so ``z_S`` tilts forward). Validation: sternum, lateral upper arms,
-#: back of the forearms just above the wrist (arms hanging, palms to the thighs: the back of the
-#: wrist faces outwards). A few degrees of arbitrary strap misalignment on every sensor.
+#: right side at y < 0). Tracking: sacrum, lateral shanks (upper third), back of the forearms just
+#: above the wrist (arms hanging, palms to the thighs: the back of the wrist faces outwards).
+#: Validation: sternum, lateral upper arms, lateral thighs (middle). A few degrees of arbitrary
+#: strap misalignment on every sensor.
 DEFAULT_SENSOR_SPECS: tuple[SensorSpec, ...] = (
     SensorSpec("pelvis", "pelvis", "tracking", (-1.0, 0.0, -0.35), (0.0, 0.0, 1.0), 0.5, 0, _deg3(2.0, -3.0, 4.0)),
     SensorSpec("r_shank", "r_shank", "tracking", (0.0, -1.0, 0.0), (0.0, 0.0, 1.0), 0.3, 0, _deg3(3.0, -2.0, 5.0)),
     SensorSpec("l_shank", "l_shank", "tracking", (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), 0.3, 0, _deg3(-2.0, 4.0, -3.0)),
-    SensorSpec("r_foot", "r_foot", "tracking", (0.0, 0.0, 1.0), (1.0, 0.0, 0.0), 0.45, 0, _deg3(2.0, 20.0, -3.0)),
-    SensorSpec("l_foot", "l_foot", "tracking", (0.0, 0.0, 1.0), (1.0, 0.0, 0.0), 0.45, 0, _deg3(-3.0, 18.0, 2.0)),
+    SensorSpec("r_forearm", "r_forearm", "tracking", (0.0, -1.0, 0.0), (0.0, 0.0, -1.0), 0.9, 0,
+               _deg3(3.0, 4.0, -2.0)),
+    SensorSpec("l_forearm", "l_forearm", "tracking", (0.0, 1.0, 0.0), (0.0, 0.0, -1.0), 0.9, 0,
+               _deg3(-4.0, -2.0, 3.0)),
     SensorSpec("chest", "chest", "validation", (1.0, 0.0, -0.2), (0.0, 0.0, 1.0), 0.5, 0, _deg3(-3.0, 2.0, -4.0)),
     SensorSpec("r_upper_arm", "r_upper_arm", "validation", (0.0, -1.0, 0.0), (0.0, 0.0, -1.0), 0.5, 0,
                _deg3(4.0, -3.0, 2.0)),
     SensorSpec("l_upper_arm", "l_upper_arm", "validation", (0.0, 1.0, 0.0), (0.0, 0.0, -1.0), 0.5, 0,
                _deg3(-2.0, 3.0, 5.0)),
-    SensorSpec("r_forearm", "r_forearm", "validation", (0.0, -1.0, 0.0), (0.0, 0.0, -1.0), 0.9, 0,
-               _deg3(3.0, 4.0, -2.0)),
-    SensorSpec("l_forearm", "l_forearm", "validation", (0.0, 1.0, 0.0), (0.0, 0.0, -1.0), 0.9, 0,
-               _deg3(-4.0, -2.0, 3.0)),
+    SensorSpec("r_thigh", "r_thigh", "validation", (0.0, -1.0, 0.0), (0.0, 0.0, 1.0), 0.5, 0, _deg3(2.0, 3.0, -3.0)),
+    SensorSpec("l_thigh", "l_thigh", "validation", (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), 0.5, 0, _deg3(-3.0, 1.0, 2.0)),
 )
 
 
@@ -303,8 +305,8 @@ def place_sensors(model: BodyModel, specs: Iterable[SensorSpec], *, mounting_jit
 
 def default_placement(model: BodyModel, config: PlacementConfig | None = None, *, rng=None) -> tuple[ImuPlacement, ...]:
     """The paper's ten sensors on ``model`` (see :data:`DEFAULT_SENSOR_SPECS`): five tracking
-    (pelvis/sacrum, both shanks, both feet) then five validation (chest/sternum, both upper arms,
-    both forearms near the wrist).
+    (pelvis/sacrum, both shanks, both forearms near the wrist) then five validation
+    (chest/sternum, both upper arms, both thighs).
 
     Positions follow the model's capsules, so a scaled model (``scale_to_height``) gets scaled
     positions. ``config.mounting_jitter_rad > 0`` adds a random mounting rotation per sensor
