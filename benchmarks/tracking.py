@@ -12,7 +12,8 @@ result smoothed offline (``<mode>_smoothed``: ``vimocap smooth``, LOESS over ``-
 seconds; the fps stays the tracker's).
 
 ``python benchmarks/tracking.py [--clips walk run] [--duration 5] [--particles 150] [--layers 6]
-[--refine-particles 60] [--refine-layers 4] [--keypoints 0] [--twist-motion 0.02] [--step 2] [--working-width 200]
+[--refine-particles 60] [--refine-layers 4] [--keypoints 0] [--twist-motion 0.02] [--offset-rate 0.1]
+[--imu-window S] [--step 2] [--working-width 200]
 [--smooth-window 0.4] [--passes 1] [--out DIR]``
 """
 
@@ -60,6 +61,10 @@ def main() -> None:
                     help="weight of the twist motion prior (default %(default)s; 0 off)")
     ap.add_argument("--passes", type=int, choices=(1, 2), default=TrackConfig.passes,
                     help="tracking passes (2: forward and backward, averaged; default %(default)s)")
+    ap.add_argument("--offset-rate", type=float, default=TrackConfig.offset_rate,
+                    help="hybrid: learning rate of the tracking sensors' constant offsets (default %(default)s; 0 off)")
+    ap.add_argument("--imu-window", type=float, default=None,
+                    help="IMU orientations averaged over this window, s (default: one tracked frame; 0: slerp alone)")
     ap.add_argument("--step", type=int, default=2, help="track every STEP-th frame (default 2: 25 fps of 50)")
     ap.add_argument("--modes", nargs="+", default=["hybrid", "video"])
     ap.add_argument("--smooth-window", type=float, default=SmoothConfig.window_s,
@@ -69,12 +74,14 @@ def main() -> None:
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="vimocap-bench-tracking-"))
     track = TrackConfig(particles=args.particles, layers=args.layers, refine_particles=args.refine_particles,
                         refine_layers=args.refine_layers, keypoints=args.keypoints,
-                        twist_motion_weight=args.twist_motion, passes=args.passes,
-                        inputs=InputConfig(working_width=args.working_width, step=args.step))
+                        twist_motion_weight=args.twist_motion, passes=args.passes, offset_rate=args.offset_rate,
+                        inputs=InputConfig(working_width=args.working_width, step=args.step,
+                                           imu_window=args.imu_window))
     report = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
               "date": time.strftime("%Y-%m-%d"), "particles_x_layers": f"{args.particles}x{args.layers}",
               "refine_particles_x_layers": f"{args.refine_particles}x{args.refine_layers}",
               "keypoints": args.keypoints, "twist_motion_weight": args.twist_motion, "passes": args.passes,
+              "offset_rate": args.offset_rate, "imu_window_s": args.imu_window, "velocity_joints": track.velocity_joints,
               "working_width": args.working_width, "step": args.step, "smooth_window_s": args.smooth_window,
               "clips": {}}
     for clip in _clips(args.clips):

@@ -66,6 +66,47 @@ def test_resample_quaternions_against_scipy():
         resample_quaternions(t, q, [t[-1] + 0.1])
 
 
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.floats(0.0, 6.0), st.sampled_from([0.02, 0.04, 0.05, 0.1]))
+def test_windowed_resample_keeps_a_steady_turn_exactly(seed, rate, window):
+    # about one fixed axis at a steady rate, the samples of a symmetric window sum to a
+    # quaternion along the centre's: the mean is the slerp at the frame time
+    rng = np.random.default_rng(seed)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    t = np.arange(300) / 100.0
+    q = rotvec_to_quat(rate * t[:, None] * axis)
+    t_new = rng.uniform(0.5, 2.4, 20)
+    got = quat_to_matrix(resample_quaternions(t, q, t_new, window))
+    want = quat_to_matrix(resample_quaternions(t, q, t_new))
+    assert np.rad2deg(geodesic_angle(got, want)).max() < 1e-6
+
+
+def test_windowed_resample_divides_white_noise():
+    from vimocap.stats import sample_rotation_noise
+
+    # 100 Hz with 2.5 deg white noise, averaged over 40 ms (trapezoid weights 1/2, 1, 1, 1, 1/2):
+    # RMS reduced by sqrt(3.5) / 4 = 0.468; about 2,000 frames give the ratio within a few percent
+    rng = np.random.default_rng(3)
+    t = np.arange(20000) / 100.0
+    R_true = np.broadcast_to(np.eye(3), (t.size, 3, 3))
+    noisy = sample_rotation_noise(R_true, np.deg2rad(2.5), rng=rng)
+    from vimocap.geometry.quaternions import matrix_to_quat
+
+    q = matrix_to_quat(noisy)
+    t_new = np.arange(1, 1991) * 0.1 + 0.3
+    plain = resample_quaternions(t, q, t_new)
+    mean = resample_quaternions(t, q, t_new, window=0.04)
+    rms = lambda x: float(np.sqrt(np.mean(geodesic_angle(quat_to_matrix(x), np.eye(3)) ** 2)))  # noqa: E731
+    assert rms(plain) == pytest.approx(np.deg2rad(2.5), rel=0.05)
+    assert rms(mean) / rms(plain) == pytest.approx(np.sqrt(3.5) / 4.0, rel=0.06)
+    # window 0 is the plain slerp, bit for bit; a bad window is named
+    assert np.array_equal(resample_quaternions(t, q, t_new, 0.0), plain)
+    for bad in (-0.01, float("nan")):
+        with pytest.raises(ValueError, match="window"):
+            resample_quaternions(t, q, t_new, bad)
+
+
 # ---------------------------------------------------------------------------- inputs and stages
 def test_inputs_pair_frames_and_imus_on_the_reference_clock(processed):
     session, _, _, truth = processed

@@ -83,7 +83,10 @@ MODEL = default_humanoid()
 W, H = 80, 45
 
 
-def _scene(n_frames=4, seed=0):
+PAPER_SENSORS = ("pelvis", "r_shank", "l_shank", "r_forearm", "l_forearm")
+
+
+def _scene(n_frames=4, seed=0, segments=PAPER_SENSORS):
     rng = np.random.default_rng(seed)
     K = intrinsic_matrix(75.0, 75.0, W / 2 - 0.5, H / 2 - 0.5)
     cams = [Camera.look_at(f"c{i}", W, H, K, [4.5 * np.cos(a), 4.5 * np.sin(a), 1.3], [0, 0, 0.9])
@@ -94,7 +97,7 @@ def _scene(n_frames=4, seed=0):
     X[:, 0] = 0.4 * t  # walking forward
     for name, amp in (("r_hip_y", -0.5), ("l_hip_y", 0.5), ("r_knee_y", 0.6), ("r_shoulder_y", 0.4)):
         X[:, MODEL.dof_index(name)] = amp * np.sin(2 * np.pi * t)
-    sens = [(f"imu_{s}", s, exp_so3(rng.normal(size=3) * 0.3)) for s in ("pelvis", "r_shank", "l_shank", "r_foot", "l_foot")]
+    sens = [(f"imu_{s}", s, exp_so3(rng.normal(size=3) * 0.3)) for s in segments]
     split = split_for_sensors(MODEL, sens)
     R, _ = forward_kinematics(MODEL, X)
     R_IS = np.stack([R[:, MODEL.segment_index(s)] @ R_BS for _, s, R_BS in sens], axis=1)
@@ -285,13 +288,20 @@ def test_twist_prior_measures_the_turn_about_the_bone_whatever_the_swing():
 
 
 def test_the_chest_refinement_holds_the_arms_and_head_directions():
-    cams, split, _, X, _ = _scene(1)
+    # sensors on the legs only: the arms hang off the chest with no IMU chain through it
+    cams, split, _, X, _ = _scene(1, segments=("pelvis", "r_shank", "l_shank", "r_foot", "l_foot"))
     trk = Tracker(MODEL, cams, TrackerConfig(mode="hybrid", refine_particles=10, refine_hold_children=True),
                   split=split)
     held = [(h[0].name, sorted(c.name for c in h[1])) for h in trk._group_held if h is not None]
     assert held == [("chest", ["l_shoulder", "neck", "r_shoulder"])]
     off = Tracker(MODEL, cams, TrackerConfig(mode="hybrid", refine_particles=10), split=split)
     assert all(h is None for h in off._group_held)
+    # the paper's forearm sensors put the chest on the arms' IMU chains: the hybrid projection
+    # re-solves the shoulders when the chest moves, so nothing is held
+    cams, split, _, X, _ = _scene(1)
+    on_chain = Tracker(MODEL, cams, TrackerConfig(mode="hybrid", refine_particles=10, refine_hold_children=True),
+                       split=split)
+    assert all(h is None for h in on_chain._group_held)
 
 
 def test_the_euler_twist_prior_of_the_heading_search_is_kept():
@@ -586,3 +596,48 @@ def test_the_first_pose_search_has_no_motion_prior():
     assert held._motion_prior_on
     held._set_reference(stale)
     assert held._energy(frames[0].obs, X[:1])[0] > plain._energy(frames[0].obs, X[:1])[0] + 1.0
+
+
+@pytest.mark.parametrize("seed", [5, 6, 7])
+def test_learnt_sensor_offsets_absorb_a_strap_turned_against_its_nominal_mounting(seed):
+    """offset_rate: the shank sensors' nominal R_BS are 4 deg off their true mountings (the same
+    error in every frame). Noise hypotheses drawn around learnt offsets track the frames after
+    the first ten closer than hypotheses drawn around the measurement (measured: 2-9 mm better
+    on five seeds at this small resolution); the offsets stay within their 3-sigma bound, and
+    at rate 0 they stay zero."""
+    rng = np.random.default_rng(seed)
+    w, h = 160, 90
+    K = intrinsic_matrix(150.0, 150.0, w / 2 - 0.5, h / 2 - 0.5)
+    cams = [Camera.look_at(f"c{i}", w, h, K, [4.5 * np.cos(a), 4.5 * np.sin(a), 1.3], [0, 0, 0.9])
+            for i, a in enumerate(np.linspace(0, 2 * np.pi, 4, endpoint=False) + 0.4)]
+    n = 30
+    X = np.zeros((n, MODEL.n_dofs))
+    X[:, 2] = 0.92
+    t = np.arange(n) / 25.0
+    for name, amp in (("r_hip_y", -0.5), ("l_hip_y", 0.5), ("r_knee_y", 0.6), ("l_knee_y", 0.4), ("r_hip_z", 0.3),
+                      ("l_hip_x", 0.2)):
+        X[:, MODEL.dof_index(name)] = amp * np.sin(2 * np.pi * t)
+    true = [(f"imu_{s}", s, exp_so3(rng.normal(size=3) * 0.3)) for s in PAPER_SENSORS]
+    delta = {"imu_r_shank": np.array([0.04, -0.05, 0.03]), "imu_l_shank": np.array([-0.05, 0.03, 0.04])}
+    nominal = [(nm, s, R_BS @ exp_so3(delta[nm]) if nm in delta else R_BS) for nm, s, R_BS in true]
+    split = split_for_sensors(MODEL, nominal)
+    R, _ = forward_kinematics(MODEL, X)
+    R_IS = np.stack([R[:, MODEL.segment_index(s)] @ R_BS for _, s, R_BS in true], axis=1)
+    noisy = np.stack([sample_rotation_noise(R_IS[i], np.deg2rad(1.0), rng=rng) for i in range(n)])
+    masks = render_silhouettes(project_capsules(MODEL, cams, X))
+    frames = [FrameInput(FrameObservation(masks[i]), noisy[i]) for i in range(n)]
+    cfg = TrackerConfig(mode="hybrid", annealing=AnnealingConfig(particles=80, layers=4), orientation_sigma_deg=2.5,
+                        offset_rate=0.2)
+    truth_j = joint_positions(MODEL, X)
+    errors = {}
+    for rate in (0.2, 0.0):
+        trk = Tracker(MODEL, cams, dataclasses.replace(cfg, offset_rate=rate), split=split)
+        res = trk.track(frames, X[0], rng=1)
+        errors[rate] = float(np.linalg.norm(joint_positions(MODEL, res.poses) - truth_j, axis=-1)[10:].mean())
+        bound = 3.0 * np.deg2rad(2.5) / np.sqrt(3.0)
+        assert trk.sensor_offsets.shape == (5, 3) and np.abs(trk.sensor_offsets).max() <= bound + 1e-12
+        if rate == 0.0:
+            assert np.all(trk.sensor_offsets == 0)
+    assert errors[0.2] < errors[0.0], errors
+    with pytest.raises(ValueError, match="offset_rate"):
+        TrackerConfig(offset_rate=1.5)

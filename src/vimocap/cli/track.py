@@ -39,6 +39,13 @@ def add_parser(sub) -> None:
                    help="1: forward in time (default); 2: offline, also backward from a search of the last frame, "
                         "each frame the mean of the two passes (twice the time; the MPJPE ~10-20 %% lower on the "
                         "benchmark sessions)")
+    p.add_argument("--offset-rate", type=float, default=TrackConfig.offset_rate, metavar="RATE",
+                   help="hybrid: how fast each tracking sensor's constant orientation offset (a strap turned "
+                        "against its R_BS, R_WI a little off) is learnt from the images, per frame (default "
+                        "%(default)s; 0 off)")
+    p.add_argument("--imu-window", type=float, default=None, metavar="SECONDS",
+                   help="IMU orientations averaged over this window around each tracked frame (default: one "
+                        "tracked-frame period; 0: the orientation at the frame time alone)")
     p.add_argument("--subject", choices=SUBJECT_METHODS, default=TrackConfig.subject,
                    help="the body model: the session's (its model file, else the default humanoid at [subject] "
                         "height), fitted to the first frames' keypoints and masks (size, trunk, capsule radii), or "
@@ -63,8 +70,9 @@ def config_from_args(args) -> TrackConfig:
                        init=getattr(args, "init", TrackConfig.init),
                        checkpoint_every=args.checkpoint_every, init_restarts=args.init_restarts,
                        twist_motion_weight=args.twist_motion, passes=getattr(args, "passes", TrackConfig.passes),
+                       offset_rate=getattr(args, "offset_rate", TrackConfig.offset_rate),
                        inputs=InputConfig(working_width=args.width, step=args.step, start=args.start, end=args.end,
-                                          masks=args.masks))
+                                          masks=args.masks, imu_window=getattr(args, "imu_window", None)))
 
 
 def run(args) -> int:

@@ -235,8 +235,15 @@ def quat_slerp(q0_wxyz, q1_wxyz, u) -> np.ndarray:
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
-def resample_quaternions(t, q_wxyz, t_new) -> np.ndarray:
+def resample_quaternions(t, q_wxyz, t_new, window: float = 0.0) -> np.ndarray:
     """Orientations (N, ..., 4) sampled at increasing times ``t`` (N,), s, slerped at ``t_new`` (M,).
+
+    window > 0 (s): each new sample is instead the mean orientation over ``t_new +- window / 2``
+    (box filter: the slerped signal at the sample spacing, trapezoid weights, sign-aligned
+    quaternions summed and normalised; the window is clipped to the samples' span). Why: taking
+    every k-th sample of a faster sensor keeps all of its per-sample noise, averaging over the
+    new sample period divides white noise by about the square root of the samples averaged
+    (the anti-alias filter of a decimation).
 
     Times outside ``[t[0], t[-1]]`` raise ValueError (no extrapolation of orientations)."""
     t = np.asarray(t, dtype=np.float64)
@@ -252,6 +259,27 @@ def resample_quaternions(t, q_wxyz, t_new) -> np.ndarray:
     if t_new.size and (t_new.min() < t[0] - eps or t_new.max() > t[-1] + eps):
         raise ValueError(f"t_new: times [{t_new.min():.6g}, {t_new.max():.6g}] s reach outside the samples' "
                          f"[{t[0]:.6g}, {t[-1]:.6g}] s")
+    if not (np.isfinite(window) and window >= 0):
+        raise ValueError(f"window: expected a duration >= 0 s, got {window!r}")
+    centre = _slerp_at(t, q, t_new)
+    if window == 0 or t_new.size == 0:
+        return centre
+    half = 0.5 * float(window)
+    n = int(np.ceil(half / float(np.median(np.diff(t))) - 1e-9))
+    if n < 1:
+        return centre
+    offsets = np.linspace(-half, half, 2 * n + 1)
+    w = np.ones(offsets.size)
+    w[[0, -1]] = 0.5
+    acc = np.zeros_like(centre)
+    for dt, wk in zip(offsets, w):
+        qk = _slerp_at(t, q, np.clip(t_new + dt, t[0], t[-1]))
+        sign = np.where(np.sum(qk * centre, axis=-1, keepdims=True) < 0, -1.0, 1.0)
+        acc += wk * sign * qk
+    return acc / np.linalg.norm(acc, axis=-1, keepdims=True)
+
+
+def _slerp_at(t: np.ndarray, q: np.ndarray, t_new: np.ndarray) -> np.ndarray:
     i1 = np.clip(np.searchsorted(t, t_new, side="right"), 1, t.size - 1)
     i0 = i1 - 1
     u = np.clip((t_new - t[i0]) / (t[i1] - t[i0]), 0.0, 1.0)

@@ -121,7 +121,7 @@ class TrackConfig:
     keypoints: float = 0.0
     keypoint_tau: float = 3.0
     velocity: float = 0.5
-    velocity_joints: bool = False
+    velocity_joints: bool = True
     refine_particles: int = 60
     refine_layers: int = 4
     twist_candidates: int = 12
@@ -130,6 +130,7 @@ class TrackConfig:
     refine_hold_children: bool = False
     limb_prediction: bool = True
     passes: int = 1
+    offset_rate: float = 0.1
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -176,7 +177,7 @@ class TrackConfig:
                              refine_particles=self.refine_particles, refine_layers=self.refine_layers,
                              twist_candidates=self.twist_candidates, global_candidates=self.global_candidates,
                              candidate_margin=self.candidate_margin,
-                             refine_hold_children=self.refine_hold_children)
+                             refine_hold_children=self.refine_hold_children, offset_rate=self.offset_rate)
 
     def as_table(self) -> dict:
         d = dataclasses.asdict(self)
@@ -309,6 +310,7 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
     init_method = config.init if config.init != "auto" else ("keypoints" if subject_method == "keypoints"
                                                               else "search")
     tracker = tracker_for(inputs, config)
+    tracked_names = [inputs.sensor_names[k] for k in np.asarray(inputs.tracking, dtype=np.int64)]
     T = inputs.frames
     start = 0
     poses, energies = [], []
@@ -327,6 +329,9 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
         rng = _restore_rng(prev.details["rng_state"])
         for k, v in prev.timings.items():
             tracker.timings[k] = float(v)
+        if prev.details.get("sensor_offsets_rad") is not None:
+            tracker.sensor_offsets = np.array([prev.details["sensor_offsets_rad"][n] for n in tracked_names],
+                                              dtype=np.float64).reshape(-1, 3)
         log.info("%s: resuming after frame %d of %d", out, start, T)
     else:
         rng = np.random.default_rng(config.seed)
@@ -335,6 +340,15 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
         return FrameInput(obs, None if inputs.R_IS is None else inputs.R_IS[i, inputs.tracking])
 
     extra_details: dict = {}
+
+    def offsets() -> dict:
+        # the learnt sensor offsets (TrackerConfig.offset_rate): in the details, so that a resumed
+        # run goes on from them
+        o = tracker.sensor_offsets
+        if o is None or config.offset_rate == 0:
+            return {}
+        return {"sensor_offsets_rad": {n: [float(v) for v in o[k]] for k, n in enumerate(tracked_names)},
+                "sensor_offsets_deg": {n: float(np.rad2deg(np.linalg.norm(o[k]))) for k, n in enumerate(tracked_names)}}
 
     def snapshot(complete: bool) -> TrackingResult:
         n = len(poses)
@@ -348,7 +362,7 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
                                      "init_timings": dict(init_timings),
                                      "particles_x_layers": f"{config.particles}x{config.layers}",
                                      "working_size": list(inputs.cameras[0].size), "init_method": init_method,
-                                     "subject": subject_details, **extra_details})
+                                     "subject": subject_details, **offsets(), **extra_details})
 
     joint_dofs = inputs.model.dof_is_rotation  # the velocity start moves the root translation only
     bar = None

@@ -59,7 +59,10 @@ class InputConfig:
     video alone). edges: the chamfer term's edges: "mask" (the mask outline), "image" (Canny edges
     of the video frames at the working resolution: limbs in front of the trunk have edges there,
     not in the mask) or None. keypoints: use the cameras' 2D keypoints where every camera has them
-    (below ``keypoint_min_confidence`` a keypoint counts as missing)."""
+    (below ``keypoint_min_confidence`` a keypoint counts as missing). imu_window: the IMU
+    orientations at each tracked frame are their mean over this window, s, centred on the
+    frame (None: one tracked-frame period, ``step`` / fps; 0: slerped at the frame time alone;
+    :func:`vimocap.geometry.resample_quaternions`)."""
 
     working_width: int = 200
     step: int = 1
@@ -70,6 +73,7 @@ class InputConfig:
     edges: str | None = "mask"
     keypoints: bool = True
     keypoint_min_confidence: float = 0.5
+    imu_window: float | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.working_width, bool) or not isinstance(self.working_width, int) or not 16 <= self.working_width <= 4096:
@@ -80,6 +84,9 @@ class InputConfig:
             raise ValueError(f"masks: expected 'auto', 'files' or 'background', got {self.masks!r}")
         if self.edges not in ("mask", "image", None):
             raise ValueError(f"edges: expected 'mask', 'image' or None, got {self.edges!r}")
+        w = self.imu_window
+        if w is not None and (isinstance(w, bool) or not isinstance(w, (int, float)) or not (np.isfinite(w) and w >= 0)):
+            raise ValueError(f"imu_window: expected None (one tracked frame) or a duration >= 0 s, got {w!r}")
         if self.start is not None and self.end is not None and not self.end > self.start:
             raise ValueError(f"start, end: expected end > start, got {self.start}, {self.end}")
 
@@ -294,7 +301,11 @@ def load_inputs(folder_or_session, config: InputConfig = InputConfig()) -> Sessi
     t = t[sel]
     R_IS = None
     if use_imus:
-        R_IS = np.stack([quat_to_matrix(resample_quaternions(r.t + imu_offset, r.q_IS_wxyz, t)) for r in recs], axis=1)
+        window = config.imu_window
+        if window is None:
+            window = config.step * (1.0 + drifts.get(ref, 0.0)) / session.camera(ref).fps
+        R_IS = np.stack([quat_to_matrix(resample_quaternions(r.t + imu_offset, r.q_IS_wxyz, t, window)) for r in recs],
+                        axis=1)
     cal = session.calibration
     R_WI = np.eye(3) if cal is None or cal.R_WI is None else np.array(cal.R_WI)
     R_BS = []

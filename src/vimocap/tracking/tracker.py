@@ -119,7 +119,10 @@ class TrackerConfig:
     the root's, about the rest pose). twist_motion_weight, twist_motion_std, twist_motion_hinge,
     twist_motion_cap: the twist motion prior (module docstring): weight; per joint its per-frame
     spread, pairs (joint name, rad), joints not named not held; whether a bent hinge below a joint
-    frees its twist; the robust cap (in spreads)."""
+    frees its twist; the robust cap (in spreads).
+    offset_rate: hybrid mode, how fast each tracking sensor's constant orientation offset is
+    learnt from the images (see :meth:`Tracker.step`; 0: off, every frame's noise hypotheses
+    are drawn around the measurement)."""
 
     mode: str = "hybrid"
     annealing: AnnealingConfig = field(default_factory=AnnealingConfig)
@@ -147,6 +150,7 @@ class TrackerConfig:
     global_candidates: int = 0
     refine_hold_children: bool = False
     candidate_margin: float = 0.05
+    offset_rate: float = 0.0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -195,6 +199,9 @@ class TrackerConfig:
         object.__setattr__(self, "twist_motion_std", tuple(steps))
         if not self.keypoint_max_error_px > 0:
             raise ValueError(f"keypoint_max_error_px: expected > 0, got {self.keypoint_max_error_px}")
+        r = self.offset_rate
+        if isinstance(r, bool) or not isinstance(r, (int, float, np.floating)) or not 0.0 <= r <= 1.0:
+            raise ValueError(f"offset_rate: expected a fraction in [0, 1], got {self.offset_rate!r}")
 
 
 @dataclass(frozen=True)
@@ -366,6 +373,9 @@ class Tracker:
         self._site_seg = np.array([model.segment_index(st.segment) for st in model.sites], dtype=np.int64)
         self._site_pos = np.array([st.position for st in model.sites]).reshape(-1, 3)
         self._x_prev: np.ndarray | None = None
+        #: (S, 3) the tracking sensors' learnt orientation offsets (rotation vectors, sensor
+        #: frame, rad; :meth:`step`), or None before the first hybrid frame
+        self.sensor_offsets: np.ndarray | None = None
         # per-limb refinement groups, with the capsules each moves (None: all; the rest is drawn
         # once per group) and whether it runs through the hybrid projection (a leg under shank and
         # foot sensors holds passive DoFs; arms and head are on no IMU chain)
@@ -523,6 +533,15 @@ class Tracker:
         drawn from the vMF noise model (RMS angle ``orientation_sigma_deg``) and bounded to 3
         sigma per axis. The hypotheses are resampled and diffused with the active DoFs, so the
         image energy selects the sensor orientations within their noise along with the pose.
+
+        With ``offset_rate > 0`` the hypotheses are drawn around a learnt offset ``o_s`` instead
+        of zero, and after the frame ``o_s <- o_s + offset_rate (v_s - o_s)`` with ``v_s`` the
+        estimate's hypothesis (both bounded to 3 sigma per axis). Why: a strap turned against its
+        nominal ``R_BS``, or an ``R_WI`` heading a degree off, is an error the sensor repeats every
+        frame, while the images pull each frame's hypothesis only part of the way towards the
+        truth; averaged over frames that pull finds the constant part (a bias estimate, as an
+        inertial filter keeps for its gyroscopes). The offsets persist across calls
+        (:attr:`sensor_offsets`).
         """
         rng = as_rng(rng)
         cfg = self.config
@@ -569,12 +588,14 @@ class Tracker:
         x0[:, self.active] += rng.normal(size=(N, self.active.size)) * self.prior_std[self.active]
         lower, upper, active = self.lower, self.upper, self.active
         if K:
-            draws = sample_rotation_noise(np.eye(3), sigma, size=(N, S), rng=rng)
-            v0 = log_so3(draws).reshape(N, K)
             bound = np.full(K, 3.0 * sigma / np.sqrt(3.0))
-            v0 = np.clip(v0, -bound, bound)
+            if self.sensor_offsets is None or self.sensor_offsets.shape != (S, 3):
+                self.sensor_offsets = np.zeros((S, 3))
+            o = self.sensor_offsets.reshape(K) if cfg.offset_rate > 0 else np.zeros(K)
+            draws = sample_rotation_noise(np.eye(3), sigma, size=(N, S), rng=rng)
+            v0 = np.clip(o + log_so3(draws).reshape(N, K), o - bound, o + bound)
             x0 = np.concatenate([x0, v0], axis=1)
-            lower, upper = np.concatenate([lower, -bound]), np.concatenate([upper, bound])
+            lower, upper = np.concatenate([lower, o - bound]), np.concatenate([upper, o + bound])
             active = np.concatenate([active, D + np.arange(K)])
         self._set_reference(centre)
         inner_before = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"]
@@ -589,6 +610,9 @@ class Tracker:
         if cfg.mode != "video":
             est = project(est[None], rng)[0][0]
         noise = est[D:]
+        if K and cfg.offset_rate > 0:
+            o = self.sensor_offsets.reshape(K)
+            self.sensor_offsets = np.clip(o + cfg.offset_rate * (noise - o), -bound, bound).reshape(S, 3)
         est = est[:D]
         energy = float(self._energy(frame.obs, est[None])[0])
         if self.limb_groups:
