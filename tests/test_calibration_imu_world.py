@@ -121,7 +121,7 @@ def test_joint_problem_needs_two_frames_and_two_rotation_axes(scene):
 def test_single_frame_heading_is_exact_but_flagged(scene, caplog):
     with caplog.at_level(logging.WARNING, logger="vimocap.calibration.imu_world"):
         fit = estimate_R_WI(scene["R_WB"][0, 0], scene["R_BS"][0], scene["R_IS"][0, 0])
-    assert "single pair" in caplog.text and fit.n == 1 and fit.rms_deg < 1e-6
+    assert "single pair" in caplog.text and fit.n == 1 and fit.rms_deg < 1e-5
     # Noise is not averaged away: the error is the single sample's noise.
     assert _deg(fit.R, scene["R_WI"]) > 0.05
 
@@ -177,7 +177,7 @@ def test_wahba_and_its_degenerate_cases():
     v = rng.normal(size=(20, 3))
     fit = wahba(v, v @ R.T)
     np.testing.assert_allclose(fit.R, R, atol=1e-12)
-    assert fit.max_deg < 1e-6
+    assert fit.max_deg < 1e-5  # an angle from arccos near 1 resolves only sqrt(2 eps) rad = 1.2e-6 deg
     with pytest.raises(ValueError, match="two non-parallel"):
         wahba(v[:1], v[:1] @ R.T)  # one direction: the rotation about it is free
     with pytest.raises(ValueError, match="two non-parallel"):
@@ -217,7 +217,7 @@ def test_shape_errors_name_the_arguments(scene):
 def test_exact_data_is_fitted_exactly(scene):
     R_IS = scene["R_WI"].T @ scene["R_WB"] @ scene["R_BS"]
     fit = estimate_R_WI_and_R_BS(scene["R_WB"][:20], R_IS[:20])
-    assert fit.rms_deg < 1e-6
+    assert fit.rms_deg < 1e-5
     assert _deg(fit.R_WI, scene["R_WI"]) < 1e-6
     np.testing.assert_allclose(_deg(fit.R_BS, scene["R_BS"]), 0.0, atol=1e-6)
     assert _deg(exp_so3(np.zeros(3)), np.eye(3)) == 0.0

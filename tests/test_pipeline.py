@@ -132,6 +132,46 @@ def test_sync_and_calibration_agree_with_the_truth(processed):
     cal = load_session(summary["session"]).calibration
     assert float(np.rad2deg(geodesic_angle(np.asarray(cal.R_WI), np.array(truth["R_WI"])))) < 6.0
     assert cal.details["heading_frames"] > 0
+    # the heading search was refined by a hybrid tracking pass
+    assert cal.details["heading_pass_frames"] > 0 and "tracking pass" in cal.method
+
+
+def test_a_heading_turned_off_is_turned_back_by_a_tracking_pass(processed, tmp_path):
+    """refine_heading_by_tracking: the session's R_WI turned 8 deg about the vertical; one
+    hybrid pass learning the shared heading correction turns it back by more than 2 deg (the
+    right way), writes it into [calibration] and keeps the rest of the section."""
+    from vimocap.calibration.session_calib import refine_heading_by_tracking
+    from vimocap.geometry.euler import rot_z
+    from vimocap.session import load_session
+    from vimocap.session.format import CalibrationResults
+    from vimocap.session.io import update_calibration
+
+    session = tmp_path / "session"
+    shutil.copytree(processed[0], session)
+    truth = np.array(processed[3]["R_WI"])
+    cal = load_session(session).calibration
+    heading = lambda R: float(np.rad2deg(np.arctan2((R @ truth.T)[1, 0], (R @ truth.T)[0, 0])))  # noqa: E731
+    turned = rot_z(np.deg2rad(8.0)) @ truth
+    update_calibration(session, CalibrationResults(R_WI=turned, method=cal.method, details=dict(cal.details)))
+    before = heading(turned)
+    track = TrackConfig(particles=60, layers=3, init_refine=2, inputs=InputConfig(working_width=120, step=2))
+    out = refine_heading_by_tracking(session, track)
+    after = heading(np.asarray(load_session(session).calibration.R_WI))
+    assert after == pytest.approx(heading(np.asarray(out.R_WI)))
+    assert before - after > 2.0 and after > -3.0, (before, after)
+    assert out.details["heading_pass_deg"] == pytest.approx(after - before, abs=1e-9)
+    assert out.details["heading_frames"] == cal.details["heading_frames"]
+    with pytest.raises(ValueError, match="TrackConfig"):
+        refine_heading_by_tracking(session, "fast")
+
+
+def test_calibrate_cli_heading_pass(processed, tmp_path, capsys):
+    session = tmp_path / "session"
+    shutil.copytree(processed[0], session)
+    assert main(["calibrate", str(session), "--frames", "6", "--heading-pass", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert "tracking pass" in out["method"] and out["details"]["heading_pass_frames"] > 0
+    assert abs(out["details"]["heading_pass_deg"]) < 15.0
 
 
 def test_hybrid_track_is_close_to_the_truth_and_evaluated(processed):

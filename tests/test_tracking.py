@@ -641,3 +641,40 @@ def test_learnt_sensor_offsets_absorb_a_strap_turned_against_its_nominal_mountin
     assert errors[0.2] < errors[0.0], errors
     with pytest.raises(ValueError, match="offset_rate"):
         TrackerConfig(offset_rate=1.5)
+
+
+def test_an_imu_heading_a_few_degrees_off_is_learnt_from_the_images():
+    """heading_rate: the tracker's R_WI is 8 deg off the truth about the vertical (a heading
+    search's error); the particles' shared heading hypothesis, learnt over 40 frames, turns it
+    back by more than 3 deg (seeds 11, 12, 13 of this scene: 4.5, 4.2 and 0.8 deg; the last one's
+    tracking itself goes astray in these 160x90 images, 97 mm); at rate 0 it stays 0."""
+    rng = np.random.default_rng(11)
+    w, h = 160, 90
+    K = intrinsic_matrix(150.0, 150.0, w / 2 - 0.5, h / 2 - 0.5)
+    cams = [Camera.look_at(f"c{i}", w, h, K, [4.5 * np.cos(a), 4.5 * np.sin(a), 1.3], [0, 0, 0.9])
+            for i, a in enumerate(np.linspace(0, 2 * np.pi, 4, endpoint=False) + 0.4)]
+    n = 40
+    X = np.zeros((n, MODEL.n_dofs))
+    X[:, 2] = 0.92
+    t = np.arange(n) / 25.0
+    for name, amp in (("r_hip_y", -0.6), ("l_hip_y", 0.6), ("r_knee_y", 0.8), ("l_knee_y", 0.5),
+                      ("r_shoulder_y", -0.8), ("l_shoulder_y", 0.7), ("r_elbow_y", 0.6)):
+        X[:, MODEL.dof_index(name)] = amp * np.sin(2 * np.pi * t)
+    sens = [(f"imu_{s}", s, exp_so3(rng.normal(size=3) * 0.3)) for s in PAPER_SENSORS]
+    split = split_for_sensors(MODEL, sens)
+    R, _ = forward_kinematics(MODEL, X)
+    R_WI_true = exp_so3(np.array([0.0, 0.0, 0.6]))
+    R_IS = np.stack([R_WI_true.T @ R[:, MODEL.segment_index(s)] @ R_BS for _, s, R_BS in sens], axis=1)
+    noisy = np.stack([sample_rotation_noise(R_IS[i], np.deg2rad(1.0), rng=rng) for i in range(n)])
+    masks = render_silhouettes(project_capsules(MODEL, cams, X))
+    frames = [FrameInput(FrameObservation(masks[i]), noisy[i]) for i in range(n)]
+    R_WI_off = exp_so3(np.array([0.0, 0.0, np.deg2rad(8.0)])) @ R_WI_true
+    cfg = TrackerConfig(mode="hybrid", annealing=AnnealingConfig(particles=80, layers=4), orientation_sigma_deg=2.5,
+                        heading_rate=0.2)
+    for rate in (0.2, 0.0):
+        trk = Tracker(MODEL, cams, dataclasses.replace(cfg, heading_rate=rate), split=split, R_WI=R_WI_off)
+        trk.track(frames, X[0], rng=2)
+        if rate:
+            assert -11.0 < np.rad2deg(trk.heading_offset) < -3.0, np.rad2deg(trk.heading_offset)
+        else:
+            assert trk.heading_offset == 0.0

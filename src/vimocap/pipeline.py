@@ -31,7 +31,10 @@ class PipelineConfig:
     configuration (its ``mode`` is replaced per run). resync / recalibrate: redo those stages even
     when the session has them. calibrate: estimate R_WI (False: keep the session's / identity).
     source_from_video: place the clap at the subject (silhouettes) and re-synchronise without the
-    sound's propagation delay (:mod:`vimocap.sync.source_estimate`)."""
+    sound's propagation delay (:mod:`vimocap.sync.source_estimate`). heading_pass: after the
+    heading search, refine ``R_WI``'s heading by one hybrid tracking pass at every second frame
+    (:func:`vimocap.calibration.session_calib.refine_heading_by_tracking`; only when the
+    calibration stage runs and the session has tracking IMUs)."""
 
     modes: tuple[str, ...] = ("hybrid",)
     track: TrackConfig = field(default_factory=TrackConfig)
@@ -39,6 +42,7 @@ class PipelineConfig:
     recalibrate: bool = False
     calibrate: bool = True
     source_from_video: bool = True
+    heading_pass: bool = True
 
     def __post_init__(self) -> None:
         from vimocap.tracking.tracker import MODES
@@ -83,6 +87,10 @@ def process_session(session_folder, out, config: PipelineConfig = PipelineConfig
     cal = session.calibration
     if config.calibrate and (cal is None or cal.R_WI is None or config.recalibrate):
         cal = calibrate_session(session_folder)
+        if config.heading_pass and any(e.role == "tracking" for e in session.imus):
+            from vimocap.calibration.session_calib import refine_heading_by_tracking
+
+            cal = refine_heading_by_tracking(session_folder, config.track)
         summary["stages"]["calibrate"] = {"seconds": time.perf_counter() - t1, "ran": True}
     else:
         summary["stages"]["calibrate"] = {"seconds": 0.0, "ran": False}

@@ -28,6 +28,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -39,7 +40,7 @@ from vimocap.session.io import load_session, update_calibration
 
 log = logging.getLogger(__name__)
 
-__all__ = ["calibrate_session"]
+__all__ = ["calibrate_session", "refine_heading_by_tracking", "HEADING_PASS_RATE"]
 
 
 def _tilt(session):
@@ -273,3 +274,46 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
     log.info("R_WI heading %.2f deg (spread %.2f deg over %d frames), tilt %.2f deg", details["heading_deg"],
              details["heading_spread_deg"], len(pick), details["tilt_deg"])
     return cal
+
+
+#: Learning rate of the heading correction in :func:`refine_heading_by_tracking`'s pass.
+HEADING_PASS_RATE = 0.3
+
+
+def refine_heading_by_tracking(folder, track, *, write: bool = True) -> CalibrationResults:
+    """Refine the ``R_WI`` heading of a calibrated session by one hybrid tracking pass that learns
+    a heading correction shared by all tracking sensors (``TrackConfig.heading_rate``
+    :data:`HEADING_PASS_RATE`, every second frame of ``track.inputs.step``; see
+    :meth:`vimocap.tracking.Tracker.step`): ``R_WI <- Rz(h) R_WI``. With ``write`` the session's
+    ``[calibration]`` is updated (``details.heading_pass_deg``, the correction in degrees).
+
+    Why: the heading search fits a few frames and sees the heading only through the bent limbs
+    there; measured 5-6.4 deg off on four of the six benchmark sessions, where one pass over the
+    recording brings it within ~2 deg. track: the :class:`~vimocap.tracking.run.TrackConfig`
+    to start from (its budget and inputs)."""
+    import dataclasses
+    import tempfile
+
+    from vimocap.tracking.run import TrackConfig, track_session
+
+    if not isinstance(track, TrackConfig):
+        raise ValueError(f"track: expected a TrackConfig, got {type(track).__name__}")
+    session = load_session(folder)
+    cal = session.calibration
+    if cal is None or cal.R_WI is None:
+        raise ValueError(f"{session.folder}: no [calibration] R_WI to refine: run 'vimocap calibrate' first")
+    cfg = dataclasses.replace(track, mode="hybrid", heading_rate=HEADING_PASS_RATE, passes=1, checkpoint_every=0,
+                              inputs=dataclasses.replace(track.inputs, step=2 * track.inputs.step))
+    with tempfile.TemporaryDirectory(prefix="vimocap-heading-") as tmp:
+        res = track_session(session.folder, Path(tmp) / "pass", cfg)
+        h = float(res.details["heading_offset_rad"])
+        frames = res.frames
+    details = dict(cal.details)
+    details.update(heading_pass_deg=math.degrees(h), heading_pass_frames=frames)
+    out = CalibrationResults(R_WI=rot_z(h) @ np.asarray(cal.R_WI), R_BS=dict(cal.R_BS), cameras=cal.cameras,
+                             method=cal.method + f"; heading refined by a hybrid tracking pass ({frames} frames)",
+                             details=details)
+    if write:
+        update_calibration(session.folder, out)
+    log.info("R_WI heading refined by %.2f deg over %d tracked frames", math.degrees(h), frames)
+    return out

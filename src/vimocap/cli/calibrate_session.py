@@ -22,6 +22,9 @@ def add_subparser(csub) -> None:
                    help="with --from-result, re-estimate the validation sensors' R_BS too (their error is then "
                         "fitted, not measured)")
     s.add_argument("--frames", type=int, default=30, help="frames for the heading search (default 30)")
+    s.add_argument("--heading-pass", action="store_true",
+                   help="then refine the heading by one hybrid tracking pass at every second frame that learns a "
+                        "heading correction shared by all tracking sensors (vimocap demo / batch do this)")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=run)
 
@@ -39,6 +42,12 @@ def run(args) -> int:
 
     cal = calibrate_session(args.session, result=args.from_result, frames=args.frames,
                             include_validation=args.include_validation)
+    if args.heading_pass:
+        from vimocap.calibration.session_calib import refine_heading_by_tracking
+        from vimocap.tracking.run import TrackConfig
+        from vimocap.tracking.session_inputs import InputConfig
+
+        cal = refine_heading_by_tracking(args.session, TrackConfig(inputs=InputConfig(step=2)))
     d = dict(cal.details)
     if args.json:
         print(json.dumps({"R_WI": np.asarray(cal.R_WI).tolist(), "R_BS": {k: np.asarray(v).tolist()
@@ -47,6 +56,8 @@ def run(args) -> int:
     print(f"session {args.session}: {cal.method}")
     print(f"  R_WI heading {d['heading_deg']:+.2f} deg (per-frame spread {d['heading_spread_deg']:.2f} deg over "
           f"{d['heading_frames']} frames, energy margin {d['heading_margin']:.3f}), tilt {d['tilt_deg']:.2f} deg")
+    if "heading_pass_deg" in d:
+        print(f"  heading refined by {d['heading_pass_deg']:+.2f} deg over {d['heading_pass_frames']} tracked frames")
     for name, r in d.get("R_BS_residuals", {}).items():
         print(f"  R_BS {name:<14} residual RMS {r['rms_deg']:.2f} deg, median {r['median_deg']:.2f} deg")
     print("stored in the session's [calibration] section")

@@ -43,6 +43,10 @@ def add_parser(sub) -> None:
                    help="hybrid: how fast each tracking sensor's constant orientation offset (a strap turned "
                         "against its R_BS, R_WI a little off) is learnt from the images, per frame (default "
                         "%(default)s; 0 off)")
+    p.add_argument("--heading-rate", type=float, default=TrackConfig.heading_rate, metavar="RATE",
+                   help="hybrid: how fast one heading correction of R_WI shared by all sensors is learnt from the "
+                        "images, per frame (default %(default)s: off; try 0.1 where the heading search is unsure); "
+                        "the result's R_WI includes it")
     p.add_argument("--imu-window", type=float, default=None, metavar="SECONDS",
                    help="IMU orientations averaged over this window around each tracked frame (default: one "
                         "tracked-frame period; 0: the orientation at the frame time alone)")
@@ -71,6 +75,7 @@ def config_from_args(args) -> TrackConfig:
                        checkpoint_every=args.checkpoint_every, init_restarts=args.init_restarts,
                        twist_motion_weight=args.twist_motion, passes=getattr(args, "passes", TrackConfig.passes),
                        offset_rate=getattr(args, "offset_rate", TrackConfig.offset_rate),
+                       heading_rate=getattr(args, "heading_rate", TrackConfig.heading_rate),
                        inputs=InputConfig(working_width=args.width, step=args.step, start=args.start, end=args.end,
                                           masks=args.masks, imu_window=getattr(args, "imu_window", None)))
 

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from vimocap.body.fk import joint_positions
+from vimocap.geometry.euler import rot_z
 from vimocap.manifold.split import split_for_sensors
 from vimocap.results.build import build_result
 from vimocap.results.format import RESULT_FILE, TrackingResult, load_result, save_result, session_reference
@@ -131,6 +132,7 @@ class TrackConfig:
     limb_prediction: bool = True
     passes: int = 1
     offset_rate: float = 0.1
+    heading_rate: float = 0.0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -177,7 +179,8 @@ class TrackConfig:
                              refine_particles=self.refine_particles, refine_layers=self.refine_layers,
                              twist_candidates=self.twist_candidates, global_candidates=self.global_candidates,
                              candidate_margin=self.candidate_margin,
-                             refine_hold_children=self.refine_hold_children, offset_rate=self.offset_rate)
+                             refine_hold_children=self.refine_hold_children, offset_rate=self.offset_rate,
+                             heading_rate=self.heading_rate)
 
     def as_table(self) -> dict:
         d = dataclasses.asdict(self)
@@ -332,6 +335,7 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
         if prev.details.get("sensor_offsets_rad") is not None:
             tracker.sensor_offsets = np.array([prev.details["sensor_offsets_rad"][n] for n in tracked_names],
                                               dtype=np.float64).reshape(-1, 3)
+        tracker.heading_offset = float(prev.details.get("heading_offset_rad", 0.0))
         log.info("%s: resuming after frame %d of %d", out, start, T)
     else:
         rng = np.random.default_rng(config.seed)
@@ -344,18 +348,26 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
     def offsets() -> dict:
         # the learnt sensor offsets (TrackerConfig.offset_rate): in the details, so that a resumed
         # run goes on from them
-        o = tracker.sensor_offsets
-        if o is None or config.offset_rate == 0:
-            return {}
-        return {"sensor_offsets_rad": {n: [float(v) for v in o[k]] for k, n in enumerate(tracked_names)},
-                "sensor_offsets_deg": {n: float(np.rad2deg(np.linalg.norm(o[k]))) for k, n in enumerate(tracked_names)}}
+        o, out = tracker.sensor_offsets, {}
+        if o is not None and config.offset_rate > 0:
+            out["sensor_offsets_rad"] = {n: [float(v) for v in o[k]] for k, n in enumerate(tracked_names)}
+            out["sensor_offsets_deg"] = {n: float(np.rad2deg(np.linalg.norm(o[k]))) for k, n in enumerate(tracked_names)}
+        if config.heading_rate > 0:
+            out["heading_offset_rad"] = float(tracker.heading_offset)
+            out["heading_offset_deg"] = float(np.rad2deg(tracker.heading_offset))
+        return out
+
+    def result_R_WI() -> np.ndarray:
+        # the heading the tracker learnt (TrackerConfig.offset_rate) is the best R_WI known: the
+        # virtual sensors, and so the validation error, are in it
+        return rot_z(tracker.heading_offset) @ inputs.R_WI if config.heading_rate > 0 else inputs.R_WI
 
     def snapshot(complete: bool) -> TrackingResult:
         n = len(poses)
         return build_result(inputs.model, np.array(poses).reshape(n, -1), inputs.frame_times[:n],
                             inputs.frame_index[:n], session=session_reference(session_folder, out), mode=config.mode,
                             sensor_names=inputs.sensor_names, sensor_roles=inputs.sensor_roles,
-                            segments=inputs.sensor_segments, R_BS=inputs.R_BS, R_WI=inputs.R_WI,
+                            segments=inputs.sensor_segments, R_BS=inputs.R_BS, R_WI=result_R_WI(),
                             energies=np.array(energies), complete=complete, seconds=seconds, config=table,
                             timings=dict(tracker.timings),
                             details={"rng_state": _rng_state(rng), "frames_total": T, "init_seconds": init_seconds,

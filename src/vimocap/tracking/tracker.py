@@ -90,6 +90,9 @@ __all__ = ["MODES", "TrackerConfig", "FrameInput", "TrackResult", "Tracker", "li
 
 MODES = ("hybrid", "video", "imu")
 
+#: The largest heading correction of ``R_WI`` the tracker learns (:meth:`Tracker.step`), degrees.
+MAX_HEADING_OFFSET_DEG = 15.0
+
 
 @dataclass(frozen=True)
 class TrackerConfig:
@@ -122,7 +125,8 @@ class TrackerConfig:
     frees its twist; the robust cap (in spreads).
     offset_rate: hybrid mode, how fast each tracking sensor's constant orientation offset is
     learnt from the images (see :meth:`Tracker.step`; 0: off, every frame's noise hypotheses
-    are drawn around the measurement)."""
+    are drawn around the measurement); heading_rate: likewise for one heading correction of
+    ``R_WI`` shared by all sensors (0: off)."""
 
     mode: str = "hybrid"
     annealing: AnnealingConfig = field(default_factory=AnnealingConfig)
@@ -151,6 +155,7 @@ class TrackerConfig:
     refine_hold_children: bool = False
     candidate_margin: float = 0.05
     offset_rate: float = 0.0
+    heading_rate: float = 0.0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -199,9 +204,10 @@ class TrackerConfig:
         object.__setattr__(self, "twist_motion_std", tuple(steps))
         if not self.keypoint_max_error_px > 0:
             raise ValueError(f"keypoint_max_error_px: expected > 0, got {self.keypoint_max_error_px}")
-        r = self.offset_rate
-        if isinstance(r, bool) or not isinstance(r, (int, float, np.floating)) or not 0.0 <= r <= 1.0:
-            raise ValueError(f"offset_rate: expected a fraction in [0, 1], got {self.offset_rate!r}")
+        for f in ("offset_rate", "heading_rate"):
+            r = getattr(self, f)
+            if isinstance(r, bool) or not isinstance(r, (int, float, np.floating)) or not 0.0 <= r <= 1.0:
+                raise ValueError(f"{f}: expected a fraction in [0, 1], got {r!r}")
 
 
 @dataclass(frozen=True)
@@ -376,6 +382,9 @@ class Tracker:
         #: (S, 3) the tracking sensors' learnt orientation offsets (rotation vectors, sensor
         #: frame, rad; :meth:`step`), or None before the first hybrid frame
         self.sensor_offsets: np.ndarray | None = None
+        #: the learnt correction of the IMU frame's heading, rad (:meth:`step`): the tracking
+        #: runs with ``R_WI <- Rz(heading_offset) @ R_WI``
+        self.heading_offset: float = 0.0
         # per-limb refinement groups, with the capsules each moves (None: all; the rest is drawn
         # once per group) and whether it runs through the hybrid projection (a leg under shank and
         # foot sensors holds passive DoFs; arms and head are on no IMU chain)
@@ -540,8 +549,14 @@ class Tracker:
         nominal ``R_BS``, or an ``R_WI`` heading a degree off, is an error the sensor repeats every
         frame, while the images pull each frame's hypothesis only part of the way towards the
         truth; averaged over frames that pull finds the constant part (a bias estimate, as an
-        inertial filter keeps for its gyroscopes). The offsets persist across calls
-        (:attr:`sensor_offsets`).
+        inertial filter keeps for its gyroscopes). Likewise one heading hypothesis per particle,
+        shared by all its sensors, ``R_WI <- Rz(h) R_WI`` (spread ``sigma``, drawn around the
+        learnt ``heading_offset`` within 3 spreads, learnt at ``heading_rate``, at most
+        :data:`MAX_HEADING_OFFSET_DEG`): an ``R_WI`` heading a few degrees off turns every sensor
+        alike, which the five together show far better than each alone (``heading_rate > 0``;
+        off by default: on the benchmark sessions it corrects most of a 6 deg heading error
+        but adds a little noise where the heading was right). The offsets persist
+        across calls (:attr:`sensor_offsets`, :attr:`heading_offset`).
         """
         rng = as_rng(rng)
         cfg = self.config
@@ -556,20 +571,32 @@ class Tracker:
         sigma = np.deg2rad(cfg.orientation_sigma_deg)
         noisy = cfg.mode == "hybrid" and sigma > 0
         S = 0 if frame.R_IS is None else frame.R_IS.shape[0]
+        learn = noisy and cfg.offset_rate > 0
+        turn = noisy and cfg.heading_rate > 0
         K = 3 * S if noisy else 0  # noise dimensions appended to the particle state
+        KH = K + 1 if turn else K  # and the shared heading hypothesis
 
         def project(x, rng_):
             if cfg.mode == "video":
                 return x, np.ones(x.shape[0], dtype=bool)
             t0 = time.perf_counter()
             if noisy:
-                v = x[:, D:].reshape(-1, S, 3)
+                v = x[:, D:D + K].reshape(-1, S, 3)
                 draws = frame.R_IS[None] @ exp_so3(v)
+                if turn:
+                    # Rz(h) R_WI as a turn of each draw in I: R_WI^T Rz(h) R_WI R_IS
+                    h = x[:, D + K]
+                    Rz = np.zeros((h.size, 3, 3))
+                    Rz[:, 0, 0] = Rz[:, 1, 1] = np.cos(h)
+                    Rz[:, 1, 0] = np.sin(h)
+                    Rz[:, 0, 1] = -Rz[:, 1, 0]
+                    Rz[:, 2, 2] = 1.0
+                    draws = (self.R_WI.T @ Rz @ self.R_WI)[:, None] @ draws
             else:
                 draws = frame.R_IS
             res = reconstruct(self.split, x[:, :D], draws, R_WI=self.R_WI, reference=x_prev)
             self.timings["ik"] += time.perf_counter() - t0
-            out = np.concatenate([res.poses.reshape(-1, D), x[:, D:]], axis=1) if K else res.poses.reshape(-1, D)
+            out = np.concatenate([res.poses.reshape(-1, D), x[:, D:]], axis=1) if KH else res.poses.reshape(-1, D)
             return out, res.feasible.reshape(-1)
 
         if frame.obs is None:
@@ -596,7 +623,14 @@ class Tracker:
             v0 = np.clip(o + log_so3(draws).reshape(N, K), o - bound, o + bound)
             x0 = np.concatenate([x0, v0], axis=1)
             lower, upper = np.concatenate([lower, o - bound]), np.concatenate([upper, o + bound])
-            active = np.concatenate([active, D + np.arange(K)])
+            if turn:
+                hb = 3.0 * sigma
+                h0 = np.clip(self.heading_offset + rng.normal(size=(N, 1)) * sigma,
+                             self.heading_offset - hb, self.heading_offset + hb)
+                x0 = np.concatenate([x0, h0], axis=1)
+                lower = np.concatenate([lower, [self.heading_offset - hb]])
+                upper = np.concatenate([upper, [self.heading_offset + hb]])
+            active = np.concatenate([active, D + np.arange(KH)])
         self._set_reference(centre)
         inner_before = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"]
         t0 = time.perf_counter()
@@ -607,18 +641,26 @@ class Tracker:
         # what is left of the annealing time: weighting, resampling and diffusion
         self.timings["resampling"] += elapsed - inner
         est = res.estimate if cfg.estimate == "mean" else res.best
+        if learn:
+            o = self.sensor_offsets.reshape(K)
+            self.sensor_offsets = np.clip(o + cfg.offset_rate * (est[D:D + K] - o), -bound, bound).reshape(S, 3)
+        if turn:
+            hmax = np.deg2rad(MAX_HEADING_OFFSET_DEG)
+            self.heading_offset = float(np.clip(self.heading_offset + cfg.heading_rate * (est[D + K] - self.heading_offset),
+                                                -hmax, hmax))
+            # the frame's pose under the learnt heading, not its own draw: the heading is one
+            # constant of the recording, and a per-frame draw would turn every limb by its noise
+            est = est.copy()
+            est[D + K] = self.heading_offset
         if cfg.mode != "video":
             est = project(est[None], rng)[0][0]
         noise = est[D:]
-        if K and cfg.offset_rate > 0:
-            o = self.sensor_offsets.reshape(K)
-            self.sensor_offsets = np.clip(o + cfg.offset_rate * (noise - o), -bound, bound).reshape(S, 3)
         est = est[:D]
         energy = float(self._energy(frame.obs, est[None])[0])
         if self.limb_groups:
             def project_fixed(x, rng_):
                 # the estimate's own sensor-noise hypotheses, held while one limb is refined
-                out, feasible = project(np.concatenate([x, np.broadcast_to(noise, (x.shape[0], K))], axis=1), rng_)
+                out, feasible = project(np.concatenate([x, np.broadcast_to(noise, (x.shape[0], KH))], axis=1), rng_)
                 return out[:, :D], feasible
             est, energy = self._refine_limbs(est, energy, frame.obs, rng,
                                              None if cfg.mode == "video" else project_fixed,
