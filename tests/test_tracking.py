@@ -86,11 +86,16 @@ W, H = 80, 45
 PAPER_SENSORS = ("pelvis", "r_shank", "l_shank", "r_forearm", "l_forearm")
 
 
+def _ring_cameras(w: int, h: int, f: float) -> list:
+    """Four cameras of w x h pixels and focal length f (px) on a 4.5 m circle, looking at the subject."""
+    K = intrinsic_matrix(f, f, w / 2 - 0.5, h / 2 - 0.5)
+    return [Camera.look_at(f"c{i}", w, h, K, [4.5 * np.cos(a), 4.5 * np.sin(a), 1.3], [0, 0, 0.9])
+            for i, a in enumerate(np.linspace(0, 2 * np.pi, 4, endpoint=False) + 0.4)]
+
+
 def _scene(n_frames=4, seed=0, segments=PAPER_SENSORS):
     rng = np.random.default_rng(seed)
-    K = intrinsic_matrix(75.0, 75.0, W / 2 - 0.5, H / 2 - 0.5)
-    cams = [Camera.look_at(f"c{i}", W, H, K, [4.5 * np.cos(a), 4.5 * np.sin(a), 1.3], [0, 0, 0.9])
-            for i, a in enumerate(np.linspace(0, 2 * np.pi, 4, endpoint=False) + 0.4)]
+    cams = _ring_cameras(W, H, 75.0)
     X = np.zeros((n_frames, MODEL.n_dofs))
     X[:, 2] = 0.92
     t = np.arange(n_frames) / 25.0
@@ -99,12 +104,17 @@ def _scene(n_frames=4, seed=0, segments=PAPER_SENSORS):
         X[:, MODEL.dof_index(name)] = amp * np.sin(2 * np.pi * t)
     sens = [(f"imu_{s}", s, exp_so3(rng.normal(size=3) * 0.3)) for s in segments]
     split = split_for_sensors(MODEL, sens)
+    return cams, split, sens, X, _observed(cams, X, sens, 2.0, rng)
+
+
+def _observed(cams, X, sens, noise_deg: float, rng, R_WI=np.eye(3)) -> list:
+    """The frames of poses X (T, D) as the tracker sees them: rendered masks and the sensors'
+    (name, segment, R_BS) orientations ``R_WI^T R_WB R_BS`` with vMF noise of noise_deg RMS."""
     R, _ = forward_kinematics(MODEL, X)
-    R_IS = np.stack([R[:, MODEL.segment_index(s)] @ R_BS for _, s, R_BS in sens], axis=1)
-    noisy = np.stack([sample_rotation_noise(R_IS[i], np.deg2rad(2.0), rng=rng) for i in range(n_frames)])
+    R_IS = np.stack([R_WI.T @ R[:, MODEL.segment_index(s)] @ R_BS for _, s, R_BS in sens], axis=1)
+    noisy = np.stack([sample_rotation_noise(R_IS[i], np.deg2rad(noise_deg), rng=rng) for i in range(len(X))])
     masks = render_silhouettes(project_capsules(MODEL, cams, X))
-    frames = [FrameInput(FrameObservation(masks[i]), noisy[i]) for i in range(n_frames)]
-    return cams, split, sens, X, frames
+    return [FrameInput(FrameObservation(masks[i]), noisy[i]) for i in range(len(X))]
 
 
 def test_hybrid_tracking_follows_a_synthetic_motion_and_keeps_the_imu_constraints():
@@ -598,6 +608,18 @@ def test_the_first_pose_search_has_no_motion_prior():
     assert held._energy(frames[0].obs, X[:1])[0] > plain._energy(frames[0].obs, X[:1])[0] + 1.0
 
 
+def _swinging_scene(n: int, swings) -> tuple[list, np.ndarray]:
+    """Four cameras around a subject standing in place at 160x90 px, and ``n`` frames at 25 fps
+    of its joints swinging once a second, ``swings`` pairs (DoF name, amplitude in rad)."""
+    cams = _ring_cameras(160, 90, 150.0)
+    X = np.zeros((n, MODEL.n_dofs))
+    X[:, 2] = 0.92
+    t = np.arange(n) / 25.0
+    for name, amp in swings:
+        X[:, MODEL.dof_index(name)] = amp * np.sin(2 * np.pi * t)
+    return cams, X
+
+
 @pytest.mark.parametrize("seed", [5, 6, 7])
 def test_learnt_sensor_offsets_absorb_a_strap_turned_against_its_nominal_mounting(seed):
     """offset_rate: the shank sensors' nominal R_BS are 4 deg off their true mountings (the same
@@ -606,26 +628,14 @@ def test_learnt_sensor_offsets_absorb_a_strap_turned_against_its_nominal_mountin
     on five seeds at this small resolution); the offsets stay within their 3-sigma bound, and
     at rate 0 they stay zero."""
     rng = np.random.default_rng(seed)
-    w, h = 160, 90
-    K = intrinsic_matrix(150.0, 150.0, w / 2 - 0.5, h / 2 - 0.5)
-    cams = [Camera.look_at(f"c{i}", w, h, K, [4.5 * np.cos(a), 4.5 * np.sin(a), 1.3], [0, 0, 0.9])
-            for i, a in enumerate(np.linspace(0, 2 * np.pi, 4, endpoint=False) + 0.4)]
     n = 30
-    X = np.zeros((n, MODEL.n_dofs))
-    X[:, 2] = 0.92
-    t = np.arange(n) / 25.0
-    for name, amp in (("r_hip_y", -0.5), ("l_hip_y", 0.5), ("r_knee_y", 0.6), ("l_knee_y", 0.4), ("r_hip_z", 0.3),
-                      ("l_hip_x", 0.2)):
-        X[:, MODEL.dof_index(name)] = amp * np.sin(2 * np.pi * t)
+    cams, X = _swinging_scene(n, (("r_hip_y", -0.5), ("l_hip_y", 0.5), ("r_knee_y", 0.6), ("l_knee_y", 0.4),
+                                  ("r_hip_z", 0.3), ("l_hip_x", 0.2)))
     true = [(f"imu_{s}", s, exp_so3(rng.normal(size=3) * 0.3)) for s in PAPER_SENSORS]
     delta = {"imu_r_shank": np.array([0.04, -0.05, 0.03]), "imu_l_shank": np.array([-0.05, 0.03, 0.04])}
     nominal = [(nm, s, R_BS @ exp_so3(delta[nm]) if nm in delta else R_BS) for nm, s, R_BS in true]
     split = split_for_sensors(MODEL, nominal)
-    R, _ = forward_kinematics(MODEL, X)
-    R_IS = np.stack([R[:, MODEL.segment_index(s)] @ R_BS for _, s, R_BS in true], axis=1)
-    noisy = np.stack([sample_rotation_noise(R_IS[i], np.deg2rad(1.0), rng=rng) for i in range(n)])
-    masks = render_silhouettes(project_capsules(MODEL, cams, X))
-    frames = [FrameInput(FrameObservation(masks[i]), noisy[i]) for i in range(n)]
+    frames = _observed(cams, X, true, 1.0, rng)
     cfg = TrackerConfig(mode="hybrid", annealing=AnnealingConfig(particles=80, layers=4), orientation_sigma_deg=2.5,
                         offset_rate=0.2)
     truth_j = joint_positions(MODEL, X)
@@ -649,25 +659,13 @@ def test_an_imu_heading_a_few_degrees_off_is_learnt_from_the_images():
     back by more than 3 deg (seeds 11, 12, 13 of this scene: 4.5, 4.2 and 0.8 deg; the last one's
     tracking itself goes astray in these 160x90 images, 97 mm); at rate 0 it stays 0."""
     rng = np.random.default_rng(11)
-    w, h = 160, 90
-    K = intrinsic_matrix(150.0, 150.0, w / 2 - 0.5, h / 2 - 0.5)
-    cams = [Camera.look_at(f"c{i}", w, h, K, [4.5 * np.cos(a), 4.5 * np.sin(a), 1.3], [0, 0, 0.9])
-            for i, a in enumerate(np.linspace(0, 2 * np.pi, 4, endpoint=False) + 0.4)]
     n = 40
-    X = np.zeros((n, MODEL.n_dofs))
-    X[:, 2] = 0.92
-    t = np.arange(n) / 25.0
-    for name, amp in (("r_hip_y", -0.6), ("l_hip_y", 0.6), ("r_knee_y", 0.8), ("l_knee_y", 0.5),
-                      ("r_shoulder_y", -0.8), ("l_shoulder_y", 0.7), ("r_elbow_y", 0.6)):
-        X[:, MODEL.dof_index(name)] = amp * np.sin(2 * np.pi * t)
+    cams, X = _swinging_scene(n, (("r_hip_y", -0.6), ("l_hip_y", 0.6), ("r_knee_y", 0.8), ("l_knee_y", 0.5),
+                                  ("r_shoulder_y", -0.8), ("l_shoulder_y", 0.7), ("r_elbow_y", 0.6)))
     sens = [(f"imu_{s}", s, exp_so3(rng.normal(size=3) * 0.3)) for s in PAPER_SENSORS]
     split = split_for_sensors(MODEL, sens)
-    R, _ = forward_kinematics(MODEL, X)
     R_WI_true = exp_so3(np.array([0.0, 0.0, 0.6]))
-    R_IS = np.stack([R_WI_true.T @ R[:, MODEL.segment_index(s)] @ R_BS for _, s, R_BS in sens], axis=1)
-    noisy = np.stack([sample_rotation_noise(R_IS[i], np.deg2rad(1.0), rng=rng) for i in range(n)])
-    masks = render_silhouettes(project_capsules(MODEL, cams, X))
-    frames = [FrameInput(FrameObservation(masks[i]), noisy[i]) for i in range(n)]
+    frames = _observed(cams, X, sens, 1.0, rng, R_WI_true)
     R_WI_off = exp_so3(np.array([0.0, 0.0, np.deg2rad(8.0)])) @ R_WI_true
     cfg = TrackerConfig(mode="hybrid", annealing=AnnealingConfig(particles=80, layers=4), orientation_sigma_deg=2.5,
                         heading_rate=0.2)
