@@ -313,7 +313,7 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
     init_method = config.init if config.init != "auto" else ("keypoints" if subject_method == "keypoints"
                                                               else "search")
     tracker = tracker_for(inputs, config)
-    tracked_names = [inputs.sensor_names[k] for k in np.asarray(inputs.tracking, dtype=np.int64)]
+    tracked_names = [inputs.sensor_names[k] for k in inputs.tracking]
     T = inputs.frames
     start = 0
     poses, energies = [], []
@@ -358,7 +358,7 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
         return out
 
     def result_R_WI() -> np.ndarray:
-        # the heading the tracker learnt (TrackerConfig.offset_rate) is the best R_WI known: the
+        # the heading the tracker learnt (TrackerConfig.heading_rate) is the best R_WI known: the
         # virtual sensors, and so the validation error, are in it
         return rot_z(tracker.heading_offset) @ inputs.R_WI if config.heading_rate > 0 else inputs.R_WI
 

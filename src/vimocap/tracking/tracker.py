@@ -70,6 +70,7 @@ import numpy as np
 from vimocap._validate import as_rng
 from vimocap.body.fk import forward_kinematics
 from vimocap.body.model import BodyModel
+from vimocap.geometry.euler import rot_z
 from vimocap.geometry.rotations import exp_so3, log_so3
 from vimocap.manifold.reconstruct import reconstruct
 from vimocap.manifold.split import ManifoldSplit
@@ -585,13 +586,7 @@ class Tracker:
                 draws = frame.R_IS[None] @ exp_so3(v)
                 if turn:
                     # Rz(h) R_WI as a turn of each draw in I: R_WI^T Rz(h) R_WI R_IS
-                    h = x[:, D + K]
-                    Rz = np.zeros((h.size, 3, 3))
-                    Rz[:, 0, 0] = Rz[:, 1, 1] = np.cos(h)
-                    Rz[:, 1, 0] = np.sin(h)
-                    Rz[:, 0, 1] = -Rz[:, 1, 0]
-                    Rz[:, 2, 2] = 1.0
-                    draws = (self.R_WI.T @ Rz @ self.R_WI)[:, None] @ draws
+                    draws = (self.R_WI.T @ rot_z(x[:, D + K]) @ self.R_WI)[:, None] @ draws
             else:
                 draws = frame.R_IS
             res = reconstruct(self.split, x[:, :D], draws, R_WI=self.R_WI, reference=x_prev)
@@ -618,7 +613,7 @@ class Tracker:
             bound = np.full(K, 3.0 * sigma / np.sqrt(3.0))
             if self.sensor_offsets is None or self.sensor_offsets.shape != (S, 3):
                 self.sensor_offsets = np.zeros((S, 3))
-            o = self.sensor_offsets.reshape(K) if cfg.offset_rate > 0 else np.zeros(K)
+            o = self.sensor_offsets.reshape(K) if learn else np.zeros(K)
             draws = sample_rotation_noise(np.eye(3), sigma, size=(N, S), rng=rng)
             v0 = np.clip(o + log_so3(draws).reshape(N, K), o - bound, o + bound)
             x0 = np.concatenate([x0, v0], axis=1)
