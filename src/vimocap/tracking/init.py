@@ -42,6 +42,7 @@ from vimocap.body.humanoid import scale_model, standing_height
 from vimocap.body.model import BodyModel, Capsule
 from vimocap.vision.camera import Camera, triangulate
 from vimocap.vision.energy import FrameObservation
+from vimocap.vision.keypoint_swaps import correct_left_right_swaps, left_right_permutation
 from vimocap.vision.keypoints import KeypointMapping
 from vimocap.vision.render import project_capsules, render_silhouettes
 
@@ -99,123 +100,6 @@ def triangulate_keypoints(cameras: Sequence[Camera], keypoints, *, min_confidenc
         X[j], err[j] = x, e
         used[list(views), j] = True
     return X, err, used
-
-
-def left_right_permutation(names: Sequence[str]) -> np.ndarray:
-    """(J,) index permutation that exchanges ``r_*`` and ``l_*`` names (others stay)."""
-    names = list(names)
-    out = np.arange(len(names))
-    for j, n in enumerate(names):
-        if n.startswith(("r_", "l_")):
-            other = ("l_" if n.startswith("r_") else "r_") + n[2:]
-            if other in names:
-                out[j] = names.index(other)
-    return out
-
-
-_LEGS = ("hip", "knee", "ankle", "heel", "toe")
-_ARMS = ("shoulder", "elbow", "hand")
-
-
-def _swap_score(cameras, kp: np.ndarray, good: np.ndarray) -> float:
-    """Mean reprojection error (pixels) of all-view triangulation over the points seen twice or more (the
-    mean, not the median: a mislabelled limb of one view is a few points among many)."""
-    use = good.sum(axis=0) >= 2
-    if not use.any():
-        return np.inf
-    uv = np.where(good[..., None], kp[..., :2], np.nan)[:, use]
-    X = triangulate(cameras, np.moveaxis(uv, 0, 1))
-    e = np.concatenate([np.linalg.norm(c.project(X) - uv[i], axis=-1) for i, c in enumerate(cameras)])
-    e = e[np.isfinite(e)]
-    return float(np.mean(e)) if e.size else np.inf
-
-
-def _mirrored(cameras, kp: np.ndarray, good: np.ndarray, names: Sequence[str]) -> bool | None:
-    """True when the triangulated skeleton's left is on its right (toes ahead of heels define forward,
-    world z is up); None when the feet or the hips/shoulders are not seen."""
-    use = good.sum(axis=0) >= 2
-    uv = np.where(good[..., None], kp[..., :2], np.nan)
-    X = triangulate(cameras, np.moveaxis(uv, 0, 1))
-    X[~use] = np.nan
-    idx = {n: i for i, n in enumerate(names)}
-
-    def diff(a, b):
-        if a in idx and b in idx:
-            d = X[idx[a]] - X[idx[b]]
-            return d if np.all(np.isfinite(d)) else None
-        return None
-
-    fwd = [d for d in (diff("r_toe", "r_heel"), diff("l_toe", "l_heel")) if d is not None]
-    side = [d for d in (diff("l_hip", "r_hip"), diff("l_shoulder", "r_shoulder")) if d is not None]
-    if not fwd or not side:
-        return None
-    left = np.cross([0.0, 0.0, 1.0], np.mean(fwd, axis=0))
-    return bool(np.dot(np.mean(side, axis=0), left) < 0)
-
-
-def correct_left_right_swaps(cameras: Sequence[Camera], keypoints, names: Sequence[str], *,
-                             min_confidence: float = 0.5, min_gain: float = 0.7) -> tuple[np.ndarray, np.ndarray]:
-    """Undo left/right confusions of a 2D detector in some views of one frame.
-
-    keypoints: (C, J, 3) matched keypoints (e.g. ``mapping.apply(...)``) in the cameras' pixels;
-    names: their J names (``r_*``/``l_*`` pairs of legs: hip, knee, ankle, heel, toe; arms:
-    shoulder, elbow, hand). Needs >= 3 cameras. The score of a labelling is the mean multi-view
-    reprojection error. First every whole-body swap of a set of views is tried (sets and their
-    complements are the same labelling up to a mirror), then each view's legs and arms on their
-    own; a change is kept only when it brings the score below ``min_gain`` times the current one.
-    Consistency cannot tell a labelling from its mirror image (every view swapped): that is decided
-    by anatomy where the feet are seen (the toes point forward, world z is up, the left hip and
-    shoulder are on the left), else by swapping as few views as possible.
-    Returns (corrected keypoints (C, J, 3), swapped (C, 3) bool: whole body, legs only, arms only).
-    """
-    cams = list(cameras)
-    kp = np.array(keypoints, dtype=np.float64, copy=True)
-    C = len(cams)
-    if kp.ndim != 3 or kp.shape[0] != C or kp.shape[2] != 3 or kp.shape[1] != len(names):
-        raise ValueError(f"keypoints: expected ({C}, {len(names)}, 3), got {kp.shape}")
-    if C < 3:
-        return kp, np.zeros((C, 3), dtype=bool)
-    perm = left_right_permutation(names)
-    groups = [np.array([j for j, n in enumerate(names) if n[2:] in part and n[:2] in ("r_", "l_")], dtype=np.int64)
-              for part in (_LEGS, _ARMS)]
-
-    def labelled(state):  # state (C, 2) bool: legs / arms of each view swapped
-        k = kp.copy()
-        for c in range(C):
-            for g, rows in enumerate(groups):
-                if state[c, g] and rows.size:
-                    k[c, rows] = kp[c][perm[rows]]
-        return k
-
-    def score(state):
-        k = labelled(state)
-        return _swap_score(cams, k, np.isfinite(k[..., :2]).all(axis=-1) & (k[..., 2] >= min_confidence))
-
-    state = np.zeros((C, 2), dtype=bool)
-    best = score(state)
-    for n_swap in range(1, C // 2 + 1):
-        for views in itertools.combinations(range(1, C), n_swap):  # view 0 fixed: the rest is the mirror
-            trial = np.zeros((C, 2), dtype=bool)
-            trial[list(views)] = True
-            sc = score(trial)
-            if sc < min_gain * best:
-                state, best = trial, sc
-    for g in range(len(groups)):
-        for c in range(C):
-            trial = state.copy()
-            trial[c, g] = ~trial[c, g]
-            sc = score(trial)
-            if sc < min_gain * best:
-                state, best = trial, sc
-    k = labelled(state)
-    mirrored = _mirrored(cams, k, np.isfinite(k[..., :2]).all(axis=-1) & (k[..., 2] >= min_confidence), names)
-    if mirrored or (mirrored is None and state.sum() > state.size / 2):
-        state = ~state
-        k = labelled(state)
-    flips = np.stack([state[:, 0] & state[:, 1], state[:, 0] & ~state[:, 1], state[:, 1] & ~state[:, 0]], axis=1)
-    if flips.any():
-        log.debug("left/right swaps corrected (views x [body, legs, arms]): %s", flips.astype(int).tolist())
-    return k, flips
 
 
 def reprojection_errors(cameras: Sequence[Camera], points_W, keypoints, *, min_confidence: float = 0.5) -> np.ndarray:
