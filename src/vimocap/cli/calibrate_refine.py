@@ -163,6 +163,7 @@ def _run_session(args, folder: Path) -> int:
     inputs = load_inputs(session, InputConfig(step=args.step, need_imus=False, keypoints=False, edges=None))
     refined, report = _refine(cams, names, tracks, inputs.camera_frames, args)
     report["input"] = str(current) if current else "the cameras' calibration files"
+    out.parent.mkdir(parents=True, exist_ok=True)  # a session of raw videos has no calibration/ folder yet
     save_calibration(out, refined, metadata=report)
     cal = session.calibration if session.calibration is not None else CalibrationResults()
     update_calibration(session.folder, dataclasses.replace(cal, cameras=rel.as_posix()))

@@ -58,6 +58,7 @@ __all__ = [
     "load_cameras",
     "load_subject_model",
     "RESULT_SECTIONS",
+    "update_cameras",
 ]
 
 #: Sections that later stages replace with :func:`update_section`.
@@ -356,13 +357,14 @@ def check_files(session: Session, source: str = "", *, check_calibration: bool =
 
 
 def _calibrated_cameras(session: Session, where: str) -> dict[str, Any]:
-    from vimocap.vision.calib_io import load_calibration
+    # any calibration format vimocap reads (vimocap TOML, Pose2Sim TOML, Qualisys .qca.txt, OpenCV)
+    from vimocap.vision.calib_io import read_calibration
 
     by_file: dict[str, dict] = {}
     out = {}
     for i, c in enumerate(session.cameras):
         if c.calibration not in by_file:
-            by_file[c.calibration] = {cam.name: cam for cam in load_calibration(session.path(c.calibration))}
+            by_file[c.calibration] = {cam.name: cam for cam in read_calibration(session.path(c.calibration))}
         cams = by_file[c.calibration]
         if c.name not in cams:
             raise ValueError(f"{where}: cameras[{i}] ({c.name!r}): field 'calibration': {c.calibration!r} has no "
@@ -461,6 +463,37 @@ def update_section(folder, section: str, table: Mapping[str, Any] | None) -> Ses
     check_files(session, f"{path} (updated [{section}])", check_calibration=False)
     _write_atomic(path, session_to_toml(session))
     logger.info("updated [%s] of %s", section, path)
+    return session
+
+
+def update_cameras(folder, fields: Mapping[str, Mapping[str, Any]], metadata: Mapping[str, Any] | None = None) -> Session:
+    """Set fields of camera entries (e.g. ``{"cam01": {"masks": "masks/cam01", "keypoints": ...}}``)
+    and merge ``metadata`` into ``[metadata]`` (one level deep: a table merges into the table of the
+    same key), atomically; returns the updated, validated session (on error the file is kept)."""
+    root = _folder(folder)
+    path = root / SESSION_FILE
+    doc = _read_doc(path)
+    cams = {c.get("name"): c for c in doc.get("cameras", []) if isinstance(c, dict)}
+    for name, values in fields.items():
+        if name not in cams:
+            raise ValueError(f"{path}: no camera named {name!r} (it has {sorted(map(str, cams))})")
+        for key, value in values.items():
+            if value is None:
+                cams[name].pop(key, None)
+            else:
+                cams[name][key] = _plain(value, f"cameras ({name!r}).{key}")
+    if metadata:
+        meta = dict(doc.get("metadata", {}))
+        for key, value in _plain(dict(metadata), "metadata").items():
+            if isinstance(value, dict) and isinstance(meta.get(key), dict):
+                meta[key] = {**meta[key], **value}
+            else:
+                meta[key] = value
+        doc["metadata"] = meta
+    session = session_from_dict(doc, f"{path} (updated cameras)", folder=root)
+    check_files(session, f"{path} (updated cameras)", check_calibration=False)
+    _write_atomic(path, session_to_toml(session))
+    logger.info("updated the camera entries %s of %s", sorted(fields), path)
     return session
 
 
