@@ -269,6 +269,21 @@ def _restore_rng(state: str) -> np.random.Generator:
     return np.random.Generator(bg)
 
 
+def _detect_where_needed(session_folder, config: TrackConfig, progress: bool) -> None:
+    """``vimocap detect`` first for the cameras that have neither masks nor keypoints (with
+    ``masks="auto"`` and the images in use): what a session of raw videos needs."""
+    if config.mode == "imu" or config.inputs.masks != "auto":
+        return
+    from vimocap.perception.session_detect import cameras_to_detect, detect_session
+    from vimocap.session.io import load_session
+
+    todo = cameras_to_detect(load_session(session_folder, check_calibration=False))
+    if todo:
+        log.warning("camera(s) %s have neither masks nor keypoints: detecting them first (vimocap detect %s)",
+                    ", ".join(todo), session_folder)
+        detect_session(session_folder, cameras=todo, progress=progress)
+
+
 def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, progress: bool = False,
                   overwrite: bool = False, stop_after: int | None = None) -> TrackingResult:
     """Track a session into the RESULT folder ``out`` (module docstring). ``stop_after``: stop
@@ -287,6 +302,7 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
         if dict(prev.config) != table:
             raise ValueError(f"{out}: holds an unfinished result of another configuration ({prev.config}); pass "
                              f"--overwrite to start afresh")
+    _detect_where_needed(session_folder, config, progress)
     inputs = load_inputs(session_folder, config.inputs)
     t_subject = time.perf_counter()
     subject_method = _subject_method(inputs, config)

@@ -235,11 +235,34 @@ def _sources(session: Session, mode: str) -> list[_CameraSource]:
             for p in mask_files(session.path(cam.masks)):
                 files[int(re.search(r"(\d+)$", p.stem).group(1))] = p
             first = read_mask(next(iter(files.values())))
-            out.append(_CameraSource(cam.name, max(files) + 1, (first.shape[1], first.shape[0]), files, None))
+            size = (first.shape[1], first.shape[0])
+            video = session.path(cam.video)
+            if video.is_file():
+                n_video, video_size = video_frame_count(video)
+                if size != video_size:
+                    raise ValueError(f"{session.path(cam.masks)}: camera {cam.name!r}: the masks are {size[0]}x{size[1]} "
+                                     f"but its video {cam.video} is {video_size[0]}x{video_size[1]}: masks are made "
+                                     f"at the video's resolution (vimocap detect)")
+            out.append(_CameraSource(cam.name, max(files) + 1, size, files, None))
         else:
             n, size = video_frame_count(session.path(cam.video))
             out.append(_CameraSource(cam.name, n, size, None, session.path(cam.video)))
     return out
+
+
+def _check_keypoint_frames(session: Session, cam, track, source: _CameraSource) -> None:
+    """A keypoint file made for another video (its frame count or image size) is refused, naming it."""
+    path = session.path(cam.keypoints)
+    if track.image_size is not None and tuple(track.image_size) != tuple(source.size):
+        raise ValueError(f"{path}: camera {cam.name!r}: its image_size is {track.image_size[0]}x{track.image_size[1]} "
+                         f"but the camera's images are {source.size[0]}x{source.size[1]}")
+    n = len(track)
+    last = int(track.frames.max()) if n else -1
+    # MediaPipe files list every decoded frame (null where nobody was found): their count is the video's
+    lists_every_frame = track.format == "mediapipe_pose_33"
+    if last >= source.count or (lists_every_frame and n != source.count):
+        raise ValueError(f"{path}: camera {cam.name!r}: the file has {n} frames (last {last}) but the camera has "
+                         f"{source.count}: keypoints of another video?")
 
 
 def read_sensor_recordings(session: Session) -> list:
@@ -323,6 +346,8 @@ def load_inputs(folder_or_session, config: InputConfig = InputConfig()) -> Sessi
         from vimocap.vision.keypoints import keypoint_mapping, read_keypoints
 
         tracks = [read_keypoints(session.path(c.keypoints)) for c in session.cameras]
+        for c, tr, src in zip(session.cameras, tracks, sources):
+            _check_keypoint_frames(session, c, tr, src)
         formats = {t.format for t in tracks}
         if len(formats) > 1:
             raise ValueError(f"{session.folder}: the cameras' keypoints are in different formats {sorted(formats)}")

@@ -1,0 +1,21 @@
+"""Perception: person masks and 2D body keypoints from raw video.
+
+- :mod:`vimocap.perception.mediapipe_pose`: the MediaPipe Pose detector (33 landmarks + person
+  segmentation), offline, with the models its wheel ships (the ``detect`` extra).
+- :mod:`vimocap.perception.background`: offline background subtraction (MOG2 / KNN) for static
+  cameras without a detector.
+- :mod:`vimocap.perception.masks`: masks over time (centred smoothing) and the subject's blobs.
+- :mod:`vimocap.perception.landmarks`: MediaPipe -> COCO-17, the names the swap fix pairs.
+- :mod:`vimocap.perception.session_detect`: ``vimocap detect``, a session's cameras end to end.
+"""
+
+from vimocap.perception.background import OfflineBackgroundConfig, offline_background_masks
+from vimocap.perception.landmarks import mediapipe_to_coco17, swap_names
+from vimocap.perception.masks import keypoint_box, smooth_masks, subject_mask
+from vimocap.perception.mediapipe_pose import DetectorUnavailable, MediaPipeConfig, MediaPipePose, PoseDetection
+
+__all__ = [
+    "DetectorUnavailable", "MediaPipeConfig", "MediaPipePose", "PoseDetection",
+    "OfflineBackgroundConfig", "offline_background_masks",
+    "keypoint_box", "smooth_masks", "subject_mask", "mediapipe_to_coco17", "swap_names",
+]

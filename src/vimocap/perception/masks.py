@@ -1,0 +1,113 @@
+"""Person masks over time: centred temporal smoothing and the subject's region.
+
+:func:`smooth_masks` fills one-frame holes without delaying anything: a pixel is foreground in
+frame ``t`` where the detector's probability says so in ``t``, or where it says so in both
+``t - 1`` and ``t + 1`` (offline, so the window is centred: a fast limb is kept where frame ``t``
+sees it, never where it was). :func:`subject_mask` keeps the blobs of a mask that belong to the
+subject: those that touch the subject's keypoint region (other people, a post the hand grasps
+away from the body, specks of background are dropped).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+
+import cv2
+import numpy as np
+
+__all__ = ["smooth_masks", "keypoint_box", "subject_mask", "skeleton_region", "MEDIAPIPE_BONES"]
+
+#: Landmark pairs (MediaPipe 33 indices) drawn by :func:`skeleton_region`: arms and hands, trunk
+#: outline, legs and feet, shoulders to ears.
+MEDIAPIPE_BONES = ((11, 13), (13, 15), (15, 17), (15, 19), (15, 21), (12, 14), (14, 16), (16, 18), (16, 20), (16, 22),
+                   (11, 12), (11, 23), (12, 24), (23, 24), (23, 25), (25, 27), (27, 29), (27, 31), (29, 31),
+                   (24, 26), (26, 28), (28, 30), (28, 32), (30, 32), (11, 7), (12, 8), (7, 8))
+_TRUNK = (11, 12, 24, 23)
+
+
+def smooth_masks(probabilities: Iterable[np.ndarray], threshold: float = 0.5) -> Iterator[np.ndarray]:
+    """0/1 uint8 masks (H, W) from per-frame person probabilities (H, W) in [0, 1], in order.
+
+    ``mask_t = p_t > threshold  or  (p_{t-1} > threshold and p_{t+1} > threshold)``; the first and
+    last frames have one neighbour and keep their own mask. Yields one mask per input, one frame
+    behind the input (the next frame is needed first)."""
+    if not 0.0 <= threshold < 1.0:
+        raise ValueError(f"threshold: expected in [0, 1), got {threshold!r}")
+    prev = cur = None
+    for p in probabilities:
+        nxt = np.asarray(p) > threshold
+        if cur is not None:
+            out = cur if prev is None else cur | (prev & nxt)
+            yield out.astype(np.uint8)
+        prev, cur = cur, nxt
+    if cur is not None:
+        yield cur.astype(np.uint8)
+
+
+def keypoint_box(keypoints, image_size: tuple[int, int], *, min_confidence: float = 0.3,
+                 margin: float = 0.15) -> tuple[int, int, int, int] | None:
+    """(x0, y0, x1, y1) pixel box around the confident keypoints (L, 3), grown by ``margin`` of its
+    larger side on every side and clipped to the image (w, h); None with fewer than 3 keypoints."""
+    k = np.asarray(keypoints, dtype=np.float64)
+    ok = np.isfinite(k[:, :2]).all(axis=1) & (k[:, 2] >= min_confidence)
+    if ok.sum() < 3:
+        return None
+    lo, hi = k[ok, :2].min(axis=0), k[ok, :2].max(axis=0)
+    pad = margin * float(np.max(hi - lo))
+    w, h = image_size
+    x0, y0 = max(0, int(np.floor(lo[0] - pad))), max(0, int(np.floor(lo[1] - pad)))
+    x1, y1 = min(w, int(np.ceil(hi[0] + pad)) + 1), min(h, int(np.ceil(hi[1] + pad)) + 1)
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return x0, y0, x1, y1
+
+
+def skeleton_region(keypoints, image_size: tuple[int, int], radius: float, *,
+                    min_confidence: float = 0.3) -> np.ndarray | None:
+    """0/1 uint8 (h, w): the pixels within ``radius`` pixels of the subject's skeleton (MediaPipe 33
+    keypoints (33, 3): the bones of :data:`MEDIAPIPE_BONES` between confident landmarks, the trunk
+    filled, a disc around the head); None where fewer than 8 landmarks are confident."""
+    k = np.asarray(keypoints, dtype=np.float64)
+    ok = np.isfinite(k[:, :2]).all(axis=1) & (k[:, 2] >= min_confidence)
+    if k.shape != (33, 3):
+        raise ValueError(f"keypoints: expected MediaPipe's (33, 3), got {k.shape}")
+    if ok.sum() < 8:
+        return None
+    w, h = image_size
+    out = np.zeros((h, w), np.uint8)
+    r = max(1, int(round(radius)))
+    pts = np.round(k[:, :2]).astype(np.int32)
+    for a, b in MEDIAPIPE_BONES:
+        if ok[a] and ok[b]:
+            cv2.line(out, tuple(int(v) for v in pts[a]), tuple(int(v) for v in pts[b]), 1, thickness=2 * r)
+    if ok[list(_TRUNK)].all():
+        cv2.fillPoly(out, [pts[list(_TRUNK)]], 1)
+    face = [j for j in range(11) if ok[j]]
+    if face:
+        c = k[face, :2].mean(axis=0)
+        cv2.circle(out, (int(round(c[0])), int(round(c[1]))), int(round(1.5 * r)), 1, thickness=-1)
+    return out
+
+
+def subject_mask(mask: np.ndarray, box: tuple[int, int, int, int] | None,
+                 clip: tuple[int, int, int, int] | None = None, region: np.ndarray | None = None) -> np.ndarray:
+    """The 8-connected blobs of a 0/1 mask (H, W) that reach into ``box`` (x0, y0, x1, y1), cut to
+    ``clip`` (a larger box: a second person touching the subject's box is cut off there) and to
+    ``region`` (0/1 (H, W), e.g. :func:`skeleton_region`: a person touching the subject is cut off
+    where they leave it); an empty mask where ``box`` is None (nobody found)."""
+    m = (np.asarray(mask) > 0).astype(np.uint8)
+    if box is None:
+        return np.zeros_like(m)
+    n, labels = cv2.connectedComponents(m, connectivity=8)
+    if n > 1:
+        x0, y0, x1, y1 = box
+        keep = np.unique(labels[y0:y1, x0:x1])
+        m = np.isin(labels, keep[keep > 0]).astype(np.uint8)
+    if clip is not None:
+        x0, y0, x1, y1 = clip
+        out = np.zeros_like(m)
+        out[y0:y1, x0:x1] = m[y0:y1, x0:x1]
+        m = out
+    if region is not None:
+        m = m & (np.asarray(region) > 0).astype(np.uint8)
+    return m

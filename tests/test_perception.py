@@ -1,0 +1,495 @@
+"""Perception (vimocap.perception, ``vimocap detect``): masks over time, the subject's blobs, the
+landmark maps, offline background subtraction, and MediaPipe on real frames of the Pose2Sim demo
+(skipped, saying why, where ../shared/data or the detector is absent)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from vimocap.cli.main import main
+from vimocap.perception import keypoint_box, mediapipe_to_coco17, smooth_masks, subject_mask, swap_names
+from vimocap.perception.background import OfflineBackgroundConfig, offline_background_masks
+from vimocap.perception.session_detect import DetectConfig, _read_state, _run_camera, detect_session
+from vimocap.session.io import load_session
+from vimocap.vision.keypoint_swaps import left_right_permutation
+from vimocap.vision.keypoints import COCO_17, MEDIAPIPE_33, read_mediapipe_json
+from vimocap.vision.observations import read_mask
+
+
+# ---------------------------------------------------------------------------------------------- masks over time
+def _smooth_reference(p: np.ndarray, thr: float) -> np.ndarray:
+    """The rule of smooth_masks on a stacked (T, H, W) array."""
+    b = p > thr
+    out = b.copy()
+    out[1:-1] |= b[:-2] & b[2:]
+    return out.astype(np.uint8)
+
+
+@given(arrays(np.float32, st.tuples(st.integers(1, 6), st.integers(1, 5), st.integers(1, 5)),
+              elements=st.floats(0, 1, width=32)), st.sampled_from([0.3, 0.5, 0.7]))
+def test_smooth_masks_matches_the_reference_and_never_removes_a_detection(p, thr):
+    got = np.stack(list(smooth_masks(iter(p), thr)))
+    np.testing.assert_array_equal(got, _smooth_reference(p, thr))
+    assert np.all(got >= (p > thr))  # only fills: a fast limb seen in frame t stays in frame t
+
+
+def test_smooth_masks_fills_a_one_frame_hole_and_does_not_lag_a_fast_limb():
+    T, W = 6, 60
+    p = np.zeros((T, 10, W), dtype=np.float32)
+    for t in range(T):
+        p[t, 2:8, 10 * t:10 * t + 6] = 1.0  # moves 10 px a frame: its frames do not overlap
+    p[:, 4:6, 0:2] = 1.0  # a static part
+    p[3, 4:6, 0:2] = 0.0  # ... that the detector drops in frame 3
+    got = np.stack(list(smooth_masks(iter(p))))
+    assert got[3, 4:6, 0:2].all()  # the hole is filled
+    for t in range(T):  # the moving block is where frame t sees it, not where it was
+        assert got[t, 2:8, 10 * t:10 * t + 6].all()
+        others = np.ones(W, bool)
+        others[10 * t:10 * t + 6] = False
+        others[0:2] = False
+        assert not got[t, 2:8][:, others].any()
+
+
+def test_the_subject_mask_keeps_the_blobs_of_the_subject_and_cuts_a_neighbour():
+    m = np.zeros((100, 200), np.uint8)
+    m[20:80, 20:60] = 1  # the subject
+    m[30:40, 150:170] = 1  # someone far away
+    m[50:60, 60:130] = 1  # a neighbour touching the subject's box
+    kp = np.array([[25.0, 25.0, 0.9], [55.0, 75.0, 0.9], [40.0, 50.0, 0.9]])
+    box = keypoint_box(kp, (200, 100), margin=0.1)
+    clip = keypoint_box(kp, (200, 100), margin=0.5)
+    out = subject_mask(m, box, clip)
+    assert out[20:80, 20:60].all()
+    assert not out[30:40, 150:170].any()
+    assert not out[:, clip[2]:].any() and out[50:60, 60:clip[2]].all()
+    assert not subject_mask(m, None).any()  # nobody found: empty
+    assert keypoint_box(kp[:2], (200, 100)) is None  # too few keypoints
+
+
+# ---------------------------------------------------------------------------------------------- landmark maps
+def test_coco17_is_the_same_points_of_mediapipe():
+    kp = np.random.default_rng(0).normal(size=(4, 33, 3))
+    coco = mediapipe_to_coco17(kp)
+    assert coco.shape == (4, 17, 3)
+    for j, name in enumerate(COCO_17):
+        np.testing.assert_array_equal(coco[:, j], kp[:, MEDIAPIPE_33.index(name)])
+    with pytest.raises(ValueError, match="33, 3"):
+        mediapipe_to_coco17(np.zeros((17, 3)))
+
+
+def test_swap_names_pair_every_left_and_right_landmark():
+    names = swap_names()
+    perm = left_right_permutation(names)
+    np.testing.assert_array_equal(perm[perm], np.arange(33))  # an involution
+    for j, n in enumerate(MEDIAPIPE_33):
+        other = n.replace("left", "@").replace("right", "left").replace("@", "right")
+        assert MEDIAPIPE_33[perm[j]] == (other if other in MEDIAPIPE_33 else n)
+
+
+# ---------------------------------------------------------------------------------------------- background
+def _textured_scene(rng, n=60, w=160, h=120, still=12):
+    """BGR frames of a textured static scene and a block that stands still for ``still`` frames, then moves;
+    and the block's true masks."""
+    bg = rng.integers(40, 200, size=(h, w, 3), dtype=np.uint8)
+    bg = cv2.GaussianBlur(bg, (5, 5), 0)
+    frames, truth = [], []
+    for t in range(n):
+        x = 20 if t < still else 20 + 2 * (t - still)
+        img = np.clip(bg + rng.normal(0, 2.0, bg.shape), 0, 255).astype(np.uint8)  # sensor noise
+        img[40:90, x:x + 25] = (30, 200, 230)
+        m = np.zeros((h, w), np.uint8)
+        m[40:90, x:x + 25] = 1
+        frames.append(img)
+        truth.append(m)
+    return frames, truth
+
+
+@pytest.mark.parametrize("method", ["mog2", "knn"])
+def test_offline_background_subtraction_keeps_a_subject_that_stands_still_at_the_start(method):
+    frames, truth = _textured_scene(np.random.default_rng(1))
+    masks = list(offline_background_masks(lambda: iter(frames), len(frames), OfflineBackgroundConfig(method=method)))
+    assert len(masks) == len(frames)
+    ious = [(m & t).sum() / (m | t).sum() for m, t in zip(masks, truth)]
+    assert min(ious[:12]) > 0.8, ious[:12]  # the still start is not learnt as background
+    assert np.mean(ious) > 0.85
+
+
+def test_background_config_refuses_bad_values():
+    with pytest.raises(ValueError, match="method"):
+        OfflineBackgroundConfig(method="median")
+    with pytest.raises(ValueError, match="learn_frames"):
+        OfflineBackgroundConfig(learn_frames=0)
+
+
+# ---------------------------------------------------------------------------------------------- sessions
+def _write_video(path: Path, frames, fps=25.0) -> None:
+    h, w = frames[0].shape[:2]
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+    assert vw.isOpened()
+    for f in frames:
+        vw.write(f)
+    vw.release()
+
+
+def _session(folder: Path, cams: dict, calibration: str, fps: float, synced=True) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    lines = ['format = "vimocap.session"', "version = 1", 'name = "detect-test"', ""]
+    for name, video in cams.items():
+        lines += ["[[cameras]]", f'name = "{name}"', f'video = "{video}"', f'calibration = "{calibration}"',
+                  f"fps = {fps}", ""]
+    if synced:
+        first = next(iter(cams))
+        offs = ", ".join(f"{n} = 0.0" for n in cams)
+        lines += ["[sync]", f'reference = "{first}"', f"camera_offsets = {{ {offs} }}", 'method = "test"', ""]
+    (folder / "session.toml").write_text("\n".join(lines))
+    return folder
+
+
+def _calibration(folder: Path, names, w=160, h=120) -> str:
+    from vimocap.vision import Camera, intrinsic_matrix, save_calibration
+
+    cams = [Camera(n, w, h, intrinsic_matrix(100.0, 100.0, w / 2, h / 2), np.zeros(5), np.eye(3),
+                   np.array([0.0, 0.0, 3.0 + i]), 25.0) for i, n in enumerate(names)]
+    save_calibration(folder / "cameras.toml", cams)
+    return "cameras.toml"
+
+
+def test_background_detection_of_a_session_names_its_masks_and_resumes(tmp_path):
+    frames, truth = _textured_scene(np.random.default_rng(2), n=30, still=5)
+    root = tmp_path / "s"
+    root.mkdir()
+    for c in ("a", "b"):
+        _write_video(root / f"{c}.mp4", frames)
+    _session(root, {"a": "a.mp4", "b": "b.mp4"}, _calibration(root, ["a", "b"]), 25.0)
+    rep = detect_session(root, DetectConfig(detector="background", workers=2), progress=False)
+    assert [c.frames for c in rep.cameras] == [30, 30]
+    s = load_session(root)
+    for c in s.cameras:
+        assert c.masks == f"masks/{c.name}" and c.keypoints is None
+        prov = s.metadata["detection"][c.name]
+        assert prov["detector"] == "background" and prov["frames"] == 30 and "date" in prov
+    m = read_mask(root / "masks" / "a" / "000010.png")
+    assert (m & truth[10]).sum() / (m | truth[10]).sum() > 0.7
+    # a second run skips the cameras already done
+    again = detect_session(root, DetectConfig(detector="background"), progress=False)
+    assert all(c.skipped for c in again.cameras)
+
+
+def test_an_interrupted_camera_resumes_after_its_last_frame(tmp_path):
+    frames, _ = _textured_scene(np.random.default_rng(3), n=20, still=3)
+    _write_video(tmp_path / "v.mp4", frames)
+    from vimocap.perception.session_detect import _Job
+
+    job = _Job("a", str(tmp_path / "v.mp4"), str(tmp_path / "masks"), str(tmp_path / "a.jsonl"), "background",
+               DetectConfig(detector="background"))
+
+    class Killed(Exception):
+        pass
+
+    def kill_after_7(name, n, total):
+        if n == 7:
+            raise Killed
+
+    with pytest.raises(Killed):
+        _run_camera(job, kill_after_7)
+    records, done = _read_state(tmp_path / "a.jsonl")
+    assert done is None and len(records) == 7
+    with open(tmp_path / "a.jsonl", "a") as fh:
+        fh.write('{"frame": 7, "keypo')  # a torn line, as a kill mid-write leaves it
+    stamp = (tmp_path / "masks" / "000003.png").stat().st_mtime_ns
+    seen = []
+    done = _run_camera(job, lambda name, n, total: seen.append(n))
+    assert done["frames"] == 20 and seen[0] == 8  # resumed at frame 7 (reported as 8 done)
+    assert (tmp_path / "masks" / "000003.png").stat().st_mtime_ns == stamp  # finished frames are not redone
+    assert len(list((tmp_path / "masks").glob("*.png"))) == 20
+
+
+def test_bad_videos_and_foreign_mask_folders_are_refused_naming_them(tmp_path):
+    root = tmp_path / "s"
+    root.mkdir()
+    (root / "a.mp4").write_bytes(b"not a video at all" * 100)
+    _session(root, {"a": "a.mp4"}, _calibration(root, ["a"]), 25.0)
+    with pytest.raises(ValueError, match="a.mp4"):
+        detect_session(root, DetectConfig(detector="background"), progress=False)
+    frames, _ = _textured_scene(np.random.default_rng(4), n=10)
+    _write_video(root / "a.mp4", frames)
+    (root / "masks" / "a").mkdir(parents=True, exist_ok=True)
+    shutil.rmtree(root / "masks" / "a")
+    (root / "masks" / "a").mkdir()
+    (root / "masks" / "a" / "000000.png").write_bytes(b"someone else's")
+    with pytest.raises(ValueError, match="not made by vimocap detect"):
+        detect_session(root, DetectConfig(detector="background"), progress=False)
+    assert (root / "masks" / "a" / "000000.png").read_bytes() == b"someone else's"
+
+
+# ---------------------------------------------------------------------------------------------- MediaPipe, real frames
+@pytest.fixture(scope="module")
+def mediapipe():
+    from vimocap.perception.mediapipe_pose import DetectorUnavailable, check_models
+
+    try:
+        check_models()
+    except DetectorUnavailable as exc:
+        pytest.skip(f"MediaPipe is not installed here ({exc})")
+
+
+FIRST, COUNT = 38, 12  # frames 38-49 of the demo: cam02's detector swaps left and right from frame 41
+
+
+@pytest.fixture(scope="module")
+def demo_clip(shared_data, tmp_path_factory):
+    """The Pose2Sim demo's frames FIRST..FIRST+COUNT-1 of every camera as short videos (lossless-ish
+    mp4v at high quality is not needed: the detector sees what a user's camera gives)."""
+    src = shared_data / "pose2sim_demo"
+    root = tmp_path_factory.mktemp("p2s")
+    frames = {}
+    for c in ("cam01", "cam02", "cam03", "cam04"):
+        cap = cv2.VideoCapture(str(src / "videos" / f"{c}.mp4"))
+        got = []
+        for n in range(FIRST + COUNT):
+            ok, f = cap.read()
+            assert ok
+            if n >= FIRST:
+                got.append(f)
+        cap.release()
+        frames[c] = got
+    return src, root, frames
+
+
+def _demo_session(demo_clip, name: str, frames=None) -> Path:
+    src, root, clip = demo_clip
+    folder = root / name
+    folder.mkdir()
+    for c, fr in (frames or clip).items():
+        _write_video(folder / f"{c}.mp4", fr, fps=60.0)
+    return _session(folder, {c: f"{c}.mp4" for c in clip}, str(src / "calibration" / "Calib.qca.txt"), 60.0)
+
+
+def _iou(a, b):
+    return (a & b).sum() / max(1, (a | b).sum())
+
+
+@pytest.fixture(scope="module")
+def detected_plain(mediapipe, demo_clip):
+    """The demo clip's session after ``vimocap detect`` (one worker)."""
+    folder = _demo_session(demo_clip, "plain")
+    assert main(["detect", str(folder), "--no-progress", "--workers", "1"]) == 0
+    return folder
+
+
+def test_mediapipe_masks_and_keypoints_of_real_frames_match_an_independent_run(detected_plain, demo_clip):
+    src, folder = demo_clip[0], detected_plain
+    s = load_session(folder)
+    for c in s.cameras:
+        assert c.masks == f"masks/{c.name}" and c.keypoints == f"keypoints/{c.name}.json"
+        assert s.metadata["detection"][c.name]["detector"] == "mediapipe"
+        assert s.metadata["detection"][c.name]["version"] == "0.10.21"
+        ref = read_mediapipe_json(src / "keypoints" / f"{c.name}.json")
+        got = read_mediapipe_json(folder / c.keypoints)
+        assert got.frames.tolist() == list(range(COUNT))
+        ious, errs = [], []
+        for n in range(COUNT):
+            m = read_mask(folder / c.masks / f"{n:06d}.png")
+            r = read_mask(src / "masks" / c.name / f"{FIRST + n:06d}.png")
+            ious.append(_iou(m, r))
+            a, b = got.at(n), ref.at(FIRST + n)
+            vis = (a[:, 2] > 0.5) & (b[:, 2] > 0.5)
+            # the reference is MediaPipe without the swap fix: compare each landmark with its nearer labelling
+            perm = left_right_permutation(swap_names())
+            d = np.minimum(np.linalg.norm(a[:, :2] - b[:, :2], axis=1), np.linalg.norm(a[:, :2] - b[perm, :2], axis=1))
+            errs.append(np.median(d[vis]))
+        assert min(ious) > 0.9, (c.name, ious)
+        assert np.median(errs) < 10.0, (c.name, errs)
+    # cam02's whole-body swaps (frames 41-49 here) are undone: its keypoints now agree with the other views
+    cam02 = s.metadata["detection"]["cam02"]
+    assert cam02["swapped_frames"] >= 5
+
+
+def test_a_second_person_in_one_view_is_masked_out(mediapipe, demo_clip):
+    src, _, clip = demo_clip
+    frames = {c: [f.copy() for f in fr] for c, fr in clip.items()}
+    # paste a second person, a smaller copy of the subject (someone further back), beside them in cam01,
+    # apart from the subject (MediaPipe locks on either: the subject check undoes a wrong choice)
+    pasted = []
+    for n, f in enumerate(frames["cam01"]):
+        m = read_mask(src / "masks" / "cam01" / f"{FIRST + n:06d}.png").astype(bool)
+        ys, xs = np.nonzero(m)
+        person = f[ys.min():ys.max() + 1, xs.min():xs.max() + 1]
+        pm = m[ys.min():ys.max() + 1, xs.min():xs.max() + 1].astype(np.uint8)
+        h, w = int(pm.shape[0] * 0.5), int(pm.shape[1] * 0.5)
+        person = cv2.resize(person, (w, h), interpolation=cv2.INTER_AREA)
+        pm = cv2.resize(pm, (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
+        x0 = 0 if xs.min() > f.shape[1] - xs.max() else f.shape[1] - w  # the wider free side
+        y0 = ys.max() - h  # standing further back, apart from the raised hands
+        region = np.zeros(m.shape, bool)
+        region[y0:y0 + h, x0:x0 + w] = pm
+        patch = f[y0:y0 + h, x0:x0 + w]
+        patch[pm] = person[pm]
+        pasted.append(region & ~m)
+    folder = _demo_session(demo_clip, "two", frames)
+    rep = detect_session(folder, DetectConfig(workers=1), progress=False)
+    cam01 = next(c for c in rep.cameras if c.name == "cam01")
+    assert cam01.detected == COUNT
+    got = read_mediapipe_json(folder / "keypoints" / "cam01.json")
+    ref = read_mediapipe_json(src / "keypoints" / "cam01.json")
+    for n in range(COUNT):
+        m = read_mask(folder / "masks" / "cam01" / f"{n:06d}.png").astype(bool)
+        assert (m & pasted[n]).sum() < 0.05 * pasted[n].sum(), n  # the second person is not in the mask
+        a, b = got.at(n), ref.at(FIRST + n)
+        vis = (a[:, 2] > 0.5) & (b[:, 2] > 0.5)
+        if vis.sum() >= 5:  # where keypoints are kept they are the subject's
+            assert np.median(np.linalg.norm(a[vis, :2] - b[vis, :2], axis=1)) < 40.0, n
+
+
+def test_nobody_in_any_frame_is_an_error_naming_the_camera_and_frames(mediapipe, tmp_path):
+    root = tmp_path / "s"
+    root.mkdir()
+    grey = [np.full((240, 320, 3), 128, np.uint8) for _ in range(5)]
+    _write_video(root / "a.mp4", grey)
+    _session(root, {"a": "a.mp4"}, _calibration(root, ["a"], 320, 240), 25.0)
+    with pytest.raises(ValueError, match=r"camera 'a'.*nobody was detected in any of its 5 frames \(0-4\)"):
+        detect_session(root, DetectConfig(detector="mediapipe", workers=1), progress=False)
+
+
+def test_keypoint_files_written_by_detect_read_back_as_written(mediapipe, demo_clip, tmp_path):
+    from vimocap.perception.session_detect import _write_keypoints
+
+    rng = np.random.default_rng(5)
+    track = rng.uniform(0, 1000, size=(3, 33, 3))
+    track[..., 2] = rng.uniform(0, 1, size=(3, 33))
+    track[1] = np.nan
+    track[1, :, 2] = 0.0
+    _write_keypoints(tmp_path / "k.json", track, (1080, 1920), 60.0, "mediapipe", "0.10.21")
+    back = read_mediapipe_json(tmp_path / "k.json")
+    np.testing.assert_allclose(back.keypoints[[0, 2]], track[[0, 2]], atol=1e-3)
+    assert np.isnan(back.keypoints[1, :, 0]).all() and back.image_size == (1080, 1920)
+    assert json.loads((tmp_path / "k.json").read_text())["made_by"]["program"] == "vimocap detect"
+
+
+def test_a_session_of_raw_videos_and_a_qualisys_calibration_loads(detected_plain):
+    from vimocap.session.io import load_cameras
+
+    cams = load_cameras(load_session(detected_plain))
+    assert [c.name for c in cams] == ["cam01", "cam02", "cam03", "cam04"] and cams[0].size == (1088, 1920)
+
+
+def test_a_second_detect_run_skips_and_overwrite_redoes(detected_plain, capsys):
+    assert main(["detect", str(detected_plain), "--no-progress", "--cameras", "cam04"]) == 0
+    assert "cam04: already detected" in capsys.readouterr().out
+    stamp = (detected_plain / "masks" / "cam04" / "000000.png").stat().st_mtime_ns
+    assert main(["detect", str(detected_plain), "--no-progress", "--cameras", "cam04", "--overwrite",
+                 "--workers", "1"]) == 0
+    assert (detected_plain / "masks" / "cam04" / "000000.png").stat().st_mtime_ns != stamp
+    assert load_session(detected_plain).camera("cam04").masks == "masks/cam04"
+
+
+def test_masks_of_another_size_and_keypoints_of_another_video_are_refused_naming_them(detected_plain, tmp_path):
+    from vimocap.tracking.session_inputs import InputConfig, load_inputs
+
+    bad = tmp_path / "bad"
+    shutil.copytree(detected_plain, bad)
+    for i, p in enumerate(sorted((bad / "masks" / "cam02").glob("*.png"))):
+        m = read_mask(p)
+        cv2.imwrite(str(p), cv2.resize(m * 255, (m.shape[1] // 2, m.shape[0] // 2), interpolation=cv2.INTER_NEAREST))
+    cfg = InputConfig(need_imus=False)
+    with pytest.raises(ValueError, match=r"masks.cam02.*540x960 but its video cam02.mp4 is 1080x1920"):
+        load_inputs(bad, cfg)
+    shutil.rmtree(bad)
+    shutil.copytree(detected_plain, bad)
+    doc = json.loads((bad / "keypoints" / "cam03.json").read_text())
+    doc["frames"] = doc["frames"][:-2]
+    (bad / "keypoints" / "cam03.json").write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match=r"cam03.json: camera 'cam03': the file has 10 frames .* the camera has 12"):
+        load_inputs(bad, cfg)
+    # the untouched session loads
+    assert load_inputs(detected_plain, cfg).frames == COUNT
+
+
+def _ring(n=4, radius=4.0, w=640, h=480):
+    from vimocap.vision import Camera, intrinsic_matrix
+
+    cams = []
+    for i in range(n):
+        a = 2 * np.pi * i / n + 0.3
+        c = np.array([radius * np.cos(a), radius * np.sin(a), 1.2])
+        z = -c / np.linalg.norm(c)
+        z[2] = -0.05
+        z /= np.linalg.norm(z)
+        x = np.cross(z, [0.0, 0.0, 1.0])
+        x /= np.linalg.norm(x)
+        y = np.cross(z, x)
+        R = np.stack([x, y, z])  # rows: camera axes in W (R_CW)
+        cams.append(Camera(f"c{i}", w, h, intrinsic_matrix(500.0, 500.0, w / 2, h / 2), np.zeros(5), R, -R @ c))
+    return cams
+
+
+def _stick_figure() -> np.ndarray:
+    """(33, 3) MediaPipe landmarks of a person standing at the origin facing +x (left = +y), metres."""
+    side = {"l_": 1.0, "r_": -1.0}
+    at = {"eye_inner": (0.10, 0.02, 1.62), "eye": (0.10, 0.04, 1.62), "eye_outer": (0.09, 0.06, 1.62),
+          "ear": (0.0, 0.08, 1.60), "mouth": (0.10, 0.03, 1.52), "shoulder": (0.0, 0.20, 1.40),
+          "elbow": (0.05, 0.30, 1.15), "hand": (0.15, 0.32, 0.95), "pinky": (0.18, 0.33, 0.88),
+          "index": (0.20, 0.31, 0.88), "thumb": (0.19, 0.28, 0.92), "hip": (0.0, 0.10, 0.95),
+          "knee": (0.08, 0.11, 0.52), "ankle": (0.0, 0.12, 0.08), "heel": (-0.05, 0.12, 0.03),
+          "toe": (0.15, 0.13, 0.02)}
+    out = []
+    for n in swap_names():
+        if n == "nose":
+            out.append((0.12, 0.0, 1.58))
+        else:
+            x, y, z = at[n[2:]]
+            out.append((x, side[n[:2]] * y, z))
+    return np.array(out)
+
+
+def test_a_whole_body_swap_takes_the_face_along_and_limb_swaps_do_not():
+    from vimocap.perception.landmarks import SWAP_ARMS, SWAP_LEGS
+    from vimocap.vision.keypoint_swaps import correct_left_right_swaps
+
+    cams = _ring()
+    X = _stick_figure()
+    kp = np.stack([np.concatenate([c.project(X), np.ones((33, 1))], axis=1) for c in cams])
+    names = swap_names()
+    perm = left_right_permutation(names)
+    bad = kp.copy()
+    bad[1] = kp[1][perm]  # whole body, face included, in view 1
+    arms = [j for j, n in enumerate(names) if n[2:] in SWAP_ARMS]
+    bad[2, arms] = kp[2][perm[arms]]  # the arms (and hands) alone in view 2
+    fixed, flips = correct_left_right_swaps(cams, bad, names, legs=SWAP_LEGS, arms=SWAP_ARMS)
+    np.testing.assert_allclose(fixed, kp, atol=1e-9)
+    assert flips[1, 0] and flips[2, 2] and flips.sum() == 2
+
+
+def test_calibrate_refine_of_a_detected_raw_session_writes_its_calibration_folder(detected_plain, tmp_path):
+    s = tmp_path / "s"
+    shutil.copytree(detected_plain, s)
+    assert not (s / "calibration").exists()
+    assert main(["calibrate", "refine", str(s), "--json"]) == 0
+    assert load_session(s).calibration.cameras == "calibration/refined.toml"
+    assert (s / "calibration" / "refined.toml").is_file()
+
+
+def test_track_detects_first_where_a_camera_has_neither_masks_nor_keypoints(mediapipe, demo_clip, tmp_path, caplog):
+    import logging
+
+    folder = _demo_session(demo_clip, "track")
+    with caplog.at_level(logging.WARNING, logger="vimocap.tracking.run"):
+        assert main(["track", str(folder), "--mode", "video", "--keypoints", "0.5", "--out", str(tmp_path / "r"),
+                     "--particles", "30", "--layers", "2", "--refine-particles", "0", "--width", "100",
+                     "--step", "4", "--no-progress"]) == 0
+    assert any("neither masks nor keypoints: detecting them first" in r.getMessage() for r in caplog.records)
+    s = load_session(folder)
+    assert all(c.masks == f"masks/{c.name}" and c.keypoints == f"keypoints/{c.name}.json" for c in s.cameras)
+    from vimocap.results import load_result
+
+    res = load_result(tmp_path / "r")
+    assert res.frames == COUNT // 4 and res.details["subject"]["method"] == "keypoints"
