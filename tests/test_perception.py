@@ -397,7 +397,7 @@ def test_masks_of_another_size_and_keypoints_of_another_video_are_refused_naming
 
     bad = tmp_path / "bad"
     shutil.copytree(detected_plain, bad)
-    for i, p in enumerate(sorted((bad / "masks" / "cam02").glob("*.png"))):
+    for p in sorted((bad / "masks" / "cam02").glob("*.png")):
         m = read_mask(p)
         cv2.imwrite(str(p), cv2.resize(m * 255, (m.shape[1] // 2, m.shape[0] // 2), interpolation=cv2.INTER_NEAREST))
     cfg = InputConfig(need_imus=False)

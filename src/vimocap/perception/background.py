@@ -2,10 +2,10 @@
 
 The background is the per-pixel median of frames spread over the *whole* video (a subject who
 covers a pixel for less than half of the video is not in it); OpenCV's MOG2 or KNN subtractor
-learns that image, then compares every frame with it without learning: a subject who stands
-still at the start is not absorbed into the background, as an online subtractor would do. Shadows (OpenCV's shadow detection: darker,
-same chroma, value 127) count as background; a morphological opening removes specks and a
-closing fills small holes; the largest blob is kept (the subject).
+learns that image, then compares every frame with it without learning: a subject who stands still
+at the start is not absorbed into the background, as an online subtractor would do. Shadows
+(OpenCV's shadow detection: darker, same chroma, value 127) count as background; a morphological
+opening removes specks and a closing fills small holes; the largest blob is kept (the subject).
 """
 
 from __future__ import annotations

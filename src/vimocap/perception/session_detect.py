@@ -515,7 +515,8 @@ def detect_session(folder, config: DetectConfig = DetectConfig(), *, cameras: Se
         raise ValueError(f"cameras: expected unique names, got {names}")
     detector, version = resolve_detector(config.detector)
     state_dir = root / _STATE_DIR
-    prov_all = dict(session.metadata.get("detection", {})) if isinstance(session.metadata.get("detection"), dict) else {}
+    prov = session.metadata.get("detection")
+    prov_all = dict(prov) if isinstance(prov, dict) else {}
     todo, skipped = [], []
     for n in names:
         entry = session.camera(n)

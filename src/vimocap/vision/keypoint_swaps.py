@@ -86,15 +86,14 @@ def correct_left_right_swaps(cameras: Sequence[Camera], keypoints, names: Sequen
     """Undo left/right confusions of a 2D detector in some views of one frame.
 
     keypoints: (C, J, 3) keypoints (u, v, confidence) in the cameras' pixels; names: their J names
-    (``r_*``/``l_*`` pairs; ``legs`` and ``arms`` the parts of each group). Needs >= 3 cameras. The
-    score of a labelling is the mean multi-view reprojection error. First every whole-body swap of
-    a set of views is tried (sets and their complements are the same labelling up to a mirror),
-    then each view's legs and arms on their own (the best change first, repeated while one
-    gains); a change is kept only when it brings the score below ``min_gain`` times the current one. Consistency cannot tell a labelling from its mirror
-    image (every view swapped): that is decided by anatomy where the feet are seen (the toes point
-    forward, world z is up, the left hip and shoulder are on the left), else by swapping as few
-    views as possible. Returns (corrected keypoints (C, J, 3), swapped (C, 3) bool: whole body,
-    legs only, arms only).
+    (``r_*``/``l_*`` pairs; ``legs`` and ``arms`` the parts of each group). Needs >= 3 cameras. The score of a
+    labelling is the mean multi-view reprojection error. First every whole-body swap of a set of views is
+    tried (sets and their complements are the same labelling up to a mirror), then each view's legs and arms
+    on their own (the best change first, repeated while one gains); a change is kept only when it brings the
+    score below ``min_gain`` times the current one. Consistency cannot tell a labelling from its mirror image
+    (every view swapped): that is decided by anatomy where the feet are seen (the toes point forward, world z
+    is up, the left hip and shoulder are on the left), else by swapping as few views as possible. Returns
+    (corrected keypoints (C, J, 3), swapped (C, 3) bool: whole body, legs only, arms only).
     """
     cams = list(cameras)
     kp = np.array(keypoints, dtype=np.float64, copy=True)
