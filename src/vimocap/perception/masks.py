@@ -95,19 +95,25 @@ def subject_mask(mask: np.ndarray, box: tuple[int, int, int, int] | None,
     ``clip`` (a larger box: a second person touching the subject's box is cut off there) and to
     ``region`` (0/1 (H, W), e.g. :func:`skeleton_region`: a person touching the subject is cut off
     where they leave it); an empty mask where ``box`` is None (nobody found)."""
-    m = (np.asarray(mask) > 0).astype(np.uint8)
+    full = (np.asarray(mask) > 0).view(np.uint8)
+    out = np.zeros(full.shape, np.uint8)
     if box is None:
-        return np.zeros_like(m)
+        return out
+    # everything happens inside the clip box (the whole image without one): blobs are cut there anyway
+    cx0, cy0, cx1, cy1 = (0, 0, full.shape[1], full.shape[0]) if clip is None else clip
+    m = full[cy0:cy1, cx0:cx1]
     n, labels = cv2.connectedComponents(m, connectivity=8)
-    if n > 1:
+    if n > 2:
         x0, y0, x1, y1 = box
-        keep = np.unique(labels[y0:y1, x0:x1])
-        m = np.isin(labels, keep[keep > 0]).astype(np.uint8)
-    if clip is not None:
-        x0, y0, x1, y1 = clip
-        out = np.zeros_like(m)
-        out[y0:y1, x0:x1] = m[y0:y1, x0:x1]
-        m = out
+        inside = labels[max(0, y0 - cy0):max(0, y1 - cy0), max(0, x0 - cx0):max(0, x1 - cx0)]
+        keep = (np.bincount(inside.ravel(), minlength=n) > 0).view(np.uint8)
+        keep[0] = 0
+        m = keep[labels]
+    elif n == 2:
+        x0, y0, x1, y1 = box
+        if not m[max(0, y0 - cy0):max(0, y1 - cy0), max(0, x0 - cx0):max(0, x1 - cx0)].any():
+            m = np.zeros_like(m)
     if region is not None:
-        m = m & (np.asarray(region) > 0).astype(np.uint8)
-    return m
+        m = m & (np.asarray(region)[cy0:cy1, cx0:cx1] > 0).view(np.uint8)
+    out[cy0:cy1, cx0:cx1] = m
+    return out

@@ -193,8 +193,15 @@ def _mask_path(folder: Path, n: int) -> Path:
     return folder / f"{n:06d}.png"
 
 
+# 8-bit PNG, zlib's run-length strategy without row filters: a 0/255 mask is long runs, and the
+# default adaptive filtering costs four times the time for a larger file
+_PNG = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
+if hasattr(cv2, "IMWRITE_PNG_FILTER"):
+    _PNG += [cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE]
+
+
 def _write_mask(folder: Path, n: int, mask: np.ndarray) -> None:
-    ok, buf = cv2.imencode(".png", np.where(mask > 0, 255, 0).astype(np.uint8), [cv2.IMWRITE_PNG_COMPRESSION, 3])
+    ok, buf = cv2.imencode(".png", (np.asarray(mask) > 0).view(np.uint8) * np.uint8(255), _PNG)
     if not ok:
         raise ValueError(f"{folder}: cannot encode the mask of frame {n}")
     write_atomic_bytes(_mask_path(folder, n), buf.tobytes())
