@@ -493,3 +493,35 @@ def test_track_detects_first_where_a_camera_has_neither_masks_nor_keypoints(medi
 
     res = load_result(tmp_path / "r")
     assert res.frames == COUNT // 4 and res.details["subject"]["method"] == "keypoints"
+
+
+def _swap_score_reference(cameras, kp, min_confidence):
+    """One labelling's score, view by view (the plain form of keypoint_swaps._swap_scores)."""
+    from vimocap.vision.camera import triangulate
+
+    good = np.isfinite(kp[..., :2]).all(axis=-1) & (kp[..., 2] >= min_confidence)
+    use = good.sum(axis=0) >= 2
+    if not use.any():
+        return np.inf
+    uv = np.where(good[..., None], kp[..., :2], np.nan)[:, use]
+    X = triangulate(cameras, np.moveaxis(uv, 0, 1))
+    e = np.concatenate([np.linalg.norm(c.project(X) - uv[i], axis=-1) for i, c in enumerate(cameras)])
+    e = e[np.isfinite(e)]
+    return float(np.mean(e)) if e.size else np.inf
+
+
+@given(st.integers(0, 2**31 - 1))
+def test_batched_swap_scores_match_the_per_labelling_reference(seed):
+    from vimocap.vision.keypoint_swaps import _swap_scores
+
+    rng = np.random.default_rng(seed)
+    cams = _ring()
+    X = _stick_figure() + rng.normal(0, 0.02, (33, 3))
+    kp = np.stack([np.concatenate([c.project(X), rng.uniform(0, 1, (33, 1))], axis=1) for c in cams])
+    kp[..., :2] += rng.normal(0, 2.0, kp[..., :2].shape)
+    perm = left_right_permutation(swap_names())
+    kps = np.stack([kp, kp[:, perm], np.where(rng.uniform(size=(4, 33, 1)) < 0.3, np.nan, kp)])
+    kps[2, ..., 2] = np.where(np.isnan(kps[2, ..., 0]), 0.0, kps[2, ..., 2])
+    got = _swap_scores(cams, kps, 0.5)
+    want = [_swap_score_reference(cams, k, 0.5) for k in kps]
+    np.testing.assert_allclose(got, want, rtol=1e-9)

@@ -44,17 +44,21 @@ def left_right_permutation(names: Sequence[str]) -> np.ndarray:
     return out
 
 
-def _swap_score(cameras, kp: np.ndarray, good: np.ndarray) -> float:
-    """Mean reprojection error (pixels) of all-view triangulation over the points seen twice or more (the
-    mean, not the median: a mislabelled limb of one view is a few points among many)."""
-    use = good.sum(axis=0) >= 2
-    if not use.any():
-        return np.inf
-    uv = np.where(good[..., None], kp[..., :2], np.nan)[:, use]
-    X = triangulate(cameras, np.moveaxis(uv, 0, 1))
-    e = np.concatenate([np.linalg.norm(c.project(X) - uv[i], axis=-1) for i, c in enumerate(cameras)])
-    e = e[np.isfinite(e)]
-    return float(np.mean(e)) if e.size else np.inf
+def _swap_scores(cameras, kps: np.ndarray, min_confidence: float) -> np.ndarray:
+    """(K,) mean reprojection error (pixels) of all-view triangulation over the points seen twice or more,
+    for K labellings kps (K, C, J, 3) at once (the mean, not the median: a mislabelled limb of one
+    view is a few points among many); inf where no point is seen twice."""
+    good = np.isfinite(kps[..., :2]).all(axis=-1) & (kps[..., 2] >= min_confidence)  # (K, C, J)
+    uv = np.where(good[..., None], kps[..., :2], np.nan)
+    X = triangulate(cameras, np.moveaxis(uv, 1, 2))  # (K, J, 3), NaN where seen fewer than twice
+    K, C, J = good.shape
+    err = np.stack([np.linalg.norm(c.project(X.reshape(-1, 3)).reshape(K, J, 2) - uv[:, i], axis=-1)
+                    for i, c in enumerate(cameras)], axis=1)  # (K, C, J)
+    fin = np.isfinite(err)
+    n = fin.sum(axis=(1, 2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.where(fin, err, 0.0).sum(axis=(1, 2)) / n
+    return np.where(n > 0, out, np.inf)
 
 
 def _mirrored(cameras, kp: np.ndarray, good: np.ndarray, names: Sequence[str]) -> bool | None:
@@ -117,19 +121,20 @@ def correct_left_right_swaps(cameras: Sequence[Camera], keypoints, names: Sequen
                 k[c, rest] = kp[c][perm[rest]]
         return k
 
-    def score(state):
-        k = labelled(state)
-        return _swap_score(cams, k, np.isfinite(k[..., :2]).all(axis=-1) & (k[..., 2] >= min_confidence))
+    def scores(states):
+        return _swap_scores(cams, np.stack([labelled(st) for st in states]), min_confidence)
 
     state = np.zeros((C, 2), dtype=bool)
-    best = score(state)
+    best = float(scores([state])[0])
+    trials = []
     for n_swap in range(1, C // 2 + 1):
         for views in itertools.combinations(range(1, C), n_swap):  # view 0 fixed: the rest is the mirror
             trial = np.zeros((C, 2), dtype=bool)
             trial[list(views)] = True
-            sc = score(trial)
-            if sc < min_gain * best:
-                state, best = trial, sc
+            trials.append(trial)
+    for trial, sc in zip(trials, scores(trials) if trials else []):  # taken in order, each against the best so far
+        if sc < min_gain * best:
+            state, best = trial, float(sc)
     # then single views' legs or arms, the best change first, while one gains (taking the first
     # that gains can swap a correct view's legs to agree with a wrong one)
     for _ in range(2 * C):
@@ -138,11 +143,12 @@ def correct_left_right_swaps(cameras: Sequence[Camera], keypoints, names: Sequen
             for c in range(C):
                 trial = state.copy()
                 trial[c, g] = ~trial[c, g]
-                trials.append((score(trial), trial))
-        sc, trial = min(trials, key=lambda t: t[0])
-        if not sc < min_gain * best:
+                trials.append(trial)
+        sc = scores(trials)
+        i = int(np.argmin(sc))
+        if not sc[i] < min_gain * best:
             break
-        state, best = trial, sc
+        state, best = trials[i], float(sc[i])
     k = labelled(state)
     mirrored = _mirrored(cams, k, np.isfinite(k[..., :2]).all(axis=-1) & (k[..., 2] >= min_confidence), names)
     if mirrored or (mirrored is None and state.sum() > state.size / 2):
