@@ -525,3 +525,25 @@ def test_batched_swap_scores_match_the_per_labelling_reference(seed):
     got = _swap_scores(cams, kps, 0.5)
     want = [_swap_score_reference(cams, k, 0.5) for k in kps]
     np.testing.assert_allclose(got, want, rtol=1e-9)
+
+
+def _subject_mask_reference(mask, box, clip):
+    """Blobs reaching into box, cut to clip, by scipy's labelling of the clipped mask."""
+    from scipy import ndimage
+
+    m = np.zeros_like(mask, dtype=np.uint8)
+    cx0, cy0, cx1, cy1 = clip
+    m[cy0:cy1, cx0:cx1] = mask[cy0:cy1, cx0:cx1] > 0
+    labels, _ = ndimage.label(m, structure=np.ones((3, 3)))
+    x0, y0, x1, y1 = box
+    keep = set(np.unique(labels[y0:y1, x0:x1]).tolist()) - {0}
+    return np.isin(labels, list(keep)).astype(np.uint8)
+
+
+@given(arrays(np.uint8, (24, 30), elements=st.integers(0, 1)), st.integers(0, 29), st.integers(0, 23),
+       st.integers(1, 30), st.integers(1, 24), st.integers(0, 6))
+def test_subject_mask_matches_the_scipy_reference(mask, x0, y0, w, h, grow):
+    box = (x0, y0, min(30, x0 + w), min(24, y0 + h))
+    clip = (max(0, box[0] - grow), max(0, box[1] - grow), min(30, box[2] + grow), min(24, box[3] + grow))
+    np.testing.assert_array_equal(subject_mask(mask, box, clip), _subject_mask_reference(mask, box, clip))
+    np.testing.assert_array_equal(subject_mask(mask.astype(bool), box, clip), _subject_mask_reference(mask, box, clip))

@@ -95,24 +95,27 @@ def subject_mask(mask: np.ndarray, box: tuple[int, int, int, int] | None,
     ``clip`` (a larger box: a second person touching the subject's box is cut off there) and to
     ``region`` (0/1 (H, W), e.g. :func:`skeleton_region`: a person touching the subject is cut off
     where they leave it); an empty mask where ``box`` is None (nobody found)."""
-    full = (np.asarray(mask) > 0).view(np.uint8)
+    full = np.asarray(mask)
+    full = full.view(np.uint8) if full.dtype == bool else (full > 0).view(np.uint8)
     out = np.zeros(full.shape, np.uint8)
     if box is None:
         return out
     # everything happens inside the clip box (the whole image without one): blobs are cut there anyway
     cx0, cy0, cx1, cy1 = (0, 0, full.shape[1], full.shape[0]) if clip is None else clip
-    m = full[cy0:cy1, cx0:cx1]
-    n, labels = cv2.connectedComponents(m, connectivity=8)
-    if n > 2:
-        x0, y0, x1, y1 = box
-        inside = labels[max(0, y0 - cy0):max(0, y1 - cy0), max(0, x0 - cx0):max(0, x1 - cx0)]
-        keep = (np.bincount(inside.ravel(), minlength=n) > 0).view(np.uint8)
-        keep[0] = 0
-        m = keep[labels]
-    elif n == 2:
-        x0, y0, x1, y1 = box
-        if not m[max(0, y0 - cy0):max(0, y1 - cy0), max(0, x0 - cx0):max(0, x1 - cx0)].any():
-            m = np.zeros_like(m)
+    m = np.ascontiguousarray(full[cy0:cy1, cx0:cx1])
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    bx0, by0, bx1, by1 = (max(0, v) for v in (box[0] - cx0, box[1] - cy0, box[2] - cx0, box[3] - cy0))
+    inside = labels[by0:by1, bx0:bx1]
+    keep = []
+    for k in range(1, n):
+        x, y, w, h = stats[k, :4]
+        # a blob whose bounding box misses the box cannot reach into it; the others are checked pixel-wise
+        if x < bx1 and x + w > bx0 and y < by1 and y + h > by0 and (inside == k).any():
+            keep.append(k)
+    if len(keep) < n - 1:
+        m = np.zeros_like(m)
+        for k in keep:
+            m |= cv2.compare(labels, k, cv2.CMP_EQ) // 255
     if region is not None:
         m = m & (np.asarray(region)[cy0:cy1, cx0:cx1] > 0).view(np.uint8)
     out[cy0:cy1, cx0:cx1] = m
