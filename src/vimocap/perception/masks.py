@@ -103,19 +103,24 @@ def subject_mask(mask: np.ndarray, box: tuple[int, int, int, int] | None,
     # everything happens inside the clip box (the whole image without one): blobs are cut there anyway
     cx0, cy0, cx1, cy1 = (0, 0, full.shape[1], full.shape[0]) if clip is None else clip
     m = np.ascontiguousarray(full[cy0:cy1, cx0:cx1])
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    # (connectedComponentsWithStats is several times slower than the labels alone)
+    n, labels = cv2.connectedComponents(m, connectivity=8)
     bx0, by0, bx1, by1 = (max(0, v) for v in (box[0] - cx0, box[1] - cy0, box[2] - cx0, box[3] - cy0))
     inside = labels[by0:by1, bx0:bx1]
-    keep = []
-    for k in range(1, n):
-        x, y, w, h = stats[k, :4]
-        # a blob whose bounding box misses the box cannot reach into it; the others are checked pixel-wise
-        if x < bx1 and x + w > bx0 and y < by1 and y + h > by0 and (inside == k).any():
-            keep.append(k)
+    if n <= 9:  # a few blobs: one comparison each beats counting every label
+        keep = [k for k in range(1, n) if (inside == k).any()]
+    else:
+        keep = np.flatnonzero(np.bincount(inside.ravel(), minlength=n)[1:]).tolist()
+        keep = [k + 1 for k in keep]
     if len(keep) < n - 1:
-        m = np.zeros_like(m)
-        for k in keep:
-            m |= cv2.compare(labels, k, cv2.CMP_EQ) // 255
+        if len(keep) <= 8:
+            m = np.zeros_like(m)
+            for k in keep:
+                m |= cv2.compare(labels, k, cv2.CMP_EQ) // 255
+        else:
+            lut = np.zeros(n, np.uint8)
+            lut[keep] = 1
+            m = lut[labels]
     if region is not None:
         m = m & (np.asarray(region)[cy0:cy1, cx0:cx1] > 0).view(np.uint8)
     out[cy0:cy1, cx0:cx1] = m
