@@ -547,3 +547,21 @@ def test_subject_mask_matches_the_scipy_reference(mask, x0, y0, w, h, grow):
     clip = (max(0, box[0] - grow), max(0, box[1] - grow), min(30, box[2] + grow), min(24, box[3] + grow))
     np.testing.assert_array_equal(subject_mask(mask, box, clip), _subject_mask_reference(mask, box, clip))
     np.testing.assert_array_equal(subject_mask(mask.astype(bool), box, clip), _subject_mask_reference(mask, box, clip))
+
+
+def test_a_view_on_someone_else_is_flagged_with_where_the_others_see_the_subject():
+    from vimocap.perception.session_detect import _consistent_views
+
+    cams = _ring()
+    X = _stick_figure()
+    kp = np.stack([np.concatenate([c.project(X), np.full((33, 1), 0.9)], axis=1) for c in cams])
+    assert all(v is None for v in _consistent_views(cams, kp, 0.5, 0.15))
+    other = kp.copy()
+    other[2, :, 0] += 150.0  # view 2's detector on a person beside the subject
+    flags = _consistent_views(cams, other, 0.5, 0.15)
+    assert [f is not None for f in flags] == [False, False, True, False]
+    lo, hi, err, size, proj = flags[2]
+    np.testing.assert_allclose(proj, kp[2, :, :2], atol=1e-6)  # the subject where view 2 should see it
+    assert err == pytest.approx(150.0, abs=1.0) and np.all(lo <= kp[2, :, :2].min(axis=0) + 1e-6)
+    three = _consistent_views(cams[:3], other[:3], 0.5, 0.15)  # one pair each: the worst view alone
+    assert [f is not None for f in three] == [False, False, True]

@@ -35,6 +35,7 @@ frames, detections, swaps and re-detections), in one atomic update.
 from __future__ import annotations
 
 import datetime
+import itertools
 import json
 import logging
 import os
@@ -329,31 +330,43 @@ def _consistent_views(cams, kp: np.ndarray, min_conf: float, limit: float):
     """Per view: None (fine, or too few points to judge) or, where the view's keypoints are off the
     subject, (lo, hi, error, size, projected): the extent (2,) x 2 of the subject as the other views
     triangulate it, projected into this view, the median error and the extent's diagonal (pixels),
-    and the projected landmarks (L, 2) (NaN where not triangulated). kp (C, L, 3)."""
+    and the projected landmarks (L, 2) (NaN where not triangulated). kp (C, L, 3).
+
+    Each view is compared with the triangulation of every pair of the other views and judged by
+    the pair it agrees with best (one view on someone else spoils the pairs it is in, not the
+    others). With three views each has one pair: only the view that disagrees most is flagged."""
     C = len(cams)
     good = np.isfinite(kp[..., :2]).all(axis=-1) & (kp[..., 2] >= min_conf)
-    out: list = [None] * C
+    judged: list = [None] * C
     for c in range(C):
         others = [i for i in range(C) if i != c and good[i].sum() >= 6]
         if len(others) < 2 or good[c].sum() < 3:
             continue
-        use = good[others].sum(axis=0) >= 2
-        if use.sum() < 6:
+        best = None
+        for pair in itertools.combinations(others, 2):
+            use = good[list(pair)].all(axis=0)
+            seen = good[c] & use
+            if use.sum() < 6 or seen.sum() < 3:
+                continue
+            uv = np.where(good[list(pair)][..., None], kp[list(pair)][..., :2], np.nan)[:, use]
+            proj = cams[c].project(triangulate([cams[i] for i in pair], np.moveaxis(uv, 0, 1)))
+            err = float(np.median(np.linalg.norm(proj[seen[use]] - kp[c, seen, :2], axis=-1)))
+            if np.isfinite(err) and (best is None or err < best[0]):
+                best = (err, use, proj)
+        if best is None:
             continue
-        uv = np.where(good[others][..., None], kp[others][..., :2], np.nan)[:, use]
-        X = triangulate([cams[i] for i in others], np.moveaxis(uv, 0, 1))
-        proj = cams[c].project(X)
-        seen = good[c][use]
-        if seen.sum() < 3:
-            continue
-        err = float(np.median(np.linalg.norm(proj[seen] - kp[c, use][seen, :2], axis=-1)))
+        err, use, proj = best
         lo, hi = np.nanmin(proj, axis=0), np.nanmax(proj, axis=0)
         size = float(np.hypot(*(hi - lo)))
-        if np.isfinite(err) and size > 0 and err > limit * size:
+        if size > 0 and err > limit * size:
             full = np.full((kp.shape[1], 2), np.nan)
             full[use] = proj
-            out[c] = (lo, hi, err, size, full)
-    return out
+            judged[c] = (lo, hi, err, size, full)
+    flagged = [c for c in range(C) if judged[c] is not None]
+    if C == 3 and len(flagged) > 1:
+        worst = max(flagged, key=lambda c: judged[c][2] / judged[c][3])
+        judged = [judged[c] if c == worst else None for c in range(C)]
+    return judged
 
 
 def _crop_detect(det: MediaPipePose, frame: np.ndarray, lo, hi, margin: float):
