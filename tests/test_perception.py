@@ -565,3 +565,35 @@ def test_a_view_on_someone_else_is_flagged_with_where_the_others_see_the_subject
     assert err == pytest.approx(150.0, abs=1.0) and np.all(lo <= kp[2, :, :2].min(axis=0) + 1e-6)
     three = _consistent_views(cams[:3], other[:3], 0.5, 0.15)  # one pair each: the worst view alone
     assert [f is not None for f in three] == [False, False, True]
+
+
+def test_detect_killed_mid_camera_resumes_and_finishes(mediapipe, demo_clip):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    folder = _demo_session(demo_clip, "killed")
+    cmd = [sys.executable, "-m", "vimocap.cli.main", "detect", str(folder), "--no-progress", "--workers", "1"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    state = folder / "detect" / "cam02.jsonl"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if state.is_file() and len(state.read_text().splitlines()) >= 3:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "detect ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    records, done = _read_state(state)
+    assert done is None and 3 <= len(records) < COUNT  # cam02 was half-way
+    assert _read_state(folder / "detect" / "cam01.jsonl")[1] is not None  # cam01 had finished
+    assert load_session(folder).camera("cam01").masks is None  # session.toml is written at the end only
+    cam01 = (folder / "masks" / "cam01" / "000000.png").stat().st_mtime_ns
+    assert subprocess.run(cmd, capture_output=True).returncode == 0
+    assert (folder / "masks" / "cam01" / "000000.png").stat().st_mtime_ns == cam01  # the done camera is not redone
+    s = load_session(folder)
+    for c in s.cameras:
+        assert c.masks == f"masks/{c.name}" and len(list((folder / c.masks).glob("*.png"))) == COUNT
+        assert read_mediapipe_json(folder / c.keypoints).frames.tolist() == list(range(COUNT))
