@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 
 from vimocap.synth import SynthConfig, builtin_clip_names, synthesize
+from vimocap.synth.skin_imus import SkinImuConfig
 
 logger = logging.getLogger(__name__)
 
@@ -30,6 +31,23 @@ def add_parser(sub) -> None:
     p.add_argument("--orientation-noise", type=float, default=2.5,
                    help="IMU orientation noise, degrees RMS (default 2.5)")
     p.add_argument("--align-world", action="store_true", help="IMU frame aligned with the camera world (R_WI = I)")
+    p.add_argument("--body", choices=("capsules", "human"), default="capsules",
+                   help="the rendered body: the tracker's capsule model (default) or a MakeHuman person "
+                        "(masks, keypoints and the model then only under ground_truth/, IMUs on the skin)")
+    p.add_argument("--person", type=int, default=1,
+                   help="MakeHuman person 0..5 for --body human (0 F1_short_slim, 1 F2_average (default), 2 F3_heavy, "
+                        "3 M1_heavy, 4 M2_average, 5 M3_tall_slim; 1 and 4 are bundled, the others need "
+                        "../shared/data/human)")
+    p.add_argument("--garment", choices=("none", "tights", "skirt"), default="none",
+                   help="clothing of --body human: painted clothes (none, default), the body stocking, or "
+                        "stocking and ankle-length skirt")
+    p.add_argument("--motion-blur", type=int, default=1,
+                   help="renders averaged per frame over half a frame period for --body human (default 1: none)")
+    p.add_argument("--magnetic-disturbances", type=float, default=1.0,
+                   help="skin IMUs (--body human): magnetic heading disturbances (5-20 deg, 2-5 s) per sensor "
+                        "per minute (default 1; 0: none)")
+    p.add_argument("--clock-drift", type=float, default=20.0,
+                   help="skin IMUs (--body human): IMU clock drift, ppm (default 20)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing session folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -38,7 +56,10 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     config = SynthConfig(motion=args.motion, duration=args.duration, cameras=args.cameras, seed=args.seed,
                          width=args.width, height=args.height, fps=args.fps, imu_rate=args.imu_rate,
-                         orientation_noise_deg=args.orientation_noise, align_world=args.align_world)
+                         orientation_noise_deg=args.orientation_noise, align_world=args.align_world,
+                         body=args.body, person=args.person, garment=args.garment, motion_blur=args.motion_blur,
+                         skin_imu=SkinImuConfig(magnetic_rate_per_min=args.magnetic_disturbances,
+                                                clock_drift_ppm=args.clock_drift))
     timings: dict = {}
     session = synthesize(config, args.out, overwrite=args.overwrite, progress=not args.no_progress, timings=timings)
     print(f"wrote session {session.name!r} to {session.folder}: {len(session.cameras)} cameras, "

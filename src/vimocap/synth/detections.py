@@ -19,7 +19,7 @@ from vimocap._files import write_atomic_text
 from vimocap.body.fk import joint_positions
 from vimocap.vision.keypoints import COCO_17, keypoint_mapping
 
-__all__ = ["coco_detections", "write_coco_detections"]
+__all__ = ["coco_detections", "coco_detections_from_points", "write_coco_detections"]
 
 
 def _landmark_points(model, poses) -> np.ndarray:
@@ -36,7 +36,16 @@ def _landmark_points(model, poses) -> np.ndarray:
 
 def coco_detections(model, camera, poses, rng, *, noise_px: float = 2.0, dropout: float = 0.03) -> list[dict]:
     """COCO results (one dict per frame: ``image_id`` = frame number, 51 keypoint numbers, ``score``)."""
-    pts = _landmark_points(model, np.atleast_2d(poses))
+    return coco_detections_from_points(camera, _landmark_points(model, np.atleast_2d(poses)), rng,
+                                       noise_px=noise_px, dropout=dropout)
+
+
+def coco_detections_from_points(camera, points_W, rng, *, noise_px: float = 2.0, dropout: float = 0.03) -> list[dict]:
+    """COCO results of world landmarks ``points_W`` (T, 17, 3) in :data:`COCO_17` order, metres
+    (see :func:`coco_detections`)."""
+    pts = np.asarray(points_W, dtype=np.float64)
+    if pts.ndim != 3 or pts.shape[1:] != (len(COCO_17), 3):
+        raise ValueError(f"points_W: expected (T, {len(COCO_17)}, 3), got {pts.shape}")
     uv = camera.project(pts)  # (T, 17, 2)
     uv = uv + rng.normal(scale=noise_px, size=uv.shape)
     inside = (np.isfinite(uv).all(axis=-1) & (uv[..., 0] >= 0) & (uv[..., 0] <= camera.width - 1)

@@ -72,15 +72,19 @@ from vimocap.synth.imus import ImuConfig, make_placements, simulate_imus, write_
 from vimocap.synth.motion import ClapConfig, PathConfig, build_scene_motion
 from vimocap.synth.rig import RigConfig, make_rig
 from vimocap.synth.scene import FrameRenderer, SceneConfig, make_appearance, make_background, make_lighting, scene_light
+from vimocap.synth.skin_imus import SkinImuConfig
 from vimocap.synth.video import VideoWriter
+from vimocap.body.mesh import GARMENTS
 from vimocap.vision.calib_io import save_calibration
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["SynthConfig", "synthesize", "REFERENCE_CAMERA", "MASK_PNG_PARAMS"]
+__all__ = ["SynthConfig", "synthesize", "REFERENCE_CAMERA", "MASK_PNG_PARAMS", "BODIES"]
 
 #: The camera whose clock is the session timeline.
 REFERENCE_CAMERA = "cam0"
+#: Bodies a session can show.
+BODIES = ("capsules", "human")
 #: PNG options of the masks: no row filter, zlib level 1 with run-length strategy (8-bit
 #: greyscale, ~2 KB per 960x540 mask, ~5x faster to write than OpenCV's default filters).
 MASK_PNG_PARAMS = (cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE, cv2.IMWRITE_PNG_COMPRESSION, 1,
@@ -105,6 +109,14 @@ class SynthConfig:
     fields above. name: session name (default ``synth-<motion>-seed<seed>``). keypoints: write
     synthetic COCO-17 detections per camera (:mod:`vimocap.synth.detections`) with
     ``keypoint_noise_px`` RMS pixel noise per axis.
+    body: ``"capsules"`` (the tracker's own capsule model, default) or ``"human"`` (a MakeHuman
+    person, :mod:`vimocap.synth.human`; masks, keypoints and the body model then go to
+    ``ground_truth/`` only and the IMUs sit on the skin, :mod:`vimocap.synth.skin_imus`).
+    person: MakeHuman person 0..5 (:data:`vimocap.body.mesh.PERSON_NAMES`, default 1,
+    ``F2_average``). garment: ``none``, ``tights`` or ``skirt``. motion_blur: renders averaged per
+    frame (1: none), over ``shutter`` frame periods. skin_imu: magnetic disturbances and clock
+    drift of the skin IMUs (:class:`~vimocap.synth.skin_imus.SkinImuConfig`). The last five
+    apply to ``body="human"`` only.
     """
 
     motion: str = "walk"
@@ -134,8 +146,31 @@ class SynthConfig:
     name: str | None = None
     keypoints: bool = True
     keypoint_noise_px: float = 2.0
+    body: str = "capsules"
+    person: int = 1
+    garment: str = "none"
+    motion_blur: int = 1
+    shutter: float = 0.5
+    skin_imu: SkinImuConfig = field(default_factory=SkinImuConfig)
 
     def __post_init__(self) -> None:
+        if self.body not in BODIES:
+            raise ValueError(f"SynthConfig.body: expected one of {BODIES}, got {self.body!r}")
+        if isinstance(self.person, bool) or not isinstance(self.person, (int, np.integer)) or not 0 <= self.person < 6:
+            raise ValueError(f"SynthConfig.person: expected a MakeHuman person index 0..5, got {self.person!r}")
+        if self.garment not in GARMENTS:
+            raise ValueError(f"SynthConfig.garment: expected one of {GARMENTS}, got {self.garment!r}")
+        mb = self.motion_blur
+        if isinstance(mb, bool) or not isinstance(mb, (int, np.integer)) or not 1 <= mb <= 16:
+            raise ValueError(f"SynthConfig.motion_blur: expected 1..16 renders per frame (1: none), got {mb!r}")
+        if not (isinstance(self.shutter, (int, float)) and 0.0 <= self.shutter <= 1.0):
+            raise ValueError(f"SynthConfig.shutter: expected a fraction of the frame period in [0, 1], "
+                             f"got {self.shutter!r}")
+        if self.body == "capsules" and (mb != 1 or self.garment != "none"):
+            raise ValueError(f"SynthConfig.motion_blur, garment: only for body='human', got motion_blur={mb!r}, "
+                             f"garment={self.garment!r} with body='capsules'")
+        if not isinstance(self.skin_imu, SkinImuConfig):
+            raise ValueError(f"SynthConfig.skin_imu: expected a SkinImuConfig, got {type(self.skin_imu).__name__}")
         if not isinstance(self.motion, (str, os.PathLike)):
             raise ValueError(f"SynthConfig.motion: expected a clip name or path, got {self.motion!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
@@ -322,12 +357,21 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
     model = mot.model
     scene = build_scene_motion(model, mot.trajectory, t_lo, t_hi, clap=cfg.clap,
                                path=PathConfig(path=cfg.path, radius=cfg.path_radius), loop=cfg.loop, rng=rs["motion"])
+    human = cfg.body == "human"
+    probe_t = np.arange(t_lo, t_hi, 0.05)
+    retarget = None
+    if human:
+        from vimocap.body.mesh import load_human
+        from vimocap.synth.retarget import HumanRetarget
+
+        retarget = HumanRetarget(model, load_human(cfg.person), scene.poses_at(probe_t))
     timings["motion"] = clock() - t0
 
     # ---------------------------------------------------------------- rig
     t0 = clock()
-    probe_t = np.arange(t_lo, t_hi, 0.05)
     body_pts = joint_positions(model, scene.poses_at(probe_t))
+    if human:  # keep the person's own head top and feet in view too
+        body_pts = np.concatenate([body_pts, retarget.mesh_joints(retarget.pose(scene.poses_at(probe_t)))], axis=1)
     rig = make_rig(rig_cfg, body_pts, rs["rig"])
     cams = list(rig.cameras)
     R_WI = rig.R_WI
@@ -336,7 +380,15 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
     # ---------------------------------------------------------------- IMUs
     t0 = clock()
     nominal, true = make_placements(model, imu_cfg.mounting_jitter_deg, rs["placement"])
-    clean, noisy = simulate_imus(model, scene, true, R_WI, imu_start, n_imu, imu_cfg, rs["imu_noise"])
+    skin_info = None
+    if human:
+        from vimocap.synth.skin_imus import place_on_skin, simulate_skin_imus
+
+        skin = place_on_skin(retarget, true)
+        clean, noisy, skin_info = simulate_skin_imus(retarget, scene, skin, R_WI, imu_start, n_imu, imu_cfg,
+                                                     cfg.skin_imu, rs["imu_noise"])
+    else:
+        clean, noisy = simulate_imus(model, scene, true, R_WI, imu_start, n_imu, imu_cfg, rs["imu_noise"])
     (root / "imu").mkdir()
     imu_files = write_imu_files(root / "imu", noisy, imu_cfg.rate_hz, rs["imu_files"])
     timings["imus"] = clock() - t0
@@ -350,18 +402,32 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
     (root / "calibration").mkdir()
     save_calibration(root / "calibration" / "cameras.toml", cams,
                      metadata={"source": "vimocap.synth (ground truth)", "seed": int(cfg.seed)})
-    (root / "subject").mkdir()
-    save_model(model, root / "subject" / "model.toml")
+    (root / "ground_truth").mkdir()
+    if human:  # the true body is ground truth only: the session names no model
+        save_model(model, root / "ground_truth" / "subject_model.toml")
+        masks_root = root / "ground_truth" / "masks"
+        kp_root = root / "ground_truth" / "keypoints"
+    else:
+        (root / "subject").mkdir()
+        save_model(model, root / "subject" / "model.toml")
+        masks_root = root / "masks"
+        kp_root = root / "keypoints"
 
     # ---------------------------------------------------------------- cameras
     (root / "videos").mkdir()
-    (root / "masks").mkdir()
+    masks_root.mkdir()
     room_half = max(float(np.linalg.norm(c.center_W[:2] - rig.target_W[:2])) for c in cams) + cfg.scene.room_margin
     room_seed = int(rs["scene"].integers(0, 2 ** 63))
-    appearance = make_appearance(model, rs["scene"])
+    if human:
+        from vimocap.synth.human import HumanFrameRenderer, make_human_appearance
+
+        appearance = make_human_appearance(rs["scene"])
+    else:
+        appearance = make_appearance(model, rs["scene"])
     light_seed = int(rs["scene"].integers(0, 2 ** 63))
     audio_info = []
     cam_truth = {}
+    mesh_truth = {}
     t_render = t_audio = 0.0
     bar = tqdm(total=sum(n_frames), unit="frame", desc="synth", disable=not progress, leave=False)
     try:
@@ -380,25 +446,41 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
             bg = make_background(cam, cfg.scene, room_half, rig.target_W, np.random.default_rng(room_seed))
             lighting = make_lighting(scene_t, scene_light(scene_t, cfg.scene, np.random.default_rng(light_seed)),
                                      cfg.scene, gk)
-            renderer = FrameRenderer(model, cam, bg, appearance, cfg.scene, gk)
-            mask_dir = root / "masks" / cam.name
+            if human:
+                renderer = HumanFrameRenderer(retarget, cam, bg, appearance, cfg.scene, gk, garment=cfg.garment,
+                                              blur_samples=cfg.motion_blur, shutter=cfg.shutter)
+                frames = renderer.render(scene_t, scene.poses_at, lighting, fps)
+            else:
+                frames = FrameRenderer(model, cam, bg, appearance, cfg.scene, gk).render(poses, lighting)
+            mask_dir = masks_root / cam.name
             mask_dir.mkdir()
             with VideoWriter(root / "videos" / f"{cam.name}.mp4", cam.width, cam.height, fps, samples,
                              audio_cfg.rate, crf=cfg.crf, preset=cfg.preset) as writer:
-                for n, (frame, mask) in enumerate(_in_thread(renderer.render(poses, lighting))):
+                for n, (frame, mask) in enumerate(_in_thread(frames)):
                     writer.write(frame)
                     _write_mask(mask_dir / f"{n:06d}.png", mask)
                     bar.update(1)
             t_render += clock() - tr
             cam_truth[cam.name] = (scene_t, poses)
-            if cfg.keypoints:
+            if human:  # noise-free detections of the person's own joints, as ground truth
+                from vimocap.synth.detections import coco_detections_from_points, write_coco_detections
+                from vimocap.synth.retarget import COCO_FROM_MESH, MESH_JOINTS
+
+                mj = retarget.mesh_joints(retarget.pose(poses))
+                mesh_truth[cam.name] = mj
+                order = [list(MESH_JOINTS).index(COCO_FROM_MESH[n]) for n in COCO_FROM_MESH]
+                kp_root.mkdir(exist_ok=True)
+                det = coco_detections_from_points(cam, mj[:, order], np.random.default_rng([int(cfg.seed), 17, k]),
+                                                  noise_px=0.0, dropout=0.0)
+                write_coco_detections(kp_root / f"{cam.name}.json", det)
+            elif cfg.keypoints:
                 from vimocap.synth.detections import coco_detections, write_coco_detections
 
-                (root / "keypoints").mkdir(exist_ok=True)
+                kp_root.mkdir(exist_ok=True)
                 # a stream of its own: sessions made before keypoints existed keep every other output
                 det = coco_detections(model, cam, poses, np.random.default_rng([int(cfg.seed), 17, k]),
                                       noise_px=float(cfg.keypoint_noise_px))
-                write_coco_detections(root / "keypoints" / f"{cam.name}.json", det)
+                write_coco_detections(kp_root / f"{cam.name}.json", det)
     finally:
         bar.close()
     timings["audio_tracks"] = t_audio
@@ -409,7 +491,6 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
     ref0 = float(cam_start[0])
     offsets = {n: float(cam_start[k] - ref0) for k, n in enumerate(names)}
     imu_offset = float(imu_start - ref0)
-    (root / "ground_truth").mkdir()
     arrays = {
         "camera_names": np.array(names), "dof_names": np.array(model.dof_names),
         "joint_names": np.array(model.joint_position_names), "sensor_names": np.array(noisy.names),
@@ -436,6 +517,27 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
     arrays["q_IS_true_wxyz"] = clean.q_IS_wxyz
     arrays["acc_true"] = clean.acc_S
     arrays["gyr_true"] = clean.gyr_S
+    if human:
+        from vimocap.synth.retarget import MESH_JOINTS, MESH_TO_TRACKER_JOINTS
+
+        # the IMU clock drifts: sample k was taken at skin_info["scene_times"][k]
+        arrays["imu_times_ref"] = skin_info["scene_times"] - ref0
+        arrays["imu_scene_times"] = skin_info["scene_times"]
+        poses_imu = scene.poses_at(skin_info["scene_times"])
+        arrays["poses_imu"] = poses_imu
+        arrays["joints_imu"] = joint_positions(model, poses_imu)
+        arrays["mesh_joint_names"] = np.array(list(MESH_JOINTS))
+        arrays["mesh_to_tracker_mesh"] = np.array(list(MESH_TO_TRACKER_JOINTS))
+        arrays["mesh_to_tracker_joint"] = np.array(list(MESH_TO_TRACKER_JOINTS.values()))
+        for name, mj in mesh_truth.items():
+            arrays[f"mesh_joints_{name}"] = mj
+        arrays["mesh_joints_ref"] = mesh_truth[REFERENCE_CAMERA]
+        arrays["mesh_joints_imu"] = retarget.mesh_joints(retarget.pose(poses_imu))
+        arrays["imu_position_W"] = skin_info["positions_W"]
+        arrays["imu_heading_error"] = skin_info["heading_error"]
+        arrays["skin_triangle"] = np.array([s_.triangle for s_ in skin])
+        arrays["skin_bary"] = np.stack([s_.bary for s_ in skin])
+        arrays["R_BS"] = np.stack([s_.R_BS0 for s_ in skin])
     np.savez_compressed(root / "ground_truth" / "truth.npz", **arrays)
     mount_err = np.degrees(geodesic_angle(np.stack([p.R_BS for p in nominal]), np.stack([p.R_BS for p in true])))
     summary = {
@@ -459,21 +561,42 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
         "config": _plain(cfg),
         "arrays": "truth.npz",
     }
+    if human:
+        mh = retarget.human
+        summary["body"] = {
+            "kind": "human", "person": int(mh.person), "name": mh.name, "height_m": float(mh.height_m),
+            "garment": cfg.garment, "source": mh.source, "model": "subject_model.toml",
+            "masks": "masks", "keypoints": "keypoints",
+            "note": "poses_*/joints_* are the clip's skeleton; mesh_joints_* the rendered body's rig joints",
+            "imu_clock_drift_ppm": float(cfg.skin_imu.clock_drift_ppm),
+            "magnetic_disturbances": [{"sensor": noisy.names[e["sensor"]], "start_imu_clock": e["start"],
+                                       "duration": e["duration"], "peak_deg": e["peak_deg"]}
+                                      for e in skin_info["events"]],
+        }
+        summary["R_BS"] = {p.name: s_.R_BS0.tolist() for p, s_ in zip(true, skin)}
+
     (root / "ground_truth" / "truth.toml").write_text(
         "# Ground truth of a vimocap synthetic session (docs/session-format.md).\n" + _toml.dumps(summary),
         encoding="utf-8")
     timings["ground_truth"] = clock() - t0
 
     # ---------------------------------------------------------------- session.toml
-    cam_entries = tuple(CameraEntry(c.name, f"videos/{c.name}.mp4", "calibration/cameras.toml", fps,
-                                    masks=f"masks/{c.name}",
-                                    keypoints=f"keypoints/{c.name}.json" if cfg.keypoints else None) for c in cams)
+    if human:  # no masks, keypoints or model: what a real capture has
+        cam_entries = tuple(CameraEntry(c.name, f"videos/{c.name}.mp4", "calibration/cameras.toml", fps)
+                            for c in cams)
+        subject = Subject(height=round(float(retarget.human.height_m), 4))
+    else:
+        cam_entries = tuple(CameraEntry(c.name, f"videos/{c.name}.mp4", "calibration/cameras.toml", fps,
+                                        masks=f"masks/{c.name}",
+                                        keypoints=f"keypoints/{c.name}.json" if cfg.keypoints else None)
+                            for c in cams)
+        subject = Subject(height=float(standing_height(model)), model="subject/model.toml")
     imu_entries = tuple(ImuEntry(p.name, p.segment, f"imu/{imu_files['sensors'][p.name]}", p.role, "xsens_txt",
                                  p.R_BS, p.position_B) for p in nominal)
     session = Session(
         name=cfg.session_name, cameras=cam_entries, imus=imu_entries,
         rates=Rates(imu_hz=float(imu_cfg.rate_hz), camera_fps=fps, audio_hz=float(audio_cfg.rate)),
-        subject=Subject(height=float(standing_height(model)), model="subject/model.toml"),
+        subject=subject,
         imu_files=ImuFiles(orientations=f"imu/{imu_files['orientations']}", raw=f"imu/{imu_files['raw']}"),
         ground_truth=GroundTruthFiles("ground_truth/truth.toml", "ground_truth/truth.npz"),
         metadata={"generator": f"vimocap.synth {__version__}", "seed": int(cfg.seed), "motion": str(cfg.motion),
