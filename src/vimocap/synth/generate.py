@@ -385,6 +385,8 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
         from vimocap.synth.skin_imus import place_on_skin, simulate_skin_imus
 
         skin = place_on_skin(retarget, true)
+        # what the session states: the planned spots, flat on the skin (the true ones add the jitter)
+        nominal = tuple(s_.placement() for s_ in place_on_skin(retarget, nominal))
         clean, noisy, skin_info = simulate_skin_imus(retarget, scene, skin, R_WI, imu_start, n_imu, imu_cfg,
                                                      cfg.skin_imu, rs["imu_noise"])
     else:
@@ -538,8 +540,9 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
         arrays["skin_triangle"] = np.array([s_.triangle for s_ in skin])
         arrays["skin_bary"] = np.stack([s_.bary for s_ in skin])
         arrays["R_BS"] = np.stack([s_.R_BS0 for s_ in skin])
+        arrays["position_B"] = np.stack([s_.position_B0 for s_ in skin])
     np.savez_compressed(root / "ground_truth" / "truth.npz", **arrays)
-    mount_err = np.degrees(geodesic_angle(np.stack([p.R_BS for p in nominal]), np.stack([p.R_BS for p in true])))
+    mount_err = np.degrees(geodesic_angle(np.stack([p.R_BS for p in nominal]), arrays["R_BS"]))
     summary = {
         "format": "vimocap.synth.truth", "version": 1,
         "reference_camera": REFERENCE_CAMERA,

@@ -51,8 +51,8 @@ from vimocap.body.mesh import MeshBody, bone_transforms, skin_vertices
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["BONE_MAP", "MESH_JOINTS", "MESH_TO_TRACKER_JOINTS", "COCO_FROM_MESH", "HumanRetarget", "RetargetedPose",
-           "rotation_between"]
+__all__ = ["standing_rest_pose", "BONE_MAP", "MESH_JOINTS", "MESH_TO_TRACKER_JOINTS", "COCO_FROM_MESH",
+           "HumanRetarget", "RetargetedPose", "rotation_between"]
 
 # (MakeHuman bone, humanoid segment, blend-from segment or None, blend fraction, alignment key)
 # Alignment keys: None (A = I), a (MakeHuman from-bone, MakeHuman to-bone, humanoid from-joint,
@@ -144,6 +144,18 @@ COCO_FROM_MESH: dict = {
 }
 
 
+def standing_rest_pose(model) -> np.ndarray:
+    """(D,) the zero pose lifted so that the humanoid's soles are on the floor (``z = 0``)."""
+    from vimocap.body import joint_positions
+
+    x = np.zeros(model.n_dofs)
+    jp = joint_positions(model, x[None])[0]
+    names = model.joint_position_names
+    sole = min(jp[names.index(n)][2] for n in ("l_heel", "l_toe", "r_heel", "r_toe"))
+    x[model.joints[0].dofs[2]] = -sole
+    return x
+
+
 def rotation_between(a, b) -> np.ndarray:
     """The smallest rotation (3, 3) taking direction ``a`` (3,) onto direction ``b`` (3,)."""
     a = np.asarray(a, dtype=np.float64)
@@ -175,7 +187,7 @@ class RetargetedPose:
 class HumanRetarget:
     """Retargets poses of ``model`` (the default humanoid's topology) onto ``human``'s rig (see
     the module docstring). ``ground_poses`` (M, D): frames over which the floor offset is
-    computed once (None: the model's zero pose, feet on the floor)."""
+    computed once (None: :func:`standing_rest_pose`, soles on the floor)."""
 
     def __init__(self, model: BodyModel, human: MeshBody, ground_poses: np.ndarray | None = None) -> None:
         if not isinstance(model, BodyModel):
@@ -222,7 +234,8 @@ class HumanRetarget:
         self._foot_v = np.flatnonzero(np.isin(human.body.vertex_part, fparts))
         self._landmarks = self._pick_landmarks()
         self.floor_offset = 0.0
-        g = zero if ground_poses is None else np.atleast_2d(np.asarray(ground_poses, dtype=np.float64))
+        g = (standing_rest_pose(model)[None] if ground_poses is None
+             else np.atleast_2d(np.asarray(ground_poses, dtype=np.float64)))
         low = self.lowest_foot_z(g)
         self.floor_offset = -float(np.median(low))
         logger.info("retarget %s -> %s: hip height scale %.3f, floor offset %.1f mm", model.name, human.name,

@@ -5,7 +5,8 @@ Placement (:func:`place_on_skin`): each sensor of the capsule placement
 a triangle of the mesh: in the retargeted rest pose of the humanoid (upright, arms down, feet on
 the floor) a ray is cast from the sensor's segment axis (limbs: the point at the same fraction
 along the MakeHuman joint-to-joint axis as the sensor along the humanoid's; pelvis and chest:
-the sensor position scaled by the hip-height ratio about the hips, 15 cm inwards) along the
+the sensor position scaled by the hip-height ratio about the hips, 15 cm inwards; the sacrum
+sensor 6 cm higher, above the gluteal cleft) along the
 sensor's outward skin normal ``z_S``; the first triangle of the segment's body parts it leaves
 through carries the sensor, at the ray's barycentric hit point. The sensor is turned by the
 smallest rotation that lays ``z_S`` onto the triangle's normal (flat on the skin), and keeps that
@@ -37,7 +38,7 @@ from vimocap.body import forward_kinematics
 from vimocap.body.mesh import skin_vertices
 from vimocap.sensors import ImuPlacement, ImuSignals
 from vimocap.sensors.virtual import GRAVITY_W
-from vimocap.synth.retarget import HumanRetarget, rotation_between
+from vimocap.synth.retarget import HumanRetarget, rotation_between, standing_rest_pose
 
 logger = logging.getLogger(__name__)
 
@@ -63,6 +64,9 @@ SEGMENT_PARTS: dict = {
 }
 
 _FD_STEP = 0.002  # s, central differences
+#: Torso sensors' ray origins lifted (metres): the sacrum sensor sits above the gluteal cleft (the
+#: capsule placement's spot, 4 cm above the hip line, is in the cleft on the mesh).
+_TORSO_LIFT = {"pelvis": 0.06}
 
 
 @dataclass(frozen=True)
@@ -100,8 +104,9 @@ class SkinImuConfig:
 class SkinSensor:
     """A sensor on a body triangle: name, segment (humanoid), role; triangle: index into the
     body's triangles; bary (3,): barycentric weights of the sensor origin; R_FS (3, 3): sensor
-    frame in the triangle frame ``F``; R_BS0 (3, 3): its mounting in the segment frame in the
-    rest pose of :func:`standing_rest_pose` (``R_WB^T R_WS`` there)."""
+    frame in the triangle frame ``F``; R_BS0 (3, 3), position_B0 (3,) m: its mounting in the
+    segment frame in the rest pose of :func:`standing_rest_pose` (``R_WB^T R_WS`` there, and the
+    origin relative to the segment's joint centre)."""
 
     name: str
     segment: str
@@ -110,18 +115,11 @@ class SkinSensor:
     bary: np.ndarray
     R_FS: np.ndarray
     R_BS0: np.ndarray
+    position_B0: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
 
-
-def standing_rest_pose(model) -> np.ndarray:
-    """(D,) the zero pose lifted so that the humanoid's soles are on the floor (``z = 0``)."""
-    from vimocap.body import joint_positions
-
-    x = np.zeros(model.n_dofs)
-    jp = joint_positions(model, x[None])[0]
-    names = model.joint_position_names
-    sole = min(jp[names.index(n)][2] for n in ("l_heel", "l_toe", "r_heel", "r_toe"))
-    x[model.joints[0].dofs[2]] = -sole
-    return x
+    def placement(self) -> ImuPlacement:
+        """The rest-pose mounting as an :class:`ImuPlacement` on the humanoid's segment."""
+        return ImuPlacement(self.name, self.segment, self.R_BS0, self.position_B0, self.role)
 
 
 def triangle_frames(P: np.ndarray) -> np.ndarray:
@@ -186,6 +184,7 @@ def place_on_skin(retarget: HumanRetarget, placements) -> tuple[SkinSensor, ...]
         out_dir = R_WS[:, 2]
         if axis is None:
             o = hip + retarget.height_scale * (pos_h - J["root"]) - 0.15 * out_dir
+            o[2] += _TORSO_LIFT.get(pl.segment, 0.0)
         else:
             j0, j1, b0, b1 = axis
             a, b = J[j0], J[j1]
@@ -207,7 +206,9 @@ def place_on_skin(retarget: HumanRetarget, placements) -> tuple[SkinSensor, ...]
         tri = int(cand[i])
         F0 = triangle_frames(P_all[tri])
         R_WS_skin = rotation_between(R_WS[:, 2], F0[:, 2]) @ R_WS
-        out.append(SkinSensor(pl.name, pl.segment, pl.role, tri, bary, F0.T @ R_WS_skin, R[k].T @ R_WS_skin))
+        pos = bary @ P_all[tri]
+        out.append(SkinSensor(pl.name, pl.segment, pl.role, tri, bary, F0.T @ R_WS_skin, R[k].T @ R_WS_skin,
+                              R[k].T @ (pos - p[k])))
     return tuple(out)
 
 
