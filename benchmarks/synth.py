@@ -7,6 +7,7 @@ With ``--check-determinism`` it generates the session a second time and reports 
 decoded frames and audio are identical.
 
     python benchmarks/synth.py [--duration 10] [--cameras 4] [--width 960 --height 540] [--fps 50]
+                               [--body capsules|human] [--garment none|tights|skirt] [--motion-blur 1]
 """
 
 from __future__ import annotations
@@ -48,15 +49,19 @@ def main() -> None:
     ap.add_argument("--height", type=int, default=540)
     ap.add_argument("--fps", type=float, default=50.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--body", choices=("capsules", "human"), default="capsules")
+    ap.add_argument("--garment", choices=("none", "tights", "skirt"), default="none")
+    ap.add_argument("--motion-blur", type=int, default=1)
     ap.add_argument("--check-determinism", action="store_true")
     args = ap.parse_args()
 
     root = Path(tempfile.mkdtemp(prefix="vimocap-bench-synth-"))
     try:
-        synthesize(SynthConfig(duration=2.0, cameras=1, width=160, height=96, fps=25.0, max_offset=0.3), root / "warm",
-                   progress=False)
+        synthesize(SynthConfig(duration=2.0, cameras=1, width=160, height=96, fps=25.0, max_offset=0.3,
+                               body=args.body), root / "warm", progress=False)
         cfg = SynthConfig(motion=args.motion, duration=args.duration, cameras=args.cameras, width=args.width,
-                          height=args.height, fps=args.fps, seed=args.seed)
+                          height=args.height, fps=args.fps, seed=args.seed, body=args.body, garment=args.garment,
+                          motion_blur=args.motion_blur)
         load0 = os.getloadavg()
         timings: dict = {}
         t0 = time.perf_counter()
@@ -68,7 +73,8 @@ def main() -> None:
         out = {
             "benchmark": "synth",
             "config": {"motion": args.motion, "duration_s": args.duration, "cameras": args.cameras,
-                       "width": args.width, "height": args.height, "fps": args.fps, "seed": args.seed},
+                       "width": args.width, "height": args.height, "fps": args.fps, "seed": args.seed,
+                       "body": args.body, "garment": args.garment, "motion_blur": args.motion_blur},
             "wall_s": round(wall, 2),
             "target_s": 120.0,
             "stages_s": {k: round(v, 2) for k, v in timings.items()},

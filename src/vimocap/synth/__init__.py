@@ -5,7 +5,9 @@
 the clip on the scene timeline), :mod:`~vimocap.synth.rig` (cameras, ``R_WI``),
 :mod:`~vimocap.synth.scene` (images and masks), :mod:`~vimocap.synth.audio` (soundtrack and
 per-camera audio), :mod:`~vimocap.synth.imus` (sensor signals and files) and
-:mod:`~vimocap.synth.video` (H.264 + AAC encoding).
+:mod:`~vimocap.synth.video` (H.264 + AAC encoding); with ``body="human"`` a MakeHuman person:
+:mod:`~vimocap.synth.retarget` (clip -> rig), :mod:`~vimocap.synth.human` (its images) and
+:mod:`~vimocap.synth.skin_imus` (IMUs on its skin).
 """
 
 from vimocap.synth.clips import BUILTIN_CLIPS, Motion, builtin_clip_names, builtin_clip_path, resolve_motion

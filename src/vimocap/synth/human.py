@@ -71,12 +71,16 @@ class HumanAppearance:
 
 
 def make_human_appearance(rng=None) -> HumanAppearance:
-    """Skin, hair and clothing colours drawn from ``rng``."""
+    """Skin, hair and clothing colours drawn from ``rng`` (shirt and trousers at least 0.3 apart in RGB)."""
     gen = as_rng(rng)
     skin = np.array([0.87, 0.66, 0.52]) * gen.uniform(0.45, 1.0)
     hair = np.array([0.25, 0.17, 0.1]) * gen.uniform(0.2, 1.6)
     shirt = gen.uniform(0.15, 0.9, 3)
     trousers = gen.uniform(0.05, 0.5, 3)
+    for _ in range(20):  # shirt and trousers apart (RGB distance >= 0.3), as people dress
+        if np.linalg.norm(shirt - trousers) >= 0.3:
+            break
+        trousers = gen.uniform(0.05, 0.5, 3)
     shoes = gen.uniform(0.02, 0.25, 3)
     skirt = gen.uniform(0.1, 0.8, 3)
     eyes = np.array([0.12, 0.1, 0.09])
