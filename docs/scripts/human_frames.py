@@ -1,5 +1,5 @@
 """Write the example frames of docs/synth-human.md (``docs/img/synth_human_*.png``): the MakeHuman
-person and the capsule body in the same walk pose, seen by two cameras of the synthetic room.
+person and the capsule body in the same walk pose, seen by two cameras of the synthetic room (without sensor noise, to keep the PNGs small).
 Run from the repository root: ``PYTHONPATH=src python docs/scripts/human_frames.py``."""
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from vimocap.synth.retarget import HumanRetarget
 from vimocap.synth.scene import FrameRenderer, SceneConfig, make_appearance, make_background, make_lighting
 from vimocap.vision.camera import Camera, intrinsic_matrix
 
-W, H = 640, 480
+W, H = 480, 360
 
 
 def main(out: str = "docs/img") -> None:
@@ -28,10 +28,10 @@ def main(out: str = "docs/img") -> None:
     t = np.array([2.62])
     x = scene.poses_at(t)
     c = x[0, :3]
-    cfg = SceneConfig()
-    cams = [Camera.look_at("front", W, H, intrinsic_matrix(500.0, 500.0, W / 2, H / 2), c * np.r_[1, 1, 0] + [2.3, 1.0, 1.5],
+    cfg = SceneConfig(noise_sigma=0.0)  # no sensor noise: small PNGs
+    cams = [Camera.look_at("front", W, H, intrinsic_matrix(375.0, 375.0, W / 2, H / 2), c * np.r_[1, 1, 0] + [2.3, 1.0, 1.5],
                            [c[0], c[1], 0.85]),
-            Camera.look_at("side", W, H, intrinsic_matrix(500.0, 500.0, W / 2, H / 2), c * np.r_[1, 1, 0] + [0.2, -2.6, 1.2],
+            Camera.look_at("side", W, H, intrinsic_matrix(375.0, 375.0, W / 2, H / 2), c * np.r_[1, 1, 0] + [0.2, -2.6, 1.2],
                            [c[0], c[1], 0.85])]
     probe = scene.poses_at(np.arange(-0.5, 4.0, 0.05))
     light = make_lighting(t, None, cfg, np.random.default_rng(2))
@@ -43,13 +43,13 @@ def main(out: str = "docs/img") -> None:
             r = HumanFrameRenderer(rt, cam, bg, make_human_appearance(np.random.default_rng(11)), cfg,
                                    np.random.default_rng(1), garment=garment, blur_samples=3)
             row.append(next(r.render(t, scene.poses_at, light, 50.0))[0])
-        cv2.imwrite(f"{out}/synth_human_{tag}.png", np.concatenate(row, axis=1)[..., ::-1])
+        cv2.imwrite(f"{out}/synth_human_{tag}.png", np.concatenate(row, axis=1)[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 9])
     row = []
     for cam in cams:
         bg = make_background(cam, cfg, 6.0, [c[0], c[1], 0.0], np.random.default_rng(5))
         r = FrameRenderer(model, cam, bg, make_appearance(model, np.random.default_rng(11)), cfg, np.random.default_rng(1))
         row.append(next(r.render(x, light))[0])
-    cv2.imwrite(f"{out}/synth_capsules.png", np.concatenate(row, axis=1)[..., ::-1])
+    cv2.imwrite(f"{out}/synth_capsules.png", np.concatenate(row, axis=1)[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 9])
 
 
 if __name__ == "__main__":

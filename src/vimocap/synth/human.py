@@ -9,11 +9,10 @@ with smooth vertex normals under the scene's lamp (:class:`vimocap.synth.scene.S
 interpolated per pixel; colours per material (:class:`HumanAppearance`): skin on the head, neck
 and hands, hair on the top and back of the head, a shirt on the torso and upper arms, sleeves on
 the forearms, trousers on the legs and the hips (below the ``spine04`` head), shoes on the feet,
-dark eyes; with ``tights`` the stocking
-takes the shirt colour above the hips, the trousers colour on the legs and the shoes colour on
-the feet; the ``skirt`` has its own colour. The result is composited into the same room, floor
-shadows, lighting drift, white balance and sensor noise as the capsule body
-(:mod:`vimocap.synth.scene`).
+dark eyes; with ``tights`` the stocking takes the shirt colour above the same waist line, the
+trousers colour below it and the shoes colour on the feet; the ``skirt`` has its own colour. The
+result is composited into the same room, floor shadows, lighting drift, white balance and
+sensor noise as the capsule body (:mod:`vimocap.synth.scene`).
 
 Motion blur (``blur_samples`` > 1): the frame is the mean of that many renders at times spread
 evenly over the exposure (``shutter`` frame periods, centred on the frame time); the mask is the
@@ -132,6 +131,8 @@ class HumanSurfaces:
                 tm[low & (tm == m["shirt"])] = m["trousers"]
             elif s.name == "tights":
                 tm = np.array([m[_TIGHTS_MATERIAL[human.part_names[p]]] for p in tp])
+                low = (s.vertices[s.triangles, 2] < waist).sum(axis=1) >= 2
+                tm[low & (tm == m["shirt"])] = m["trousers"]
             else:
                 tm = np.full(len(tp), m["skirt" if s.name == "skirt" else "eyes"])
             V.append(s.vertices)
