@@ -159,3 +159,16 @@ def test_cli_options():
     assert (args.body, args.person, args.garment, args.motion_blur) == ("human", 4, "skirt", 3)
     assert args.magnetic_disturbances == 0 and args.clock_drift == -10
     assert parser.parse_args(["synth", "--out", "x"]).body == "capsules"
+
+
+def test_deterministic_for_a_seed(made, tmp_path):
+    again = synthesize(CFG, tmp_path / "again", progress=False)
+    a, b = np.load(made.path(made.ground_truth.arrays)), np.load(again.path(again.ground_truth.arrays))
+    assert sorted(a.files) == sorted(b.files)
+    for k in a.files:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    for cam in ("cam0", "cam1"):
+        m1 = sorted((made.folder / "ground_truth" / "masks" / cam).glob("*.png"))
+        m2 = sorted((again.folder / "ground_truth" / "masks" / cam).glob("*.png"))
+        assert [p.read_bytes() for p in m1] == [p.read_bytes() for p in m2]
+    assert (made.folder / "imu" / "pelvis.txt").read_text() == (again.folder / "imu" / "pelvis.txt").read_text()
