@@ -8,6 +8,7 @@ decoded frames and audio are identical.
 
     python benchmarks/synth.py [--duration 10] [--cameras 4] [--width 960 --height 540] [--fps 50]
                                [--body capsules|human] [--garment none|tights|skirt] [--motion-blur 1]
+                               [--scene room|outdoor]
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ def main() -> None:
     ap.add_argument("--body", choices=("capsules", "human"), default="capsules")
     ap.add_argument("--garment", choices=("none", "tights", "skirt"), default="none")
     ap.add_argument("--motion-blur", type=int, default=1)
+    ap.add_argument("--scene", choices=("room", "outdoor"), default="room")
     ap.add_argument("--check-determinism", action="store_true")
     args = ap.parse_args()
 
@@ -61,7 +63,7 @@ def main() -> None:
                                body=args.body), root / "warm", progress=False)
         cfg = SynthConfig(motion=args.motion, duration=args.duration, cameras=args.cameras, width=args.width,
                           height=args.height, fps=args.fps, seed=args.seed, body=args.body, garment=args.garment,
-                          motion_blur=args.motion_blur)
+                          motion_blur=args.motion_blur, setting=args.scene)
         load0 = os.getloadavg()
         timings: dict = {}
         t0 = time.perf_counter()
@@ -74,7 +76,8 @@ def main() -> None:
             "benchmark": "synth",
             "config": {"motion": args.motion, "duration_s": args.duration, "cameras": args.cameras,
                        "width": args.width, "height": args.height, "fps": args.fps, "seed": args.seed,
-                       "body": args.body, "garment": args.garment, "motion_blur": args.motion_blur},
+                       "body": args.body, "garment": args.garment, "motion_blur": args.motion_blur,
+                       "scene": args.scene},
             "wall_s": round(wall, 2),
             "target_s": 120.0,
             "stages_s": {k: round(v, 2) for k, v in timings.items()},

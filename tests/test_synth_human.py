@@ -172,3 +172,52 @@ def test_deterministic_for_a_seed(made, tmp_path):
         m2 = sorted((again.folder / "ground_truth" / "masks" / cam).glob("*.png"))
         assert [p.read_bytes() for p in m1] == [p.read_bytes() for p in m2]
     assert (made.folder / "imu" / "pelvis.txt").read_text() == (again.folder / "imu" / "pelvis.txt").read_text()
+
+
+def test_outdoor_scene_sways_shades_and_keeps_the_passer_by_out_of_the_mask():
+    from vimocap.synth.human import PasserBy
+    from vimocap.synth.outdoor import OutdoorConfig, cloud_cover, make_outdoor_view, sun_direction
+
+    model = default_humanoid()
+    rt = HumanRetarget(model, load_human(1))
+    cam = _camera(160, 120)
+    sun = sun_direction(np.random.default_rng(3))
+    assert 0.55 < sun[2] < 0.91 and abs(np.linalg.norm(sun) - 1) < 1e-12
+    oc = OutdoorConfig()
+    view = make_outdoor_view(cam, oc, 9.0, [0, 0, 0], sun, 0.4, np.random.default_rng(0))
+    a, b = view.frame(0.0), view.frame(0.7)
+    moved = np.abs(a - b).max(axis=-1) > 1e-4
+    assert moved.any() and not moved.reshape(-1)[np.setdiff1d(np.arange(moved.size), view.fol_idx)].any()
+    cover = cloud_cover(np.linspace(0, 30, 300), oc, np.random.default_rng(1))
+    assert cover.min() >= 0 and cover.max() <= 1 and np.ptp(cover) > 0.05
+    x0 = standing_rest_pose(model)
+    still = lambda t: np.broadcast_to(x0, np.shape(t) + x0.shape).copy()  # noqa: E731
+
+    def beside(t):  # the passer-by 1.5 m to the subject's side, farther from the camera
+        out = still(t)
+        out[..., 0] -= 1.5
+        out[..., 1] -= 1.2
+        return out
+
+    cfg = SceneConfig(noise_sigma=0.0, light_W=tuple(sun))
+    app = make_human_appearance(np.random.default_rng(1))
+    light = make_lighting(np.zeros(1), None, cfg, np.random.default_rng(2))
+    alone = HumanFrameRenderer(rt, cam, view.background, app, cfg, np.random.default_rng(0), outdoor=view)
+    f1, m1 = next(alone.render(np.zeros(1), still, light, 25.0))
+    both = HumanFrameRenderer(rt, cam, view.background, app, cfg, np.random.default_rng(0), outdoor=view,
+                              passer_by=PasserBy(HumanRetarget(model, load_human(4)), beside, app))
+    f2, m2 = next(both.render(np.zeros(1), still, light, 25.0))
+    np.testing.assert_array_equal(m1, m2)  # the passer-by is drawn but not masked
+    assert (np.abs(f1.astype(int) - f2.astype(int)).max(axis=-1) > 10).sum() > 50
+    # the hard shadow falls on the ground, away from the sun
+    _, _, _, _, X = alone.draw(rt.pose(x0[None]).transforms[0])
+    sh = alone.shadow(X)
+    assert sh.sum() > 20 and np.all(alone._is_floor[sh])
+    vs, us = np.nonzero(sh)
+    ground = alone._floor_xy[vs, us]
+    feet = X[X[:, 2] < 0.05, :2].mean(axis=0)
+    assert (ground.mean(axis=0) - feet) @ sun[:2] < 0
+    with pytest.raises(ValueError, match="setting"):
+        SynthConfig(duration=2.0, setting="outdoor")
+    with pytest.raises(ValueError, match="shadow_strength"):
+        OutdoorConfig(shadow_strength=2.0)

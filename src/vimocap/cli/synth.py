@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 
 from vimocap.synth import SynthConfig, builtin_clip_names, synthesize
+from vimocap.synth.outdoor import OutdoorConfig
 from vimocap.synth.skin_imus import SkinImuConfig
 
 logger = logging.getLogger(__name__)
@@ -48,6 +49,10 @@ def add_parser(sub) -> None:
                         "per minute (default 1; 0: none)")
     p.add_argument("--clock-drift", type=float, default=20.0,
                    help="skin IMUs (--body human): IMU clock drift, ppm (default 20)")
+    p.add_argument("--scene", choices=("room", "outdoor"), default="room",
+                   help="where: the cluttered room (default) or outdoors (--body human only: swaying trees, sun "
+                        "and clouds, hard shadows, a passer-by)")
+    p.add_argument("--no-passer-by", action="store_true", help="outdoors without the passer-by")
     p.add_argument("--overwrite", action="store_true", help="replace an existing session folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -59,7 +64,8 @@ def run(args) -> int:
                          orientation_noise_deg=args.orientation_noise, align_world=args.align_world,
                          body=args.body, person=args.person, garment=args.garment, motion_blur=args.motion_blur,
                          skin_imu=SkinImuConfig(magnetic_rate_per_min=args.magnetic_disturbances,
-                                                clock_drift_ppm=args.clock_drift))
+                                                clock_drift_ppm=args.clock_drift),
+                         setting=args.scene, outdoor=OutdoorConfig(passer_by=not args.no_passer_by))
     timings: dict = {}
     session = synthesize(config, args.out, overwrite=args.overwrite, progress=not args.no_progress, timings=timings)
     print(f"wrote session {session.name!r} to {session.folder}: {len(session.cameras)} cameras, "

@@ -72,6 +72,7 @@ from vimocap.synth.imus import ImuConfig, make_placements, simulate_imus, write_
 from vimocap.synth.motion import ClapConfig, PathConfig, build_scene_motion
 from vimocap.synth.rig import RigConfig, make_rig
 from vimocap.synth.scene import FrameRenderer, SceneConfig, make_appearance, make_background, make_lighting, scene_light
+from vimocap.synth.outdoor import OutdoorConfig
 from vimocap.synth.skin_imus import SkinImuConfig
 from vimocap.synth.video import VideoWriter
 from vimocap.body.mesh import GARMENTS
@@ -85,6 +86,8 @@ __all__ = ["SynthConfig", "synthesize", "REFERENCE_CAMERA", "MASK_PNG_PARAMS", "
 REFERENCE_CAMERA = "cam0"
 #: Bodies a session can show.
 BODIES = ("capsules", "human")
+#: Where the capture takes place.
+SETTINGS = ("room", "outdoor")
 #: PNG options of the masks: no row filter, zlib level 1 with run-length strategy (8-bit
 #: greyscale, ~2 KB per 960x540 mask, ~5x faster to write than OpenCV's default filters).
 MASK_PNG_PARAMS = (cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE, cv2.IMWRITE_PNG_COMPRESSION, 1,
@@ -115,8 +118,10 @@ class SynthConfig:
     person: MakeHuman person 0..5 (:data:`vimocap.body.mesh.PERSON_NAMES`, default 1,
     ``F2_average``). garment: ``none``, ``tights`` or ``skirt``. motion_blur: renders averaged per
     frame (1: none), over ``shutter`` frame periods. skin_imu: magnetic disturbances and clock
-    drift of the skin IMUs (:class:`~vimocap.synth.skin_imus.SkinImuConfig`). The last five
-    apply to ``body="human"`` only.
+    drift of the skin IMUs (:class:`~vimocap.synth.skin_imus.SkinImuConfig`). setting:
+    ``"room"`` (default) or ``"outdoor"`` (:mod:`vimocap.synth.outdoor`: swaying foliage, sun
+    and clouds, hard shadows, a passer-by; options in ``outdoor``). The last seven apply to
+    ``body="human"`` only.
     """
 
     motion: str = "walk"
@@ -152,8 +157,16 @@ class SynthConfig:
     motion_blur: int = 1
     shutter: float = 0.5
     skin_imu: SkinImuConfig = field(default_factory=SkinImuConfig)
+    setting: str = "room"
+    outdoor: OutdoorConfig = field(default_factory=OutdoorConfig)
 
     def __post_init__(self) -> None:
+        if self.setting not in SETTINGS:
+            raise ValueError(f"SynthConfig.setting: expected one of {SETTINGS}, got {self.setting!r}")
+        if self.setting == "outdoor" and self.body != "human":
+            raise ValueError(f"SynthConfig.setting: 'outdoor' is for body='human' only, got body={self.body!r}")
+        if not isinstance(self.outdoor, OutdoorConfig):
+            raise ValueError(f"SynthConfig.outdoor: expected an OutdoorConfig, got {type(self.outdoor).__name__}")
         if self.body not in BODIES:
             raise ValueError(f"SynthConfig.body: expected one of {BODIES}, got {self.body!r}")
         if isinstance(self.person, bool) or not isinstance(self.person, (int, np.integer)) or not 0 <= self.person < 6:
@@ -426,6 +439,50 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
         appearance = make_human_appearance(rs["scene"])
     else:
         appearance = make_appearance(model, rs["scene"])
+    outdoor_info = None
+    if cfg.setting == "outdoor":
+        from vimocap.synth.outdoor import cloud_cover, make_outdoor_view, sun_direction
+
+        # streams of their own: the room's sessions keep every other output
+        g_out = np.random.default_rng([int(cfg.seed), 20])
+        oc = cfg.outdoor
+        sun = sun_direction(g_out)
+        cloud_seed = int(g_out.integers(0, 2 ** 63))
+        scene_cfg = dataclasses.replace(cfg.scene, light_W=tuple(float(v) for v in sun))
+        cam_dist = max(float(np.linalg.norm(c.center_W[:2] - rig.target_W[:2])) for c in cams)
+        passer = None
+        outdoor_info = {"sun_W": [float(v) for v in sun], "tree_line_radius_m": 0.0}
+        if oc.passer_by:
+            from vimocap.body.mesh import load_human
+            from vimocap.synth.human import PasserBy
+            from vimocap.synth.retarget import HumanRetarget
+
+            lead = 5.0  # the passer-by's clap prelude lies before every recording
+            # behind the subject as one camera sees it, walking across its view
+            seen_by = int(g_out.integers(0, K))
+            n_dir = rig.target_W[:2] - cams[seen_by].center_W[:2]
+            n_dir = n_dir / np.linalg.norm(n_dir)
+            h = math.atan2(n_dir[1], n_dir[0]) + (math.pi / 2 if g_out.random() < 0.5 else -math.pi / 2)
+            D = oc.passer_distance + float(np.linalg.norm(rig.target_W[:2] - cams[seen_by].center_W[:2]))
+            c_p = rig.target_W[:2] + D * n_dir
+            pm = build_scene_motion(model, mot.trajectory, min(t_lo + lead, 0.0), t_hi + lead, clap=cfg.clap,
+                                    path=PathConfig(path="straight", heading=h, centre=(float(c_p[0]), float(c_p[1]))),
+                                    loop=True, rng=g_out)
+            p_person = 4 if cfg.person != 4 else 1
+
+            def passer_poses(t, _pm=pm, _lead=lead):
+                return _pm.poses_at(np.asarray(t) + _lead)
+
+            prt = HumanRetarget(model, load_human(p_person), passer_poses(probe_t))
+            passer = PasserBy(prt, passer_poses, make_human_appearance(g_out))
+            travel = np.linalg.norm(np.diff(passer_poses(np.array([t_lo, t_hi]))[:, :2], axis=0))
+            outdoor_info["passer_by"] = {"person": p_person, "behind_for": names[seen_by],
+                                         "heading_deg": math.degrees(h), "distance_m": D,
+                                         "centre_W": [float(v) for v in c_p], "travel_m": float(travel)}
+            tree_r = max(cam_dist + 4.0, math.hypot(D, 0.5 * travel) + 1.0)
+        else:
+            tree_r = cam_dist + 4.0
+        outdoor_info["tree_line_radius_m"] = float(tree_r)
     light_seed = int(rs["scene"].integers(0, 2 ** 63))
     audio_info = []
     cam_truth = {}
@@ -445,10 +502,22 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
             t_audio += clock() - ta
             tr = clock()
             # the room's textures come from one seed: every camera sees the same room
-            bg = make_background(cam, cfg.scene, room_half, rig.target_W, np.random.default_rng(room_seed))
+            if cfg.setting == "outdoor":
+                view = make_outdoor_view(cam, oc, tree_r, rig.target_W, sun, scene_cfg.ambient,
+                                         np.random.default_rng(room_seed))
+                bg = view.background
+            else:
+                bg = make_background(cam, cfg.scene, room_half, rig.target_W, np.random.default_rng(room_seed))
             lighting = make_lighting(scene_t, scene_light(scene_t, cfg.scene, np.random.default_rng(light_seed)),
                                      cfg.scene, gk)
-            if human:
+            if cfg.setting == "outdoor":
+                cover = cloud_cover(scene_t, oc, np.random.default_rng(cloud_seed))
+                lighting = dataclasses.replace(lighting, gain=lighting.gain * (1.0 - oc.cloud_dim * cover)[:, None])
+                renderer = HumanFrameRenderer(retarget, cam, bg, appearance, scene_cfg, gk, garment=cfg.garment,
+                                              blur_samples=cfg.motion_blur, shutter=cfg.shutter, outdoor=view,
+                                              passer_by=passer)
+                frames = renderer.render(scene_t, scene.poses_at, lighting, fps, oc.shadow_strength * (1.0 - cover))
+            elif human:
                 renderer = HumanFrameRenderer(retarget, cam, bg, appearance, cfg.scene, gk, garment=cfg.garment,
                                               blur_samples=cfg.motion_blur, shutter=cfg.shutter)
                 frames = renderer.render(scene_t, scene.poses_at, lighting, fps)
@@ -577,6 +646,8 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
                                       for e in skin_info["events"]],
         }
         summary["R_BS"] = {p.name: s_.R_BS0.tolist() for p, s_ in zip(true, skin)}
+        if outdoor_info is not None:
+            summary["body"]["outdoor"] = outdoor_info
 
     (root / "ground_truth" / "truth.toml").write_text(
         "# Ground truth of a vimocap synthetic session (docs/session-format.md).\n" + _toml.dumps(summary),

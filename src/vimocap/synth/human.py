@@ -48,7 +48,7 @@ from vimocap.vision.raster import project_vertices, rasterize
 logger = logging.getLogger(__name__)
 
 __all__ = ["MATERIALS", "HumanAppearance", "make_human_appearance", "HumanSurfaces", "HumanFrameRenderer",
-           "LAYER_DEPTH_BIAS"]
+           "PasserBy", "LAYER_DEPTH_BIAS"]
 
 #: Material names, the rows of :attr:`HumanAppearance.albedo`.
 MATERIALS = ("skin", "hair", "shirt", "sleeve", "trousers", "shoes", "skirt", "eyes")
@@ -160,19 +160,33 @@ def _pixels(tri, bary, F, vshade, tri_mat, box, cid, shade):  # pragma: no cover
                            + bary[v, u, 2] * vshade[F[t, 2]])
 
 
+@dataclass(frozen=True, eq=False)
+class PasserBy:
+    """A second person in the background (not in the masks): ``retarget`` (its rig),
+    ``poses_at(t)`` (its poses at scene times), ``appearance``."""
+
+    retarget: HumanRetarget
+    poses_at: object
+    appearance: HumanAppearance
+
+
 class HumanFrameRenderer:
     """Renders one camera's frames and masks of a MakeHuman person (see the module docstring).
 
-    retarget: poses -> rig; camera; background: :func:`vimocap.synth.scene.make_background`;
-    appearance: :func:`make_human_appearance`; config: :class:`SceneConfig`; garment: ``none``,
-    ``tights`` or ``skirt``; blur_samples: renders averaged per frame (1: no motion blur);
-    shutter: exposure in frame periods (0..1); rng: the sensor noise patterns and per-frame
-    noise offsets (call order fixed).
+    retarget: poses -> rig; camera; background: :func:`vimocap.synth.scene.make_background`
+    (or the ``background`` of an outdoor view); appearance: :func:`make_human_appearance`;
+    config: :class:`SceneConfig`; garment: ``none``, ``tights`` or ``skirt``; blur_samples:
+    renders averaged per frame (1: no motion blur); shutter: exposure in frame periods (0..1);
+    rng: the sensor noise patterns and per-frame noise offsets (call order fixed).
+    outdoor: a :class:`vimocap.synth.outdoor.OutdoorView` (its swaying background per frame and
+    hard shadows along ``config.light_W``, the sun, instead of the soft floor blobs), with
+    ``shadow_strength`` (N,) per frame passed to :meth:`render`; passer_by: a :class:`PasserBy`
+    drawn with the person but left out of the mask.
     """
 
     def __init__(self, retarget: HumanRetarget, camera: Camera, background: Background, appearance: HumanAppearance,
                  config: SceneConfig, rng=None, *, garment: str = "none", blur_samples: int = 1,
-                 shutter: float = 0.5) -> None:
+                 shutter: float = 0.5, outdoor=None, passer_by: PasserBy | None = None) -> None:
         if isinstance(blur_samples, bool) or not isinstance(blur_samples, (int, np.integer)) or not 1 <= blur_samples <= 16:
             raise ValueError(f"blur_samples: expected an integer 1..16, got {blur_samples!r}")
         if not (isinstance(shutter, (int, float)) and 0.0 <= shutter <= 1.0):
@@ -188,7 +202,23 @@ class HumanFrameRenderer:
         self.config = config
         self.blur_samples = int(blur_samples)
         self.shutter = float(shutter)
+        self.outdoor = outdoor
+        self.passer_by = passer_by
         self.surfaces = HumanSurfaces.build(retarget.human, garment)
+        self._n_subject_tri = len(self.surfaces.triangles)
+        albedo = [appearance.albedo]
+        if passer_by is not None:
+            ps = HumanSurfaces.build(passer_by.retarget.human, "none")
+            off = len(self.surfaces.vertices)
+            a = self.surfaces
+            self._passer_surfaces = ps
+            self._all = HumanSurfaces(*(np.concatenate([x, y]) for x, y in (
+                (a.vertices, ps.vertices), (a.skin_indices, ps.skin_indices), (a.skin_weights, ps.skin_weights),
+                (a.triangles, ps.triangles + off), (a.depth_bias, ps.depth_bias),
+                (a.material, ps.material + len(MATERIALS)), (a.part, ps.part))))
+            albedo.append(passer_by.appearance.albedo)
+        else:
+            self._all = self.surfaces
         self._gen = as_rng(rng)
         self._noise = [np.clip(np.round(self._gen.standard_normal((H + _NOISE_PAD, W + _NOISE_PAD, 3))
                                         * config.noise_sigma), -127, 127).astype(np.int8) for _ in range(4)]
@@ -197,14 +227,24 @@ class HumanFrameRenderer:
         self._light_W = light / np.linalg.norm(light)
         self._is_floor = np.ascontiguousarray(np.isfinite(background.floor_xy[..., 0]))
         self._floor_xy = np.ascontiguousarray(np.nan_to_num(background.floor_xy, nan=0.0))
-        self._albedo = np.ascontiguousarray(appearance.albedo, dtype=np.float64)
+        self._albedo = np.ascontiguousarray(np.concatenate(albedo), dtype=np.float64)
 
-    def draw(self, transforms: np.ndarray):
-        """Rasterise one rig pose (transforms (B, 3, 4)): ``(cid (H, W) int16 material or -1,
-        shade (H, W) float32, box (4,) int64, raster)``."""
+    def _skin(self, transforms, passer_transforms=None) -> np.ndarray:
         s = self.surfaces
-        cam = self.camera
         X = skin_vertices(s.vertices, s.skin_indices, s.skin_weights, transforms[None])[0]
+        if self.passer_by is not None:
+            p = self._passer_surfaces
+            X = np.concatenate([X, skin_vertices(p.vertices, p.skin_indices, p.skin_weights,
+                                                 passer_transforms[None])[0]])
+        return X
+
+    def draw(self, transforms: np.ndarray, passer_transforms: np.ndarray | None = None):
+        """Rasterise one rig pose (transforms (B, 3, 4); the passer-by's too, if any): ``(cid (H, W)
+        int16 material or -1, shade (H, W) float32, box (4,) int64, raster, vertices (V, 3) in W)``;
+        the person's own triangles come first in ``raster.triangle``."""
+        s = self._all
+        cam = self.camera
+        X = self._skin(transforms, passer_transforms)
         n = vertex_normals(X, s.triangles)
         amb = float(self.config.ambient)
         vshade = amb + (1.0 - amb) * np.maximum(n @ self._light_W, 0.0)
@@ -213,58 +253,88 @@ class HumanFrameRenderer:
         cid = np.full((cam.height, cam.width), -1, dtype=np.int16)
         shade = np.zeros((cam.height, cam.width), dtype=np.float32)
         _pixels(r.triangle, r.bary, s.triangles, vshade, s.material, r.box, cid, shade)
-        return cid, shade, r.box, r
+        return cid, shade, r.box, r, X
 
-    def render(self, frame_times: np.ndarray, poses_at, lighting: Lighting, fps: float):
+    def shadow(self, X: np.ndarray) -> np.ndarray:
+        """(H, W) bool: ground pixels in the hard shadow of the skinned vertices X (V, 3) along the light."""
+        L = self._light_W
+        cam = self.camera
+        if L[2] <= 1e-3:
+            return np.zeros((cam.height, cam.width), dtype=bool)
+        Ps = X - (X[:, 2:3] / L[2]) * L[None, :]
+        uv, z = project_vertices(cam, Ps)
+        return rasterize(uv, z, self._all.triangles, cam.width, cam.height).mask & self._is_floor
+
+    def render(self, frame_times: np.ndarray, poses_at, lighting: Lighting, fps: float, shadow_strength=None):
         """Yield ``(frame (H, W, 3) uint8 RGB, mask (H, W) uint8 0/255)`` for frames at scene times
         ``frame_times`` (N,) s; ``poses_at(t)`` gives poses (..., D) at scene times; ``lighting``
-        holds N rows; fps: the frame rate (the exposure is ``shutter / fps``)."""
+        holds N rows; fps: the frame rate (the exposure is ``shutter / fps``); shadow_strength:
+        (N,) darkening of the hard shadows (outdoor only; default 0.55)."""
         t = np.asarray(frame_times, dtype=np.float64).reshape(-1)
         N = t.size
         if lighting.gain.shape != (N, 3) or lighting.gradient.shape != (N, 2):
             raise ValueError(f"lighting: expected gain (N, 3) and gradient (N, 2) for N = {N} frames, "
                              f"got {lighting.gain.shape}, {lighting.gradient.shape}")
+        k_sh = np.full(N, 0.55) if shadow_strength is None else np.asarray(shadow_strength, dtype=np.float64)
+        if k_sh.shape != (N,):
+            raise ValueError(f"shadow_strength: expected ({N},), got {k_sh.shape}")
         S = self.blur_samples
         offs = (np.arange(S) + 0.5) / S - 0.5 if S > 1 else np.zeros(1)
         offs = offs * self.shutter / float(fps)
         cam = self.camera
         H, W = cam.height, cam.width
         model = self.retarget.model
+        no_blobs = np.zeros((3, 4))
+        no_boxes = np.tile(np.array([-1, -2, -1, -2], dtype=np.int64), (3, 1))
         chunk = 32
         for start in range(0, N, chunk):
             tt = t[start:start + chunk]
-            poses = poses_at(tt[:, None] + offs[None, :])  # (n, S, D)
+            ts = tt[:, None] + offs[None, :]
+            poses = poses_at(ts)  # (n, S, D)
             n_c = poses.shape[0]
             rig = self.retarget.pose(poses.reshape(n_c * S, -1))
             T = rig.transforms.reshape((n_c, S) + rig.transforms.shape[1:])
-            mid = poses[:, S // 2]
-            blobs = shadow_blobs(model, mid, self.config.shadow_strength)
-            boxes = _blob_boxes(cam, blobs)
+            Tp = None
+            if self.passer_by is not None:
+                pr = self.passer_by.retarget.pose(self.passer_by.poses_at(ts).reshape(n_c * S, -1))
+                Tp = pr.transforms.reshape((n_c, S) + pr.transforms.shape[1:])
+            if self.outdoor is None:
+                blobs = shadow_blobs(model, poses[:, S // 2], self.config.shadow_strength)
+                boxes = _blob_boxes(cam, blobs)
             for i in range(n_c):
                 k = start + i
                 pat = self._noise[int(self._gen.integers(0, len(self._noise)))]
                 dv, du = (int(v) for v in self._gen.integers(0, _NOISE_PAD, 2))
-                args = (np.ascontiguousarray(blobs[i]), np.ascontiguousarray(boxes[i]),
-                        np.ascontiguousarray(lighting.gain[k]), np.ascontiguousarray(lighting.gradient[k]),
+                if self.outdoor is None:
+                    bg = self.background.image
+                    b_i, x_i = np.ascontiguousarray(blobs[i]), np.ascontiguousarray(boxes[i])
+                else:
+                    bg = self.outdoor.frame(float(tt[i]))
+                    b_i, x_i = no_blobs, no_boxes
+                args = (b_i, x_i, np.ascontiguousarray(lighting.gain[k]), np.ascontiguousarray(lighting.gradient[k]),
                         float(cam.cx), float(cam.cy), 0.5 * W)
                 frame = np.empty((H, W, 3), dtype=np.uint8)
                 mask = np.empty((H, W), dtype=np.uint8)
-                if S == 1:
-                    cid, shade, box, _ = self.draw(T[i, 0])
-                    _compose(self.background.image, self._is_floor, self._floor_xy, self._albedo, cid, shade, box,
-                             *args, pat, dv, du, frame, mask)
-                else:
-                    acc = np.zeros((H, W, 3), dtype=np.float32)
-                    cover = np.zeros((H, W), dtype=np.int32)
-                    for j in range(S):
-                        cid, shade, box, _ = self.draw(T[i, j])
-                        _compose(self.background.image, self._is_floor, self._floor_xy, self._albedo, cid, shade,
-                                 box, *args, self._zero_noise, 0, 0, frame, mask)
+                acc = np.zeros((H, W, 3), dtype=np.float32) if S > 1 else None
+                cover = np.zeros((H, W), dtype=np.int32)
+                for j in range(S):
+                    cid, shade, box, r, X = self.draw(T[i, j], None if Tp is None else Tp[i, j])
+                    bg_j = bg
+                    if self.outdoor is not None:
+                        sh = self.shadow(X)
+                        if np.any(sh):
+                            bg_j = bg.copy()
+                            bg_j[sh] *= np.float32(1.0 - k_sh[k])
+                    _compose(bg_j, self._is_floor, self._floor_xy, self._albedo, cid, shade, box, *args,
+                             pat if S == 1 else self._zero_noise, dv if S == 1 else 0, du if S == 1 else 0,
+                             frame, mask)
+                    cover += (r.triangle >= 0) & (r.triangle < self._n_subject_tri)
+                    if S > 1:
                         acc += frame
-                        cover += mask > 0
+                if S > 1:
                     acc /= S
                     acc += pat[dv:dv + H, du:du + W].astype(np.float32)
                     np.clip(np.round(acc), 0, 255, out=acc)
                     frame = acc.astype(np.uint8)
-                    mask = np.where(2 * cover >= S, 255, 0).astype(np.uint8)
+                mask = np.where(2 * cover >= S, 255, 0).astype(np.uint8)
                 yield frame, mask
