@@ -21,7 +21,7 @@ from vimocap.perception.background import OfflineBackgroundConfig, offline_backg
 from vimocap.perception.session_detect import DetectConfig, _read_state, _run_camera, detect_session
 from vimocap.session.io import load_session
 from vimocap.vision.keypoint_swaps import left_right_permutation
-from vimocap.vision.keypoints import COCO_17, MEDIAPIPE_33, read_mediapipe_json
+from vimocap.vision.keypoints import COCO_17, MEDIAPIPE_33, read_keypoints, read_mediapipe_json
 from vimocap.vision.observations import read_mask
 
 
@@ -597,3 +597,36 @@ def test_detect_killed_mid_camera_resumes_and_finishes(mediapipe, demo_clip):
     for c in s.cameras:
         assert c.masks == f"masks/{c.name}" and len(list((folder / c.masks).glob("*.png"))) == COUNT
         assert read_mediapipe_json(folder / c.keypoints).frames.tolist() == list(range(COUNT))
+
+
+@pytest.fixture(scope="module")
+def human_session(tmp_path_factory):
+    """A small rendered MakeHuman session (the person is not the tracker's body; its masks and
+    noise-free keypoints exist only under ground_truth/)."""
+    from vimocap.synth import SynthConfig, synthesize
+
+    folder = tmp_path_factory.mktemp("human") / "s"
+    synthesize(SynthConfig(duration=2.0, cameras=2, width=480, height=360, seed=3, body="human"), folder,
+               progress=False)
+    return folder
+
+
+def test_mediapipe_finds_a_rendered_person_where_the_ground_truth_has_them(mediapipe, human_session):
+    from vimocap.perception import MediaPipePose
+    from vimocap.vision.observations import read_video_frames
+
+    gt = read_keypoints(human_session / "ground_truth" / "keypoints" / "cam0.json")
+    ious, errs = [], []
+    with MediaPipePose() as det:
+        for n, frame in enumerate(read_video_frames(human_session / "videos" / "cam0.mp4")):
+            if n >= 30:
+                break
+            d = det.detect(frame)
+            truth = read_mask(human_session / "ground_truth" / "masks" / "cam0" / f"{n:06d}.png")
+            ious.append(_iou(d.probability > 0.5, truth > 0))
+            a, b = mediapipe_to_coco17(d.keypoints), gt.at(n)
+            ok = (a[:, 2] > 0.5) & np.isfinite(b[:, 0])
+            if ok.sum() >= 5:
+                errs.append(np.median(np.linalg.norm(a[ok, :2] - b[ok, :2], axis=1)))
+    assert np.mean(ious[5:]) > 0.85, ious  # after the first frames (MediaPipe's tracker settling)
+    assert len(errs) >= 20 and np.median(errs) < 8.0, errs
