@@ -2,8 +2,8 @@
 each) against MediaPipe called directly on the same frames, in one run, the machine's cores in use.
 
 - ``direct``: per camera, a worker process decodes the video (OpenCV), converts each frame to RGB
-  and calls ``mediapipe.solutions.pose.Pose(model_complexity=1, enable_segmentation=True).process``;
-  nothing is kept or written. The cameras run in as many processes as ``vimocap detect`` uses.
+  and calls ``mediapipe.solutions.pose.Pose(model_complexity=1, enable_segmentation=True).process``,
+  reading its landmarks and segmentation mask as arrays; nothing is kept or written. The cameras run in as many processes as ``vimocap detect`` uses.
 - ``vimocap``: :func:`vimocap.perception.session_detect.detect_session` into a fresh session:
   the same decoding and detector, plus masks (threshold, centred smoothing, the subject's blobs),
   PNG and state writes, the cross-camera subject check and swap fix, the keypoint files and the
@@ -47,7 +47,10 @@ def _direct(video: str) -> int:
             ok, frame = cap.read()
             if not ok:
                 break
-            pose.process(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB))
+            res = pose.process(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB))
+            if res.pose_landmarks is not None:  # the outputs as arrays, as any user of the detector reads them
+                [(p.x, p.y, p.visibility) for p in res.pose_landmarks.landmark]
+                res.segmentation_mask.copy()
             n += 1
         cap.release()
     return n
