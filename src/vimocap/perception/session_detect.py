@@ -337,25 +337,27 @@ def _consistent_views(cams, kp: np.ndarray, min_conf: float, limit: float):
     others). With three views each has one pair: only the view that disagrees most is flagged."""
     C = len(cams)
     good = np.isfinite(kp[..., :2]).all(axis=-1) & (kp[..., 2] >= min_conf)
+    usable = [i for i in range(C) if good[i].sum() >= 6]
+    best: list = [None] * C  # per view: (error, points used, projected points) of its best pair
+    for pair in itertools.combinations(usable, 2):  # each pair triangulated once, judged by the other views
+        use = good[list(pair)].all(axis=0)
+        if use.sum() < 6:
+            continue
+        uv = np.where(good[list(pair)][..., None], kp[list(pair)][..., :2], np.nan)[:, use]
+        X = triangulate([cams[i] for i in pair], np.moveaxis(uv, 0, 1))
+        for c in range(C):
+            seen = good[c] & use
+            if c in pair or seen.sum() < 3:
+                continue
+            proj = cams[c].project(X)
+            err = float(np.median(np.linalg.norm(proj[seen[use]] - kp[c, seen, :2], axis=-1)))
+            if np.isfinite(err) and (best[c] is None or err < best[c][0]):
+                best[c] = (err, use, proj)
     judged: list = [None] * C
     for c in range(C):
-        others = [i for i in range(C) if i != c and good[i].sum() >= 6]
-        if len(others) < 2 or good[c].sum() < 3:
+        if best[c] is None:
             continue
-        best = None
-        for pair in itertools.combinations(others, 2):
-            use = good[list(pair)].all(axis=0)
-            seen = good[c] & use
-            if use.sum() < 6 or seen.sum() < 3:
-                continue
-            uv = np.where(good[list(pair)][..., None], kp[list(pair)][..., :2], np.nan)[:, use]
-            proj = cams[c].project(triangulate([cams[i] for i in pair], np.moveaxis(uv, 0, 1)))
-            err = float(np.median(np.linalg.norm(proj[seen[use]] - kp[c, seen, :2], axis=-1)))
-            if np.isfinite(err) and (best is None or err < best[0]):
-                best = (err, use, proj)
-        if best is None:
-            continue
-        err, use, proj = best
+        err, use, proj = best[c]
         lo, hi = np.nanmin(proj, axis=0), np.nanmax(proj, axis=0)
         size = float(np.hypot(*(hi - lo)))
         if size > 0 and err > limit * size:
