@@ -9,7 +9,7 @@ import inspect
 from pathlib import Path
 
 PACKAGES = ["vimocap.geometry", "vimocap.ik", "vimocap.stats", "vimocap.body", "vimocap.sensors", "vimocap.manifold",
-            "vimocap.vision", "vimocap.calibration", "vimocap.tracking", "vimocap.evaluate", "vimocap.sync",
+            "vimocap.vision", "vimocap.perception", "vimocap.calibration", "vimocap.tracking", "vimocap.evaluate", "vimocap.sync",
             "vimocap.session", "vimocap.synth", "vimocap.io", "vimocap.results", "vimocap.export", "vimocap.view",
             "vimocap.report", "vimocap.pipeline", "vimocap.demo", "vimocap.batch"]
 

@@ -6,16 +6,17 @@
   cameras without a detector.
 - :mod:`vimocap.perception.masks`: masks over time (centred smoothing) and the subject's blobs.
 - :mod:`vimocap.perception.landmarks`: MediaPipe -> COCO-17, the names the swap fix pairs.
-- :mod:`vimocap.perception.session_detect`: ``vimocap detect``, a session's cameras end to end.
+- :mod:`vimocap.perception.session_detect`: ``vimocap detect``, a session's cameras end to end (a
+  workflow over a session folder: not imported here, so the algorithms above import no session code).
 """
 
 from vimocap.perception.background import OfflineBackgroundConfig, offline_background_masks
 from vimocap.perception.landmarks import mediapipe_to_coco17, swap_names
-from vimocap.perception.masks import keypoint_box, smooth_masks, subject_mask
+from vimocap.perception.masks import keypoint_box, skeleton_region, smooth_masks, subject_mask
 from vimocap.perception.mediapipe_pose import DetectorUnavailable, MediaPipeConfig, MediaPipePose, PoseDetection
 
 __all__ = [
     "DetectorUnavailable", "MediaPipeConfig", "MediaPipePose", "PoseDetection",
     "OfflineBackgroundConfig", "offline_background_masks",
-    "keypoint_box", "smooth_masks", "subject_mask", "mediapipe_to_coco17", "swap_names",
+    "keypoint_box", "smooth_masks", "subject_mask", "skeleton_region", "mediapipe_to_coco17", "swap_names",
 ]
