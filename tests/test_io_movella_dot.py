@@ -129,3 +129,53 @@ def test_malformed_headers(tmp_path):
     cols = COLUMNS.replace("Acc_Y", "Acc_Q")
     with pytest.raises(ValueError, match=r"line 9: incomplete column group"):
         read_movella_dot_csv(_write(tmp_path, dot_rows(), columns=cols))
+
+
+@pytest.mark.parametrize("stamp_row", [
+    lambda r: ",".join(r.split(",")[:2]),  # only PacketCounter,SampleTimeFine
+    lambda r: ",".join(r.split(",")[:2] + [""] * 17),  # the data fields there but empty
+])
+def test_trailing_timestamp_only_rows_are_removed_and_counted(tmp_path, caplog, stamp_row):
+    rows = dot_rows()
+    extra = [stamp_row(r) for r in dot_rows(n=64)[61:]]  # three more packets with no data
+    with caplog.at_level("WARNING"):
+        r = read_movella_dot_csv(_write(tmp_path, rows + extra))
+    assert r.n_samples == 61 and r.metadata["timestamp_only_rows"] == 3
+    assert "3 trailing row(s) with only a timestamp" in caplog.text
+    np.testing.assert_allclose(r.gyr[:, 2], np.pi / 2, atol=1e-6)
+    # before the end such a row is damage, named by its line
+    with pytest.raises(ValueError, match=r"dot\.csv: line 15: a row with only a timestamp before the end"):
+        read_movella_dot_csv(_write(tmp_path, rows[:5] + [stamp_row(rows[5])] + rows[6:]))
+
+
+def test_declared_rate_checked_against_sample_time_fine(tmp_path):
+    # a "60 Hz" file whose clock steps 167 per sample: 10 kHz ticks (Xsens MTi), not DOT microseconds
+    ticks = [",".join([r.split(",")[0], str(100_000 + round(k * 1e4 / RATE))] + r.split(",")[2:])
+             for k, r in enumerate(dot_rows())]
+    with pytest.raises(ValueError, match=r"dot\.csv: header OutputRate='60Hz' disagrees with the SampleTimeFine "
+                                         r"column: .* 6000 Hz \(100 times the declared rate: .*10 kHz ticks"):
+        read_movella_dot_csv(_write(tmp_path, ticks))
+    # without the header it is not read as 6000 Hz either (the old reader said 5988 Hz, silently)
+    with pytest.raises(ValueError, match=r"dot\.csv: no OutputRate header, .* 6000 Hz, above any DOT output rate"):
+        read_movella_dot_csv(_write(tmp_path, ticks, header=""))
+    # a 30 Hz clock under a 60 Hz header
+    slow = [",".join([r.split(",")[0], str(100_000 + round(k * 1e6 / 30))] + r.split(",")[2:])
+            for k, r in enumerate(dot_rows())]
+    with pytest.raises(ValueError, match=r"OutputRate='60Hz' disagrees .* i\.e\. 30 Hz$"):
+        read_movella_dot_csv(_write(tmp_path, slow))
+
+
+def test_rate_from_the_clock_is_logged(tmp_path, caplog):
+    with caplog.at_level("WARNING"):
+        r = read_movella_dot_csv(_write(tmp_path, dot_rows(), header=""))
+    assert r.rate_hz == pytest.approx(60.0, rel=1e-4)
+    assert "rate 60 Hz taken from the SampleTimeFine clock" in caplog.text
+
+
+def test_dot_reader_refuses_an_xsens_export(tmp_path):
+    p = tmp_path / "mtm.csv"
+    p.write_text("// Update Rate: 100.0Hz\nPacketCounter,SampleTimeFine,Quat_q0,Quat_q1,Quat_q2,Quat_q3\n"
+                 "0,100,1,0,0,0\n1,200,1,0,0,0\n")
+    with pytest.raises(ValueError, match=r"mtm\.csv: line 2: this looks like an Xsens MT Manager export"):
+        read_movella_dot_csv(p)
+    assert detect_format(p) == "xsens_txt"

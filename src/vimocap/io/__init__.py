@@ -5,9 +5,9 @@ Readers return :class:`ImuRecording` (SI units, sensor frame ``S``, orientations
 ========================  ====================================  ==========================
 format                    reader                                extension / content
 ========================  ====================================  ==========================
-``"xsens_txt"``           :func:`read_xsens_txt`                ``.txt``, ``//`` header
+``"xsens_txt"``           :func:`read_xsens_txt`                ``.txt``, ``//`` header, MT names
 ``"opensense_sto"``       :func:`read_opensense_sto` (+ write)  ``.sto``, ``endheader``
-``"movella_dot"``         :func:`read_movella_dot_csv`          ``.csv``, ``SampleTimeFine``
+``"movella_dot"``         :func:`read_movella_dot_csv`          ``.csv``, DOT ``SampleTimeFine``
 ``"c3d"``                 :func:`read_c3d_imu`                  ``.c3d``, byte 1 = 0x50
 ========================  ====================================  ==========================
 
@@ -21,6 +21,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from vimocap.io._vendor import vendor_from_head
 from vimocap.io.c3d_imu import c3d_imu_sensors, looks_like_c3d, read_c3d_imu
 from vimocap.io.counters import Gap, counter_gaps, unwrap_counter
 from vimocap.io.fusion import fuse_orientations, initial_orientation
@@ -74,6 +75,10 @@ def detect_format(path: str | os.PathLike) -> str:
     text = head.decode("utf-8", errors="replace")
     if looks_like_sto(text):
         return "opensense_sto"
+    if vendor_from_head(text) == "ambiguous":
+        raise ValueError(f"{path}: a SampleTimeFine column without the column names or header lines that tell an "
+                         "Xsens MT Manager export (10 kHz ticks, gyro in rad/s) from a Movella DOT one (microseconds, "
+                         "deg/s): pass format='xsens_txt' or format='movella_dot'")
     if looks_like_movella_dot(text):
         return "movella_dot"
     if looks_like_xsens_txt(text):

@@ -2,7 +2,9 @@
 
 Every error is a ValueError that starts with the file name and, for data, names the 1-based
 line and the column. Numbers must look like numbers (``-1.5``, ``2e-3``): Python's ``float``
-would also accept ``nan``, ``inf`` and ``1_000``, which in a data file mean corruption.
+would also accept ``nan``, ``inf`` and ``1_000``, which in a data file mean corruption. A reader
+that documents a dropout policy may ask for missing values (``NaN`` or an empty field) to be
+returned as NaN (``missing=True``); ``inf`` and the rest stay errors.
 """
 
 from __future__ import annotations
@@ -16,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["NUMBER", "FILE_QUAT_TOL", "read_lines", "parse_numeric_rows", "parse_number", "numbers_to_array",
-           "as_integers", "find_group", "normalise_quaternions", "write_text_atomic"]
+__all__ = ["NUMBER", "FILE_QUAT_TOL", "WHITESPACE", "read_lines", "parse_numeric_rows", "parse_number", "numbers_to_array",
+           "as_integers", "find_group", "split_fields", "normalise_quaternions", "write_text_atomic"]
 
 #: Quaternions in a file may be this far from unit length (rounding in the export); further is corruption.
 FILE_QUAT_TOL = 0.01
@@ -27,6 +29,10 @@ FILE_QUAT_TOL = 0.01
 NUMBER = r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
 _NUMBER_RE = re.compile(r" *(" + NUMBER + r") *")
 _MANY_RE = re.compile(r"(?: *" + NUMBER + r" *\n)* *" + NUMBER + r" *")
+#: A missing value where a reader allows one: ``NaN`` (any case, optional sign) or nothing.
+_MISSING_RE = re.compile(r" *(?:[+-]?[nN][aA][nN])? *")
+#: ``delimiter`` value for space-separated files: fields are separated by runs of spaces.
+WHITESPACE = " "
 
 
 def read_lines(path: str | os.PathLike, *, require_final_newline: bool = False) -> list[str]:
@@ -63,24 +69,44 @@ def parse_number(field: str, *, path, lineno: int, column: str) -> float:
     return value
 
 
-def _split(line: str, delimiter: str, ncols: int) -> list[str]:
-    fields = line.split(delimiter)
+def split_fields(line: str, delimiter: str) -> list[str]:
+    """The fields of one line; :data:`WHITESPACE` splits on runs of spaces and tabs (aligned
+    columns), any other delimiter on each occurrence (so an empty field stays a field)."""
+    if delimiter == WHITESPACE:
+        return line.split()
+    return line.split(delimiter)
+
+
+def _split(line: str, delimiter: str, ncols: int, trailing_delimiter: bool = True) -> list[str]:
+    fields = split_fields(line, delimiter)
     # exporters (Xsens MT Manager, some CSV writers) end every line with one extra delimiter; it is
-    # dropped whatever the count, so a line missing a value before it cannot pass as complete
-    if len(fields) > 1 and fields[-1].strip(" ") == "":
+    # dropped whatever the count, so a line missing a value before it cannot pass as complete. In a
+    # file whose lines do not end so, an empty last field is a (missing) value: only one beyond the
+    # last column is dropped
+    if len(fields) > 1 and fields[-1].strip(" ") == "" and (trailing_delimiter or len(fields) == ncols + 1):
         fields.pop()
     return fields
 
 
-def numbers_to_array(path, flat: list[str], where) -> np.ndarray:
+def numbers_to_array(path, flat: list[str], where, *, missing: bool = False) -> np.ndarray:
     """Convert number strings to float64 in one pass, strictly.
 
     flat: the fields, in order. where: ``where(i) -> (1-based line, column name)`` of field ``i``,
-    called only to word an error. Raises ValueError naming the file, line and column of the first
-    field that is not a decimal number or is out of range (``1e999``).
+    called only to word an error. missing: return ``NaN`` (any case) and empty fields as NaN
+    instead of raising (the caller then applies its dropout policy). Raises ValueError naming the
+    file, line and column of the first field that is not a decimal number or is out of range
+    (``1e999``).
     """
     if not flat:
         return np.empty(0, dtype=np.float64)
+    if missing:
+        gone = np.array([_MISSING_RE.fullmatch(f) is not None for f in flat], dtype=bool)
+        if np.any(gone):
+            present = [f for f, g in zip(flat, gone) if not g]
+            index = np.flatnonzero(~gone)
+            out = np.full(len(flat), np.nan)
+            out[index] = numbers_to_array(path, present, lambda i: where(int(index[i])))
+            return out
     # one regex pass over all fields (C speed); on failure find the first bad field for the message
     if any("\n" in f for f in flat) or _MANY_RE.fullmatch("\n".join(flat)) is None:
         for i, f in enumerate(flat):
@@ -95,12 +121,15 @@ def numbers_to_array(path, flat: list[str], where) -> np.ndarray:
 
 
 def parse_numeric_rows(path, rows: Sequence[tuple[int, str]], names: Sequence[str], use: Sequence[int],
-                       delimiter: str) -> np.ndarray:
+                       delimiter: str, *, missing: bool = False, trailing_delimiter: bool = True) -> np.ndarray:
     """Parse data lines into a float array.
 
     rows: ``(1-based line number, text)`` of each data line. names: all column names (the
     header), so every line must have ``len(names)`` fields (one trailing empty field is
-    allowed). use: the column indices to return, in order. Returns (len(rows), len(use)).
+    allowed). use: the column indices to return, in order. delimiter: the separator, or
+    :data:`WHITESPACE`. missing: see :func:`numbers_to_array`. trailing_delimiter: the lines end
+    with one extra delimiter (the column-name line does), always dropped; False: an empty last
+    field is a value. Returns (len(rows), len(use)).
     Raises ValueError naming the file, the line and the column for a wrong field count, a
     non-numeric or an out-of-range value.
     """
@@ -108,7 +137,7 @@ def parse_numeric_rows(path, rows: Sequence[tuple[int, str]], names: Sequence[st
     use = list(use)
     flat: list[str] = []
     for lineno, line in rows:
-        fields = _split(line, delimiter, ncols)
+        fields = _split(line, delimiter, ncols, trailing_delimiter)
         if len(fields) != ncols:
             raise ValueError(f"{path}: line {lineno}: expected {ncols} fields separated by {delimiter!r}, "
                              f"got {len(fields)}")
@@ -119,7 +148,7 @@ def parse_numeric_rows(path, rows: Sequence[tuple[int, str]], names: Sequence[st
     def where(i: int) -> tuple[int, str]:
         return rows[i // len(use)][0], names[use[i % len(use)]]
 
-    return numbers_to_array(path, flat, where).reshape(len(rows), len(use))
+    return numbers_to_array(path, flat, where, missing=missing).reshape(len(rows), len(use))
 
 
 def find_group(path, names: Sequence[str], group: Sequence[str], lineno: int) -> list[int] | None:

@@ -21,8 +21,15 @@ extra trailing comma is accepted). Recognised columns (others, e.g. ``FreeAcc_*`
 =================================  ============================================================
 
 Time: ``t = (SampleTimeFine - SampleTimeFine[0]) * 1e-6`` after unwrapping; the rate is the
-header's ``OutputRate`` (else the median step). Steps longer than 1.5 sample periods and
-``PacketCounter`` jumps are reported in ``metadata["gaps"]``.
+header's ``OutputRate``, checked against the clock (its mean microsecond step per packet: a
+disagreement of more than 2% raises ValueError; a clock 100 times too fast is the 10 kHz ticks of
+an Xsens MTi export, named in the message), else the clock's rate (with a warning; a rate above
+any DOT output rate raises). Steps longer than 1.5 sample periods and ``PacketCounter`` jumps are
+reported in ``metadata["gaps"]`` (kept as gaps, never interpolated).
+
+Trailing rows: DOT logs may end with rows that hold only ``PacketCounter``/``SampleTimeFine``
+(the recording stopped between the clock and the data); these are removed, counted in
+``metadata["timestamp_only_rows"]`` and logged. Such a row before the end is damage (ValueError).
 """
 
 from __future__ import annotations
@@ -37,6 +44,7 @@ import numpy as np
 from vimocap.geometry.euler import euler_to_matrix
 from vimocap.geometry.quaternions import matrix_to_quat
 from vimocap.io._text import as_integers, find_group, normalise_quaternions, parse_numeric_rows, read_lines
+from vimocap.io._vendor import sample_time_fine_vendor, vendor_from_head
 from vimocap.io.counters import DOT_TIME_WRAP, CounterError, counter_gaps, time_gaps, unwrap_counter
 from vimocap.io.imu_data import ImuRecording
 
@@ -56,11 +64,21 @@ _GROUPS = {
 }
 _GYR_UNITS = {"deg/s": np.pi / 180.0, "rad/s": 1.0}
 ORIENTATION_FRAME_NOTE = "Movella DOT local earth frame L: ENU (x east, y north, z up)"
+#: A declared OutputRate and the SampleTimeFine clock may disagree by this fraction.
+RATE_TOL = 0.02
+#: No DOT output rate is higher (its fastest recording mode is 800 Hz).
+DOT_MAX_RATE_HZ = 1000.0
 
 
 def looks_like_movella_dot(head: str) -> bool:
-    """Content sniffing for :func:`vimocap.io.read_imu`: a comma-separated ``SampleTimeFine`` column."""
-    return bool(re.search(r"(?m)^[^\n]*SampleTimeFine\s*[,;]|[,;]\s*SampleTimeFine", head))
+    """Content sniffing for :func:`vimocap.io.read_imu`: a ``SampleTimeFine`` column with DOT's
+    metadata lines or column names (:func:`vimocap.io._vendor.vendor_from_head`)."""
+    return vendor_from_head(head) == "movella_dot"
+
+
+def _timestamp_only(line: str, delim: str, key_cols: list[int]) -> bool:
+    fields = line.split(delim)
+    return all(f.strip() == "" for k, f in enumerate(fields) if k not in key_cols)
 
 
 def _is_column_line(line: str) -> bool:
@@ -76,8 +94,10 @@ def read_movella_dot_csv(path: str | os.PathLike, *, gyr_unit: str = "deg/s", na
     Returns an :class:`ImuRecording` with ``acc`` (m/s^2), ``gyr`` (rad/s), ``mag`` (a.u.),
     ``q_IS_wxyz`` (ENU, from Quat or Euler columns), ``counter`` (unwrapped PacketCounter, else
     None) and metadata ``header``, ``columns``, ``gaps`` [(index, missing)], ``t0_device_us``
-    (the first SampleTimeFine), ``orientation_frame``, ``gyr_unit_in_file``.
-    Raises ValueError naming the file and line for malformed content.
+    (the first SampleTimeFine), ``timestamp_only_rows`` (trailing rows removed),
+    ``orientation_frame``, ``gyr_unit_in_file``.
+    Raises ValueError naming the file and line for malformed content, an OutputRate that the
+    clock contradicts and an Xsens MT Manager export.
     """
     if gyr_unit not in _GYR_UNITS:
         raise ValueError(f"gyr_unit: expected one of {sorted(_GYR_UNITS)}, got {gyr_unit!r}")
@@ -103,6 +123,10 @@ def read_movella_dot_csv(path: str | os.PathLike, *, gyr_unit: str = "deg/s", na
         raise ValueError(f"{path}: line {col_lineno}: column names must be non-empty and unique, got {names}")
     if "SampleTimeFine" not in names:
         raise ValueError(f"{path}: line {col_lineno}: no SampleTimeFine column (the DOT's clock, in microseconds)")
+    if sample_time_fine_vendor(names, lines[:i]) == "xsens_txt":
+        raise ValueError(f"{path}: line {col_lineno}: this looks like an Xsens MT Manager export (MT Manager "
+                         "column names or '//' header; SampleTimeFine in 10 kHz ticks, gyro in rad/s): read it "
+                         "with read_xsens_txt")
     groups = {k: find_group(path, names, g, col_lineno) for k, g in _GROUPS.items()}
     if all(v is None for v in groups.values()):
         raise ValueError(f"{path}: line {col_lineno}: no Quat_*, Euler_*, Acc_*, Gyr_* or Mag_* columns")
@@ -115,12 +139,24 @@ def read_movella_dot_csv(path: str | os.PathLike, *, gyr_unit: str = "deg/s", na
         if not lines[k].strip():
             raise ValueError(f"{path}: line {k + 1}: empty line inside the data")
         rows.append((k + 1, lines[k]))
+    stf_col = names.index("SampleTimeFine")
+    pc_col = names.index("PacketCounter") if "PacketCounter" in names else None
+    key_cols = [stf_col] + ([pc_col] if pc_col is not None else [])
+    n_stamp = 0
+    while rows and _timestamp_only(rows[-1][1], delim, key_cols):
+        rows.pop()
+        n_stamp += 1
+    if n_stamp:
+        logger.warning("%s: %d trailing row(s) with only a timestamp (no data) removed (lines %d-%d)",
+                       path, n_stamp, last - n_stamp + 1, last)
+    for lineno, line in rows:
+        if _timestamp_only(line, delim, key_cols):
+            raise ValueError(f"{path}: line {lineno}: a row with only a timestamp before the end of the data "
+                             "(only trailing ones are a stopped recording): damaged file")
     if not rows:
         raise ValueError(f"{path}: no data lines after the column names (line {col_lineno})")
     linenos = [r[0] for r in rows]
 
-    stf_col = names.index("SampleTimeFine")
-    pc_col = names.index("PacketCounter") if "PacketCounter" in names else None
     use = [stf_col] + ([pc_col] if pc_col is not None else [])
     order = [k for k in ("acc", "gyr", "mag", "quat", "euler") if groups[k] and not (k == "euler" and groups["quat"])]
     for k in order:
@@ -144,14 +180,33 @@ def read_movella_dot_csv(path: str | os.PathLike, *, gyr_unit: str = "deg/s", na
         arrays[k] = data[:, col:col + w]
         col += w
 
-    rate = None
+    # the clock's rate: packets per second over the whole file where a PacketCounter counts them
+    # (exact for rounded microsecond steps; lost packets do not lower it), else the median step
+    clock_rate = None
+    if len(t) >= 2:
+        if counter is not None:
+            clock_rate = float(DOT_TICKS_PER_S * (counter[-1] - counter[0]) / (stf[-1] - stf[0]))
+        else:
+            clock_rate = float(DOT_TICKS_PER_S / np.median(np.diff(stf)))
     if "OutputRate" in header:
         m = _RATE_RE.fullmatch(header["OutputRate"].replace(" ", ""))
         if m is None or float(m.group(1)) <= 0:
             raise ValueError(f"{path}: header OutputRate={header['OutputRate']!r}: expected e.g. '60Hz'")
         rate = float(m.group(1))
-    elif len(t) >= 2:
-        rate = float(1.0 / np.median(np.diff(t)))
+        if clock_rate is not None and abs(clock_rate - rate) > RATE_TOL * rate:
+            hint = (" (100 times the declared rate: SampleTimeFine counts 10 kHz ticks, as an Xsens MTi export "
+                    "does: read it with read_xsens_txt)" if abs(clock_rate / rate / 100 - 1) < RATE_TOL else "")
+            raise ValueError(f"{path}: header OutputRate={header['OutputRate']!r} disagrees with the SampleTimeFine "
+                             f"column: its mean step is {DOT_TICKS_PER_S / clock_rate:.6g} us, i.e. "
+                             f"{clock_rate:.6g} Hz{hint}")
+    elif clock_rate is not None:
+        rate = clock_rate
+        if rate > DOT_MAX_RATE_HZ:
+            raise ValueError(f"{path}: no OutputRate header, and the SampleTimeFine steps "
+                             f"({DOT_TICKS_PER_S / rate:.6g} us) mean {rate:.6g} Hz, above any DOT output rate: "
+                             f"if the clock counts 10 kHz ticks ({rate / 100:.6g} Hz), this is an Xsens MTi "
+                             "export: read it with read_xsens_txt")
+        logger.warning("%s: no OutputRate header: rate %.6g Hz taken from the SampleTimeFine clock", path, rate)
     else:
         raise ValueError(f"{path}: no OutputRate header and a single sample: the rate is unknown")
 
@@ -178,6 +233,7 @@ def read_movella_dot_csv(path: str | os.PathLike, *, gyr_unit: str = "deg/s", na
         "columns": names,
         "gaps": [(g.index, g.missing) for g in gaps],
         "t0_device_us": int(stf[0]),
+        "timestamp_only_rows": n_stamp,
         "gyr_unit_in_file": gyr_unit if gyr is not None else None,
         "mag_unit": "a.u." if "mag" in arrays else None,
         "orientation_frame": ORIENTATION_FRAME_NOTE if q is not None else None,
