@@ -185,3 +185,27 @@ def test_cli_main_exit_code(tmp_path, capsys, monkeypatch):
     assert main.main(["import", str(a), "--out", str(tmp_path / "o.sto")]) == 0
     assert main.main(["import", str(tmp_path / "nope.sto"), "--out", str(tmp_path / "o.sto")]) == 2
     assert "nope.sto: IMU file not found" in capsys.readouterr().err
+
+
+def test_mat_only_mt_manager_files_import_without_fuse(tmp_path, caplog, capsys):
+    """MT Manager 2019+ files with only Mat[i][j] orientation columns: the orientations are read
+    (no --fuse); without a rate line or clock column --input-rate gives the rate; gaps are named."""
+    from test_io_xsens_txt import MTM_HEADER_NO_RATE, mtm_export
+
+    q = _rot_z_quats(np.linspace(0.0, 1.0, 101))
+    clock = mtm_export(tmp_path, q, kinds=("mat",), header=MTM_HEADER_NO_RATE, name="pelvis.txt", dropouts={40})
+    out = tmp_path / "o.sto"
+    with caplog.at_level("WARNING"):
+        summary = import_imu_files([clock], out)
+    assert summary.rate_hz == pytest.approx(100.0) and summary.sensors[0].orientation == "file"
+    assert "pelvis.txt [pelvis]: 1 gap(s), 1 sample(s) missing: slerp interpolates" in caplog.text
+    got = read_opensense_sto(out)["pelvis"]
+    assert _same(got.q_IS_wxyz, _rot_z_quats(got.t), tol=1e-5)  # z turns 1 rad over 1 s
+    # no rate line and no SampleTimeFine: the error names --input-rate, which then reads it
+    lines = clock.read_text().splitlines()
+    bare = tmp_path / "bare.txt"
+    bare.write_text("\n".join(["\t".join(ln.split("\t")[:1] + ln.split("\t")[4:]) for ln in lines[3:]]) + "\n")
+    with pytest.raises(ValueError, match=r"bare\.txt: .*--input-rate"):
+        _cli([str(bare), "--out", str(out)])
+    assert _cli([str(bare), "--out", str(out), "--input-rate", "100"]) == 0
+    assert "bare: 100 samples at 100 Hz" in capsys.readouterr().out

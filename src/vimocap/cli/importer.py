@@ -26,13 +26,16 @@ def add_parser(sub) -> None:
                    help="fuse orientations from acc/gyr(/mag) with imufusion for files that have none")
     p.add_argument("--gain", type=float, default=0.5, help="imufusion filter gain for --fuse (default 0.5)")
     p.add_argument("--rate", type=float, default=None, help="output rate, Hz (default: the lowest sensor rate)")
+    p.add_argument("--input-rate", type=float, default=None, dest="input_rate",
+                   help="sample rate, Hz, of Xsens MT Manager files whose header has no rate line and that have no "
+                        "SampleTimeFine column (overrides both where they exist)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     summary = import_imu_files(args.files, args.out, format=args.fmt, fuse=args.fuse, rate_hz=args.rate,
-                               gain=args.gain)
+                               gain=args.gain, input_rate_hz=args.input_rate)
     if args.json:
         print(json.dumps(summary.as_dict()))
         return 0

@@ -9,7 +9,8 @@ orientations (raw acc/gyr/mag: the Xsens walking files, C3D) is fused with imufu
 Common time base: every recording keeps its own time stamps (no synchronisation: use ``vimocap
 sync`` for that); the output covers the span all recordings share, ``t_k = t_start + k / rate``
 with ``rate`` the lowest sensor rate unless given, and each sensor's orientation is interpolated
-there by slerp (shortest path).
+there by slerp (shortest path). Gaps in a recording (skipped counters, dropouts) are bridged by
+that slerp like any other interval: each file with gaps is named in a warning with their count.
 
 Convention: the quaternions are ``R_IS`` (scalar first) in each source's global frame: Xsens /
 Movella orientations are ENU, fused ones NWU with a magnetometer (else the heading is arbitrary):
@@ -82,15 +83,20 @@ def _named(path, exc: Exception) -> ValueError:
     return ValueError(msg if str(path) in msg else f"{path}: {msg}")
 
 
-def _read_file(path: Path, fmt: str) -> list[tuple[str, ImuRecording]]:
+def _read_file(path: Path, fmt: str, input_rate_hz: float | None = None) -> list[tuple[str, ImuRecording]]:
     try:
         if not path.is_file():
             raise ValueError(f"{path}: IMU file not found")
         fmt = detect_format(path) if fmt == "auto" else fmt
+        if input_rate_hz is not None and fmt != "xsens_txt":
+            logger.warning("%s: input_rate_hz (--input-rate) applies to Xsens MT Manager files only; ignored for "
+                           "this %s file, whose rate is in the file", path, fmt)
         if fmt == "opensense_sto":
             return [(fmt, r) for r in read_opensense_sto(path).values()]
         if fmt == "c3d":
             return [(fmt, read_imu(path, "c3d", sensor=s)) for s in c3d_imu_sensors(path)]
+        if input_rate_hz is not None and fmt == "xsens_txt":
+            return [(fmt, read_imu(path, fmt, rate_hz=float(input_rate_hz)))]
         return [(fmt, read_imu(path, fmt))]
     except OSError as exc:
         raise ValueError(f"{path}: cannot read ({exc.strerror or exc})") from None
@@ -104,11 +110,12 @@ def _column_name(name: str, path: Path) -> str:
 
 
 def read_imu_files(paths: Sequence[str | os.PathLike], *, format: str = "auto", fuse: bool = False,
-                   gain: float = 0.5) -> list[tuple[ImuRecording, ImportedSensor]]:
+                   gain: float = 0.5, input_rate_hz: float | None = None) -> list[tuple[ImuRecording, ImportedSensor]]:
     """Read every sensor of every file, with orientations (from the file or fused).
 
     format: one of :data:`IMPORT_FORMATS` for all files (``"auto"`` detects each). fuse: fuse
-    orientations (imufusion, ``gain``) for recordings that have none. Sensor names are made
+    orientations (imufusion, ``gain``) for recordings that have none. input_rate_hz: the sample
+    rate (Hz) of Xsens MT Manager files whose header has none (ignored, with a warning, for others). Sensor names are made
     unique (``_2``, ``_3`` ... appended, logged). Raises ValueError naming the file for missing,
     unreadable, truncated or corrupted files, and for recordings without orientations when
     ``fuse`` is False.
@@ -121,7 +128,7 @@ def read_imu_files(paths: Sequence[str | os.PathLike], *, format: str = "auto", 
     used: set[str] = set()
     for raw in paths:
         path = Path(raw)
-        for fmt, rec in _read_file(path, format):
+        for fmt, rec in _read_file(path, format, input_rate_hz):
             how = "file"
             if rec.q_IS_wxyz is None:
                 if not fuse:
@@ -164,15 +171,22 @@ def slerp_resample(t_src, q_src, t_new) -> np.ndarray:
 
 
 def import_imu_files(paths: Sequence[str | os.PathLike], out: str | os.PathLike, *, format: str = "auto",
-                     fuse: bool = False, rate_hz: float | None = None, gain: float = 0.5) -> ImportSummary:
+                     fuse: bool = False, rate_hz: float | None = None, gain: float = 0.5,
+                     input_rate_hz: float | None = None) -> ImportSummary:
     """Read IMU files (:func:`read_imu_files`) and write all sensors' orientations to one OpenSense
     ``.sto`` at ``out`` on their common time base (see the module docstring); returns a summary.
 
-    rate_hz: the output rate (default: the lowest sensor rate). Raises ValueError naming the file
+    rate_hz: the output rate (default: the lowest sensor rate). input_rate_hz: see
+    :func:`read_imu_files`. Raises ValueError naming the file
     for bad input, when the recordings share no time span, or when ``out``'s folder is missing.
     """
     out_path = check_output_path(out, name="out")
-    recs = read_imu_files(paths, format=format, fuse=fuse, gain=gain)
+    recs = read_imu_files(paths, format=format, fuse=fuse, gain=gain, input_rate_hz=input_rate_hz)
+    for r, s in recs:
+        gaps = r.metadata.get("gaps") or []
+        if gaps:
+            logger.warning("%s [%s]: %d gap(s), %d sample(s) missing: slerp interpolates the orientation across "
+                           "them in the output", s.source, s.name, len(gaps), sum(int(m) for _, m in gaps))
     rate = min(s.rate_hz for _, s in recs) if rate_hz is None else float(rate_hz)
     if not (np.isfinite(rate) and rate > 0):
         raise ValueError(f"rate_hz: expected a positive rate, got {rate_hz!r}")
