@@ -53,6 +53,7 @@ __all__ = [
     "poses_to_bvh",
     "bvh_to_poses",
     "model_from_bvh",
+    "model_joint_name",
     "save_bvh",
     "load_bvh",
 ]
@@ -393,9 +394,17 @@ def poses_to_bvh(model: BodyModel, poses, frame_time: float, *, rotation_order: 
     return BvhMotion(tuple(joints), float(frame_time), values, source or model.name)
 
 
+def model_joint_name(name: str) -> str:
+    """A BVH joint name as a model segment/joint name: characters other than letters, digits, ``_``
+    and ``-`` (Mixamo's namespace ``mixamorig:``, Blender's ``.L``) become ``_``."""
+    return re.sub(r"[^A-Za-z0-9_-]", "_", name)
+
+
 def _match_joints(bvh: BvhMotion, model: BodyModel) -> list[int]:
-    """For each model segment, the index of its BVH joint (by joint or segment name)."""
-    by_name = {j.name: i for i, j in enumerate(bvh.joints)}
+    """For each model segment, the index of its BVH joint (by joint or segment name, as written or
+    as :func:`model_joint_name` makes it)."""
+    by_name = {model_joint_name(j.name): i for i, j in enumerate(bvh.joints)}
+    by_name.update({j.name: i for i, j in enumerate(bvh.joints)})
     out = []
     for k in range(model.n_segments):
         cands = [n for n in (model.joint_names[k], model.segment_names[k]) if n in by_name]
@@ -454,12 +463,21 @@ def model_from_bvh(bvh: BvhMotion, *, units_per_metre: float = 100.0, name: str 
     (3 channels: a ``ball3`` with world axes in channel order, 1 channel: a ``hinge``; the root
     needs 3 position and 3 rotation channels). Segments and joints are named after the BVH
     joints, End Sites become sites ``<joint>_end`` (and capsules from joint to child). Limits are
-    +-pi (the root heading is unbounded)."""
+    +-pi (the root heading is unbounded). Names are made model names by :func:`model_joint_name`
+    (``mixamorig:Hips`` -> ``mixamorig_Hips``)."""
     upm = _units(units_per_metre)
     C = R_ZUP_YUP
     children: dict[int, list[int]] = {}
     for i, j in enumerate(bvh.joints):
         children.setdefault(j.parent, []).append(i)
+    names = [model_joint_name(j.name) for j in bvh.joints]
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise ValueError(f"bvh: {bvh.source}: joint names {dup} coincide once ':', '.' and other characters are "
+                         "replaced by '_'")
+    renamed = [(j.name, n) for j, n in zip(bvh.joints, names) if j.name != n]
+    if renamed:
+        logger.info("%s: %d joint names made model names (e.g. %r -> %r)", bvh.source, len(renamed), *renamed[0])
     segs, sites = [], []
     for i, j in enumerate(bvh.joints):
         rot = [c for c in j.channels if c.endswith("rotation")]
@@ -470,7 +488,7 @@ def model_from_bvh(bvh: BvhMotion, *, units_per_metre: float = 100.0, name: str 
             if len(rot) != 3 or sorted(pos) != ["Xposition", "Yposition", "Zposition"]:
                 raise ValueError(f"bvh: {bvh.source}: root {j.name!r} needs 3 position and 3 rotation channels, "
                                  f"got {list(j.channels)}")
-            joint = Joint(j.name, "root", axes, tuple("r" + lab for lab in labels), [-math.inf, -math.pi, -math.pi],
+            joint = Joint(names[i], "root", axes, tuple("r" + lab for lab in labels), [-math.inf, -math.pi, -math.pi],
                           [math.inf, math.pi, math.pi])
         else:
             if pos:
@@ -479,7 +497,7 @@ def model_from_bvh(bvh: BvhMotion, *, units_per_metre: float = 100.0, name: str 
                 raise ValueError(f"bvh: {bvh.source}: joint {j.name!r}: expected 1 or 3 distinct rotation channels, "
                                  f"got {list(j.channels)}")
             typ = "ball3" if len(rot) == 3 else "hinge"
-            joint = Joint(j.name, typ, axes, labels, [-math.pi] * len(rot), [math.pi] * len(rot))
+            joint = Joint(names[i], typ, axes, labels, [-math.pi] * len(rot), [math.pi] * len(rot))
         ends = [yup_to_zup(e / upm) for e in j.end_sites]
         tips = [yup_to_zup(bvh.joints[c].offset / upm) for c in children.get(i, [])] + ends
         caps = []
@@ -488,10 +506,10 @@ def model_from_bvh(bvh: BvhMotion, *, units_per_metre: float = 100.0, name: str 
             if length > 1e-9:
                 caps.append(Capsule(np.zeros(3), tip, max(0.1 * length, 1e-3)))
         offset = np.zeros(3) if j.parent < 0 else yup_to_zup(j.offset / upm)
-        segs.append(Segment(j.name, None if j.parent < 0 else bvh.joints[j.parent].name, joint, offset,
+        segs.append(Segment(names[i], None if j.parent < 0 else names[j.parent], joint, offset,
                             np.eye(3), tuple(caps)))
         for e_i, e in enumerate(ends):
-            sites.append(Site(f"{j.name}_end" + (f"{e_i}" if len(ends) > 1 else ""), j.name, e))
+            sites.append(Site(f"{names[i]}_end" + (f"{e_i}" if len(ends) > 1 else ""), names[i], e))
     if name is None:
         name = re.sub(r"[^A-Za-z0-9_-]+", "_", Path(bvh.source).stem).strip("_") or "bvh_model"
     return BodyModel(name, tuple(segs), tuple(sites))

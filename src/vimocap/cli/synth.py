@@ -17,7 +17,10 @@ def add_parser(sub) -> None:
                     "ground-truth masks, Xsens/OpenSense IMU files, the camera calibration and the ground truth "
                     "(docs/session-format.md).")
     p.add_argument("--motion", default="walk",
-                   help=f"built-in clip ({', '.join(builtin_clip_names())}) or a DeepMimic/BVH file (default walk)")
+                   help=f"built-in clip ({', '.join(builtin_clip_names())}) or a DeepMimic/BVH file; any human BVH "
+                        "(CMU, Mixamo, Blender rigs) is retargeted onto the humanoid (default walk)")
+    p.add_argument("--up", choices=("auto", "y", "z"), default="auto",
+                   help="up axis of a BVH --motion file (default auto: from its rest skeleton)")
     p.add_argument("--out", required=True, help="session folder to create (must not exist or be empty)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--duration", type=float, default=10.0,
@@ -36,7 +39,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    config = SynthConfig(motion=args.motion, duration=args.duration, cameras=args.cameras, seed=args.seed,
+    config = SynthConfig(motion=args.motion, bvh_up=args.up, duration=args.duration, cameras=args.cameras, seed=args.seed,
                          width=args.width, height=args.height, fps=args.fps, imu_rate=args.imu_rate,
                          orientation_noise_deg=args.orientation_noise, align_world=args.align_world)
     timings: dict = {}

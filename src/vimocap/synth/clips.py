@@ -3,8 +3,10 @@
 Built-in clips (DeepMimic format, shipped in ``vimocap/data/motions/``, see
 ``vimocap/data/ATTRIBUTION.md``): ``walk``, ``run``, ``jump`` (looping, ``"Loop": "wrap"``),
 ``kick`` and ``punch`` (not looping). :func:`resolve_motion` accepts one of these names or a
-path to a DeepMimic clip (``.txt``/``.json``) or a BVH file whose joints carry the model's joint
-or segment names (e.g. one written by :func:`vimocap.body.save_bvh`).
+path to a DeepMimic clip (``.txt``/``.json``) or a BVH file: one whose joints carry the model's joint
+or segment names (e.g. written by :func:`vimocap.body.save_bvh`) is read as it is; any other human
+BVH (CMU, Mixamo, Blender rigs, Y- or Z-up) is retargeted through the name map of
+:mod:`vimocap.body.retarget`.
 
 Convention: trajectories of the default humanoid (faces +x, Z up, metres, radians), times from 0.
 """
@@ -18,6 +20,8 @@ from importlib import resources
 from pathlib import Path
 
 from vimocap.body import BodyModel, PoseTrajectory, default_humanoid, load_bvh, load_deepmimic
+from vimocap.body.bvh import read_bvh
+from vimocap.body.retarget import UP_AXES, retarget_bvh
 
 logger = logging.getLogger(__name__)
 
@@ -58,14 +62,22 @@ def builtin_clip_path(name: str) -> Path:
     return path
 
 
+def _names_the_model(path: Path, model: BodyModel) -> bool:
+    names = set(read_bvh(path).joint_names)
+    return all(j in names or s in names for j, s in zip(model.joint_names, model.segment_names))
+
+
 def resolve_motion(name_or_path: str | os.PathLike, model: BodyModel | None = None, *,
-                   bvh_units_per_metre: float = 100.0) -> Motion:
+                   bvh_units_per_metre: float = 100.0, bvh_up: str = "auto") -> Motion:
     """The motion named by a built-in clip name or a file path.
 
     name_or_path: ``"walk"``, ``"run"``, ``"jump"``, ``"kick"``, ``"punch"``, or a path to a
     DeepMimic clip (JSON, any extension but ``.bvh``) or a ``.bvh`` file. model: the body model
-    (default :func:`vimocap.body.default_humanoid`); a BVH file must match its joint names.
-    Raises ValueError naming the motion for unknown names, missing or malformed files.
+    (default :func:`vimocap.body.default_humanoid`). A BVH file naming the model's joints is read
+    with ``bvh_units_per_metre``; any other is retargeted (:func:`vimocap.body.retarget.retarget_bvh`,
+    ``bvh_up``: ``"auto"``, ``"y"`` or ``"z"``; file units from the leg length).
+    Raises ValueError naming the motion for unknown names, missing or malformed files, and BVH
+    files that lack joints the model needs (named).
     """
     model = default_humanoid() if model is None else model
     if not isinstance(model, BodyModel):
@@ -81,12 +93,18 @@ def resolve_motion(name_or_path: str | os.PathLike, model: BodyModel | None = No
     if not path.is_file():
         hint = "" if path.suffix else f" (built-in clips: {', '.join(BUILTIN_CLIPS)})"
         raise ValueError(f"motion: {str(name_or_path)!r} is neither a built-in clip nor an existing file{hint}")
+    if bvh_up not in UP_AXES:
+        raise ValueError(f"bvh_up: expected one of {UP_AXES}, got {bvh_up!r}")
     if path.suffix.lower() == ".bvh":
         try:
-            traj, _ = load_bvh(path, model, units_per_metre=bvh_units_per_metre)
+            if _names_the_model(path, model):
+                traj, _ = load_bvh(path, model, units_per_metre=bvh_units_per_metre)
+            else:
+                logger.info("%s: joints not named like model %s: retargeted through the human BVH name map",
+                            path, model.name)
+                traj = retarget_bvh(read_bvh(path), model, up=bvh_up)
         except ValueError as exc:
-            raise ValueError(f"motion: {path}: {exc} (a BVH file for synthesis must name its joints like "
-                             f"model {model.name!r}, e.g. one written by vimocap.body.save_bvh)") from None
+            raise ValueError(f"motion: {path}: {exc}") from None
     else:
         traj = load_deepmimic(path, model)
     if traj.n_frames < 2:

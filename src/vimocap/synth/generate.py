@@ -53,6 +53,7 @@ from tqdm import tqdm
 
 from vimocap import __version__
 from vimocap.body import joint_positions, save_model, standing_height
+from vimocap.body.retarget import UP_AXES
 from vimocap.geometry import geodesic_angle
 from vimocap.session import _toml
 from vimocap.session import (
@@ -94,6 +95,8 @@ class SynthConfig:
     """Everything that defines a synthetic session (plus ``seed``).
 
     motion: built-in clip name or a DeepMimic/BVH path (:func:`vimocap.synth.clips.resolve_motion`).
+    bvh_up: the up axis of a BVH motion that is retargeted, ``"auto"`` (from its skeleton), ``"y"``
+    or ``"z"``.
     duration: scene seconds from the start of the clap prelude to the end of the action.
     cameras, width, height, fps: the rig (more rig options: ``rig``). seed: the random seed.
     imu_rate: IMU sample rate, Hz. align_world: ``R_WI = I``. orientation_noise_deg: RMS of
@@ -108,6 +111,7 @@ class SynthConfig:
     """
 
     motion: str = "walk"
+    bvh_up: str = "auto"
     duration: float = 10.0
     cameras: int = 4
     seed: int = 0
@@ -138,6 +142,8 @@ class SynthConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.motion, (str, os.PathLike)):
             raise ValueError(f"SynthConfig.motion: expected a clip name or path, got {self.motion!r}")
+        if self.bvh_up not in UP_AXES:
+            raise ValueError(f"SynthConfig.bvh_up: expected one of {UP_AXES}, got {self.bvh_up!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise ValueError(f"SynthConfig.seed: expected a non-negative integer, got {self.seed!r}")
         d = self.duration
@@ -318,7 +324,7 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
 
     # ---------------------------------------------------------------- motion
     t0 = clock()
-    mot = resolve_motion(cfg.motion)
+    mot = resolve_motion(cfg.motion, bvh_up=cfg.bvh_up)
     model = mot.model
     scene = build_scene_motion(model, mot.trajectory, t_lo, t_hi, clap=cfg.clap,
                                path=PathConfig(path=cfg.path, radius=cfg.path_radius), loop=cfg.loop, rng=rs["motion"])
