@@ -33,7 +33,7 @@ def test_explicit_format(shared_data, tmp_path):
     assert r.rate_hz == 50.0
     with pytest.raises(ValueError, match=r"format: expected one of"):
         read_imu(shared_data / "imu" / "data_xsens.txt", format="vicon")
-    assert set(FORMATS) == {"xsens_txt", "opensense_sto", "movella_dot", "c3d"}
+    assert set(FORMATS) == {"xsens_txt", "opensense_sto", "movella_dot", "c3d", "apdm_csv", "apdm_h5"}
 
 
 def test_unknown_format_is_a_clear_error(tmp_path):

@@ -1,4 +1,4 @@
-"""``vimocap import``: read IMU files (Xsens .txt, Movella DOT .csv, OpenSense .sto, C3D) and write all
+"""``vimocap import``: read IMU files (Xsens .txt, Movella DOT .csv, OpenSense .sto, C3D, APDM .csv/.h5) and write all
 sensors' orientations into one OpenSense .sto with :func:`vimocap.export.import_imu_files`."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser(
         "import", help="merge IMU files into one OpenSense orientation .sto",
         description="Read IMU recordings (Xsens MT Manager .txt, Movella DOT .csv, OpenSense .sto, C3D analog "
-                    "IMU channels) and write every sensor's orientation into one OpenSense .sto on the time span "
+                    "IMU channels, APDM .csv/.h5) and write every sensor's orientation into one OpenSense .sto on the time span "
                     "they share (slerp onto a common time base; no synchronisation). Files without "
                     "orientations need --fuse (imufusion). See docs/export.md.")
     p.add_argument("files", nargs="+", metavar="FILE", help="IMU files")

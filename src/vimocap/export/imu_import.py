@@ -2,7 +2,7 @@
 
 Each file is read with the readers of :mod:`vimocap.io` (Xsens MT Manager ``.txt``, Movella DOT
 ``.csv``, OpenSense ``.sto`` -- every sensor column --, C3D analog IMU channels -- every device
-prefix). A recording's own orientations ``q_IS_wxyz`` are used as they are; one without
+prefix --, APDM ``.csv``/``.h5`` -- every sensor). A recording's own orientations ``q_IS_wxyz`` are used as they are; one without
 orientations (raw acc/gyr/mag: the Xsens walking files, C3D) is fused with imufusion
 (:func:`vimocap.io.fuse_orientations`) when ``fuse=True``, else it is an error.
 
@@ -30,7 +30,16 @@ import numpy as np
 
 from vimocap.export._common import check_output_path
 from vimocap.geometry.quaternions import resample_quaternions
-from vimocap.io import FORMATS, c3d_imu_sensors, detect_format, fuse_orientations, read_imu, read_opensense_sto
+from vimocap.io import (
+    FORMATS,
+    c3d_imu_sensors,
+    detect_format,
+    fuse_orientations,
+    read_apdm_csv,
+    read_apdm_h5,
+    read_imu,
+    read_opensense_sto,
+)
 from vimocap.io.imu_data import ImuRecording
 from vimocap.io.opensense_sto import write_opensense_sto
 
@@ -93,6 +102,10 @@ def _read_file(path: Path, fmt: str, input_rate_hz: float | None = None) -> list
                            "this %s file, whose rate is in the file", path, fmt)
         if fmt == "opensense_sto":
             return [(fmt, r) for r in read_opensense_sto(path).values()]
+        if fmt == "apdm_csv":
+            return [(fmt, r) for r in read_apdm_csv(path).values()]
+        if fmt == "apdm_h5":
+            return [(fmt, r) for r in read_apdm_h5(path).values()]
         if fmt == "c3d":
             return [(fmt, read_imu(path, "c3d", sensor=s)) for s in c3d_imu_sensors(path)]
         if input_rate_hz is not None and fmt == "xsens_txt":

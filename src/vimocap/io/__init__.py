@@ -9,6 +9,8 @@ format                    reader                                extension / cont
 ``"opensense_sto"``       :func:`read_opensense_sto` (+ write)  ``.sto``, ``endheader``
 ``"movella_dot"``         :func:`read_movella_dot_csv`          ``.csv``, DOT ``SampleTimeFine``
 ``"c3d"``                 :func:`read_c3d_imu`                  ``.c3d``, byte 1 = 0x50
+``"apdm_csv"``            :func:`read_apdm_csv`                 ``.csv``, ``Test Name:``/``Format=``
+``"apdm_h5"``             :func:`read_apdm_h5` (needs h5py)     ``.h5``, HDF5 signature
 ========================  ====================================  ==========================
 
 :func:`read_imu` picks the reader from ``format``, else the extension, else the content.
@@ -22,6 +24,7 @@ import os
 from pathlib import Path
 
 from vimocap.io._vendor import vendor_from_head
+from vimocap.io.apdm import looks_like_apdm_csv, looks_like_hdf5, read_apdm_csv, read_apdm_h5
 from vimocap.io.c3d_imu import c3d_imu_sensors, looks_like_c3d, read_c3d_imu
 from vimocap.io.counters import Gap, counter_gaps, unwrap_counter
 from vimocap.io.fusion import fuse_orientations, initial_orientation
@@ -33,6 +36,7 @@ from vimocap.io.xsens_txt import looks_like_xsens_txt, read_xsens_txt
 
 __all__ = [
     "FORMATS",
+    "MULTI_SENSOR_FORMATS",
     "Gap",
     "ImuRecording",
     "KneeAngles",
@@ -43,6 +47,8 @@ __all__ = [
     "fuse_orientations",
     "initial_orientation",
     "knee_angles",
+    "read_apdm_csv",
+    "read_apdm_h5",
     "read_c3d_imu",
     "read_imu",
     "read_movella_dot_csv",
@@ -54,8 +60,10 @@ __all__ = [
 ]
 
 #: Format names accepted by :func:`read_imu`.
-FORMATS = ("xsens_txt", "opensense_sto", "movella_dot", "c3d")
-_BY_SUFFIX = {".sto": "opensense_sto", ".c3d": "c3d"}
+FORMATS = ("xsens_txt", "opensense_sto", "movella_dot", "c3d", "apdm_csv", "apdm_h5")
+#: Formats whose files hold several sensors (``sensor=`` picks one).
+MULTI_SENSOR_FORMATS = ("opensense_sto", "c3d", "apdm_csv", "apdm_h5")
+_BY_SUFFIX = {".sto": "opensense_sto", ".c3d": "c3d", ".h5": "apdm_h5", ".hdf5": "apdm_h5"}
 
 
 def detect_format(path: str | os.PathLike) -> str:
@@ -75,6 +83,10 @@ def detect_format(path: str | os.PathLike) -> str:
     text = head.decode("utf-8", errors="replace")
     if looks_like_sto(text):
         return "opensense_sto"
+    if looks_like_hdf5(head):
+        return "apdm_h5"
+    if looks_like_apdm_csv(text):
+        return "apdm_csv"
     if vendor_from_head(text) == "ambiguous":
         raise ValueError(f"{path}: a SampleTimeFine column without the column names or header lines that tell an "
                          "Xsens MT Manager export (10 kHz ticks, gyro in rad/s) from a Movella DOT one (microseconds, "
@@ -86,7 +98,8 @@ def detect_format(path: str | os.PathLike) -> str:
     if looks_like_c3d(head):
         return "c3d"
     raise ValueError(f"{path}: unknown IMU file format (supported: Xsens MT Manager .txt, OpenSense .sto, "
-                     "Movella DOT .csv, C3D analog IMU channels); pass format= if the content is one of these")
+                     "Movella DOT .csv, C3D analog IMU channels, APDM .csv/.h5); pass format= if the content is one "
+                     "of these")
 
 
 def read_imu(path: str | os.PathLike, format: str | None = None, *, sensor: str | None = None,
@@ -94,9 +107,10 @@ def read_imu(path: str | os.PathLike, format: str | None = None, *, sensor: str 
     """Read one sensor's recording from any supported IMU file.
 
     format: one of :data:`FORMATS`, or None to detect it (:func:`detect_format`).
-    sensor: for files holding several sensors (``.sto`` columns, C3D device prefixes), which one;
+    sensor: for files holding several sensors (``.sto`` columns, C3D device prefixes, APDM
+    sensors), which one;
     may be omitted when there is exactly one. options: passed to the reader (``rate_hz`` for
-    Xsens text, ``gyr_unit`` for Movella DOT).
+    Xsens text and APDM CSV, ``gyr_unit`` for Movella DOT).
     Raises ValueError for unknown formats, malformed files and ambiguous sensors.
     """
     if format is None:
@@ -109,7 +123,12 @@ def read_imu(path: str | os.PathLike, format: str | None = None, *, sensor: str 
         return read_movella_dot_csv(path, **options)
     if format == "c3d":
         return read_c3d_imu(path, sensor=sensor, **options)
-    table = read_opensense_sto(path, **options)
+    if format == "apdm_csv":
+        table = read_apdm_csv(path, **options)
+    elif format == "apdm_h5":
+        table = read_apdm_h5(path, **options)
+    else:
+        table = read_opensense_sto(path, **options)
     if sensor is None:
         if len(table) != 1:
             raise ValueError(f"{path}: {len(table)} sensors {list(table)}: choose one with sensor=")
