@@ -51,6 +51,7 @@ from vimocap.body.humanoid import (
 from vimocap.body.joint_angles import joint_angles, joint_angles_sequence, poses_from_joint_rotations
 from vimocap.body.model import JOINT_TYPES, BodyModel, Capsule, Joint, JointInfo, Segment, Site
 from vimocap.body.model_io import load_model, model_from_dict, model_from_toml, model_to_dict, model_to_toml, save_model
+from vimocap.body.retarget import HUMAN_BVH_NAMES, retarget_bvh
 from vimocap.body.trajectory import PoseTrajectory, loop_to_duration, resample
 
 __all__ = [
@@ -66,4 +67,5 @@ __all__ = [
     "clip_joint_rotations", "clip_to_trajectory", "load_deepmimic",
     "BvhJoint", "BvhMotion", "parse_bvh", "read_bvh", "format_bvh", "write_bvh", "bvh_local_rotations",
     "bvh_forward_kinematics", "poses_to_bvh", "bvh_to_poses", "model_from_bvh", "save_bvh", "load_bvh",
+    "retarget_bvh", "HUMAN_BVH_NAMES",
 ]
