@@ -171,7 +171,8 @@ def bvh_facing_frame(bvh: BvhMotion, match: list[int], model: BodyModel, up: str
     detected = "xyz"[axis]
     if up == "auto":
         if detected == "x":
-            raise ValueError(f"bvh: {bvh.source}: the rest skeleton's pelvis-to-head direction {up_raw.round(3).tolist()} "
+            raise ValueError(f"bvh: {bvh.source}: the rest skeleton's pelvis-to-head direction "
+                             f"{up_raw.round(3).tolist()} "
                              "is along the file's x axis: not an upright rest pose; pass up='y' or 'z'")
         logger.info("%s: up axis %s%s detected from the rest skeleton", bvh.source,
                     "+" if up_raw[axis] > 0 else "-", detected)
@@ -187,7 +188,8 @@ def bvh_facing_frame(bvh: BvhMotion, match: list[int], model: BodyModel, up: str
     left = left - (left @ u) * u
     n = float(np.linalg.norm(left))
     if n < 1e-9:
-        raise ValueError(f"bvh: {bvh.source}: the two thighs are at the same place at rest: cannot tell left from right")
+        raise ValueError(f"bvh: {bvh.source}: the two thighs are at the same place at rest: cannot tell left "
+                         "from right")
     left /= n
     forward = np.cross(left, u)
     return np.stack([forward, left, u])

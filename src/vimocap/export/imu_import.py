@@ -2,8 +2,9 @@
 
 Each file is read with the readers of :mod:`vimocap.io` (Xsens MT Manager ``.txt``, Movella DOT
 ``.csv``, OpenSense ``.sto`` -- every sensor column --, C3D analog IMU channels -- every device
-prefix --, APDM ``.csv``/``.h5`` -- every sensor). A recording's own orientations ``q_IS_wxyz`` are used as they are; one without
-orientations (raw acc/gyr/mag: the Xsens walking files, C3D) is fused with imufusion
+prefix --, APDM ``.csv``/``.h5`` -- every sensor). A recording's own orientations ``q_IS_wxyz``
+are used as they are; one without orientations (raw acc/gyr/mag: the Xsens walking files, C3D)
+is fused with imufusion
 (:func:`vimocap.io.fuse_orientations`) when ``fuse=True``, else it is an error.
 
 Common time base: every recording keeps its own time stamps (no synchronisation: use ``vimocap
@@ -128,7 +129,8 @@ def read_imu_files(paths: Sequence[str | os.PathLike], *, format: str = "auto", 
 
     format: one of :data:`IMPORT_FORMATS` for all files (``"auto"`` detects each). fuse: fuse
     orientations (imufusion, ``gain``) for recordings that have none. input_rate_hz: the sample
-    rate (Hz) of Xsens MT Manager files whose header has none (ignored, with a warning, for others). Sensor names are made
+    rate (Hz) of Xsens MT Manager files whose header has none (ignored, with a warning, for
+    others). Sensor names are made
     unique (``_2``, ``_3`` ... appended, logged). Raises ValueError naming the file for missing,
     unreadable, truncated or corrupted files, and for recordings without orientations when
     ``fuse`` is False.

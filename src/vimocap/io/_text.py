@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["NUMBER", "FILE_QUAT_TOL", "WHITESPACE", "read_lines", "parse_numeric_rows", "parse_number", "numbers_to_array",
-           "as_integers", "find_group", "split_fields", "normalise_quaternions", "write_text_atomic"]
+__all__ = ["NUMBER", "FILE_QUAT_TOL", "WHITESPACE", "read_lines", "parse_numeric_rows", "parse_number",
+           "numbers_to_array", "as_integers", "find_group", "split_fields", "normalise_quaternions", "write_text_atomic"]
 
 #: Quaternions in a file may be this far from unit length (rounding in the export); further is corruption.
 FILE_QUAT_TOL = 0.01
