@@ -212,3 +212,17 @@ def test_synth_cli_takes_up_for_a_bvh_motion():
     assert args.up == "z" and SynthConfig(motion=args.motion, bvh_up=args.up).bvh_up == "z"
     with pytest.raises(ValueError, match="SynthConfig.bvh_up: expected one of"):
         SynthConfig(bvh_up="x")
+
+
+def test_vimocap_synth_with_a_cmu_clip(tmp_path, walk):
+    from vimocap.cli.main import main
+    from vimocap.session import load_session
+
+    poses, dt = walk
+    clip = tmp_path / "cmu_walk.bvh"
+    clip.write_text(build_bvh("cmu", poses, dt, to_file=TO_ZUP))
+    rc = main(["synth", "--motion", str(clip), "--up", "z", "--out", str(tmp_path / "s"), "--duration", "2.0",
+               "--cameras", "1", "--width", "160", "--height", "96", "--no-progress"])
+    assert rc == 0
+    session = load_session(tmp_path / "s")
+    assert len(session.imus) == 10 and len(session.cameras) == 1
