@@ -20,6 +20,7 @@ from vimocap.geometry import geodesic_angle, quat_to_matrix, rot_x
 
 osim = pytest.importorskip("opensim", reason="the opensim package (pip install opensim; the bench extra) is not "
                                              "installed")
+osim.Logger.removeFileSink()  # OpenSim would write opensim.log into the working directory
 
 from test_export import SENSORS, make_result, smooth_poses  # noqa: E402
 

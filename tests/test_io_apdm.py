@@ -99,6 +99,7 @@ def test_csv_layouts_read_every_sensor(tmp_path, layout):
 def test_csv_matches_opensims_apdm_reader(tmp_path, layout):
     osim = pytest.importorskip("opensim", reason="the opensim package (pip install opensim; the bench extra) "
                                                  "is not installed")
+    osim.Logger.removeFileSink()  # OpenSim would write opensim.log into the working directory
     p, _ = old_csv(tmp_path) if layout == "old" else format7_csv(tmp_path)
     settings = osim.APDMDataReaderSettings()
     for s in SENSORS:

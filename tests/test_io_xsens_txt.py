@@ -221,6 +221,7 @@ def test_convention_xsens_mat_matches_opensims_reader(tmp_path):
     quaternions from a Mat-only file as this reader."""
     osim = pytest.importorskip("opensim", reason="the opensim package (pip install opensim; the bench extra) "
                                                  "is not installed")
+    osim.Logger.removeFileSink()  # OpenSim would write opensim.log into the working directory
     q = matrix_to_quat(euler_to_matrix(np.deg2rad([[30.0, 20.0, 10.0], [-120.0, 45.0, 170.0]]), "zyx",
                                        intrinsic=True))
     p = mtm_export(tmp_path, q, kinds=("mat",), name="trial_00B421AF.txt", utc=False)
