@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
@@ -11,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_atomic_bytes", "write_atomic_text", "to_plain"]
+__all__ = ["write_atomic_bytes", "write_atomic_text", "to_plain", "folder_lock", "LOCK_FILE"]
 
 
 def write_atomic_bytes(path, data: bytes) -> None:
@@ -66,3 +67,83 @@ def to_plain(value, *, drop_none: bool = False):
     if isinstance(value, os.PathLike):
         return Path(value).as_posix()
     return str(value)
+
+
+#: The lock file of a folder being written by one process (``vimocap track --out RESULT``).
+LOCK_FILE = ".vimocap.lock"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        return True
+    except OSError:
+        return False
+    return True
+
+
+def _lock_owner(path: Path) -> tuple[int | None, str | None]:
+    """(pid, host) written in a lock file; (None, None) where it cannot be read (a torn write)."""
+    pid = host = None
+    try:
+        for line in path.read_text(encoding="utf-8").splitlines():
+            key, _, value = line.partition("=")
+            if key == "pid":
+                pid = int(value)
+            elif key == "host":
+                host = value
+    except (OSError, ValueError):
+        return None, None
+    return pid, host
+
+
+@contextlib.contextmanager
+def folder_lock(folder, what: str = "vimocap"):
+    """Hold ``folder/.vimocap.lock`` (holding this process's pid and host) for the block.
+
+    A lock of a live process raises ValueError naming its pid; the lock of a process that no
+    longer runs on this host is taken over with a warning. The lock is removed on leaving the
+    block, and so is ``folder`` where this call created it and left it empty (a refused run
+    leaves nothing behind).
+    """
+    import logging
+    import socket
+
+    log = logging.getLogger(__name__)
+    folder = Path(folder)
+    created = not folder.exists()
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / LOCK_FILE
+    host = socket.gethostname()
+    text = f"pid={os.getpid()}\nhost={host}\nwhat={what}\n"
+    for _ in range(3):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            pid, owner_host = _lock_owner(path)
+            if owner_host is not None and owner_host != host:
+                raise ValueError(f"{folder}: locked by process {pid} on host {owner_host} ({path}); another run "
+                                 f"writes there. Wait for it, or delete {path} if no run is alive") from None
+            if pid is not None and _pid_alive(pid):
+                raise ValueError(f"{folder}: another run (pid {pid}) is writing there ({path}); wait for it to "
+                                 f"end or choose another folder") from None
+            log.warning("%s: taking over the stale lock %s of %s (no such process now)", folder, path,
+                        f"pid {pid}" if pid is not None else "an unreadable owner")
+            path.unlink(missing_ok=True)
+            continue
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        break
+    else:
+        raise ValueError(f"{folder}: could not take the lock {path} (another run keeps taking it)")
+    try:
+        yield path
+    finally:
+        if _lock_owner(path)[0] == os.getpid():
+            path.unlink(missing_ok=True)
+        if created:
+            with contextlib.suppress(OSError):
+                folder.rmdir()  # only where empty

@@ -50,7 +50,7 @@ import tomli_w
 from vimocap._files import to_plain, write_atomic_bytes
 
 __all__ = ["RESULT_FORMAT", "RESULT_VERSION", "RESULT_FILE", "ARRAYS_FILE", "MODEL_FILE", "TrackingResult",
-           "save_result", "load_result", "session_reference", "write_atomic_bytes"]
+           "save_result", "load_result", "session_reference", "write_atomic_bytes", "check_result_folder"]
 
 RESULT_FORMAT = "vimocap.result"
 RESULT_VERSION = 1
@@ -181,6 +181,48 @@ def session_reference(session_folder, out) -> str:
 
 def _plain(value):
     return to_plain(value, drop_none=True)
+
+
+def _ours(name: str) -> bool:
+    """A file that a RESULT folder without its ``result.toml`` may hold: the lock, an atomic write's
+    temporary. (Not ``model.toml`` or ``result.npz`` alone: those names may be a user's own files.)"""
+    from vimocap._files import LOCK_FILE
+
+    files = (RESULT_FILE, ARRAYS_FILE, MODEL_FILE)
+    return name == LOCK_FILE or any(name.startswith(f".{f}.") and name.endswith(".tmp") for f in files)
+
+
+def check_result_folder(out, session_folder=None, *, option: str = "--out") -> Path:
+    """Check that ``out`` may be written as a RESULT folder; returns it as a Path.
+
+    Refused (ValueError naming the folder): a file; the session folder itself (or any folder
+    holding a ``session.toml``); a folder that holds files but no ``result.toml`` (not a RESULT
+    of ours: its files are never overwritten, with or without ``--overwrite``). An absent or
+    empty folder, or one that holds only a RESULT's own files, is fine.
+    """
+    from vimocap.session.format import SESSION_FILE
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{option}: {out} exists and is not a folder")
+    if session_folder is not None:
+        s = Path(session_folder)
+        s = s.parent if s.name == SESSION_FILE else s
+        if out.exists() and s.exists() and out.resolve() == s.resolve():
+            raise ValueError(f"{option}: {out} is the session folder; write the RESULT to a folder of its own "
+                             f"(e.g. {out / 'result'})")
+    if not out.is_dir():
+        return out
+    if (out / SESSION_FILE).exists():
+        raise ValueError(f"{option}: {out} is a session folder (it holds {SESSION_FILE}), not a RESULT folder; "
+                         f"choose another folder")
+    if not (out / RESULT_FILE).is_file():
+        foreign = sorted(p.name for p in out.iterdir() if not _ours(p.name))
+        if foreign:
+            shown = ", ".join(foreign[:5]) + (", ..." if len(foreign) > 5 else "")
+            raise ValueError(f"{option}: {out} is not a RESULT folder (no {RESULT_FILE}) and holds other files "
+                             f"({shown}); refusing to write into it: choose a new or empty folder")
+    return out
 
 
 def save_result(result: TrackingResult, folder) -> Path:

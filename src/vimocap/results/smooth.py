@@ -253,13 +253,14 @@ def smooth_result_folder(result_folder, out, config: SmoothConfig = SmoothConfig
     """Read RESULT ``result_folder``, smooth it (:func:`smooth_result`) and write it to the new
     RESULT folder ``out`` (its session reference relative to ``out``); ``out`` must differ from
     the input and, unless ``overwrite``, hold no result yet. Returns the written result."""
-    from vimocap.results.format import RESULT_FILE, load_result, save_result, session_reference
+    from vimocap.results.format import RESULT_FILE, check_result_folder, load_result, save_result, session_reference
 
     src = Path(result_folder)
     dst = Path(out)
     if dst.resolve() == (src.parent if src.name == RESULT_FILE else src).resolve():
         raise ValueError(f"--out: {dst} is the input RESULT folder; write the smoothed result to a new folder "
                          "(the raw estimates are kept)")
+    check_result_folder(dst)  # never into a session folder or a folder of other files
     if (dst / RESULT_FILE).exists() and not overwrite:
         raise ValueError(f"{dst}: already holds a result ({RESULT_FILE}); pass --overwrite to replace it")
     if dst.exists() and not dst.is_dir():

@@ -295,6 +295,26 @@ def _write_mask(path: Path, mask: np.ndarray) -> None:
     path.write_bytes(buf.tobytes())
 
 
+def _check_replaceable_session(out: Path) -> None:
+    """``overwrite`` replaces a whole folder: only one that is a vimocap session (its ``session.toml``
+    of format ``vimocap.session``), never a folder of other files."""
+    import tomllib
+
+    from vimocap.session.format import FORMAT_NAME, SESSION_FILE
+
+    path = out / SESSION_FILE
+    fmt = None
+    if path.is_file():
+        try:
+            fmt = tomllib.loads(path.read_text(encoding="utf-8")).get("format")
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+            fmt = None
+    if fmt != FORMAT_NAME:
+        raise ValueError(f"out_dir: {out} is not a vimocap session folder (no {SESSION_FILE} of format "
+                         f"{FORMAT_NAME!r}); overwrite replaces only a session: refusing to delete it, choose "
+                         f"another folder")
+
+
 def _prepare_out(out_dir, overwrite: bool) -> Path:
     try:
         out = Path(os.fspath(out_dir))
@@ -303,8 +323,10 @@ def _prepare_out(out_dir, overwrite: bool) -> Path:
     if out.exists():
         if not out.is_dir():
             raise ValueError(f"out_dir: {out} exists and is not a folder")
-        if any(out.iterdir()) and not overwrite:
-            raise ValueError(f"out_dir: {out} exists and is not empty (pass overwrite=True to replace it)")
+        if any(out.iterdir()):
+            if not overwrite:
+                raise ValueError(f"out_dir: {out} exists and is not empty (pass overwrite=True to replace it)")
+            _check_replaceable_session(out)
     parent = out.parent if str(out.parent) else Path(".")
     if not parent.is_dir():
         raise ValueError(f"out_dir: the parent folder {parent} does not exist")

@@ -24,6 +24,7 @@ its start, and the result again equals an uninterrupted run's.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import logging
 import time
@@ -32,12 +33,16 @@ from pathlib import Path
 
 import numpy as np
 
+from vimocap._files import folder_lock, to_plain
 from vimocap.body.fk import joint_positions
 from vimocap.geometry.euler import rot_z
 from vimocap.manifold.split import split_for_sensors
 from vimocap.results.build import build_result
-from vimocap.results.format import RESULT_FILE, TrackingResult, load_result, save_result, session_reference
+from vimocap.results.format import (RESULT_FILE, TrackingResult, check_result_folder, load_result, save_result,
+                                    session_reference)
 from vimocap.results.smooth import average_poses
+from vimocap.session.format import Session
+from vimocap.session.io import load_session
 from vimocap.tracking.annealing import AnnealingConfig
 from vimocap.tracking.session_inputs import InputConfig, SessionInputs, load_inputs
 from vimocap.tracking.start import initial_pose
@@ -284,25 +289,91 @@ def _detect_where_needed(session_folder, config: TrackConfig, progress: bool) ->
         detect_session(session_folder, cameras=todo, progress=progress)
 
 
+def _digest(value) -> str:
+    return hashlib.sha256(json.dumps(to_plain(value), sort_keys=True).encode("utf-8")).hexdigest()[:16]
+
+
+def session_state(session: Session) -> dict:
+    """What a RESULT's frames depend on in the session besides the tracking configuration: a digest
+    of each field of its ``[sync]`` and ``[calibration]`` tables and of each camera calibration
+    file's bytes ({"sync": {field: digest}, "calibration": {...}, "calibration_files": {path: digest}})."""
+    from vimocap.session.io import session_to_dict
+
+    d = session_to_dict(session)
+    files = {c.calibration for c in session.cameras}
+    if session.calibration is not None and session.calibration.cameras is not None:
+        files.add(session.calibration.cameras)
+    digests = {}
+    for rel in sorted(files):
+        p = session.path(rel)
+        digests[rel] = hashlib.sha256(p.read_bytes()).hexdigest()[:16] if p.is_file() else "missing"
+    return {"sync": {k: _digest(v) for k, v in d.get("sync", {}).items()},
+            "calibration": {k: _digest(v) for k, v in d.get("calibration", {}).items()},
+            "calibration_files": digests}
+
+
+def _session_changes(before: dict, now: dict) -> list[str]:
+    """The fields of :func:`session_state` that differ, as ``[sync] camera_offsets`` or
+    ``calibration file calibration/cameras.toml``."""
+    out = []
+    for part in ("sync", "calibration", "calibration_files"):
+        a, b = dict(before.get(part, {})), dict(now.get(part, {}))
+        for k in sorted(set(a) | set(b)):
+            if a.get(k) != b.get(k):
+                out.append(f"calibration file {k}" if part == "calibration_files" else f"[{part}] {k}")
+    return out
+
+
 def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, progress: bool = False,
                   overwrite: bool = False, stop_after: int | None = None) -> TrackingResult:
     """Track a session into the RESULT folder ``out`` (module docstring). ``stop_after``: stop
-    (with a checkpoint) after that many frames of this call, as an interruption would."""
-    out = Path(out)
+    (with a checkpoint) after that many frames of this call, as an interruption would.
+
+    ``out`` must be a new or empty folder or a RESULT folder (:func:`vimocap.results.format.check_result_folder`:
+    never the session folder, never a folder of other files, even with ``overwrite``); the run
+    holds ``out/.vimocap.lock`` (a second run into ``out`` is refused while the first is alive).
+    Resuming, or finding the result complete, is refused where the configuration or the session's
+    ``[sync]``, ``[calibration]`` or camera calibration files changed since the result was started."""
+    out = check_result_folder(out, session_folder)
+    if not isinstance(config, TrackConfig):
+        raise ValueError(f"config: expected a TrackConfig, got {type(config).__name__}")
+    with folder_lock(out, "vimocap track"):
+        return _track_locked(session_folder, out, config, progress=progress, overwrite=overwrite,
+                             stop_after=stop_after)
+
+
+def _track_locked(session_folder, out: Path, config: TrackConfig, *, progress: bool, overwrite: bool,
+                  stop_after: int | None) -> TrackingResult:
     table = config.as_table()
+    session = load_session(session_folder)
+    state = session_state(session)
     prev = None
     if (out / RESULT_FILE).is_file() and not overwrite:
         prev = load_result(out)
+        same = dict(prev.config) == table
+        kept = prev.details.get("session_state")
+        changes = _session_changes(kept, state) if kept is not None else []
+        if kept is None:
+            log.warning("%s: the result does not record the session's sync and calibration it was tracked with "
+                        "(an older RESULT); they are taken to be unchanged", out)
         if prev.complete:
-            if dict(prev.config) == table:
+            if same and not changes:
                 log.info("%s: already complete (%d frames); nothing to do", out, prev.frames)
                 return prev
-            raise ValueError(f"{out}: holds a finished result of another configuration; choose another --out or "
-                             f"pass --overwrite")
-        if dict(prev.config) != table:
+            if not same:
+                raise ValueError(f"{out}: holds a finished result of another configuration; choose another --out or "
+                                 f"pass --overwrite")
+            raise ValueError(f"{out}: holds a finished result tracked before the session changed "
+                             f"({', '.join(changes)}); pass --overwrite to track it again, or choose another --out")
+        if not same:
             raise ValueError(f"{out}: holds an unfinished result of another configuration ({prev.config}); pass "
                              f"--overwrite to start afresh")
+        if changes:
+            raise ValueError(f"{out}: holds an unfinished result started before the session changed "
+                             f"({', '.join(changes)}): resuming would mix frames of both; pass --overwrite to start "
+                             f"afresh")
     _detect_where_needed(session_folder, config, progress)
+    # read again: a detection adds the cameras' masks and keypoints (not their sync or calibration)
     inputs = load_inputs(session_folder, config.inputs)
     t_subject = time.perf_counter()
     subject_method = _subject_method(inputs, config)
@@ -390,7 +461,8 @@ def track_session(session_folder, out, config: TrackConfig = TrackConfig(), *, p
                                      "init_timings": dict(init_timings),
                                      "particles_x_layers": f"{config.particles}x{config.layers}",
                                      "working_size": list(inputs.cameras[0].size), "init_method": init_method,
-                                     "subject": subject_details, **offsets(), **extra_details})
+                                     "subject": subject_details, "session_state": state, **offsets(),
+                                     **extra_details})
 
     joint_dofs = inputs.model.dof_is_rotation  # the velocity start moves the root translation only
     bar = None

@@ -1,0 +1,147 @@
+"""Inputs that must never pass silently (issue #23): folders that are not ours, two runs into one
+RESULT, resuming after the session changed, masks missing, image sizes that differ from the
+calibration's, a declared fps that disagrees with the video's, and the like."""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+import subprocess
+import sys
+import tomllib
+
+import numpy as np
+import pytest
+
+from vimocap.cli.main import main
+from vimocap.results.format import RESULT_FILE
+from vimocap.session.format import SyncResults
+from vimocap.session.io import update_sync
+from vimocap.tracking.run import TrackConfig, track_session
+from vimocap.tracking.session_inputs import InputConfig, load_inputs
+
+LOCK_FILE = ".vimocap.lock"
+
+#: The cheapest tracking there is: IMU mode from the true first pose, a few frames.
+QUICK = TrackConfig(mode="imu", particles=8, layers=1, refine_particles=0, init_refine=0, init_restarts=1,
+                    init="truth", subject="session", checkpoint_every=2, inputs=InputConfig(working_width=48, step=6))
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    """A small synthetic session (2 cameras, 2.2 s at 25 fps) synchronised with its true clocks."""
+    from vimocap.synth import SynthConfig, synthesize
+
+    root = tmp_path_factory.mktemp("silent")
+    s = synthesize(SynthConfig(duration=2.2, cameras=2, width=160, height=96, fps=25.0, seed=3), root / "session",
+                   progress=False)
+    truth = tomllib.loads(s.path(s.ground_truth.summary).read_text())
+    update_sync(s.folder, SyncResults(reference=truth["reference_camera"], camera_offsets=truth["camera_offsets"],
+                                      imu_offset=truth["imu_offset"], method="ground truth (test)"))
+    return s.folder
+
+
+def _copy(session, tmp_path):
+    dst = tmp_path / "session"
+    shutil.copytree(session, dst)
+    return dst
+
+
+# ---------------------------------------------------------------------------- folders that are not ours
+def test_synth_overwrite_refuses_a_folder_that_is_not_a_session(tmp_path, capsys):
+    mine = tmp_path / "thesis"
+    mine.mkdir()
+    (mine / "chapter1.tex").write_text("years of work")
+    rc = main(["synth", "--out", str(mine), "--overwrite", "--duration", "2", "--cameras", "1", "--width", "64",
+               "--height", "48", "--no-progress"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "not a vimocap session" in err and str(mine) in err
+    assert (mine / "chapter1.tex").read_text() == "years of work"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["thesis"]  # no temporary folder left
+
+
+def test_track_out_must_not_be_the_session_or_a_foreign_folder(session, tmp_path, capsys):
+    before = sorted(p.name for p in session.iterdir())
+    assert main(["track", str(session), "--out", str(session), "--mode", "imu", "--no-progress"]) == 2
+    assert "is the session folder" in capsys.readouterr().err
+    assert sorted(p.name for p in session.iterdir()) == before and not (session / RESULT_FILE).exists()
+    other = tmp_path / "notes"
+    other.mkdir()
+    (other / "model.toml").write_text("mine")
+    for extra in ([], ["--overwrite"]):
+        assert main(["track", str(session), "--out", str(other), "--mode", "imu", "--no-progress", *extra]) == 2
+        err = capsys.readouterr().err
+        assert "not a RESULT folder" in err and "model.toml" in err
+        assert (other / "model.toml").read_text() == "mine" and not (other / RESULT_FILE).exists()
+
+
+# ---------------------------------------------------------------------------- one run at a time
+def test_a_second_track_into_a_locked_result_is_refused(session, tmp_path):
+    out = tmp_path / "r"
+    out.mkdir()
+    # a live process (this test's child) holds the lock
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (out / LOCK_FILE).write_text(f"pid={child.pid}\nhost={os.uname().nodename}\n")
+        with pytest.raises(ValueError, match=f"another run \\(pid {child.pid}\\)"):
+            track_session(session, out, QUICK)
+        assert not (out / RESULT_FILE).exists()
+    finally:
+        child.kill()
+        child.wait()
+
+
+def test_a_stale_lock_is_taken_over_with_a_warning(session, tmp_path, caplog):
+    out = tmp_path / "r"
+    out.mkdir()
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (out / LOCK_FILE).write_text(f"pid={dead.pid}\nhost={os.uname().nodename}\n")
+    with caplog.at_level(logging.WARNING):
+        res = track_session(session, out, QUICK)
+    assert res.complete and res.frames > 0
+    assert any("stale lock" in r.getMessage() and str(dead.pid) in r.getMessage() for r in caplog.records)
+    assert not (out / LOCK_FILE).exists()  # released
+
+
+def test_the_lock_is_held_while_tracking_and_refuses_a_second_holder(tmp_path):
+    from vimocap._files import folder_lock
+
+    with folder_lock(tmp_path / "x") as path:
+        assert path.read_text().startswith(f"pid={os.getpid()}\n")
+        with pytest.raises(ValueError, match="another run"):
+            with folder_lock(tmp_path / "x"):
+                pass
+        assert path.exists()
+    assert not (tmp_path / "x").exists()  # made by the lock, left empty: removed
+
+
+# ---------------------------------------------------------------------------- resume after the session changed
+def test_resume_after_the_sync_or_calibration_changed_is_refused(session, tmp_path):
+    s = _copy(session, tmp_path)
+    out = tmp_path / "r"
+    part = track_session(s, out, QUICK, stop_after=1)
+    assert not part.complete
+    # change the IMU offset through the library, as a new 'vimocap sync' would
+    from vimocap.session.io import load_session
+
+    sync = load_session(s).sync
+    update_sync(s, SyncResults(reference=sync.reference, camera_offsets=sync.camera_offsets,
+                               imu_offset=sync.imu_offset + 0.04, method=sync.method))
+    with pytest.raises(ValueError, match=r"session changed \(\[sync\] imu_offset\)"):
+        track_session(s, out, QUICK)
+    # the camera calibration file edited: named too
+    update_sync(s, sync)
+    cal = s / "calibration" / "cameras.toml"
+    cal.write_text(cal.read_text() + "\n# edited\n")
+    with pytest.raises(ValueError, match="calibration file calibration/cameras.toml"):
+        track_session(s, out, QUICK)
+    assert load_result_frames(out) == part.frames  # the checkpoint is kept as it was
+
+
+def load_result_frames(out) -> int:
+    from vimocap.results.format import load_result
+
+    return load_result(out).frames
