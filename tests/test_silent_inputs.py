@@ -145,3 +145,25 @@ def load_result_frames(out) -> int:
     from vimocap.results.format import load_result
 
     return load_result(out).frames
+
+
+# ---------------------------------------------------------------------------- masks missing
+def test_half_a_cameras_masks_missing_is_refused_naming_the_camera_and_frames(session, tmp_path):
+    s = _copy(session, tmp_path)
+    masks = sorted((s / "masks" / "cam1").glob("*.png"))
+    n = len(masks)
+    for p in masks[n // 2:]:
+        p.unlink()
+    cfg = InputConfig(working_width=48, need_imus=False)
+    with pytest.raises(ValueError, match=rf"camera 'cam1': masks/cam1 has no mask file for frames {n // 2}-{n - 1} "):
+        load_inputs(s, cfg)
+    # a window that has the masks is tracked
+    full = load_inputs(session, cfg)
+    t_end = full.frame_times[np.flatnonzero(full.camera_frames[:, 1] < n // 2 - 2)[-1]]
+    assert load_inputs(s, InputConfig(working_width=48, need_imus=False, end=float(t_end))).frames > 0
+    # a gap in the middle is named before any tracking, not met half way through
+    k = int(full.camera_frames[full.frames // 4, 1])
+    for p in masks[k:k + 4]:
+        p.unlink()
+    with pytest.raises(ValueError, match=rf"frames {k}-{k + 3}, {n // 2}-{n - 1} "):
+        load_inputs(s, InputConfig(working_width=48, need_imus=False, end=float(t_end)))

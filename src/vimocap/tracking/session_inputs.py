@@ -224,6 +224,38 @@ class SessionInputs:
             yield FrameObservation(masks, dts, kps)
 
 
+#: Frames by which a video's frame count (container metadata, an estimate for some containers) may
+#: exceed its decoded frames, and so its mask files, without the masks counting as missing.
+_FRAME_COUNT_SLACK = 2
+
+
+def _ranges(frames) -> str:
+    """Sorted frame numbers as ranges: ``3-7, 12, 40-99``."""
+    f = np.unique(np.asarray(frames, dtype=np.int64))
+    if f.size == 0:
+        return ""
+    cuts = np.flatnonzero(np.diff(f) > 1)
+    starts, stops = np.r_[f[0], f[cuts + 1]], np.r_[f[cuts], f[-1]]
+    return ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in zip(starts, stops))
+
+
+def _check_masks(session: Session, sources: list, cam_frames: np.ndarray) -> None:
+    """Every frame to track has a mask file in every camera read from files: ValueError naming the
+    camera, its mask folder and the missing frame ranges (never a silently shorter tracking)."""
+    for c, src in enumerate(sources):
+        if src.files is None:
+            continue
+        need = np.unique(cam_frames[:, c])
+        missing = [int(n) for n in need if int(n) not in src.files]
+        if missing:
+            absent = [n for n in range(src.count) if n not in src.files]
+            cam = session.cameras[c]
+            raise ValueError(f"camera {src.name!r}: {cam.masks} has no mask file for frames {_ranges(absent)} (of "
+                             f"0-{src.count - 1} in {cam.video}); {len(missing)} of the {need.size} frames to track "
+                             f"need them: make those masks, track a window that has them (--start/--end), or use "
+                             f"--masks background")
+
+
 def _sources(session: Session, mode: str) -> list[_CameraSource]:
     out = []
     for cam in session.cameras:
@@ -236,6 +268,7 @@ def _sources(session: Session, mode: str) -> list[_CameraSource]:
                 files[int(re.search(r"(\d+)$", p.stem).group(1))] = p
             first = read_mask(next(iter(files.values())))
             size = (first.shape[1], first.shape[0])
+            count = max(files) + 1
             video = session.path(cam.video)
             if video.is_file():
                 n_video, video_size = video_frame_count(video)
@@ -243,7 +276,11 @@ def _sources(session: Session, mode: str) -> list[_CameraSource]:
                     raise ValueError(f"{session.path(cam.masks)}: camera {cam.name!r}: the masks are {size[0]}x{size[1]} "
                                      f"but its video {cam.video} is {video_size[0]}x{video_size[1]}: masks are made "
                                      f"at the video's resolution (vimocap detect)")
-            out.append(_CameraSource(cam.name, max(files) + 1, size, files, None))
+                if n_video - count > _FRAME_COUNT_SLACK:
+                    # masks that end well before the video: the timeline is the video's, and the frames
+                    # to track that have no mask are refused by name (_check_masks), not dropped
+                    count = n_video
+            out.append(_CameraSource(cam.name, count, size, files, None))
         else:
             n, size = video_frame_count(session.path(cam.video))
             out.append(_CameraSource(cam.name, n, size, None, session.path(cam.video)))
@@ -321,6 +358,7 @@ def load_inputs(folder_or_session, config: InputConfig = InputConfig()) -> Sessi
     if sel.size == 0:
         raise ValueError(f"{session.folder}: no frame is covered by every camera{' and the IMUs' if use_imus else ''}"
                          f" in the requested window; check [sync] and --start/--end")
+    _check_masks(session, sources, cam_frames[sel])
     t = t[sel]
     R_IS = None
     if use_imus:
