@@ -167,3 +167,48 @@ def test_half_a_cameras_masks_missing_is_refused_naming_the_camera_and_frames(se
         p.unlink()
     with pytest.raises(ValueError, match=rf"frames {k}-{k + 3}, {n // 2}-{n - 1} "):
         load_inputs(s, InputConfig(working_width=48, need_imus=False, end=float(t_end)))
+
+
+# ---------------------------------------------------------------------------- image size vs calibration
+def test_images_of_another_size_are_a_crop_a_rescale_or_refused():
+    from vimocap.vision.camera import Camera
+    from vimocap.vision.observations import fit_camera_to_image, image_fit
+
+    cam = Camera.look_at("cam02", 1088, 1920, [[1500.0, 0, 543.5], [0, 1500.0, 959.5], [0, 0, 1]], [3.0, 0.0, 1.0],
+                         [0.0, 0.0, 1.0])
+    X = np.array([[0.1, 0.2, 1.3], [-0.3, 0.1, 0.5]])
+    # the Pose2Sim demo: a few pixels narrower, the same height: a crop (the principal point kept)
+    assert image_fit(cam, (1080, 1920)) == "crop"
+    np.testing.assert_allclose(fit_camera_to_image(cam, (1080, 1920)).project(X), cam.project(X))
+    # half size, the same aspect ratio: the image resized, and so the camera
+    half = fit_camera_to_image(cam, (544, 960))
+    assert image_fit(cam, (544, 960)) == "rescale" and half.size == (544, 960)
+    np.testing.assert_allclose(half.project(X), (cam.project(X) + 0.5) * 0.5 - 0.5, atol=1e-9)
+    for size in ((544, 1920), (1000, 1920), (1920, 1088), (1100, 1920)):
+        with pytest.raises(ValueError, match=rf"camera 'cam02': the images are {size[0]}x{size[1]} px but its "
+                                             rf"calibration is 1088x1920 px"):
+            fit_camera_to_image(cam, size)
+
+
+def _shrink_masks(folder, size) -> None:
+    import cv2
+
+    for p in sorted(folder.glob("*.png")):
+        m = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+        cv2.imwrite(str(p), cv2.resize(m, size, interpolation=cv2.INTER_AREA))
+
+
+def test_half_size_masks_rescale_the_calibration_with_a_warning(session, tmp_path, caplog):
+    s = _copy(session, tmp_path)
+    _shrink_masks(s / "masks" / "cam1", (80, 48))
+    cfg = InputConfig(working_width=48, need_imus=False, keypoints=False)
+    with caplog.at_level(logging.WARNING):
+        got = load_inputs(s, cfg)
+    assert any("'cam1'" in r.getMessage() and "80x48" in r.getMessage() and "160x96" in r.getMessage()
+               and "rescaled" in r.getMessage() for r in caplog.records)
+    want = load_inputs(session, cfg)
+    for a, b in zip(got.cameras, want.cameras):
+        np.testing.assert_allclose(a.K, b.K, atol=1e-9)
+    _shrink_masks(s / "masks" / "cam1", (80, 60))
+    with pytest.raises(ValueError, match=r"camera 'cam1': the images are 80x60 px but its calibration is 160x96"):
+        load_inputs(s, cfg)

@@ -15,7 +15,9 @@ Image vs calibration size: where a video is narrower than its calibration (the P
 cam01/cam02 are 1080 px wide, the calibration says 1088), the image is taken to be a crop of the
 calibrated sensor: ``align="left"`` (its column 0 is the sensor's column 0) or ``"center"``
 (equal margins); :func:`crop_camera` makes the camera of that crop and :func:`choose_alignment`
-picks the alignment that reprojects triangulated keypoints best.
+picks the alignment that reprojects triangulated keypoints best. An image of the calibration's
+aspect ratio at another size (half-size masks) is the image resized: the camera is rescaled, with
+a warning; any other size is refused (:func:`image_fit`).
 
 Edges: :func:`edge_distance` runs ``cv2.Canny`` on the working-resolution mask (``edges="mask"``:
 the silhouette's own contour, robust to clothing texture) or on the grey video frame resized to
@@ -50,6 +52,7 @@ __all__ = [
     "ObservationSet",
     "crop_camera",
     "fit_camera_to_image",
+    "image_fit",
     "choose_alignment",
     "working_cameras",
     "mask_files",
@@ -78,17 +81,45 @@ def crop_camera(camera: Camera, width: int, height: int, left: float = 0.0, top:
     return dataclasses.replace(camera, width=width, height=height, K=K)
 
 
+#: Pixels by which an image may be narrower or lower than its calibration and be a crop of the
+#: calibrated sensor (a codec pads to a multiple of 16: the Pose2Sim demo's 1080 of 1088 px).
+CROP_MAX_PX = 16
+
+
+def image_fit(camera: Camera, image_size: tuple[int, int]) -> str:
+    """How an image of ``image_size`` (w, h) pixels relates to ``camera``'s calibrated size (W, H):
+    ``"same"``; ``"crop"`` (each side at most :data:`CROP_MAX_PX` smaller: a crop of the sensor);
+    ``"rescale"`` (the same aspect ratio, to a pixel: the sensor's image resized). Anything else
+    raises ValueError naming the camera and both sizes (a calibration of another camera mode)."""
+    W, H = camera.size
+    w, h = int(image_size[0]), int(image_size[1])
+    if (w, h) == (W, H):
+        return "same"
+    if 0 <= W - w <= CROP_MAX_PX and 0 <= H - h <= CROP_MAX_PX:
+        return "crop"
+    if abs(h - H * w / W) <= 1.0 and abs(w - W * h / H) <= 1.0:
+        return "rescale"
+    raise ValueError(f"camera {camera.name!r}: the images are {w}x{h} px but its calibration is {W}x{H} px: "
+                     f"neither a crop (at most {CROP_MAX_PX} px smaller) nor a resized image (the same aspect "
+                     f"ratio); calibrate the camera at the size of its video")
+
+
 def fit_camera_to_image(camera: Camera, image_size: tuple[int, int], align: str = "left") -> Camera:
     """The camera for an image of ``image_size`` (w, h) taken from ``camera``'s calibrated sensor.
 
-    Same size: the camera itself. Otherwise a crop (:func:`crop_camera`) aligned at the top-left
-    corner (``"left"``) or centred (``"center"``: margins ``(W - w) / 2``, ``(H - h) / 2``).
+    Same size: the camera itself. A crop (:func:`image_fit`): :func:`crop_camera` aligned at the
+    top-left corner (``"left"``) or centred (``"center"``: margins ``(W - w) / 2``, ``(H - h) / 2``).
+    A resized image (the same aspect ratio): ``camera.resized(w, h)`` (``align`` does not apply).
+    Any other size raises ValueError naming the camera and both sizes.
     """
     if align not in ALIGNMENTS:
         raise ValueError(f"align: expected one of {ALIGNMENTS}, got {align!r}")
     w, h = int(image_size[0]), int(image_size[1])
-    if (w, h) == camera.size:
+    fit = image_fit(camera, (w, h))
+    if fit == "same":
         return camera
+    if fit == "rescale":
+        return camera.resized(w, h)
     if align == "left":
         return crop_camera(camera, w, h, 0.0, 0.0)
     return crop_camera(camera, w, h, 0.5 * (camera.width - w), 0.5 * (camera.height - h))
@@ -150,6 +181,10 @@ def working_cameras(cameras: Sequence[Camera], image_sizes: Sequence[tuple[int, 
         raise ValueError(f"image_sizes, align: expected {len(cams)} entries each, got {len(image_sizes)}, "
                          f"{len(aligns)}")
     w, h = _size(working_size, "working_size")
+    for c, size in zip(cams, image_sizes):
+        if image_fit(c, size) == "rescale":
+            log.warning("camera %r: the images are %dx%d px, its calibration %dx%d px (the same aspect ratio): "
+                        "the calibration is rescaled to the images", c.name, int(size[0]), int(size[1]), *c.size)
     return [fit_camera_to_image(c, image_sizes[i], aligns[i]).resized(w, h) for i, c in enumerate(cams)]
 
 
