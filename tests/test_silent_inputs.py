@@ -212,3 +212,20 @@ def test_half_size_masks_rescale_the_calibration_with_a_warning(session, tmp_pat
     _shrink_masks(s / "masks" / "cam1", (80, 60))
     with pytest.raises(ValueError, match=r"camera 'cam1': the images are 80x60 px but its calibration is 160x96"):
         load_inputs(s, cfg)
+
+
+# ---------------------------------------------------------------------------- declared fps vs the video's
+def test_a_declared_fps_that_disagrees_with_the_video_is_named_and_the_winner_said(session, tmp_path, caplog):
+    s = _copy(session, tmp_path)
+    text = (s / "session.toml").read_text()
+    head, cam1 = text.split('name = "cam1"', 1)
+    (s / "session.toml").write_text(head + 'name = "cam1"' + cam1.replace("fps = 25.0", "fps = 30.0", 1))
+    cfg = InputConfig(working_width=48, need_imus=False, keypoints=False)
+    with caplog.at_level(logging.WARNING):
+        load_inputs(session, cfg)
+    assert not [r for r in caplog.records if "fps" in r.getMessage()]  # agreeing rates: no word
+    with caplog.at_level(logging.WARNING):
+        load_inputs(s, cfg)
+    msgs = [r.getMessage() for r in caplog.records if "declares fps" in r.getMessage()]
+    assert len(msgs) == 1 and "'cam1'" in msgs[0] and "fps = 30" in msgs[0] and "declares 25 frames/s" in msgs[0]
+    assert "the session's 30 is used" in msgs[0]

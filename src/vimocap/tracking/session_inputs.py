@@ -106,6 +106,34 @@ def video_frame_count(path) -> tuple[int, tuple[int, int]]:
     return n, size
 
 
+def video_frame_rate(path) -> float | None:
+    """The frame rate a video's container declares (OpenCV's ``CAP_PROP_FPS``), frames/s; None
+    where it cannot be opened or declares none."""
+    cap = cv2.VideoCapture(str(path))
+    try:
+        fps = float(cap.get(cv2.CAP_PROP_FPS)) if cap.isOpened() else 0.0
+    finally:
+        cap.release()
+    return fps if np.isfinite(fps) and fps > 0 else None
+
+
+#: Relative difference between a camera's declared fps and its video's above which a warning is
+#: logged (29.97 vs 30 is 0.1 %: 2 frames in a minute).
+_FPS_TOLERANCE = 5e-4
+
+
+def check_frame_rates(session: Session) -> None:
+    """Warn, per camera, where the ``fps`` of its session entry disagrees with its video's container
+    rate. The session's value wins (frame n is at ``n / fps`` on the camera's clock): the container
+    can be wrong (slow-motion and variable-rate recordings); the warning says how to change it."""
+    for cam in session.cameras:
+        rate = video_frame_rate(session.path(cam.video))
+        if rate is not None and abs(rate - cam.fps) > _FPS_TOLERANCE * cam.fps:
+            log.warning("camera %r: session.toml declares fps = %g but its video %s declares %g frames/s; the "
+                        "session's %g is used (frame n at n / %g s): set [[cameras]] fps = %g if the video is "
+                        "right", cam.name, cam.fps, cam.video, rate, cam.fps, cam.fps, rate)
+
+
 @dataclass
 class _CameraSource:
     """One camera's frames: its mask files (by frame number) or its video's background masks."""
@@ -327,6 +355,7 @@ def load_inputs(folder_or_session, config: InputConfig = InputConfig()) -> Sessi
     session = folder_or_session if isinstance(folder_or_session, Session) else load_session(folder_or_session)
     model = load_subject_model(session)
     cams_full = load_cameras(session)
+    check_frame_rates(session)
     sources = _sources(session, config.masks)
     names = list(session.camera_names)
     if session.sync is None:
