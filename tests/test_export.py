@@ -380,3 +380,15 @@ def test_truth_result_sto_matches_the_sessions_imu_file(synth_session, tmp_path)
     # and the BVH of the truth plays the session model's joints back
     traj, _ = load_bvh(export_bvh(res, tmp_path / "truth.bvh"), res.model)
     assert np.abs(joint_positions(res.model, traj.poses) - res.arrays["joints"]).max() < 1e-6
+
+
+@pytest.mark.parametrize("fmt", ["mot", "csv"])
+@pytest.mark.parametrize("k, dt, kind", [(10, 0.0, "a duplicate time"), (30, -0.01, "time going back")])
+def test_mot_and_csv_refuse_duplicate_or_decreasing_times(fmt, k, dt, kind, tmp_path):
+    times = 2.5 + np.arange(40) / 50.0
+    times[k + 1:] += dt - 1 / 50.0
+    res = make_result(smooth_poses(40), times)
+    out = tmp_path / f"a.{fmt}"
+    with pytest.raises(ValueError, match=rf"times\[{k + 1}\] = .* after times\[{k}\] = .*\({kind}, 1 such frame"):
+        export_result(res, fmt, out)
+    assert not out.exists() and not list(tmp_path.iterdir())

@@ -14,7 +14,7 @@ from vimocap.results.format import TrackingResult, load_result
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["as_result", "check_output_path", "Timeline", "uniform_timeline", "UNIFORM_TOL"]
+__all__ = ["as_result", "check_output_path", "check_increasing_times", "Timeline", "uniform_timeline", "UNIFORM_TOL"]
 
 #: Frame intervals within this fraction of the median interval count as uniformly spaced.
 UNIFORM_TOL = 0.01
@@ -52,6 +52,21 @@ def check_output_path(path, name: str = "path") -> Path:
     if p.is_dir():
         raise ValueError(f"{name}: {str(p)!r} is a folder; expected a file name")
     return p
+
+
+def check_increasing_times(times, what: str) -> np.ndarray:
+    """``times`` (T,) s as float64 if they strictly increase; else ValueError naming the first
+    duplicate or step back and ``what`` is refused (a table with two rows of one time, or time going
+    back, is read wrong or refused by OpenSim and by spreadsheets' plots alike)."""
+    t = np.asarray(times, dtype=np.float64)
+    dt = np.diff(t)
+    bad = np.flatnonzero(~(dt > 0))
+    if bad.size:
+        k = int(bad[0])
+        kind = "a duplicate time" if dt[k] == 0 else "time going back" if dt[k] < 0 else "a time that is not a number"
+        raise ValueError(f"result: arrays['times'] must increase; times[{k + 1}] = {t[k + 1]!r} after "
+                         f"times[{k}] = {t[k]!r} ({kind}, {bad.size} such frame(s)): refusing to write {what}")
+    return t
 
 
 @dataclass(frozen=True, eq=False)

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vimocap.export._common import as_result, check_output_path
+from vimocap.export._common import as_result, check_increasing_times, check_output_path
 from vimocap.io._text import NUMBER, read_lines, write_text_atomic
 
 logger = logging.getLogger(__name__)
@@ -52,6 +52,7 @@ def export_mot(result, path: str | os.PathLike, *, name: str | None = None) -> P
     title = name if name is not None else p.stem
     if not isinstance(title, str) or not title.strip() or "\n" in title or "=" in title:
         raise ValueError(f"name: expected one line without '=', got {title!r}")
+    check_increasing_times(res.times, f"the .mot {p}")
     values = np.array(res.poses, dtype=np.float64)
     rot = np.asarray(model.dof_is_rotation, dtype=bool)
     values[:, rot] = np.rad2deg(values[:, rot])

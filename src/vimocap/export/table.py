@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vimocap.export._common import as_result, check_output_path
+from vimocap.export._common import as_result, check_increasing_times, check_output_path
 from vimocap.io._text import write_text_atomic
 from vimocap.results.format import write_atomic_bytes
 
@@ -48,6 +48,7 @@ def export_csv(result, path: str | os.PathLike, *, content: str = "joints") -> P
     bad = [n for n in names if any(c in n for c in ',"\n\r')]
     if bad:
         raise ValueError(f"result: column names {bad[:3]} hold commas, quotes or newlines; cannot write CSV")
+    check_increasing_times(res.times, f"the CSV {p}")
     lines = [",".join(["time", *names])]
     for t, row in zip(res.times, values):
         lines.append(",".join([repr(float(t)), *(repr(float(v)) for v in row)]))
