@@ -229,3 +229,81 @@ def test_a_declared_fps_that_disagrees_with_the_video_is_named_and_the_winner_sa
     msgs = [r.getMessage() for r in caplog.records if "declares fps" in r.getMessage()]
     assert len(msgs) == 1 and "'cam1'" in msgs[0] and "fps = 30" in msgs[0] and "declares 25 frames/s" in msgs[0]
     assert "the session's 30 is used" in msgs[0]
+
+
+# ---------------------------------------------------------------------------- Ctrl-C, a full disk, extras
+def _quick_cli(monkeypatch, checkpoint_every=2):
+    import dataclasses
+
+    import vimocap.cli.track as track_cli
+
+    monkeypatch.setattr(track_cli, "config_from_args",
+                        lambda args: dataclasses.replace(QUICK, checkpoint_every=checkpoint_every))
+
+
+def test_ctrl_c_ends_with_one_line_saying_what_was_kept(session, tmp_path, monkeypatch, capsys):
+    from vimocap.tracking.tracker import Tracker
+
+    _quick_cli(monkeypatch)
+    step, calls = Tracker.step, []
+
+    def interrupted(self, *a, **k):
+        calls.append(1)
+        if len(calls) == 5:
+            raise KeyboardInterrupt
+        return step(self, *a, **k)
+
+    monkeypatch.setattr(Tracker, "step", interrupted)
+    out = tmp_path / "r"
+    try:
+        rc = main(["track", str(session), "--out", str(out), "--no-progress"])
+    except KeyboardInterrupt:
+        pytest.fail("Ctrl-C escaped the command as a traceback")
+    assert rc == 130
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert err == f"vimocap track: interrupted; {out} keeps the checkpoint of 4 frames; run the same command to " \
+                  f"resume from it\n"
+    assert not (out / LOCK_FILE).exists()  # released: the same command resumes
+    monkeypatch.setattr(Tracker, "step", step)
+    assert main(["track", str(session), "--out", str(out), "--no-progress"]) == 0
+
+
+def test_a_full_disk_ends_with_one_line(session, tmp_path, monkeypatch, capsys):
+    import errno
+
+    import vimocap.results.format as fmt
+
+    _quick_cli(monkeypatch, checkpoint_every=0)
+
+    def full(path, data):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(fmt, "write_atomic_bytes", full)
+    out = tmp_path / "r"
+    try:
+        rc = main(["track", str(session), "--out", str(out), "--no-progress"])
+    except OSError as exc:
+        pytest.fail(f"a full disk escaped the command as a traceback ({exc})")
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith(f"vimocap track: error: No space left on device writing {out / 'result.npz'}; free some "
+                          f"space, then no checkpoint was written to {out}; run the same command to start again")
+    assert not out.exists()  # the lock and the folder it made are gone
+
+
+@pytest.mark.parametrize("extra, blocked, argv", [
+    ("batch", ("dask", "dask.distributed", "distributed"), ["batch", "SESSION", "--out", "OUT"]),
+    ("view", ("rerun",), ["view", "SESSION", "--out", "OUT/v.rrd"]),
+])
+def test_batch_and_view_without_their_extra_say_which_to_install(extra, blocked, argv, session, tmp_path,
+                                                                 monkeypatch, capsys):
+    for m in blocked:
+        monkeypatch.setitem(sys.modules, m, None)  # import of it fails, as where it is not installed
+    out = tmp_path / "out"
+    argv = [a.replace("SESSION", str(session)).replace("OUT", str(out)) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"pip install -e '.[{extra}]'" in err and f"the {extra!r} extra" in err
+    assert not out.exists()

@@ -86,6 +86,9 @@ def _line(rec: dict) -> str:
 
 
 def run(args) -> int:
+    from vimocap.cli import require_extra
+
+    require_extra("batch")  # before the output folder is made
     from vimocap.batch import BATCH_FILE, run_batch
 
     on_result = None if args.json else (lambda rec: print(_line(rec), flush=True))

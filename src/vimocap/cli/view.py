@@ -29,6 +29,9 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from vimocap.cli import require_extra
+
+    require_extra("view")
     from vimocap.results import load_result
     from vimocap.view import ViewConfig, write_recording
 

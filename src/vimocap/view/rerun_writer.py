@@ -47,7 +47,7 @@ __all__ = ["ViewConfig", "write_recording", "import_rerun", "camera_frame_number
 #: The timeline of frame times (a duration, seconds) and the one of reference frame numbers.
 TIMELINE = "time"
 FRAME_TIMELINE = "frame"
-_INSTALL_HINT = "pip install 'vimocap[view]'  (or: pip install rerun-sdk)"
+_INSTALL_HINT = "pip install -e '.[view]' (in a vimocap checkout) or pip install 'vimocap[view]'"
 _AXIS_COLOURS = np.array([[230, 40, 40], [40, 200, 40], [50, 90, 240]], dtype=np.uint8)
 _SIDE_COLOURS = {"r": (220, 120, 110, 255), "l": (110, 150, 220, 255), "": (190, 190, 175, 255)}
 
