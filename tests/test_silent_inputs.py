@@ -307,3 +307,30 @@ def test_batch_and_view_without_their_extra_say_which_to_install(extra, blocked,
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"pip install -e '.[{extra}]'" in err and f"the {extra!r} extra" in err
     assert not out.exists()
+
+
+# ---------------------------------------------------------------------------- [imu] files
+def test_the_imu_files_of_session_toml_are_read_and_checked_at_load(session, tmp_path):
+    from vimocap.session.io import load_session
+
+    s = _copy(session, tmp_path)
+    raw = s / "imu" / "raw.csv"
+    lines = raw.read_text().splitlines()
+    raw.write_text("\n".join(lines[:5] + [lines[5].replace(",", ",oops", 1)] + lines[6:]) + "\n")
+    with pytest.raises(ValueError, match=r"\[imu\] field 'raw': .*raw.csv: line 6: a field is not a number"):
+        load_session(s)
+    raw.write_text("\n".join(lines[:5] + [lines[3]] + lines[6:]) + "\n")  # time going back
+    with pytest.raises(ValueError, match=r"\[imu\] field 'raw': .*raw.csv: line 6: .*a time after"):
+        load_session(s)
+    raw.write_text("\n".join(lines) + "\n")
+    sto = s / "imu" / "orientations.sto"
+    text = sto.read_text()
+    sto.write_text(text.replace("l_thigh_imu", "left_thigh_imu"))
+    with pytest.raises(ValueError, match=r"\[imu\] field 'orientations': 'imu/orientations.sto' has no orientation "
+                                         r"column for sensors \['l_thigh'\]"):
+        load_session(s)
+    sto.write_text(text[: len(text) // 2].rsplit("\t", 1)[0] + "\n")  # cut off in a row
+    with pytest.raises(ValueError, match=r"\[imu\] field 'orientations': .*orientations.sto"):
+        load_session(s)
+    sto.write_text(text)
+    assert load_session(s).imu_files.raw == "imu/raw.csv"

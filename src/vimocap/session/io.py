@@ -15,6 +15,7 @@ and ``details`` tables.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import os
@@ -330,6 +331,7 @@ def check_files(session: Session, source: str = "", *, check_calibration: bool =
         v = getattr(session.imu_files, f)
         if v is not None:
             _exists(session, v, f"{where}: [imu] field '{f}'")
+    _check_imu_files(session, where)
     for i, c in enumerate(session.cameras):
         w = f"{where}: cameras[{i}] ({c.name!r})"
         _exists(session, c.video, f"{w}: field 'video'")
@@ -354,6 +356,71 @@ def check_files(session: Session, source: str = "", *, check_calibration: bool =
                 src = f"model {session.subject.model!r}" if session.subject.model else "the default humanoid"
                 raise ValueError(f"{where}: imus[{i}] ({e.name!r}): field 'segment': {e.segment!r} is not a segment of "
                                  f"{src} (segments: {', '.join(model.segment_names)})")
+
+
+@functools.lru_cache(maxsize=16)
+def _imu_file_columns(path: str, kind: str, mtime_ns: int, size: int) -> tuple[str, ...]:
+    """The sensor columns of an ``[imu]`` file that parses (ValueError naming the file, line and
+    column where not): the ``.sto``'s sensors (:func:`vimocap.io.read_opensense_sto`), or the raw
+    CSV's header after ``time``, its rows numbers and its times increasing. Cached by the file's
+    size and modification time: sessions are loaded by every stage."""
+    if kind == "orientations":
+        from vimocap.io.opensense_sto import read_opensense_sto
+
+        return tuple(read_opensense_sto(path))
+    from vimocap.io._text import read_lines
+
+    lines = [ln for ln in read_lines(path) if ln.strip()]
+    if not lines:
+        raise ValueError(f"{path}: empty; expected a header 'time,<sensor>_acc_x,...' and rows")
+    header = [h.strip() for h in lines[0].split(",")]
+    if header[0] != "time":
+        raise ValueError(f"{path}: line 1: expected the first column 'time', got {header[0]!r}")
+    try:  # the fast path; the loop below names the first bad line
+        rows = np.loadtxt(lines[1:], delimiter=",", ndmin=2)
+        if rows.shape[1] == len(header) and np.all(np.isfinite(rows)) and np.all(np.diff(rows[:, 0]) > 0):
+            return tuple(header[1:])
+    except ValueError:
+        pass
+    t_prev = -np.inf
+    for i, line in enumerate(lines[1:], start=2):
+        fields = line.split(",")
+        if len(fields) != len(header):
+            raise ValueError(f"{path}: line {i}: expected {len(header)} fields, got {len(fields)}")
+        try:
+            row = [float(x) for x in fields]
+        except ValueError:
+            raise ValueError(f"{path}: line {i}: a field is not a number ({line[:60]!r})") from None
+        if not all(np.isfinite(row)) or not row[0] > t_prev:
+            raise ValueError(f"{path}: line {i}: expected finite numbers and a time after the last row's, got "
+                             f"time {row[0]!r} after {t_prev!r}")
+        t_prev = row[0]
+    return tuple(header[1:])
+
+
+def _check_imu_files(session: Session, where: str) -> None:
+    """The ``[imu]`` files parse and hold every sensor of the session: ``orientations`` a column
+    ``<name>_imu`` (or ``<name>``), ``raw`` the six columns ``<name>_acc_x..z``, ``<name>_gyr_x..z``.
+    ValueError naming the field, the file and what is wrong (they are never read silently wrong)."""
+    for kind in ("orientations", "raw"):
+        rel = getattr(session.imu_files, kind)
+        if rel is None:
+            continue
+        p = session.path(rel)
+        st = p.stat()
+        try:
+            cols = set(_imu_file_columns(str(p), kind, st.st_mtime_ns, st.st_size))
+        except ValueError as exc:
+            raise ValueError(f"{where}: [imu] field '{kind}': {exc}") from None
+        if kind == "orientations":
+            missing = [n for n in session.imu_names if f"{n}_imu" not in cols and n not in cols]
+        else:
+            missing = [n for n in session.imu_names
+                       if not all(f"{n}_{q}_{a}" in cols for q in ("acc", "gyr") for a in "xyz")]
+        if missing:
+            raise ValueError(f"{where}: [imu] field '{kind}': {rel!r} has no "
+                             f"{'orientation column' if kind == 'orientations' else 'acc/gyr columns'} for sensors "
+                             f"{missing} (it has {sorted(cols)[:12]})")
 
 
 def _calibrated_cameras(session: Session, where: str) -> dict[str, Any]:
