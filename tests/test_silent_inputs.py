@@ -334,3 +334,43 @@ def test_the_imu_files_of_session_toml_are_read_and_checked_at_load(session, tmp
         load_session(s)
     sto.write_text(text)
     assert load_session(s).imu_files.raw == "imu/raw.csv"
+
+
+# ---------------------------------------------------------------------------- calibrations that cannot be right
+def test_calibrations_that_cannot_be_right_are_named_before_tracking(session, tmp_path, caplog):
+    import dataclasses
+
+    from vimocap.session.io import load_cameras, load_session
+    from vimocap.vision.calib_io import save_calibration
+    from vimocap.vision.camera import calibration_warnings, intrinsic_matrix
+
+    cams = load_cameras(load_session(session))
+    assert calibration_warnings(cams) == []
+    c0, c1 = cams
+    # cam1 turned about its own vertical axis by 180 degrees: it looks away from the subject
+    flip = np.diag([-1.0, 1.0, -1.0])
+    R = flip @ c1.R_CW
+    away = dataclasses.replace(c1, R_CW=R, t_CW=-R @ c1.center_W)
+    got = calibration_warnings([c0, away])
+    assert len(got) == 1 and got[0].startswith("camera 'cam1': the subject is behind it")
+    off = dataclasses.replace(c0, K=intrinsic_matrix(c0.fx, c0.fy, 1.5 * c0.width, c0.cy))
+    got = calibration_warnings([off, c1])
+    assert len(got) == 1 and "camera 'cam0': the principal point (240.0" in got[0] and "off its 160x96" in got[0]
+    folds = dataclasses.replace(c1, dist=[-1.0, 0.0, 0.0, 0.0, 0.0])
+    got = calibration_warnings([c0, folds])
+    assert len(got) == 1 and got[0].startswith("camera 'cam1': its distortion [-1.0, 0.0, 0.0, 0.0, 0.0] folds back")
+    assert calibration_warnings([c0, dataclasses.replace(c1, dist=[-0.05, 0.01, 0.0, 0.0, 0.0])]) == []
+    # and the tracking's inputs say so, by camera
+    s = _copy(session, tmp_path)
+    save_calibration(s / "calibration" / "cameras.toml", [c0, away])
+    with caplog.at_level(logging.WARNING):
+        load_inputs(s, InputConfig(working_width=48, need_imus=False, keypoints=False))
+    assert any("camera 'cam1': the subject is behind it" in r.getMessage() for r in caplog.records)
+
+
+def test_a_real_calibration_gives_no_warning(shared_data):
+    from vimocap.vision.calib_io import read_qualisys_qca
+    from vimocap.vision.camera import calibration_warnings
+
+    cams = read_qualisys_qca(shared_data / "pose2sim_demo" / "calibration" / "Calib.qca.txt")
+    assert len(cams) == 4 and calibration_warnings(cams) == [] and calibration_warnings(cams[:2]) == []

@@ -32,6 +32,7 @@ from vimocap.session.format import Session
 from vimocap.session.io import load_cameras, load_session, load_subject_model
 from vimocap.session.timing import camera_frame_numbers
 from vimocap.tracking.init import correct_left_right_swaps
+from vimocap.vision.camera import calibration_warnings
 from vimocap.vision.energy import FrameObservation
 from vimocap.vision.observations import (
     BackgroundConfig,
@@ -355,6 +356,8 @@ def load_inputs(folder_or_session, config: InputConfig = InputConfig()) -> Sessi
     session = folder_or_session if isinstance(folder_or_session, Session) else load_session(folder_or_session)
     model = load_subject_model(session)
     cams_full = load_cameras(session)
+    for problem in calibration_warnings(cams_full):
+        log.warning("%s: %s", session.folder, problem)
     check_frame_rates(session)
     sources = _sources(session, config.masks)
     names = list(session.camera_names)

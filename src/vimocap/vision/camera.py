@@ -50,6 +50,7 @@ from vimocap.geometry import is_rotation_matrix, make_transform, project_to_so3
 __all__ = [
     "Camera",
     "MIN_DEPTH",
+    "calibration_warnings",
     "intrinsic_matrix",
     "project_points_reference",
     "project_to_cameras",
@@ -591,3 +592,83 @@ def triangulate(cameras: Sequence[Camera], uv) -> np.ndarray:
         pts = X[:, :3] / X[:, 3:4]
     pts[ok.sum(axis=1) < 2] = np.nan
     return pts.reshape(batch + (3,))
+
+
+def _look_point(cameras: Sequence[Camera]) -> np.ndarray | None:
+    """The world point (3,) nearest, in least squares, to the optical axes of ``cameras`` (at least
+    two): where they look. None where the axes are near parallel or the point is not in front of
+    every one of them (then they do not agree on where the subject is)."""
+    A, b = np.zeros((3, 3)), np.zeros(3)
+    for c in cameras:
+        d = c.optical_axis_W
+        M = np.eye(3) - np.outer(d, d)
+        A += M
+        b += M @ c.center_W
+    if np.linalg.cond(A) > 1e6:
+        return None
+    P = np.linalg.solve(A, b)
+    if any((c.R_CW @ P + c.t_CW)[2] <= 0 for c in cameras):
+        return None
+    return P
+
+
+def calibration_warnings(cameras: Sequence[Camera]) -> list[str]:
+    """What cannot be right in a set of calibrated cameras, one line per problem naming the camera:
+
+    - the principal point ``(cx, cy)`` off the image (``-0.5..width - 0.5``, ``-0.5..height - 0.5``);
+    - radial distortion that folds back (stops increasing with the radius) inside the image area:
+      part of the image would show two places of the world at once (a diverged calibration);
+    - a camera behind the subject: the point where the other cameras look (their optical axes'
+      least-squares meeting point, with 2 or more others; with 2 cameras in all, where the two
+      look) has a depth <= 0 in it (a pose inverted, e.g. camera-to-world read as world-to-camera).
+
+    Returns an empty list for a plausible set. Nothing is raised: the caller warns.
+    """
+    cams = list(cameras)
+    out = []
+    for c in cams:
+        W, H = c.size
+        if not (-0.5 <= c.cx <= W - 0.5 and -0.5 <= c.cy <= H - 0.5):
+            out.append(f"camera {c.name!r}: the principal point ({c.cx:.1f}, {c.cy:.1f}) px is off its {W}x{H} "
+                       f"image: K is of another image size or wrong")
+        d8 = _dist8(c.dist)
+        r2 = _radial_r2_limit(d8)
+        if math.isfinite(r2):
+            k1, k2, _, _, k3, k4, k5, k6 = d8
+            num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            den = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
+            r_fold = math.sqrt(r2) * num / den  # the largest distorted radius the model reaches
+            u = np.array([-0.5, W - 0.5])
+            v = np.array([-0.5, H - 0.5])
+            r_corner = float(np.hypot(*np.meshgrid((u - c.cx) / c.fx, (v - c.cy) / c.fy)).max())
+            if r_fold < r_corner:
+                out.append(f"camera {c.name!r}: its distortion {np.round(c.dist, 4).tolist()} folds back at "
+                           f"{r_fold / r_corner:.0%} of the way to the image corners: the image beyond cannot be "
+                           f"modelled (a diverged calibration?)")
+    if len(cams) >= 2:
+        for k, c in enumerate(cams):
+            others = cams[:k] + cams[k + 1:] if len(cams) >= 3 else cams
+            P = _look_point(others) if len(cams) >= 3 else _look_point_pair(cams)
+            if P is None:
+                continue
+            z = float((c.R_CW @ P + c.t_CW)[2])
+            if z <= 0:
+                out.append(f"camera {c.name!r}: the subject is behind it: where the other cameras look, "
+                           f"{np.round(P, 2).tolist()} m in W, is at depth {z:.2f} m (its pose inverted, or of "
+                           f"another world frame?)")
+    return out
+
+
+def _look_point_pair(cameras: Sequence[Camera]) -> np.ndarray | None:
+    """Two cameras: the midpoint of the shortest segment between their optical axes, unchecked for
+    depth (the check is the caller's); None for near-parallel axes."""
+    a, b = cameras[0], cameras[1]
+    d1, d2 = a.optical_axis_W, b.optical_axis_W
+    w = a.center_W - b.center_W
+    B = float(d1 @ d2)
+    den = 1.0 - B * B
+    if den < 1e-9:
+        return None
+    s = (B * (d2 @ w) - (d1 @ w)) / den
+    t = ((d2 @ w) - B * (d1 @ w)) / den
+    return 0.5 * (a.center_W + s * d1 + b.center_W + t * d2)
