@@ -374,3 +374,26 @@ def test_a_real_calibration_gives_no_warning(shared_data):
 
     cams = read_qualisys_qca(shared_data / "pose2sim_demo" / "calibration" / "Calib.qca.txt")
     assert len(cams) == 4 and calibration_warnings(cams) == [] and calibration_warnings(cams[:2]) == []
+
+
+def test_the_lock_of_a_killed_unreaped_process_is_stale(tmp_path):
+    from vimocap._files import folder_lock
+
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    (tmp_path / LOCK_FILE).write_text(f"pid={child.pid}\nhost={os.uname().nodename}\n")
+    try:
+        with pytest.raises(ValueError, match="another run"):
+            with folder_lock(tmp_path):
+                pass
+        child.kill()
+        import time
+
+        for _ in range(100):  # until the kernel has made it a zombie (not reaped: no wait() yet)
+            if open(f"/proc/{child.pid}/stat").read().rsplit(")", 1)[1].split()[0] == "Z":
+                break
+            time.sleep(0.01)
+        with folder_lock(tmp_path) as path:
+            assert path.read_text().startswith(f"pid={os.getpid()}\n")
+    finally:
+        child.kill()
+        child.wait()

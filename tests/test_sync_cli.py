@@ -61,3 +61,22 @@ def test_cli_bad_input_exit_2(tmp_path, capsys):
         pytest.skip("sync not yet registered in vimocap.cli.main (the lead adds it)")
     assert cli_main.main(["sync", "audio", files[0], str(tmp_path / "missing.mp4")]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_cli_refuses_unrelated_recordings_and_says_why(tmp_path, capsys):
+    """Two recordings of different speech-like sounds: no offset, exit 2 (it used to print one,
+    wrong, with a confidence of 10 above the threshold of 8)."""
+    from vimocap.cli.main import main
+
+    files = []
+    for k in range(2):
+        rng = np.random.default_rng(10 + k)
+        src = rng.standard_normal(6 * 16000) * np.repeat(rng.uniform(0, 1, 121) > 0.4, 800)[: 6 * 16000]
+        files.append(str(tmp_path / f"other{k}.wav"))
+        sf.write(files[-1], 0.2 * src, 16000)
+    assert main(["sync", "audio", *files]) == 2
+    err = capsys.readouterr().err
+    assert "other1.wav: cannot be synchronised" in err and "decorrelated copies" in err and "unrelated sound" in err
+    assert main(["sync", "audio", *_files(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "x chance" in out and "1.500000" in out

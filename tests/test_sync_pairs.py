@@ -145,3 +145,38 @@ def test_drift_is_estimated():
     t_end = 24.0
     true_end = t_end + 0.8 + 80e-6 * t_end
     assert res.to_reference("track1", t_end) == pytest.approx(true_end, abs=3e-5)
+
+
+@pytest.mark.parametrize("kind", ["unrelated speech-like", "white noise", "dither"])
+def test_unrelated_sound_noise_and_dither_are_refused_for_every_seed(kind):
+    """Two recordings of different sounds: the best peak is no higher than the peaks of decorrelated
+    (time-reversed) copies, so no offset is stored, whatever the seed (on main: 10 of 10 of the
+    speech-like pairs were accepted at a PSR of 9-15, each with a wrong offset)."""
+    accepted = []
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        n = 6 * RATE
+        if kind == "unrelated speech-like":
+            a, b = _source(6.0, 100 * seed), _source(6.0, 100 * seed + 1)
+        elif kind == "white noise":
+            a, b = rng.standard_normal(n), rng.standard_normal(n)
+        else:  # one or two LSB of 16-bit audio: a camera that records nothing
+            a, b = (np.round(rng.uniform(-1.5, 1.5, n)) / 32768 for _ in range(2))
+        r = pair_offset(as_track(a, RATE), as_track(b, RATE))
+        if r.ok:
+            accepted.append((seed, r.offset, r.confidence))
+        else:
+            with pytest.raises(ValueError, match="track1: cannot be synchronised to track0"):
+                sync_audio([(a, RATE), (b, RATE)])
+    assert accepted == []
+
+
+def test_a_real_match_stands_far_above_its_decorrelated_copies():
+    src = _source(8.0, 11)
+    (a, _), (b, _) = _cams(src, [0.0, 1.3], dur=6.0, snr=10)
+    r = pair_offset(as_track(a, RATE), as_track(b, RATE))
+    assert r.ok and r.offset == pytest.approx(1.3, abs=2e-5)
+    assert r.null_psr > 0 and r.significance > 5
+    res = sync_audio([(a, RATE), (b, RATE)])
+    assert res.significance["track1"] == pytest.approx(r.significance)
+    assert res.to_dict()["significance"]["track1"] == pytest.approx(r.significance)

@@ -238,6 +238,8 @@ def test_claps_in_a_hall_use_the_onsets():
     r = pair_offset(as_track(tracks[0], rate), as_track(tracks[1], rate))
     assert r.method == "onsets"
     assert r.offset == pytest.approx(1.111, abs=1e-5)
-    # the plain tracks lock on to the hall's reverberation instead
+    assert r.significance > 1.5  # the claps: well above what one clap lined up by chance reaches
+    # the plain tracks' peak is the hall's reverberation: no higher than chance, so no match (it
+    # used to be taken, at a wrong offset)
     plain = pair_offset(as_track(tracks[0], rate), as_track(tracks[1], rate), PairOptions(emphasis="off"))
-    assert abs(plain.offset - 1.111) > 1e-4
+    assert not plain.ok or abs(plain.offset - 1.111) > 1e-4

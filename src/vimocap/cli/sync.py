@@ -79,12 +79,15 @@ def run(args) -> int:
         print(json.dumps(res.to_dict(), indent=2))
         return 0
     w = max(len(n) for n in res.names)
-    head = f"{'file':<{w}}  {'offset (s)':>13}  {'drift (ppm)':>11}  {'confidence':>10}"
+    head = f"{'file':<{w}}  {'offset (s)':>13}  {'drift (ppm)':>11}  {'confidence':>10}  {'x chance':>8}"
     print(f"reference: {res.reference}   (offset: add to a file's timestamps to get {res.reference}'s time)")
     print(head)
     print("-" * len(head))
     for n in res.names:
-        print(f"{n:<{w}}  {res.offsets[n]:>13.6f}  {res.drift_ppm[n]:>11.2f}  {res.confidence[n]:>10.1f}")
+        print(f"{n:<{w}}  {res.offsets[n]:>13.6f}  {res.drift_ppm[n]:>11.2f}  {res.confidence[n]:>10.1f}  "
+              f"{res.significance.get(n, float('nan')):>8.1f}")
+    print("(confidence: the peak-to-sidelobe ratio; x chance: it over what decorrelated copies of the tracks "
+          "reach, about 1 for unrelated sound)")
     if res.rejected:
         print("rejected pairs (inconsistent with the others): " + ", ".join(f"{a} / {b}" for a, b in res.rejected))
     return 0

@@ -33,7 +33,9 @@ class PairRecord:
 
     ``offset``/``drift_ppm`` are clock values (propagation delay removed where positions were
     given); ``confidence`` the peak-to-sidelobe ratio; ``method`` ``"plain"`` or ``"onsets"``;
-    ``accepted`` False when the consistency check rejected it or it found no match.
+    ``accepted`` False when the consistency check rejected it or it found no match;
+    ``null_psr`` the PSR decorrelated copies reach (:func:`vimocap.sync.pairwise.null_psr`) and
+    ``significance`` ``confidence / null_psr`` (about 1: chance; NaN: not computed).
     """
 
     a: str
@@ -43,6 +45,8 @@ class PairRecord:
     confidence: float
     method: str
     accepted: bool
+    null_psr: float = float("nan")
+    significance: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -52,7 +56,9 @@ class AudioSyncResult:
     ``reference``: the reference file's name; ``names``: every file, in input order;
     ``offsets``/``drift_ppm``/``confidence``: per file (s / ppm / the best PSR of its accepted
     pairs; the reference: its best pair); ``pairs``: every pairwise measurement;
-    ``rejected``: ``(a, b)`` names of pairs left out; ``rate``: the common analysis rate, Hz.
+    ``rejected``: ``(a, b)`` names of pairs left out; ``rate``: the common analysis rate, Hz;
+    ``significance``: per file, the significance (PSR over the decorrelated copies' PSR) of the
+    accepted pair that gave its confidence: what the confidence means (1: chance).
     """
 
     reference: str
@@ -63,6 +69,7 @@ class AudioSyncResult:
     pairs: list[PairRecord] = field(default_factory=list)
     rejected: list[tuple[str, str]] = field(default_factory=list)
     rate: float = float("nan")
+    significance: dict[str, float] = field(default_factory=dict)
 
     def to_reference(self, name: str, t):
         """Map timestamps ``t`` (s) of file ``name`` onto the reference timeline."""
@@ -79,8 +86,10 @@ class AudioSyncResult:
             "offsets": {k: num(v) for k, v in self.offsets.items()},
             "confidence": {k: num(v) for k, v in self.confidence.items()},
             "drift_ppm": {k: num(v) for k, v in self.drift_ppm.items()},
+            "significance": {k: num(v) for k, v in self.significance.items()},
             "pairs": [{"a": p.a, "b": p.b, "offset": num(p.offset), "drift_ppm": num(p.drift_ppm),
-                       "confidence": num(p.confidence), "method": p.method, "accepted": p.accepted}
+                       "confidence": num(p.confidence), "method": p.method, "accepted": p.accepted,
+                       "null_psr": num(p.null_psr), "significance": num(p.significance)}
                       for p in self.pairs],
             "rejected": [list(r) for r in self.rejected],
             "rate": num(self.rate),
@@ -153,8 +162,8 @@ def sync_audio(files_or_arrays, *, rate: float | None = None, names: list[str] |
     pairs, meas = [], []
     for i, j in combinations(range(n), 2):
         r = pair_offset(prepared[i], prepared[j], opt)
-        log.info("%s <- %s: offset %.6f s, drift %.2f ppm, PSR %.1f (%s)", tracks[i].name, tracks[j].name,
-                 r.offset, r.drift_ppm, r.confidence, r.method)
+        log.info("%s <- %s: offset %.6f s, drift %.2f ppm, PSR %.1f (%s; decorrelated copies reach %.1f)",
+                 tracks[i].name, tracks[j].name, r.offset, r.drift_ppm, r.confidence, r.method, r.null_psr)
         pairs.append(r)
         ok = r.ok and r.confidence >= opt.min_psr
         meas.append(PairMeasurement(i, j, r.offset if ok else float("nan"), r.drift, r.confidence if ok else 0.0))
@@ -173,9 +182,13 @@ def sync_audio(files_or_arrays, *, rate: float | None = None, names: list[str] |
     offsets, drifts, accepted, rejected = solve_offsets(n, meas, reference=0, reject_tol=reject_tol)
     acc_keys = {(p.i, p.j) for p in accepted}
     conf = np.zeros(n)
+    signif = np.full(n, np.nan)
+    by_pair = {(m.i, m.j): r for m, r in zip(meas, pairs)}
     for p in accepted:
-        conf[p.i] = max(conf[p.i], p.confidence)
-        conf[p.j] = max(conf[p.j], p.confidence)
+        for k in (p.i, p.j):
+            if p.confidence >= conf[k]:
+                conf[k] = p.confidence
+                signif[k] = by_pair[(p.i, p.j)].significance
     nm = [t.name for t in tracks]
     bad = [k for k in range(n) if not np.isfinite(offsets[k])]
     if bad and strict:
@@ -184,14 +197,20 @@ def sync_audio(files_or_arrays, *, rate: float | None = None, names: list[str] |
             best = max((m.confidence for m, r in zip(meas, pairs) if k in (m.i, m.j)), default=0.0)
             best_raw = max((r.confidence for m, r in zip(meas, pairs) if k in (m.i, m.j)), default=0.0)
             silent = not np.any(tracks[k].samples != tracks[k].samples[0])
+            chance = [r for m, r in zip(meas, pairs) if k in (m.i, m.j) and r.confidence >= opt.min_psr
+                      and r.significance < opt.min_significance]
             reason = "the track is silent" if silent else (
+                f"its best peak (PSR {chance[0].confidence:.1f}) is no higher than decorrelated copies of the "
+                f"tracks reach (PSR {chance[0].null_psr:.1f}; need {opt.min_significance:g} times that): "
+                f"unrelated sound, noise or dither, not the same scene"
+                if best == 0 and chance else
                 f"no reliable match (best peak-to-sidelobe ratio {best_raw:.1f}, need >= {opt.min_psr:g})"
                 if best == 0 else "its pairs disagree with the others")
             why.append(f"{nm[k]}: cannot be synchronised to {nm[0]}: {reason}")
         raise ValueError("; ".join(why))
     records = [PairRecord(nm[m.i], nm[m.j], m.offset, 1e6 * m.drift, r.confidence, r.method,
-                          (m.i, m.j) in acc_keys) for m, r in zip(meas, pairs)]
+                          (m.i, m.j) in acc_keys, r.null_psr, r.significance) for m, r in zip(meas, pairs)]
     rej = [(nm[p.i], nm[p.j]) for p in rejected]
     return AudioSyncResult(nm[0], nm, {nm[k]: float(offsets[k]) for k in range(n)},
                            {nm[k]: float(1e6 * drifts[k]) for k in range(n)}, {nm[k]: float(conf[k]) for k in range(n)},
-                           records, rej, float(common))
+                           records, rej, float(common), {nm[k]: float(signif[k]) for k in range(n)})

@@ -71,6 +71,8 @@ class PairOptions:
     ``decimate``: analyse at a lower rate where ``band`` allows (see the module doc);
     ``tie_weighting``: a second weighting whose normalised correlation is added to the fine
     stage's for picking its integer peak (reverberation peaks differ between weightings; None: off).
+    ``min_significance``: a pair whose coarse PSR is below this multiple of the best PSR of
+    decorrelated copies (:func:`null_psr`) is no match (unrelated sound, noise, dither).
     """
 
     band: tuple[float, float] = (100.0, 8000.0)
@@ -91,6 +93,7 @@ class PairOptions:
     max_windows: int = 48
     decimate: bool = True
     tie_weighting: str | None = "phat"
+    min_significance: float = 1.5
 
 
 @dataclass(frozen=True)
@@ -102,6 +105,10 @@ class PairResult:
     match, e.g. silence; NaN offset then); ``method``: ``"plain"`` or ``"onsets"``;
     ``n_windows``: windows that agreed in the drift fit (0: drift not estimated);
     ``residual``: RMS of the windows' lags about the fitted line, s (NaN without windows).
+    ``null_psr``: the best PSR of the same search on decorrelated copies (:func:`null_psr`: what
+    chance alone reaches with these two tracks); ``significance``: the PSR over it, of the
+    representation (plain or onsets) that supports the offset best (about 1 for unrelated sounds,
+    noise or dither; a real match is several times higher). Both NaN where not computed.
     """
 
     offset: float
@@ -110,6 +117,8 @@ class PairResult:
     method: str
     n_windows: int = 0
     residual: float = float("nan")
+    null_psr: float = float("nan")
+    significance: float = float("nan")
 
     @property
     def drift_ppm(self) -> float:
@@ -153,6 +162,51 @@ def _coarse(a: np.ndarray, b: np.ndarray, rate: float, opt: PairOptions) -> tupl
     support = [sum(q[1] for q in found if abs(q[0] - f[0]) <= tol) for f in found]
     top = max(support)
     return max((f for f, sup in zip(found, support) if sup == top), key=lambda f: f[1])
+
+
+#: Segment counts of the decorrelated copies of :func:`null_psr` (each segment time-reversed).
+NULL_SEGMENTS = (1, 2, 3)
+
+
+def _reversed_segments(x: np.ndarray, k: int) -> np.ndarray:
+    """``x`` cut into ``k`` equal segments, each time-reversed in place: the same spectrum, level and
+    envelope statistics, but no alignment with any other recording (real sound is not a palindrome)."""
+    cuts = np.linspace(0, x.shape[0], k + 1).astype(np.int64)
+    return np.concatenate([x[cuts[i]:cuts[i + 1]][::-1] for i in range(k)])
+
+
+def null_psr(a: np.ndarray, b: np.ndarray, rate: float, opt: PairOptions) -> float:
+    """The best PSR that the coarse search (:func:`_coarse`) of ``a`` against decorrelated copies of
+    ``b`` reaches (``b`` with its segments time-reversed, :data:`NULL_SEGMENTS`): the peak height
+    that chance alone gives these two tracks. A PSR of white noise against white noise is about 6
+    over a few seconds, but bursty sounds (speech, steps) or a single loud event line up by
+    chance far higher: a fixed PSR threshold cannot tell, the ratio to this null can."""
+    return float(max(_coarse(a, _reversed_segments(b, k), rate, opt)[1] for k in NULL_SEGMENTS))
+
+
+#: Coarse lags of the two representations within this (s) support the same offset.
+_SAME_LAG = 0.002
+
+
+def _significance(pa, pb, coarse: dict, method: str, opt: PairOptions) -> tuple[float, float]:
+    """(null PSR, significance) of the coarse peak: its PSR over :func:`null_psr` in the chosen
+    representation, or in the other one where that finds the same lag and stands out more. (A few
+    loud claps make the onsets' null high, as one clap lines up with another by chance, while the
+    plain tracks' noise-like waveform of the same claps has a low null; speech the other way round.)"""
+    best = (float("nan"), -np.inf)
+    lag0 = coarse[method][0]
+    for m in sorted(coarse, key=lambda k: k != method):  # the chosen one first
+        lag, psr, _ = coarse[m]
+        if m != method and not (abs(lag - lag0) <= _SAME_LAG and psr >= opt.min_psr):
+            continue
+        ya, yb = (pa.coarse, pb.coarse) if m == "plain" else (pa.coarse_onsets(), pb.coarse_onsets())
+        null = null_psr(ya, yb, pa.coarse_rate, opt)
+        sig = psr / null if null > 0 else np.inf
+        if sig > best[1]:
+            best = (null, sig)
+        if sig >= opt.min_significance:
+            break  # enough: the other representation is not searched
+    return float(best[0]), float(best[1])
 
 
 def _final_line(t, y, w, keep):
@@ -391,14 +445,19 @@ def _pair(pa: PreparedTrack, pb: PreparedTrack, opt: PairOptions) -> PairResult:
     log.debug("%s / %s: coarse %s", a.name, b.name, {k: (round(v[0], 5), round(v[1], 1)) for k, v in coarse.items()})
     if not np.isfinite(lag_c) or psr_c < opt.min_psr:
         return PairResult(float("nan"), 0.0, float(psr_c), method)
+    null, signif = _significance(pa, pb, coarse, method, opt)
+    if not signif >= opt.min_significance:
+        log.info("%s / %s: the best peak (PSR %.1f at %.4f s) is no higher than decorrelated copies reach "
+                 "(PSR %.1f): no match", a.name, b.name, psr_c, lag_c, null)
+        return PairResult(float("nan"), 0.0, float(psr_c), method, null_psr=null, significance=signif)
     fine = _fine(pa, pb, method, lag_c, t_c, opt)
     if fine is None:
-        return PairResult(float("nan"), 0.0, float(psr_c), method)
+        return PairResult(float("nan"), 0.0, float(psr_c), method, null_psr=null, significance=signif)
     offset_rel, drift, n_used, residual = fine
     # relative (sample-index) time -> file timelines: t_a = a.t0 + t_rel_a, t_b = b.t0 + t_rel_b
     # t_rel_a = t_rel_b (1 + drift) + offset_rel  =>  t_a = t_b (1 + drift) + a.t0 - b.t0 (1 + drift) + offset_rel
     offset = a.t0 - b.t0 * (1.0 + drift) + offset_rel
-    return PairResult(float(offset), float(drift), float(psr_c), method, n_used, residual)
+    return PairResult(float(offset), float(drift), float(psr_c), method, n_used, residual, null, signif)
 
 
 def _fine(pa: PreparedTrack, pb: PreparedTrack, method: str, lag_c: float, t_c: float, opt: PairOptions):

@@ -75,6 +75,9 @@ def sync_session(folder, *, source_position=None, speed_of_sound_m_s: float = SP
         method="audio cross-correlation + clap" + (" (propagation removed)" if cam_pos is not None else " (acoustic)"),
         details={
             "confidence": {n: float(audio.confidence[n]) for n in names},
+            # the confidence over what decorrelated copies of the tracks reach (1: chance)
+            "significance": {n: float(audio.significance[n]) for n in names
+                             if np.isfinite(audio.significance.get(n, np.nan))},
             "claps_audio": int(clap.n_audio),
             "claps_imu": int(clap.n_imu),
             "clap_rms_s": float(clap.rms),
