@@ -180,3 +180,23 @@ def test_a_real_match_stands_far_above_its_decorrelated_copies():
     res = sync_audio([(a, RATE), (b, RATE)])
     assert res.significance["track1"] == pytest.approx(r.significance)
     assert res.to_dict()["significance"]["track1"] == pytest.approx(r.significance)
+
+
+def test_a_match_barely_above_chance_is_flagged(shared_data, caplog):
+    """Speech in a hall (RT60 2 s, DRR -18 dB): the peak stands only about twice above the
+    decorrelated copies', and the offset is 4 ms off: accepted, but with a warning naming the file."""
+    import logging
+
+    import soundfile as sf
+
+    x, fs = sf.read(shared_data / "audio" / "arctic_a0007.wav")
+    speech = np.concatenate([x, np.zeros(fs // 2), x, np.zeros(fs // 3), x])
+    rng = np.random.default_rng(0)
+    off = float(rng.uniform(0.2, 2.0))
+    tracks = [(sim.camera_track(speech, fs, rate=fs, duration=8.0, offset=o, snr_db=10, rng=rng,
+                                rir=sim.room_impulse_response(fs, rt60=2.0, drr_db=-18, rng=rng)), fs)
+              for o in (0.0, off)]
+    with caplog.at_level(logging.WARNING):
+        res = sync_audio(tracks)
+    assert 1.5 <= res.significance["track1"] < 3.0
+    assert any(r.getMessage().startswith("track1: its audio match with the others stands only") for r in caplog.records)

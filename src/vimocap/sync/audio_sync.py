@@ -208,6 +208,12 @@ def sync_audio(files_or_arrays, *, rate: float | None = None, names: list[str] |
                 if best == 0 else "its pairs disagree with the others")
             why.append(f"{nm[k]}: cannot be synchronised to {nm[0]}: {reason}")
         raise ValueError("; ".join(why))
+    for k in range(1, n):
+        if np.isfinite(offsets[k]) and signif[k] < opt.warn_significance:
+            log.warning("%s: its audio match with the others stands only %.1f times above what decorrelated "
+                        "copies reach (PSR %.1f): its offset %.6f s may be wrong (a reverberant room, little "
+                        "shared sound); check it, e.g. with a clap heard by every camera", nm[k], signif[k],
+                        conf[k], offsets[k])
     records = [PairRecord(nm[m.i], nm[m.j], m.offset, 1e6 * m.drift, r.confidence, r.method,
                           (m.i, m.j) in acc_keys, r.null_psr, r.significance) for m, r in zip(meas, pairs)]
     rej = [(nm[p.i], nm[p.j]) for p in rejected]

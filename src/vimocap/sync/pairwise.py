@@ -72,7 +72,9 @@ class PairOptions:
     ``tie_weighting``: a second weighting whose normalised correlation is added to the fine
     stage's for picking its integer peak (reverberation peaks differ between weightings; None: off).
     ``min_significance``: a pair whose coarse PSR is below this multiple of the best PSR of
-    decorrelated copies (:func:`null_psr`) is no match (unrelated sound, noise, dither).
+    decorrelated copies (:func:`null_psr`) is no match (unrelated sound, noise, dither);
+    ``warn_significance``: a file synchronised by pairs below this multiple is flagged (a warning
+    from :func:`vimocap.sync.sync_audio`: in a reverberant hall such offsets can be tens of ms off).
     """
 
     band: tuple[float, float] = (100.0, 8000.0)
@@ -94,6 +96,7 @@ class PairOptions:
     decimate: bool = True
     tie_weighting: str | None = "phat"
     min_significance: float = 1.5
+    warn_significance: float = 3.0
 
 
 @dataclass(frozen=True)
