@@ -190,27 +190,31 @@ def test_images_of_another_size_are_a_crop_a_rescale_or_refused():
             fit_camera_to_image(cam, size)
 
 
-def _shrink_masks(folder, size) -> None:
-    import cv2
+def _calibrate_at(session, cams, sizes) -> None:
+    from vimocap.vision.calib_io import save_calibration
 
-    for p in sorted(folder.glob("*.png")):
-        m = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-        cv2.imwrite(str(p), cv2.resize(m, size, interpolation=cv2.INTER_AREA))
+    save_calibration(session / "calibration" / "cameras.toml",
+                     [c if size is None else c.resized(*size) for c, size in zip(cams, sizes)])
 
 
-def test_half_size_masks_rescale_the_calibration_with_a_warning(session, tmp_path, caplog):
+def test_a_calibration_at_another_resolution_is_rescaled_with_a_warning_or_refused(session, tmp_path, caplog):
+    """cam1 calibrated at twice its videos' and masks' size (the same aspect ratio): rescaled, as a
+    crop it put the body 487 mm off; a calibration of another aspect ratio: refused by name."""
+    from vimocap.session.io import load_cameras, load_session
+
     s = _copy(session, tmp_path)
-    _shrink_masks(s / "masks" / "cam1", (80, 48))
-    cfg = InputConfig(working_width=48, need_imus=False, keypoints=False)
+    cams = load_cameras(load_session(session))
+    _calibrate_at(s, cams, [None, (320, 192)])
+    cfg = InputConfig(working_width=48, need_imus=False)
     with caplog.at_level(logging.WARNING):
         got = load_inputs(s, cfg)
-    assert any("'cam1'" in r.getMessage() and "80x48" in r.getMessage() and "160x96" in r.getMessage()
+    assert any("'cam1'" in r.getMessage() and "160x96" in r.getMessage() and "320x192" in r.getMessage()
                and "rescaled" in r.getMessage() for r in caplog.records)
     want = load_inputs(session, cfg)
     for a, b in zip(got.cameras, want.cameras):
         np.testing.assert_allclose(a.K, b.K, atol=1e-9)
-    _shrink_masks(s / "masks" / "cam1", (80, 60))
-    with pytest.raises(ValueError, match=r"camera 'cam1': the images are 80x60 px but its calibration is 160x96"):
+    _calibrate_at(s, cams, [None, (320, 200)])
+    with pytest.raises(ValueError, match=r"camera 'cam1': the images are 160x96 px but its calibration is 320x200"):
         load_inputs(s, cfg)
 
 
