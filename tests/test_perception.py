@@ -630,3 +630,25 @@ def test_mediapipe_finds_a_rendered_person_where_the_ground_truth_has_them(media
                 errs.append(np.median(np.linalg.norm(a[ok, :2] - b[ok, :2], axis=1)))
     assert np.mean(ious[5:]) > 0.85, ious  # after the first frames (MediaPipe's tracker settling)
     assert len(errs) >= 20 and np.median(errs) < 8.0, errs
+
+
+def test_the_shared_validation_helpers_name_the_field_and_the_value():
+    from vimocap._validate import check_choice, check_int, check_number, check_unique_names
+
+    assert check_int(3, "n", 1) == 3 and check_int(None, "n", 1, optional=True) is None
+    for bad in (True, 2.0, "3", 0):
+        with pytest.raises(ValueError, match=r"n: expected an integer >= 1, got"):
+            check_int(bad, "n", 1)
+    assert check_number(0.5, "t", 0.0, 1.0, high_open=True) == 0.5
+    for bad in (1.0, float("nan"), True, -0.1, "0.5"):
+        with pytest.raises(ValueError, match=r"t: expected a finite number in \[0, 1\), got"):
+            check_number(bad, "t", 0.0, 1.0, high_open=True)
+    assert check_choice("knn", "method", ("mog2", "knn")) == "knn"
+    with pytest.raises(ValueError, match=r"method: expected one of \('mog2', 'knn'\), got 'x'"):
+        check_choice("x", "method", ("mog2", "knn"))
+    with pytest.raises(ValueError, match="'a' is given twice"):
+        check_unique_names(["a", "b", "a"], "cameras")
+    with pytest.raises(ValueError, match="workers: expected None or an integer >= 1, got 0"):
+        DetectConfig(workers=0)
+    with pytest.raises(ValueError, match="detector: expected one of"):
+        DetectConfig(detector="yolo")

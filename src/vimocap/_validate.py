@@ -89,6 +89,60 @@ def check_positive(value, name: str) -> float:
     return v
 
 
+def check_int(value, name: str, minimum: int | None = None, maximum: int | None = None, *,
+              optional: bool = False) -> int | None:
+    """An integer (not a bool, not a float) in [minimum, maximum]; None passes where ``optional``."""
+    if value is None and optional:
+        return None
+    ok = isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+    if ok and (minimum is None or value >= minimum) and (maximum is None or value <= maximum):
+        return int(value)
+    rng = (f" >= {minimum}" if maximum is None else f" in [{minimum}, {maximum}]") if minimum is not None else (
+        "" if maximum is None else f" <= {maximum}")
+    raise ValueError(f"{name}: expected {'None or ' if optional else ''}an integer{rng}, got {value!r}")
+
+
+def check_number(value, name: str, low: float | None = None, high: float | None = None, *,
+                 high_open: bool = False, optional: bool = False) -> float | None:
+    """A finite real number (not a bool) in [low, high] (or [low, high) with ``high_open``); None passes
+    where ``optional``."""
+    if value is None and optional:
+        return None
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    if ok and np.isfinite(value) and (low is None or value >= low) and (
+            high is None or (value < high if high_open else value <= high)):
+        return float(value)
+    if low is not None and high is not None:
+        where = f" in [{low:g}, {high:g}{')' if high_open else ']'}"
+    elif low is not None:
+        where = f" >= {low:g}"
+    elif high is not None:
+        where = f" {'<' if high_open else '<='} {high:g}"
+    else:
+        where = ""
+    raise ValueError(f"{name}: expected {'None or ' if optional else ''}a finite number{where}, got {value!r}")
+
+
+def check_choice(value, name: str, choices) -> str:
+    """One of ``choices`` (compared with ==), else ValueError listing them."""
+    if value in tuple(choices):
+        return value
+    raise ValueError(f"{name}: expected one of {tuple(choices)}, got {value!r}")
+
+
+def check_unique_names(names, name: str) -> list[str]:
+    """Non-empty strings without repeats, else ValueError naming the first repeat."""
+    out = list(names)
+    seen: set = set()
+    for n in out:
+        if not isinstance(n, str) or not n:
+            raise ValueError(f"{name}: expected non-empty names, got {n!r}")
+        if n in seen:
+            raise ValueError(f"{name}: expected unique names, {n!r} is given twice")
+        seen.add(n)
+    return out
+
+
 def broadcast_batch(*arrays_and_trailing, names: tuple[str, ...]):
     """Broadcast the leading (batch) dimensions of several arrays.
 

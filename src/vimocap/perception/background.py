@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from vimocap._validate import check_choice, check_int, check_number
 from vimocap.vision.observations import keep_largest_component
 
 __all__ = ["BACKGROUND_METHODS", "OfflineBackgroundConfig", "offline_background_masks"]
@@ -39,13 +40,12 @@ class OfflineBackgroundConfig:
     largest_component: bool = True
 
     def __post_init__(self) -> None:
-        if self.method not in BACKGROUND_METHODS:
-            raise ValueError(f"method: expected one of {BACKGROUND_METHODS}, got {self.method!r}")
-        for name in ("learn_frames", "open_px", "close_px"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < (1 if name == "learn_frames" else 0):
-                raise ValueError(f"{name}: expected an integer >= {1 if name == 'learn_frames' else 0}, got {v!r}")
-        if self.threshold is not None and not (isinstance(self.threshold, (int, float)) and self.threshold > 0):
+        check_choice(self.method, "method", BACKGROUND_METHODS)
+        check_int(self.learn_frames, "learn_frames", 1)
+        check_int(self.open_px, "open_px", 0)
+        check_int(self.close_px, "close_px", 0)
+        check_number(self.threshold, "threshold", 0.0, optional=True)
+        if self.threshold == 0:
             raise ValueError(f"threshold: expected None or a positive number, got {self.threshold!r}")
 
     def subtractor(self, history: int):

@@ -27,6 +27,8 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
+from vimocap._validate import check_int, check_number
+
 log = logging.getLogger(__name__)
 
 __all__ = ["DetectorUnavailable", "MediaPipeConfig", "PoseDetection", "MediaPipePose", "check_models",
@@ -111,12 +113,8 @@ class MediaPipeConfig:
 
     def __post_init__(self) -> None:
         for name in ("min_detection_confidence", "min_tracking_confidence"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= 1.0:
-                raise ValueError(f"{name}: expected a number in [0, 1], got {v!r}")
-        w = self.input_width
-        if w is not None and (isinstance(w, bool) or not isinstance(w, int) or w < 64):
-            raise ValueError(f"input_width: expected None or an integer >= 64 pixels, got {w!r}")
+            check_number(getattr(self, name), name, 0.0, 1.0)
+        check_int(self.input_width, "input_width", 64, optional=True)
 
 
 class PoseDetection(NamedTuple):

@@ -49,6 +49,7 @@ import cv2
 import numpy as np
 
 from vimocap._files import write_atomic_bytes, write_atomic_text
+from vimocap._validate import check_choice, check_int, check_number, check_unique_names
 from vimocap.perception.background import OfflineBackgroundConfig, offline_background_masks
 from vimocap.perception.landmarks import SWAP_ARMS, SWAP_LEGS, swap_names
 from vimocap.perception.masks import keypoint_box, skeleton_region, subject_mask
@@ -97,19 +98,12 @@ class DetectConfig:
     background: OfflineBackgroundConfig = field(default_factory=OfflineBackgroundConfig)
 
     def __post_init__(self) -> None:
-        if self.detector not in DETECTORS:
-            raise ValueError(f"detector: expected one of {DETECTORS}, got {self.detector!r}")
+        check_choice(self.detector, "detector", DETECTORS)
         for name in ("mask_threshold", "min_confidence"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v < 1.0:
-                raise ValueError(f"{name}: expected a number in [0, 1), got {v!r}")
+            check_number(getattr(self, name), name, 0.0, 1.0, high_open=True)
         for name in ("box_margin", "clip_margin", "consistency", "skeleton_radius"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= 5.0:
-                raise ValueError(f"{name}: expected a number in [0, 5], got {v!r}")
-        w = self.workers
-        if w is not None and (isinstance(w, bool) or not isinstance(w, int) or w < 1):
-            raise ValueError(f"workers: expected None or an integer >= 1, got {w!r}")
+            check_number(getattr(self, name), name, 0.0, 5.0)
+        check_int(self.workers, "workers", 1, optional=True)
 
 
 @dataclass
@@ -533,8 +527,7 @@ def detect_session(folder, config: DetectConfig = DetectConfig(), *, cameras: Se
     unknown = [n for n in names if n not in session.camera_names]
     if unknown:
         raise ValueError(f"cameras: {unknown} not in the session (it has {list(session.camera_names)})")
-    if len(set(names)) != len(names):
-        raise ValueError(f"cameras: expected unique names, got {names}")
+    check_unique_names(names, "cameras")
     detector, version = resolve_detector(config.detector)
     state_dir = root / _STATE_DIR
     prov = session.metadata.get("detection")
