@@ -1,0 +1,270 @@
+"""Scoring a trajectory against the *mesh rig's* joints of a ``--body human`` session (issue #20).
+
+The tracker's skeleton and the rendered MakeHuman body define their joints differently (see
+``docs/synth-human.md``), so beside each MPJPE this module gives
+
+- the **floor**: the source clip's own skeleton joints (``joints_ref`` of ``truth.npz``, what the
+  body was posed by) scored the same way against the mesh joints -- the error that the
+  joint-definition difference alone sets;
+- the **offset-free MPJPE**: the MPJPE after each joint's constant offset (its mean error over the
+  frames, expressed in a per-frame body heading frame) is removed -- what remains is the error
+  that varies over time;
+- the lower-limb flexion angles (hip, knee, ankle, both sides) computed from joint *positions*
+  with one definition for every body (:func:`lower_limb_flexion_rad`), so a tracker, a peer and
+  the mesh rig are compared on the same footing.
+
+All positions are metres in the world ``W`` (Z up); errors are millimetres or degrees.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vimocap._validate import check_vectors
+from vimocap.evaluate.metrics import _check_joints, mpjpe_mm, pa_mpjpe_mm
+
+__all__ = [
+    "heading_frames",
+    "remove_constant_offsets",
+    "offset_free_mpjpe_mm",
+    "lower_limb_flexion_rad",
+    "FLEXION_NAMES",
+    "angle_rmse_deg",
+    "root_relative",
+    "score_against_mesh",
+    "load_mesh_truth",
+    "score_tracker_joints",
+    "score_result_against_mesh",
+]
+
+#: The angles of :func:`lower_limb_flexion_rad`, in its column order.
+FLEXION_NAMES = ("r_hip", "r_knee", "r_ankle", "l_hip", "l_knee", "l_ankle")
+
+
+def _idx(names, name):
+    try:
+        return list(names).index(name)
+    except ValueError:
+        return None
+
+
+def heading_frames(joints, names) -> np.ndarray:
+    """(T, 3, 3) ``R_WH``: per frame the body heading frame (x forward, y left, z = world up) from
+    the hips: y along ``r_hip -> l_hip`` projected on the floor. joints (T, J, 3) m in ``W``;
+    names: J joint names containing ``l_hip`` and ``r_hip``."""
+    joints = check_vectors(joints, "joints")
+    il, ir = _idx(names, "l_hip"), _idx(names, "r_hip")
+    if joints.ndim != 3 or il is None or ir is None:
+        raise ValueError(f"joints, names: expected (T, J, 3) with l_hip and r_hip, got {joints.shape}, {list(names)}")
+    y = joints[:, il] - joints[:, ir]
+    y[:, 2] = 0.0
+    n = np.linalg.norm(y, axis=-1, keepdims=True)
+    y = np.where(n > 1e-9, y / np.where(n > 1e-9, n, 1.0), np.array([0.0, 1.0, 0.0]))
+    z = np.broadcast_to(np.array([0.0, 0.0, 1.0]), y.shape)
+    x = np.cross(y, z)
+    return np.stack([x, y, z], axis=-1)
+
+
+def remove_constant_offsets(pred, truth, frames=None) -> np.ndarray:
+    """``pred`` (T, J, 3) with each joint's mean error over the frames removed.
+
+    frames: optional (T, 3, 3) ``R_WF``; the offset is then constant in ``F`` (a body-fixed
+    definition difference turns with the body): ``e_F = R_WF^T (pred - truth)``, its mean over T
+    per joint is subtracted in ``F`` and mapped back. NaN frames are ignored in the mean."""
+    pred, truth = _check_joints(pred, truth)
+    if pred.ndim != 3:
+        raise ValueError(f"pred: expected (T, J, 3), got {pred.shape}")
+    e = pred - truth
+    if frames is None:
+        return pred - np.nanmean(e, axis=0, keepdims=True)
+    R = np.asarray(frames, dtype=np.float64)
+    if R.shape != (pred.shape[0], 3, 3):
+        raise ValueError(f"frames: expected shape ({pred.shape[0]}, 3, 3), got {R.shape}")
+    e_F = np.einsum("tba,tjb->tja", R, e)
+    mean_F = np.nanmean(e_F, axis=0)
+    return pred - np.einsum("tab,jb->tja", R, mean_F)
+
+
+def offset_free_mpjpe_mm(pred, truth, frames=None) -> np.ndarray:
+    """(T,) MPJPE (mm) after :func:`remove_constant_offsets`."""
+    return mpjpe_mm(remove_constant_offsets(pred, truth, frames), truth)
+
+
+def _signed_angle(a, b, axis):
+    """Angle (rad) from a to b about ``axis`` (all (T, 3); axis unit)."""
+    return np.arctan2(np.einsum("ti,ti->t", np.cross(a, b), axis), np.einsum("ti,ti->t", a, b))
+
+
+def lower_limb_flexion_rad(joints, names) -> np.ndarray:
+    """(T, 6) flexion angles, rad, in :data:`FLEXION_NAMES` order, from joint positions (T, J, 3).
+
+    Sagittal plane per frame: lateral axis ``y`` = ``r_hip -> l_hip``, up = hip midpoint ->
+    shoulder midpoint made orthogonal to ``y``, forward = ``y x up``. Each segment is projected on
+    that plane; angles are signed (hip and knee flexion, ankle dorsiflexion positive):
+
+    - hip: angle of the thigh (hip -> knee) from straight down (-up), about ``-y`` (flexion +);
+    - knee: angle from the thigh's to the shank's (knee -> ankle) direction, about ``y`` (flexion +);
+    - ankle: angle from the shank-perpendicular forward direction to the foot (heel -> toe), about
+      ``-y`` (dorsiflexion +).
+
+    A column whose joints are missing from ``names`` is NaN. Needs l/r_hip and l/r_shoulder."""
+    joints = check_vectors(joints, "joints")
+    if joints.ndim != 3:
+        raise ValueError(f"joints: expected (T, J, 3), got {joints.shape}")
+    names = list(names)
+    need = ("l_hip", "r_hip", "l_shoulder", "r_shoulder")
+    if any(n not in names for n in need):
+        raise ValueError(f"names: need {need}, got {names}")
+    J = {n: joints[:, i] for i, n in enumerate(names)}
+    y = J["l_hip"] - J["r_hip"]
+    y = y / np.linalg.norm(y, axis=-1, keepdims=True)
+    up = 0.5 * (J["l_shoulder"] + J["r_shoulder"]) - 0.5 * (J["l_hip"] + J["r_hip"])
+    up = up - np.einsum("ti,ti->t", up, y)[:, None] * y
+    up = up / np.linalg.norm(up, axis=-1, keepdims=True)
+
+    def proj(v):
+        return v - np.einsum("ti,ti->t", v, y)[:, None] * y
+
+    T = joints.shape[0]
+    out = np.full((T, 6), np.nan)
+    for s, side in enumerate(("r", "l")):
+        hip, knee, ankle = (J.get(f"{side}_{k}") for k in ("hip", "knee", "ankle"))
+        toe, heel = J.get(f"{side}_toe"), J.get(f"{side}_heel")
+        if knee is not None:
+            thigh = proj(knee - hip)
+            out[:, 3 * s] = _signed_angle(-up, thigh, -y)
+            if ankle is not None:
+                shank = proj(ankle - knee)
+                out[:, 3 * s + 1] = _signed_angle(thigh, shank, y)
+                if toe is not None and heel is not None:
+                    # the foot's neutral direction: the shank turned 90 deg forward (about -y)
+                    neutral = np.cross(shank, y)
+                    out[:, 3 * s + 2] = _signed_angle(neutral, proj(toe - heel), -y)
+    return out
+
+
+def angle_rmse_deg(pred, truth) -> np.ndarray:
+    """(K,) RMS over frames of the wrapped difference of two (T, K) angle arrays (rad), degrees;
+    NaN frames ignored (an all-NaN column gives NaN)."""
+    pred = np.asarray(pred, dtype=np.float64)
+    truth = np.asarray(truth, dtype=np.float64)
+    if pred.shape != truth.shape or pred.ndim != 2:
+        raise ValueError(f"pred, truth: expected equal (T, K) shapes, got {pred.shape} and {truth.shape}")
+    d = np.angle(np.exp(1j * (pred - truth)))
+    ok = np.isfinite(d)
+    n = ok.sum(axis=0)
+    s = np.where(ok, d * d, 0.0).sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.rad2deg(np.sqrt(np.where(n > 0, s / np.maximum(n, 1), np.nan)))
+
+
+def root_relative(joints, names) -> np.ndarray:
+    """(T, J, 3) joints minus the per-frame hip midpoint (for peers without a global position)."""
+    joints = check_vectors(joints, "joints")
+    il, ir = _idx(names, "l_hip"), _idx(names, "r_hip")
+    if joints.ndim != 3 or il is None or ir is None:
+        raise ValueError(f"joints, names: expected (T, J, 3) with l_hip and r_hip, got {joints.shape}")
+    return joints - 0.5 * (joints[:, il] + joints[:, ir])[:, None]
+
+
+def _num(x):
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+def score_against_mesh(pred, pred_names, mesh, mesh_names, *, floor=None, floor_names=None,
+                       root_rel: bool = False) -> dict:
+    """Scores of ``pred`` (T, J, 3) against the mesh joints ``mesh`` (T, M, 3), both in ``W``, m.
+
+    pred_names / mesh_names / floor_names: the joint names of each array in the *mesh* naming
+    (map tracker names through ``MESH_TO_TRACKER_JOINTS`` first); the common joints are scored.
+    floor: the clip skeleton's joints (T, F, 3) scored the same way (the floor). root_rel:
+    compare after :func:`root_relative`. Returns a JSON-ready dict: ``joints`` (the common ones),
+    ``mpjpe_mm`` (mean over frames), ``mpjpe_mm_max``, ``frames_over_150mm``, ``pa_mpjpe_mm``,
+    ``offset_free_mpjpe_mm`` (offsets constant in the hips' heading frame), per-joint errors,
+    ``flexion_rmse_deg`` per angle and their mean, and each with a ``floor_`` twin."""
+    pred = check_vectors(pred, "pred")
+    mesh = check_vectors(mesh, "mesh")
+    if pred.ndim != 3 or mesh.ndim != 3 or pred.shape[0] != mesh.shape[0]:
+        raise ValueError(f"pred, mesh: expected (T, J, 3) and (T, M, 3) with equal T, got {pred.shape}, {mesh.shape}")
+    pred_names, mesh_names = list(pred_names), list(mesh_names)
+    sets = [set(pred_names)]
+    if floor is not None:
+        floor = check_vectors(floor, "floor")
+        floor_names = list(floor_names)
+        sets.append(set(floor_names))
+    common = [n for n in mesh_names if all(n in s for s in sets)]
+    if len(common) < 4 or "l_hip" not in common or "r_hip" not in common:
+        raise ValueError(f"pred_names: too few joints in common with the mesh (need >= 4 with the hips), got {common}")
+    truth = mesh[:, [mesh_names.index(n) for n in common]]
+    frames = heading_frames(truth, common)
+    out: dict = {"joints": common, "root_relative": root_rel}
+    rows = [("", pred, pred_names)] + ([("floor_", floor, floor_names)] if floor is not None else [])
+    t_ang = lower_limb_flexion_rad(mesh, mesh_names)
+    tr = root_relative(truth, common) if root_rel else truth
+    for prefix, arr, names in rows:
+        p = arr[:, [names.index(n) for n in common]]
+        if root_rel:
+            p = root_relative(p, common)
+        m = mpjpe_mm(p, tr)
+        err = 1000.0 * np.linalg.norm(p - tr, axis=-1)
+        out[f"{prefix}mpjpe_mm"] = _num(np.nanmean(m))
+        out[f"{prefix}mpjpe_mm_max"] = _num(np.nanmax(m))
+        out[f"{prefix}frames_over_150mm"] = int(np.sum(m > 150.0))
+        out[f"{prefix}pa_mpjpe_mm"] = _num(np.nanmean(pa_mpjpe_mm(p, tr)))
+        out[f"{prefix}offset_free_mpjpe_mm"] = _num(np.nanmean(offset_free_mpjpe_mm(p, tr, frames)))
+        out[f"{prefix}joint_error_mm"] = {n: _num(np.nanmean(err[:, j])) for j, n in enumerate(common)}
+        if {"l_shoulder", "r_shoulder"} <= set(names):
+            ang = lower_limb_flexion_rad(arr, names)
+            rm = angle_rmse_deg(ang, t_ang)
+            out[f"{prefix}flexion_rmse_deg"] = {k: _num(v) for k, v in zip(FLEXION_NAMES, rm)}
+            out[f"{prefix}flexion_rmse_deg_mean"] = _num(np.nanmean(rm)) if np.isfinite(rm).any() else None
+    return out
+
+
+def load_mesh_truth(session_folder) -> dict:
+    """The mesh-rig ground truth of a ``--body human`` session (``ground_truth/truth.npz``):
+    ``mesh`` (N, M, 3) ``mesh_joints_ref``, ``mesh_names`` (M,), ``clip`` (N, J, 3) the clip
+    skeleton's ``joints_ref``, ``clip_names`` (J,) and ``tracker_to_mesh`` (tracker joint -> mesh
+    joint, from ``mesh_to_tracker_*``). Positions in ``W``, m, at the reference camera's frames."""
+    from vimocap.session.io import load_session
+
+    session = load_session(session_folder, check_calibration=False)
+    if session.ground_truth is None:
+        raise ValueError(f"session_folder: {session_folder} has no [ground_truth]")
+    with np.load(session.path(session.ground_truth.arrays), allow_pickle=False) as z:
+        if "mesh_joints_ref" not in z:
+            raise ValueError(f"session_folder: {session_folder} has no mesh-rig truth (not a --body human session)")
+        pairs = dict(zip((str(n) for n in z["mesh_to_tracker_joint"]), (str(n) for n in z["mesh_to_tracker_mesh"])))
+        return {"mesh": np.array(z["mesh_joints_ref"]), "mesh_names": [str(n) for n in z["mesh_joint_names"]],
+                "clip": np.array(z["joints_ref"]), "clip_names": [str(n) for n in z["joint_names"]],
+                "tracker_to_mesh": pairs}
+
+
+def score_tracker_joints(joints, tracker_names, truth: dict, frame_index, *, root_rel: bool = False) -> dict:
+    """:func:`score_against_mesh` of tracker-named joints (T, J, 3) at reference frames
+    ``frame_index`` (T,) against :func:`load_mesh_truth`'s ``truth``, with the clip skeleton's
+    joints as the floor (both renamed through ``tracker_to_mesh``; unmapped joints dropped)."""
+    idx = np.asarray(frame_index, dtype=np.int64)
+    if idx.ndim != 1 or idx.size == 0 or idx.min() < 0 or idx.max() >= truth["mesh"].shape[0]:
+        raise ValueError(f"frame_index: expected (T,) frame numbers in [0, {truth['mesh'].shape[0]}), got {idx}")
+    m = truth["tracker_to_mesh"]
+    keep = [i for i, n in enumerate(tracker_names) if n in m]
+    fkeep = [i for i, n in enumerate(truth["clip_names"]) if n in m]
+    return score_against_mesh(np.asarray(joints)[:, keep], [m[tracker_names[i]] for i in keep],
+                              truth["mesh"][idx], truth["mesh_names"],
+                              floor=truth["clip"][idx][:, fkeep], floor_names=[m[truth["clip_names"][i]] for i in fkeep],
+                              root_rel=root_rel)
+
+
+def score_result_against_mesh(result, *, root_rel: bool = False) -> dict:
+    """:func:`score_tracker_joints` of a RESULT folder (or :class:`TrackingResult`) of a ``--body
+    human`` session."""
+    from vimocap.results.format import TrackingResult, load_result
+
+    if not isinstance(result, TrackingResult):
+        result = load_result(result)
+    a = result.arrays
+    truth = load_mesh_truth(result.session_path())
+    return score_tracker_joints(a["joints"], [str(n) for n in a["joint_names"]], truth, a["frame_index"],
+                                root_rel=root_rel)
