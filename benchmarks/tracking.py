@@ -14,7 +14,18 @@ seconds; the fps stays the tracker's).
 ``python benchmarks/tracking.py [--clips walk run] [--duration 5] [--particles 150] [--layers 6]
 [--refine-particles 60] [--refine-layers 4] [--keypoints 0] [--twist-motion 0.02] [--offset-rate 0.1]
 [--imu-window S] [--step 2] [--working-width 200]
-[--smooth-window 0.4] [--passes 1] [--out DIR]``
+[--smooth-window 0.4] [--passes 1] [--out DIR]
+[--body capsules|human] [--person 1] [--garment none|tights|skirt] [--scene room|outdoor] [--cameras 4]``
+
+``--body human`` (issue #20): the session is a rendered MakeHuman person (``docs/synth-human.md``)
+and names only videos, calibration, IMU files and ``[subject] height``; before anything else the
+script checks that no mask, keypoint or model file of the ground truth is named by the session,
+runs ``vimocap detect`` (MediaPipe: masks and keypoints from the pixels, timed as
+``detect_seconds``, not in the fps), and the tracker fits the subject itself (``--subject auto``;
+its first pose from the detected keypoints, never ``init=truth``). Each mode is then also scored
+against the *mesh rig's* joints (``mesh``: :mod:`vimocap.evaluate.mesh_eval`: MPJPE over the
+common joints with its floor, offset-free MPJPE, PA-MPJPE, frames over 150 mm, lower-limb flexion
+RMSE) beside the usual evaluation (``mpjpe_mm`` there is against the clip's skeleton joints).
 """
 
 from __future__ import annotations
@@ -27,6 +38,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from vimocap.evaluate.mesh_eval import score_result_against_mesh
 from vimocap.evaluate.result_eval import evaluate_result
 from vimocap.pipeline import PipelineConfig, process_session
 from vimocap.results.smooth import SmoothConfig, smooth_result_folder
@@ -43,6 +55,46 @@ def _clips(names) -> list[str]:
     shared = Path(os.environ.get("VIMOCAP_SHARED_DATA", REPO.parent / "shared" / "data")) / "motions"
     found = sorted(str(p) for p in shared.glob("humanoid3d_*.txt")) if shared.is_dir() else []
     return found or list(builtin_clip_names())
+
+
+def check_no_truth_inputs(session_folder) -> dict:
+    """What of the ground truth the session names for the tracker (raises if any): a ``--body
+    human`` session must name no masks, keypoints or subject model, and nothing under
+    ground_truth/ but the ``[ground_truth]`` section itself (read by the evaluation only)."""
+    from vimocap.session.io import load_session
+
+    s = load_session(session_folder)
+    named = {c.name: {"masks": c.masks, "keypoints": c.keypoints} for c in s.cameras}
+    bad = [f"{k}.{f}" for k, v in named.items() for f, x in v.items() if x is not None]
+    text = (Path(session_folder) / "session.toml").read_text()
+    model = getattr(s.subject, "model", None) if s.subject is not None else None
+    if model is not None:
+        bad.append("subject.model")
+    gt_lines = [ln for ln in text.splitlines() if "ground_truth/" in ln and not ln.strip().startswith(("summary", "arrays"))]
+    bad += gt_lines
+    if bad:
+        raise RuntimeError(f"{session_folder}: ground truth reaches the tracker: {bad}")
+    return {"masks": None, "keypoints": None, "subject_model": None, "checked": True}
+
+
+def prepare_session(clip, sdir, args) -> dict:
+    """Synthesize ``clip`` into ``sdir`` with the body options of ``args``; in the human case check
+    that no truth is named and run the detection. Returns facts for the report."""
+    human = args.body == "human"
+    t0 = time.perf_counter()
+    synthesize(SynthConfig(motion=clip, duration=args.duration, width=args.width, height=args.width * 9 // 16,
+                           seed=0, cameras=args.cameras, body=args.body, person=args.person,
+                           garment=args.garment, setting=args.scene), sdir, progress=False, overwrite=True)
+    info = {"synth_seconds": time.perf_counter() - t0, "body": args.body}
+    if human:
+        from vimocap.perception.session_detect import detect_session
+
+        info["truth_inputs"] = check_no_truth_inputs(sdir)
+        t1 = time.perf_counter()
+        detect_session(sdir, progress=False)
+        info["detect_seconds"] = time.perf_counter() - t1
+        info.update(person=args.person, garment=args.garment, scene=args.scene)
+    return info
 
 
 def main() -> None:
@@ -69,6 +121,12 @@ def main() -> None:
     ap.add_argument("--modes", nargs="+", default=["hybrid", "video"])
     ap.add_argument("--smooth-window", type=float, default=SmoothConfig.window_s,
                     help="also evaluate each result smoothed offline over this window, s (default %(default)s; 0 off)")
+    ap.add_argument("--body", choices=("capsules", "human"), default="capsules",
+                    help="capsules (the tracker's own body) or human (a MakeHuman person; the tracker gets pixels only)")
+    ap.add_argument("--person", type=int, default=1, help="--body human: MakeHuman person 0-5 (default 1, F2_average)")
+    ap.add_argument("--garment", choices=("none", "tights", "skirt"), default="none")
+    ap.add_argument("--scene", choices=("room", "outdoor"), default="room")
+    ap.add_argument("--cameras", type=int, default=4)
     ap.add_argument("--out", default=None, help="keep the sessions and results here (default: a temporary folder)")
     args = ap.parse_args()
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="vimocap-bench-tracking-"))
@@ -77,7 +135,9 @@ def main() -> None:
                         twist_motion_weight=args.twist_motion, passes=args.passes, offset_rate=args.offset_rate,
                         inputs=InputConfig(working_width=args.working_width, step=args.step,
                                            imu_window=args.imu_window))
-    report = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
+    report = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load_avg_start": os.getloadavg()},
+              "body": args.body, "person": args.person, "garment": args.garment, "scene": args.scene,
+              "cameras": args.cameras, "duration_s": args.duration,
               "date": time.strftime("%Y-%m-%d"), "particles_x_layers": f"{args.particles}x{args.layers}",
               "refine_particles_x_layers": f"{args.refine_particles}x{args.refine_layers}",
               "keypoints": args.keypoints, "twist_motion_weight": args.twist_motion, "passes": args.passes,
@@ -88,27 +148,36 @@ def main() -> None:
         name = Path(clip).stem
         sdir = root / name / "session"
         sdir.parent.mkdir(parents=True, exist_ok=True)
-        synthesize(SynthConfig(motion=clip, duration=args.duration, width=args.width,
-                               height=args.width * 9 // 16, seed=0), sdir, progress=False, overwrite=True)
+        info = prepare_session(clip, sdir, args)
         s = process_session(sdir, root / name, PipelineConfig(modes=tuple(args.modes), track=track))
         keys = ("frames", "fps", "init_seconds", "mpjpe_mm", "pa_mpjpe_mm", "mpjpe_mm_max", "frames_over_100mm",
                 "validation_deg_mean", "validation_deg_median", "timings")
         row = {}
+        row["session"] = info
         for mode, r in s["results"].items():
             row[mode] = {k: r.get(k) for k in keys}
+            if args.body == "human":
+                row[mode]["validation_per_sensor_deg_mean"] = {k: v["mean"] for k, v in
+                                                               (r.get("validation_per_sensor") or {}).items()}
+                row[mode]["mesh"] = score_result_against_mesh(root / name / f"result-{mode}")
         if args.smooth_window > 0:
             for mode in list(row):
                 out = smooth_result_folder(root / name / f"result-{mode}", root / name / f"result-{mode}-smoothed",
                                            SmoothConfig(window_s=args.smooth_window), overwrite=True)
                 ev = evaluate_result(out.folder)
                 row[f"{mode}_smoothed"] = {k: ev.get(k) for k in keys}
+                if args.body == "human":
+                    row[f"{mode}_smoothed"]["mesh"] = score_result_against_mesh(out.folder)
         for suffix in ("", "_smoothed"):
             if f"hybrid{suffix}" in row and f"video{suffix}" in row:
                 h, v = row[f"hybrid{suffix}"], row[f"video{suffix}"]
                 row[f"video_over_hybrid{suffix}"] = {"mpjpe": v["mpjpe_mm"] / h["mpjpe_mm"],
                                                      "validation": v["validation_deg_mean"] / h["validation_deg_mean"]}
+                if "mesh" in h and "mesh" in v:
+                    row[f"video_over_hybrid{suffix}"]["mpjpe_mesh"] = v["mesh"]["mpjpe_mm"] / h["mesh"]["mpjpe_mm"]
         report["clips"][name] = row
         print(json.dumps({name: row}), flush=True)
+    report["machine"]["load_avg_end"] = os.getloadavg()
     print(json.dumps(report, indent=1))
 
 
