@@ -15,7 +15,7 @@ seconds; the fps stays the tracker's).
 [--refine-particles 60] [--refine-layers 4] [--keypoints 0] [--twist-motion 0.02] [--offset-rate 0.1]
 [--imu-window S] [--step 2] [--working-width 200]
 [--smooth-window 0.4] [--passes 1] [--out DIR]
-[--body capsules|human] [--person 1] [--garment none|tights|skirt] [--scene room|outdoor] [--cameras 4]``
+[--body capsules|human] [--person 1] [--garment none|tights|skirt] [--scene room|outdoor] [--cameras 4] [--resume]``
 
 ``--body human`` (issue #20): the session is a rendered MakeHuman person (``docs/synth-human.md``)
 and names only videos, calibration, IMU files and ``[subject] height``; before anything else the
@@ -57,30 +57,41 @@ def _clips(names) -> list[str]:
     return found or list(builtin_clip_names())
 
 
-def check_no_truth_inputs(session_folder) -> dict:
+def check_no_truth_inputs(session_folder, *, detected: bool = False) -> dict:
     """What of the ground truth the session names for the tracker (raises if any): a ``--body
-    human`` session must name no masks, keypoints or subject model, and nothing under
-    ground_truth/ but the ``[ground_truth]`` section itself (read by the evaluation only)."""
+    human`` session must name no subject model and, before detection, no masks or keypoints
+    (``detected``: masks/keypoints may be named but none under ground_truth/); only the
+    ``[ground_truth]`` section (read by the evaluation alone) may point into ground_truth/."""
     from vimocap.session.io import load_session
 
     s = load_session(session_folder)
-    named = {c.name: {"masks": c.masks, "keypoints": c.keypoints} for c in s.cameras}
-    bad = [f"{k}.{f}" for k, v in named.items() for f, x in v.items() if x is not None]
+    bad = []
+    named = {}
+    for c in s.cameras:
+        for f in ("masks", "keypoints"):
+            x = getattr(c, f)
+            named[f"{c.name}.{f}"] = x
+            if x is not None and (not detected or "ground_truth" in str(x)):
+                bad.append(f"{c.name}.{f} = {x}")
+    if s.subject is not None and getattr(s.subject, "model", None) is not None:
+        bad.append(f"subject.model = {s.subject.model}")
     text = (Path(session_folder) / "session.toml").read_text()
-    model = getattr(s.subject, "model", None) if s.subject is not None else None
-    if model is not None:
-        bad.append("subject.model")
-    gt_lines = [ln for ln in text.splitlines() if "ground_truth/" in ln and not ln.strip().startswith(("summary", "arrays"))]
-    bad += gt_lines
+    bad += [ln for ln in text.splitlines()
+            if "ground_truth/" in ln and not ln.strip().startswith(("summary", "arrays"))]
     if bad:
         raise RuntimeError(f"{session_folder}: ground truth reaches the tracker: {bad}")
-    return {"masks": None, "keypoints": None, "subject_model": None, "checked": True}
+    return {"named": named, "subject_model": None, "checked_after_detect": detected}
 
 
 def prepare_session(clip, sdir, args) -> dict:
     """Synthesize ``clip`` into ``sdir`` with the body options of ``args``; in the human case check
     that no truth is named and run the detection. Returns facts for the report."""
     human = args.body == "human"
+    if args.resume and (Path(sdir) / "session.toml").is_file():
+        info = {"resumed": True, "body": args.body}
+        if human:
+            info["truth_inputs"] = check_no_truth_inputs(sdir, detected=True)
+        return info
     t0 = time.perf_counter()
     synthesize(SynthConfig(motion=clip, duration=args.duration, width=args.width, height=args.width * 9 // 16,
                            seed=0, cameras=args.cameras, body=args.body, person=args.person,
@@ -93,6 +104,7 @@ def prepare_session(clip, sdir, args) -> dict:
         t1 = time.perf_counter()
         detect_session(sdir, progress=False)
         info["detect_seconds"] = time.perf_counter() - t1
+        info["truth_inputs_after_detect"] = check_no_truth_inputs(sdir, detected=True)
         info.update(person=args.person, garment=args.garment, scene=args.scene)
     return info
 
@@ -127,6 +139,8 @@ def main() -> None:
     ap.add_argument("--garment", choices=("none", "tights", "skirt"), default="none")
     ap.add_argument("--scene", choices=("room", "outdoor"), default="room")
     ap.add_argument("--cameras", type=int, default=4)
+    ap.add_argument("--resume", action="store_true",
+                    help="keep a session already under --out (and its detection, sync, calibration, RESULTs)")
     ap.add_argument("--out", default=None, help="keep the sessions and results here (default: a temporary folder)")
     args = ap.parse_args()
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="vimocap-bench-tracking-"))
