@@ -43,7 +43,12 @@ from pathlib import Path
 import numpy as np
 
 from vimocap.body.fk import joint_positions
-from vimocap.evaluate.mesh_eval import load_mesh_truth, score_against_mesh, score_tracker_joints
+from vimocap.evaluate.mesh_eval import (
+    LIMB_JOINTS,
+    load_mesh_truth,
+    score_against_mesh,
+    score_tracker_joints,
+)
 from vimocap.geometry.quaternions import matrix_to_quat
 from vimocap.geometry.rotations import geodesic_angle
 from vimocap.results.format import load_result
@@ -217,9 +222,10 @@ def fit_skeleton(model, points, fmt, rng):
     poses = []
     prev = None
     for n in range(points.shape[0]):
-        P = mapping.apply(np.concatenate([points[n], np.ones((points.shape[1], 1))], axis=1))
-        w = np.where(np.isfinite(P[:, :3]).all(axis=1), 1.0, 0.0)
-        Pt = np.where(np.isfinite(P[:, :3]), P[:, :3], 0.0)
+        A = mapping.landmark_weights  # (J, L): matched points as weighted means of landmarks
+        ok = np.isfinite(points[n]).all(axis=1)
+        Pt = A @ np.where(ok[:, None], points[n], 0.0)
+        w = np.where(((A > 0) & ~ok[None, :]).any(axis=1), 0.0, 1.0)
         if prev is None:
             fit = fit_pose_to_points(model, mapping, Pt, w, fit_scale=False, rng=rng)
         else:
@@ -257,7 +263,12 @@ def run_clip(folder: Path, opensense: bool, rng) -> dict:
         rows[f"vimocap_{mode}"] = {"fps": res.fps, **_keep(score_tracker_joints(res.arrays["joints"], names, truth,
                                                                                res.arrays["frame_index"])),
                                    "root_relative_scores": _keep(score_tracker_joints(
-                                       res.arrays["joints"], names, truth, res.arrays["frame_index"], root_rel=True))}
+                                       res.arrays["joints"], names, truth, res.arrays["frame_index"], root_rel=True)),
+                                   "limbs": _keep(score_tracker_joints(res.arrays["joints"], names, truth,
+                                                                       res.arrays["frame_index"], subset=LIMB_JOINTS)),
+                                   "limbs_root_relative": _keep(score_tracker_joints(
+                                       res.arrays["joints"], names, truth, res.arrays["frame_index"], root_rel=True,
+                                       subset=LIMB_JOINTS))}
     jn = list(model.joint_position_names)
     if opensense:
         track = [i for i, r in enumerate(inputs.sensor_roles) if r == "tracking"]
@@ -269,6 +280,8 @@ def run_clip(folder: Path, opensense: bool, rng) -> dict:
                 J = positions_from_segments(model, R, P)
                 rows[label] = {"sensors": [inputs.sensor_names[i] for i in use], "fps": len(idx) / sec,
                                **_keep(score_tracker_joints(J, jn, truth, idx, root_rel=True)),
+                               "limbs_root_relative": _keep(score_tracker_joints(J, jn, truth, idx, root_rel=True,
+                                                                                 subset=LIMB_JOINTS)),
                                "validation_deg_per_sensor": validation_deg(inputs, model, R),
                                "validation_independent": label == "opensense_tracking"}
     t0 = time.perf_counter()
@@ -279,12 +292,21 @@ def run_clip(folder: Path, opensense: bool, rng) -> dict:
                              float(np.mean(~np.isfinite(pts[:, keep]).all(axis=-1))),
                              **_keep(score_against_mesh(pts[:, keep],
                                                         [LANDMARK_TO_MESH[lnames[i]] for i in keep],
-                                                        truth["mesh"][idx], truth["mesh_names"]))}
+                                                        truth["mesh"][idx], truth["mesh_names"])),
+                             "limbs": _keep(score_against_mesh(pts[:, keep], [LANDMARK_TO_MESH[lnames[i]] for i in keep],
+                                                               truth["mesh"][idx], truth["mesh_names"],
+                                                               joints=LIMB_JOINTS)),
+                             "limbs_root_relative": _keep(score_against_mesh(
+                                 pts[:, keep], [LANDMARK_TO_MESH[lnames[i]] for i in keep], truth["mesh"][idx],
+                                 truth["mesh_names"], joints=LIMB_JOINTS, root_rel=True))}
     t0 = time.perf_counter()
     J = fit_skeleton(model, pts, fmt, rng)
     rows["triangulation_fit"] = {"fps": len(idx) / (sec_tri + time.perf_counter() - t0),
                                  **_keep(score_tracker_joints(J, jn, truth, idx)),
-                                 "root_relative_scores": _keep(score_tracker_joints(J, jn, truth, idx, root_rel=True))}
+                                 "root_relative_scores": _keep(score_tracker_joints(J, jn, truth, idx, root_rel=True)),
+                                 "limbs": _keep(score_tracker_joints(J, jn, truth, idx, subset=LIMB_JOINTS)),
+                                 "limbs_root_relative": _keep(score_tracker_joints(J, jn, truth, idx, root_rel=True,
+                                                                                   subset=LIMB_JOINTS))}
     return rows
 
 

@@ -38,7 +38,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from vimocap.evaluate.mesh_eval import score_result_against_mesh
+from vimocap.evaluate.mesh_eval import LIMB_JOINTS, score_result_against_mesh
 from vimocap.evaluate.result_eval import evaluate_result
 from vimocap.pipeline import PipelineConfig, process_session
 from vimocap.results.smooth import SmoothConfig, smooth_result_folder
@@ -174,6 +174,7 @@ def main() -> None:
                 row[mode]["validation_per_sensor_deg_mean"] = {k: v["mean"] for k, v in
                                                                (r.get("validation_per_sensor") or {}).items()}
                 row[mode]["mesh"] = score_result_against_mesh(root / name / f"result-{mode}")
+                row[mode]["mesh_limbs"] = score_result_against_mesh(root / name / f"result-{mode}", subset=LIMB_JOINTS)
         if args.smooth_window > 0:
             for mode in list(row):
                 out = smooth_result_folder(root / name / f"result-{mode}", root / name / f"result-{mode}-smoothed",

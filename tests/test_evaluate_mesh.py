@@ -135,3 +135,14 @@ def test_score_uses_only_common_joints_and_root_relative_ignores_translation():
     np.testing.assert_allclose(rr[:, 0] + rr[:, 1], 0.0, atol=1e-12)  # the hips about their midpoint
     with pytest.raises(ValueError, match="pred_names"):
         score_against_mesh(pred[:, :2], sub[:2], mesh, NAMES)
+
+
+def test_score_restricted_to_a_joint_subset():
+    _, mesh = _walk(np.random.default_rng(4))
+    pred = mesh.copy()
+    pred[:, NAMES.index("l_toe")] += 0.5  # an error outside the subset
+    sub = ("l_hip", "r_hip", "l_knee", "r_knee")
+    out = score_against_mesh(pred, NAMES, mesh, NAMES, joints=sub)
+    assert out["joints"] == ["l_hip", "r_hip", "l_knee", "r_knee"]
+    assert out["mpjpe_mm"] == pytest.approx(0.0, abs=1e-9)
+    assert score_against_mesh(pred, NAMES, mesh, NAMES)["mpjpe_mm"] > 10.0

@@ -14,13 +14,13 @@ import pytest
 opensim = pytest.importorskip("opensim")
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import peers  # noqa: E402
+import peers
 
-from vimocap.body.fk import forward_kinematics, joint_positions  # noqa: E402
-from vimocap.body.humanoid import default_humanoid  # noqa: E402
-from vimocap.geometry import exp_so3  # noqa: E402
-from vimocap.geometry.rotations import geodesic_angle  # noqa: E402
-from vimocap.sensors import default_placement  # noqa: E402
+from vimocap.body.fk import forward_kinematics, joint_positions
+from vimocap.body.humanoid import default_humanoid
+from vimocap.geometry import exp_so3
+from vimocap.geometry.rotations import geodesic_angle
+from vimocap.sensors import default_placement
 
 
 def test_convention_opensim_model_in_w_recovers_sensed_segments():
@@ -51,5 +51,5 @@ def test_convention_opensim_model_in_w_recovers_sensed_segments():
     Jt = joint_positions(m, poses)
     names = list(m.joint_position_names)
     on_sensed = [names.index(n) for n in ("r_knee", "r_ankle", "l_knee", "l_ankle", "r_elbow", "r_hand", "chest")]
-    rr = lambda X: X - X[:, :1]  # noqa: E731  orientations only: compare root-relative
+    rr = lambda X: X - X[:, :1]
     assert 1000.0 * np.abs(rr(J)[:, on_sensed] - rr(Jt)[:, on_sensed]).max() < 1.0

@@ -24,17 +24,18 @@ from vimocap._validate import check_vectors
 from vimocap.evaluate.metrics import _check_joints, mpjpe_mm, pa_mpjpe_mm
 
 __all__ = [
-    "heading_frames",
-    "remove_constant_offsets",
-    "offset_free_mpjpe_mm",
-    "lower_limb_flexion_rad",
     "FLEXION_NAMES",
+    "LIMB_JOINTS",
     "angle_rmse_deg",
+    "heading_frames",
+    "load_mesh_truth",
+    "lower_limb_flexion_rad",
+    "offset_free_mpjpe_mm",
+    "remove_constant_offsets",
     "root_relative",
     "score_against_mesh",
-    "load_mesh_truth",
-    "score_tracker_joints",
     "score_result_against_mesh",
+    "score_tracker_joints",
 ]
 
 #: The angles of :func:`lower_limb_flexion_rad`, in its column order.
@@ -172,14 +173,20 @@ def _num(x):
     return x if np.isfinite(x) else None
 
 
+#: The twelve limb joints every peer has (COCO-17's body landmarks), mesh names.
+LIMB_JOINTS = ("r_hip", "r_knee", "r_ankle", "l_hip", "l_knee", "l_ankle",
+               "r_shoulder", "r_elbow", "r_wrist", "l_shoulder", "l_elbow", "l_wrist")
+
+
 def score_against_mesh(pred, pred_names, mesh, mesh_names, *, floor=None, floor_names=None,
-                       root_rel: bool = False) -> dict:
+                       root_rel: bool = False, joints=None) -> dict:
     """Scores of ``pred`` (T, J, 3) against the mesh joints ``mesh`` (T, M, 3), both in ``W``, m.
 
     pred_names / mesh_names / floor_names: the joint names of each array in the *mesh* naming
     (map tracker names through ``MESH_TO_TRACKER_JOINTS`` first); the common joints are scored.
     floor: the clip skeleton's joints (T, F, 3) scored the same way (the floor). root_rel:
-    compare after :func:`root_relative`. Returns a JSON-ready dict: ``joints`` (the common ones),
+    compare after :func:`root_relative`. joints: score only these (mesh names, e.g.
+    :data:`LIMB_JOINTS`) of the common ones. Returns a JSON-ready dict: ``joints`` (the common ones),
     ``mpjpe_mm`` (mean over frames), ``mpjpe_mm_max``, ``frames_over_150mm``, ``pa_mpjpe_mm``,
     ``offset_free_mpjpe_mm`` (offsets constant in the hips' heading frame), per-joint errors,
     ``flexion_rmse_deg`` per angle and their mean, and each with a ``floor_`` twin."""
@@ -193,7 +200,7 @@ def score_against_mesh(pred, pred_names, mesh, mesh_names, *, floor=None, floor_
         floor = check_vectors(floor, "floor")
         floor_names = list(floor_names)
         sets.append(set(floor_names))
-    common = [n for n in mesh_names if all(n in s for s in sets)]
+    common = [n for n in mesh_names if all(n in s for s in sets) and (joints is None or n in joints)]
     if len(common) < 4 or "l_hip" not in common or "r_hip" not in common:
         raise ValueError(f"pred_names: too few joints in common with the mesh (need >= 4 with the hips), got {common}")
     truth = mesh[:, [mesh_names.index(n) for n in common]]
@@ -241,10 +248,12 @@ def load_mesh_truth(session_folder) -> dict:
                 "tracker_to_mesh": pairs}
 
 
-def score_tracker_joints(joints, tracker_names, truth: dict, frame_index, *, root_rel: bool = False) -> dict:
+def score_tracker_joints(joints, tracker_names, truth: dict, frame_index, *, root_rel: bool = False,
+                         subset=None) -> dict:
     """:func:`score_against_mesh` of tracker-named joints (T, J, 3) at reference frames
     ``frame_index`` (T,) against :func:`load_mesh_truth`'s ``truth``, with the clip skeleton's
-    joints as the floor (both renamed through ``tracker_to_mesh``; unmapped joints dropped)."""
+    joints as the floor (both renamed through ``tracker_to_mesh``; unmapped joints dropped);
+    subset: score only these mesh joints."""
     idx = np.asarray(frame_index, dtype=np.int64)
     if idx.ndim != 1 or idx.size == 0 or idx.min() < 0 or idx.max() >= truth["mesh"].shape[0]:
         raise ValueError(f"frame_index: expected (T,) frame numbers in [0, {truth['mesh'].shape[0]}), got {idx}")
@@ -254,10 +263,10 @@ def score_tracker_joints(joints, tracker_names, truth: dict, frame_index, *, roo
     return score_against_mesh(np.asarray(joints)[:, keep], [m[tracker_names[i]] for i in keep],
                               truth["mesh"][idx], truth["mesh_names"],
                               floor=truth["clip"][idx][:, fkeep], floor_names=[m[truth["clip_names"][i]] for i in fkeep],
-                              root_rel=root_rel)
+                              root_rel=root_rel, joints=subset)
 
 
-def score_result_against_mesh(result, *, root_rel: bool = False) -> dict:
+def score_result_against_mesh(result, *, root_rel: bool = False, subset=None) -> dict:
     """:func:`score_tracker_joints` of a RESULT folder (or :class:`TrackingResult`) of a ``--body
     human`` session."""
     from vimocap.results.format import TrackingResult, load_result
@@ -267,4 +276,4 @@ def score_result_against_mesh(result, *, root_rel: bool = False) -> dict:
     a = result.arrays
     truth = load_mesh_truth(result.session_path())
     return score_tracker_joints(a["joints"], [str(n) for n in a["joint_names"]], truth, a["frame_index"],
-                                root_rel=root_rel)
+                                root_rel=root_rel, subset=subset)
