@@ -99,8 +99,13 @@ def prepare_session(clip, sdir, args) -> dict:
     info = {"synth_seconds": time.perf_counter() - t0, "body": args.body}
     if human:
         from vimocap.perception.session_detect import detect_session
+        from vimocap.sync.session_sync import sync_session
 
         info["truth_inputs"] = check_no_truth_inputs(sdir)
+        # the documented order (docs/synth-human.md): sync (audio), so that detect can check the
+        # cameras' keypoints against each other; the pipeline then re-syncs with the clap placed
+        # from the detected silhouettes (PipelineConfig(resync=True))
+        sync_session(sdir)
         t1 = time.perf_counter()
         detect_session(sdir, progress=False)
         info["detect_seconds"] = time.perf_counter() - t1
@@ -163,7 +168,8 @@ def main() -> None:
         sdir = root / name / "session"
         sdir.parent.mkdir(parents=True, exist_ok=True)
         info = prepare_session(clip, sdir, args)
-        s = process_session(sdir, root / name, PipelineConfig(modes=tuple(args.modes), track=track))
+        s = process_session(sdir, root / name, PipelineConfig(modes=tuple(args.modes), track=track,
+                                                              resync=args.body == "human" and not info.get("resumed")))
         keys = ("frames", "fps", "init_seconds", "mpjpe_mm", "pa_mpjpe_mm", "mpjpe_mm_max", "frames_over_100mm",
                 "validation_deg_mean", "validation_deg_median", "timings")
         row = {}
