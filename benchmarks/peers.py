@@ -239,6 +239,7 @@ def fit_skeleton(model, points, fmt, rng):
 # ----------------------------------------------------------------------------------------------- main
 def _keep(d):
     keys = ("mpjpe_mm", "floor_mpjpe_mm", "offset_free_mpjpe_mm", "floor_offset_free_mpjpe_mm", "pa_mpjpe_mm",
+            "floor_pa_mpjpe_mm",
             "mpjpe_mm_max", "frames_over_150mm", "flexion_rmse_deg_mean", "floor_flexion_rmse_deg_mean",
             "flexion_rmse_deg", "joints", "root_relative")
     return {k: d.get(k) for k in keys}
