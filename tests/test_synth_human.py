@@ -221,3 +221,24 @@ def test_outdoor_scene_sways_shades_and_keeps_the_passer_by_out_of_the_mask():
         SynthConfig(duration=2.0, setting="outdoor")
     with pytest.raises(ValueError, match="shadow_strength"):
         OutdoorConfig(shadow_strength=2.0)
+
+
+def test_benchmark_refuses_a_session_that_names_ground_truth(made, tmp_path):
+    """benchmarks/tracking.py --body human checks that no truth reaches the tracker."""
+    import shutil
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import tracking as bench
+
+    info = bench.check_no_truth_inputs(made.folder)
+    assert info["subject_model"] is None and all(v is None for v in info["named"].values())
+    copy = tmp_path / "s"
+    shutil.copytree(made.folder, copy)
+    toml = copy / "session.toml"
+    text = toml.read_text()
+    cam = text.index('name = "cam0"')
+    toml.write_text(text[:cam] + 'masks = "ground_truth/masks/cam0"\n' + text[cam:])
+    with pytest.raises(RuntimeError, match="ground truth reaches the tracker"):
+        bench.check_no_truth_inputs(copy, detected=True)
