@@ -139,6 +139,9 @@ def opensense_ik(model, inputs, use, tmp: Path, accuracy: float = 1e-5):
 
     from vimocap.io.opensense_sto import write_opensense_sto
 
+    osim.Logger.removeFileSink()  # no opensim.log in the working folder
+    osim.Logger.setLevelString("warn")
+
     imus = [(inputs.sensor_names[i], inputs.sensor_segments[i], inputs.R_BS[i]) for i in range(len(inputs.sensor_names))]
     om, bodies = build_opensim_model(model, imus)
     R_WS = np.einsum("ab,tsbc->tsac", inputs.R_WI, inputs.R_IS)
