@@ -26,6 +26,7 @@ its first pose from the detected keypoints, never ``init=truth``). Each mode is 
 against the *mesh rig's* joints (``mesh``: :mod:`vimocap.evaluate.mesh_eval`: MPJPE over the
 common joints with its floor, offset-free MPJPE, PA-MPJPE, frames over 150 mm, lower-limb flexion
 RMSE) beside the usual evaluation (``mpjpe_mm`` there is against the clip's skeleton joints).
+The peers on the same sessions: ``benchmarks/peers.py --from DIR``.
 """
 
 from __future__ import annotations
