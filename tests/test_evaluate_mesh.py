@@ -146,3 +146,15 @@ def test_score_restricted_to_a_joint_subset():
     assert out["joints"] == ["l_hip", "r_hip", "l_knee", "r_knee"]
     assert out["mpjpe_mm"] == pytest.approx(0.0, abs=1e-9)
     assert score_against_mesh(pred, NAMES, mesh, NAMES)["mpjpe_mm"] > 10.0
+
+
+def test_score_skips_frames_with_a_missing_joint():
+    _, mesh = _walk(np.random.default_rng(5))
+    pred = mesh.copy()
+    pred[3:, NAMES.index("l_knee"), 0] += 0.1  # 0.1 m error along x from frame 3 on
+    pred[:3, NAMES.index("l_knee")] = np.nan  # not seen in the first three frames
+    out = score_against_mesh(pred, NAMES, mesh, NAMES)
+    assert out["mpjpe_mm"] == pytest.approx(100.0 / len(NAMES), rel=1e-9)
+    assert out["frames_scored"] == mesh.shape[0] - 3
+    with pytest.raises(ValueError, match="mesh"):
+        score_against_mesh(mesh, NAMES, pred, NAMES)

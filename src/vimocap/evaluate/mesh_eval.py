@@ -182,6 +182,8 @@ def score_against_mesh(pred, pred_names, mesh, mesh_names, *, floor=None, floor_
                        root_rel: bool = False, joints=None) -> dict:
     """Scores of ``pred`` (T, J, 3) against the mesh joints ``mesh`` (T, M, 3), both in ``W``, m.
 
+    A frame where a common joint of ``pred`` is NaN is left out (``frames_scored`` counts the
+    others); the flexion angles use the frames where their joints are finite.
     pred_names / mesh_names / floor_names: the joint names of each array in the *mesh* naming
     (map tracker names through ``MESH_TO_TRACKER_JOINTS`` first); the common joints are scored.
     floor: the clip skeleton's joints (T, F, 3) scored the same way (the floor). root_rel:
@@ -190,7 +192,7 @@ def score_against_mesh(pred, pred_names, mesh, mesh_names, *, floor=None, floor_
     ``mpjpe_mm`` (mean over frames), ``mpjpe_mm_max``, ``frames_over_150mm``, ``pa_mpjpe_mm``,
     ``offset_free_mpjpe_mm`` (offsets constant in the hips' heading frame), per-joint errors,
     ``flexion_rmse_deg`` per angle and their mean, and each with a ``floor_`` twin."""
-    pred = check_vectors(pred, "pred")
+    pred = check_vectors(pred, "pred", finite=False)  # NaN: a joint not seen in that frame (triangulation)
     mesh = check_vectors(mesh, "mesh")
     if pred.ndim != 3 or mesh.ndim != 3 or pred.shape[0] != mesh.shape[0]:
         raise ValueError(f"pred, mesh: expected (T, J, 3) and (T, M, 3) with equal T, got {pred.shape}, {mesh.shape}")
@@ -211,18 +213,28 @@ def score_against_mesh(pred, pred_names, mesh, mesh_names, *, floor=None, floor_
     tr = root_relative(truth, common) if root_rel else truth
     for prefix, arr, names in rows:
         p = arr[:, [names.index(n) for n in common]]
+        ok = np.isfinite(p).all(axis=(1, 2))  # frames with every common joint
+        if not ok.any():
+            raise ValueError(f"pred: no frame has all of {common}")
+        p, t_ok = p[ok], tr[ok]
         if root_rel:
             p = root_relative(p, common)
-        m = mpjpe_mm(p, tr)
-        err = 1000.0 * np.linalg.norm(p - tr, axis=-1)
-        out[f"{prefix}mpjpe_mm"] = _num(np.nanmean(m))
-        out[f"{prefix}mpjpe_mm_max"] = _num(np.nanmax(m))
+        m = mpjpe_mm(p, t_ok)
+        err = 1000.0 * np.linalg.norm(p - t_ok, axis=-1)
+        out[f"{prefix}frames_scored"] = int(ok.sum())
+        out[f"{prefix}mpjpe_mm"] = _num(m.mean())
+        out[f"{prefix}mpjpe_mm_max"] = _num(m.max())
         out[f"{prefix}frames_over_150mm"] = int(np.sum(m > 150.0))
-        out[f"{prefix}pa_mpjpe_mm"] = _num(np.nanmean(pa_mpjpe_mm(p, tr)))
-        out[f"{prefix}offset_free_mpjpe_mm"] = _num(np.nanmean(offset_free_mpjpe_mm(p, tr, frames)))
-        out[f"{prefix}joint_error_mm"] = {n: _num(np.nanmean(err[:, j])) for j, n in enumerate(common)}
+        out[f"{prefix}pa_mpjpe_mm"] = _num(pa_mpjpe_mm(p, t_ok).mean())
+        out[f"{prefix}offset_free_mpjpe_mm"] = _num(offset_free_mpjpe_mm(p, t_ok, frames[ok]).mean())
+        out[f"{prefix}joint_error_mm"] = {n: _num(err[:, j].mean()) for j, n in enumerate(common)}
         if {"l_shoulder", "r_shoulder"} <= set(names):
-            ang = lower_limb_flexion_rad(arr, names)
+            sel = [i for i, n in enumerate(names)
+                   if n in ("l_hip", "r_hip", "l_shoulder", "r_shoulder") or n.endswith(("knee", "ankle", "toe", "heel"))]
+            full = np.isfinite(arr[:, sel]).all(axis=(1, 2))
+            ang = np.full((arr.shape[0], len(FLEXION_NAMES)), np.nan)
+            if full.any():
+                ang[full] = lower_limb_flexion_rad(arr[full][:, sel], [names[i] for i in sel])
             rm = angle_rmse_deg(ang, t_ang)
             out[f"{prefix}flexion_rmse_deg"] = {k: _num(v) for k, v in zip(FLEXION_NAMES, rm)}
             out[f"{prefix}flexion_rmse_deg_mean"] = _num(np.nanmean(rm)) if np.isfinite(rm).any() else None
