@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-opensim = pytest.importorskip("opensim")
+opensim = pytest.importorskip("opensim", reason="the opensim package (the bench extra: pip install -e '.[bench]') is not installed")
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import peers
