@@ -15,7 +15,7 @@ from collections.abc import Iterable, Iterator
 import cv2
 import numpy as np
 
-__all__ = ["smooth_masks", "keypoint_box", "subject_mask", "skeleton_region", "MEDIAPIPE_BONES"]
+__all__ = ["fill_between", "smooth_masks", "keypoint_box", "subject_mask", "skeleton_region", "MEDIAPIPE_BONES"]
 
 #: Landmark pairs (MediaPipe 33 indices) drawn by :func:`skeleton_region`: arms and hands, trunk
 #: outline, legs and feet, shoulders to ears.
@@ -37,11 +37,16 @@ def smooth_masks(probabilities: Iterable[np.ndarray], threshold: float = 0.5) ->
     for p in probabilities:
         nxt = np.asarray(p) > threshold
         if cur is not None:
-            out = cur if prev is None else cur | (prev & nxt)
-            yield out.astype(np.uint8)
+            yield fill_between(prev, cur, nxt).astype(np.uint8)
         prev, cur = cur, nxt
     if cur is not None:
         yield cur.astype(np.uint8)
+
+
+def fill_between(prev: np.ndarray | None, cur: np.ndarray, nxt: np.ndarray | None) -> np.ndarray:
+    """Frame ``cur``'s bool mask (H, W) with the pixels that both neighbours hold added (a neighbour
+    that is None, at either end of the video, adds nothing)."""
+    return cur if prev is None or nxt is None else cur | (prev & nxt)
 
 
 def keypoint_box(keypoints, image_size: tuple[int, int], *, min_confidence: float = 0.3,

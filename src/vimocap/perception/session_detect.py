@@ -52,7 +52,7 @@ from vimocap._files import write_atomic_bytes, write_atomic_text
 from vimocap._validate import check_choice, check_int, check_number, check_unique_names
 from vimocap.perception.background import OfflineBackgroundConfig, offline_background_masks
 from vimocap.perception.landmarks import SWAP_ARMS, SWAP_LEGS, swap_names
-from vimocap.perception.masks import keypoint_box, skeleton_region, subject_mask
+from vimocap.perception.masks import fill_between, keypoint_box, skeleton_region, subject_mask
 from vimocap.perception.mediapipe_pose import DetectorUnavailable, MediaPipeConfig, MediaPipePose, check_models
 from vimocap.session.format import Session
 from vimocap.session.io import load_cameras, load_session, update_cameras
@@ -60,7 +60,7 @@ from vimocap.session.timing import camera_frame_numbers
 from vimocap.vision.camera import triangulate
 from vimocap.vision.keypoint_swaps import correct_left_right_swaps
 from vimocap.vision.keypoints import MEDIAPIPE_33
-from vimocap.vision.observations import choose_alignment, fit_camera_to_image, read_video_frames
+from vimocap.vision.observations import choose_alignment, fit_camera_to_image, read_mask, read_video_frames
 
 log = logging.getLogger(__name__)
 
@@ -246,20 +246,22 @@ def _run_camera(job: _Job, report: Callable[[str, int, int | None], None] | None
     while records and not _mask_path(masks, records[-1]["frame"]).is_file():
         records.pop()
     start = len(records)
+    detected = sum(r["keypoints"] is not None for r in records)
     t0 = time.perf_counter()
-    with open(state, "w", encoding="utf-8") as fh:
+    with open(state, "w", encoding="utf-8") as fh:  # the trusted records again, then the new ones
         for rec in records:
             fh.write(json.dumps(rec) + "\n")
         fh.flush()
 
-    def emit(n: int, mask: np.ndarray, kp: np.ndarray | None) -> None:
-        _write_mask(masks, n, mask)
-        fh.write(json.dumps({"frame": n, "keypoints": _keypoint_list(kp)}) + "\n")
-        fh.flush()
-        if report is not None:
-            report(job.name, n + 1, None)
+        def emit(n: int, mask: np.ndarray, kp: np.ndarray | None) -> None:
+            nonlocal detected
+            _write_mask(masks, n, mask)
+            fh.write(json.dumps({"frame": n, "keypoints": _keypoint_list(kp)}) + "\n")
+            fh.flush()
+            detected += _keypoint_list(kp) is not None
+            if report is not None:
+                report(job.name, n + 1, None)
 
-    with open(state, "a", encoding="utf-8") as fh:
         n_frames = start
         if job.detector == "mediapipe":
             cfg = job.config
@@ -269,13 +271,14 @@ def _run_camera(job: _Job, report: Callable[[str, int, int | None], None] | None
                     d = det.detect(frame)
                     nxt = (n, d.probability > cfg.mask_threshold, d.keypoints if d.found else None)
                     if cur is not None:
-                        _emit_smoothed(emit, prev, cur, nxt, frame.shape, cfg)
+                        _emit_smoothed(emit, prev, cur, nxt, cfg)
                     prev, cur = cur, nxt
                     n_frames = n + 1
                 if cur is not None:
-                    _emit_smoothed(emit, prev, cur, None, None, cfg)
+                    _emit_smoothed(emit, prev, cur, None, cfg)
         else:
-            n_total = sum(1 for _ in read_video_frames(job.video))
+            # the container's frame count spreads the learnt frames; decoding is the fallback where it has none
+            n_total = _frame_count(job.video) or sum(1 for _ in read_video_frames(job.video))
             gen = offline_background_masks(lambda: read_video_frames(job.video), n_total, job.config.background)
             for n, m in enumerate(gen):
                 if n >= start:
@@ -284,9 +287,7 @@ def _run_camera(job: _Job, report: Callable[[str, int, int | None], None] | None
         if n_frames == 0:
             raise ValueError(f"{job.video}: camera {job.name!r}: no frame could be decoded (a damaged or "
                              f"unsupported video?)")
-        records, _ = _read_state(state)
-        detected = [r["frame"] for r in records if r["keypoints"] is not None]
-        done = {"done": True, "frames": len(records), "detected": len(detected),
+        done = {"done": True, "frames": n_frames, "detected": detected,
                 "seconds": round(time.perf_counter() - t0, 3)}
         fh.write(json.dumps(done) + "\n")
         fh.flush()
@@ -294,11 +295,10 @@ def _run_camera(job: _Job, report: Callable[[str, int, int | None], None] | None
     return done
 
 
-def _emit_smoothed(emit, prev, cur, nxt, shape, cfg: DetectConfig) -> None:
+def _emit_smoothed(emit, prev, cur, nxt, cfg: DetectConfig) -> None:
     """The centred fill of :func:`~vimocap.perception.masks.smooth_masks` for ``cur``, then the subject's blobs."""
     n, m, kp = cur
-    if prev is not None and nxt is not None:
-        m = m | (prev[1] & nxt[1])
+    m = fill_between(None if prev is None else prev[1], m, None if nxt is None else nxt[1])
     h, w = m.shape
     emit(n, _subject(m, kp, (w, h), cfg), kp)
 
@@ -480,8 +480,6 @@ def _redetect(session, names, tracks, results, off, fitted, config: DetectConfig
                     results[n]["redetected"].append(f)
                 else:
                     tracks[n][f] = _keypoint_array(None)
-                    from vimocap.vision.observations import read_mask
-
                     mask = subject_mask(read_mask(_mask_path(mask_dir, f)), _box(lo, hi, size, 0.0, (W, H)), clip)
                     results[n]["dropped"].append(f)
                 _write_mask(mask_dir, f, mask)
