@@ -28,8 +28,8 @@ import vimocap
 from vimocap.batch import run_batch
 from vimocap.pipeline import PipelineConfig
 from vimocap.synth import SynthConfig, synthesize
-from vimocap.tracking.run import TrackConfig
-from vimocap.tracking.session_inputs import InputConfig
+from vimocap.stages.track import TrackConfig
+from vimocap.session.inputs import InputConfig
 
 
 def main() -> None:

@@ -4,7 +4,7 @@ each) against MediaPipe called directly on the same frames, in one run, the mach
 - ``direct``: per camera, a worker process decodes the video (OpenCV), converts each frame to RGB
   and calls ``mediapipe.solutions.pose.Pose(model_complexity=1, enable_segmentation=True).process``,
   reading its landmarks and segmentation mask as arrays; nothing is kept or written. The cameras run in as many processes as ``vimocap detect`` uses.
-- ``vimocap``: :func:`vimocap.perception.session_detect.detect_session` into a fresh session:
+- ``vimocap``: :func:`vimocap.stages.detect.detect_session` into a fresh session:
   the same decoding and detector, plus masks (threshold, centred smoothing, the subject's blobs),
   PNG and state writes, the cross-camera subject check and swap fix, the keypoint files and the
   session.toml update.
@@ -71,7 +71,7 @@ def main(argv=None) -> None:
     ap.add_argument("--data", default=str(_data()))
     ap.add_argument("--repeat", type=int, default=1, help="runs of each, interleaved; the best is reported")
     args = ap.parse_args(argv)
-    from vimocap.perception.session_detect import DetectConfig, detect_session
+    from vimocap.stages.detect import DetectConfig, detect_session
 
     data = Path(args.data).resolve()
     cores = len(os.sched_getaffinity(0))

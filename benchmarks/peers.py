@@ -52,7 +52,7 @@ from vimocap.evaluate.mesh_eval import (
 from vimocap.geometry.quaternions import matrix_to_quat
 from vimocap.geometry.rotations import geodesic_angle
 from vimocap.results.format import load_result
-from vimocap.tracking.session_inputs import InputConfig, load_inputs
+from vimocap.session.inputs import InputConfig, load_inputs
 
 log = logging.getLogger("peers")
 

@@ -44,8 +44,8 @@ from vimocap.evaluate.result_eval import evaluate_result
 from vimocap.pipeline import PipelineConfig, process_session
 from vimocap.results.smooth import SmoothConfig, smooth_result_folder
 from vimocap.synth import SynthConfig, builtin_clip_names, synthesize
-from vimocap.tracking.run import TrackConfig
-from vimocap.tracking.session_inputs import InputConfig
+from vimocap.stages.track import TrackConfig
+from vimocap.session.inputs import InputConfig
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -99,8 +99,8 @@ def prepare_session(clip, sdir, args) -> dict:
                            garment=args.garment, setting=args.scene), sdir, progress=False, overwrite=True)
     info = {"synth_seconds": time.perf_counter() - t0, "body": args.body}
     if human:
-        from vimocap.perception.session_detect import detect_session
-        from vimocap.sync.session_sync import sync_session
+        from vimocap.stages.detect import detect_session
+        from vimocap.stages.sync import sync_session
 
         info["truth_inputs"] = check_no_truth_inputs(sdir)
         # the documented order (docs/synth-human.md): sync (audio), so that detect can check the

@@ -26,8 +26,8 @@ pytest.importorskip("dask.distributed")
 from vimocap.batch import BATCH_FILE, LOCK_FILE, local_cluster, plan_batch, run_batch  # noqa: E402
 from vimocap.pipeline import SUMMARY_FILE, PipelineConfig, finished, process_session  # noqa: E402
 from vimocap.results.format import RESULT_FILE, load_result  # noqa: E402
-from vimocap.tracking.run import TrackConfig, track_session  # noqa: E402
-from vimocap.tracking.session_inputs import InputConfig  # noqa: E402
+from vimocap.stages.track import TrackConfig, track_session  # noqa: E402
+from vimocap.session.inputs import InputConfig  # noqa: E402
 
 # edges=None: no chamfer term. OpenCV 5.1's cv2.distanceTransform(DIST_MASK_PRECISE), which makes the
 # edge-distance maps, is not deterministic (a few pixels differ by an ulp from call to call), and that

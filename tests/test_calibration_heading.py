@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vimocap.calibration.session_calib import _quadratic_min
+from vimocap.stages.calibrate import _quadratic_min
 
 
 @settings(max_examples=50)

@@ -18,7 +18,7 @@ from hypothesis.extra.numpy import arrays
 from vimocap.cli.main import main
 from vimocap.perception import keypoint_box, mediapipe_to_coco17, smooth_masks, subject_mask, swap_names
 from vimocap.perception.background import OfflineBackgroundConfig, offline_background_masks
-from vimocap.perception.session_detect import DetectConfig, _read_state, _run_camera, detect_session
+from vimocap.stages.detect import DetectConfig, _read_state, _run_camera, detect_session
 from vimocap.session.io import load_session
 from vimocap.vision.keypoint_swaps import left_right_permutation
 from vimocap.vision.keypoints import COCO_17, MEDIAPIPE_33, read_keypoints, read_mediapipe_json
@@ -187,7 +187,7 @@ def test_background_detection_of_a_session_names_its_masks_and_resumes(tmp_path)
 def test_an_interrupted_camera_resumes_after_its_last_frame(tmp_path):
     frames, _ = _textured_scene(np.random.default_rng(3), n=20, still=3)
     _write_video(tmp_path / "v.mp4", frames)
-    from vimocap.perception.session_detect import _Job
+    from vimocap.stages.detect import _Job
 
     job = _Job("a", str(tmp_path / "v.mp4"), str(tmp_path / "masks"), str(tmp_path / "a.jsonl"), "background",
                DetectConfig(detector="background"))
@@ -361,7 +361,7 @@ def test_nobody_in_any_frame_is_an_error_naming_the_camera_and_frames(mediapipe,
 
 
 def test_keypoint_files_written_by_detect_read_back_as_written(mediapipe, demo_clip, tmp_path):
-    from vimocap.perception.session_detect import _write_keypoints
+    from vimocap.stages.detect import _write_keypoints
 
     rng = np.random.default_rng(5)
     track = rng.uniform(0, 1000, size=(3, 33, 3))
@@ -393,7 +393,7 @@ def test_a_second_detect_run_skips_and_overwrite_redoes(detected_plain, capsys):
 
 
 def test_masks_of_another_size_and_keypoints_of_another_video_are_refused_naming_them(detected_plain, tmp_path):
-    from vimocap.tracking.session_inputs import InputConfig, load_inputs
+    from vimocap.session.inputs import InputConfig, load_inputs
 
     bad = tmp_path / "bad"
     shutil.copytree(detected_plain, bad)
@@ -482,7 +482,7 @@ def test_track_detects_first_where_a_camera_has_neither_masks_nor_keypoints(medi
     import logging
 
     folder = _demo_session(demo_clip, "track")
-    with caplog.at_level(logging.WARNING, logger="vimocap.tracking.run"):
+    with caplog.at_level(logging.WARNING, logger="vimocap.stages.track"):
         assert main(["track", str(folder), "--mode", "video", "--keypoints", "0.5", "--out", str(tmp_path / "r"),
                      "--particles", "30", "--layers", "2", "--refine-particles", "0", "--width", "100",
                      "--step", "4", "--no-progress"]) == 0
@@ -550,7 +550,7 @@ def test_subject_mask_matches_the_scipy_reference(mask, x0, y0, w, h, grow):
 
 
 def test_a_view_on_someone_else_is_flagged_with_where_the_others_see_the_subject():
-    from vimocap.perception.session_detect import _consistent_views
+    from vimocap.stages.detect import _consistent_views
 
     cams = _ring()
     X = _stick_figure()

@@ -19,8 +19,8 @@ from vimocap.geometry.quaternions import quat_slerp, quat_to_matrix, resample_qu
 from vimocap.pipeline import PipelineConfig, finished, process_session
 from vimocap.results import load_result, save_result, truth_result
 from vimocap.results.build import virtual_sensor_orientations
-from vimocap.tracking.run import TrackConfig, track_session
-from vimocap.tracking.session_inputs import InputConfig, load_inputs
+from vimocap.stages.track import TrackConfig, track_session
+from vimocap.session.inputs import InputConfig, load_inputs
 
 TINY = TrackConfig(particles=40, layers=3, init_refine=2, checkpoint_every=3,
                    inputs=InputConfig(working_width=80, step=4))
@@ -140,7 +140,7 @@ def test_a_heading_turned_off_is_turned_back_by_a_tracking_pass(processed, tmp_p
     """refine_heading_by_tracking: the session's R_WI turned 8 deg about the vertical; one
     hybrid pass learning the shared heading correction turns it back by more than 2 deg (the
     right way), writes it into [calibration] and keeps the rest of the section."""
-    from vimocap.calibration.session_calib import refine_heading_by_tracking
+    from vimocap.stages.calibrate import refine_heading_by_tracking
     from vimocap.geometry.euler import rot_z
     from vimocap.session import load_session
     from vimocap.session.format import CalibrationResults
@@ -302,7 +302,7 @@ def test_calibrate_session_cli_shorthand_writes_R_WI(processed, tmp_path, capsys
 
 
 def test_sound_source_from_video_is_near_the_clap(processed):
-    from vimocap.sync.source_estimate import sound_source_from_video
+    from vimocap.stages.source import sound_source_from_video
 
     p = sound_source_from_video(processed[0])
     assert np.linalg.norm(p - np.array(processed[3]["clap"]["position_W"])) < 0.6

@@ -18,8 +18,8 @@ from vimocap.cli.main import main
 from vimocap.results.format import RESULT_FILE
 from vimocap.session.format import SyncResults
 from vimocap.session.io import update_sync
-from vimocap.tracking.run import TrackConfig, track_session
-from vimocap.tracking.session_inputs import InputConfig, load_inputs
+from vimocap.stages.track import TrackConfig, track_session
+from vimocap.session.inputs import InputConfig, load_inputs
 
 LOCK_FILE = ".vimocap.lock"
 

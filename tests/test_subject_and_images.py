@@ -16,8 +16,8 @@ from vimocap.cli.main import main
 from vimocap.evaluate.image_eval import image_agreement
 from vimocap.results import truth_result
 from vimocap.session.io import load_session, load_subject_model
-from vimocap.tracking.run import TrackConfig, track_session
-from vimocap.tracking.session_inputs import InputConfig, load_inputs
+from vimocap.stages.track import TrackConfig, track_session
+from vimocap.session.inputs import InputConfig, load_inputs
 
 TINY_VIDEO = TrackConfig(mode="video", particles=40, layers=3, init_refine=2, checkpoint_every=0,
                          refine_particles=20, refine_layers=2, inputs=InputConfig(working_width=120, step=10))

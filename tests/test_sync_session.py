@@ -10,7 +10,7 @@ import pytest
 from vimocap.cli.main import main
 from vimocap.session.io import load_session
 from vimocap.synth import SynthConfig, synthesize
-from vimocap.sync.session_sync import sync_session
+from vimocap.stages.sync import sync_session
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +60,7 @@ def test_cli_shorthand_and_errors(session_dir, capsys):
 def test_clap_association_ignores_weak_onsets_that_line_up_with_a_punch():
     """A punch after the clap is seen by both forearms like a clap; a faint speech onset that
     happens to sit at (punch time - clap gap) must not make the punch the clap."""
-    from vimocap.sync.session_sync import _associate
+    from vimocap.stages.sync import _associate
 
     audio = np.array([0.535, 1.142, 1.679, 3.67])
     strength = np.array([0.03, 1.0, 0.03, 0.05])

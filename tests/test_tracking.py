@@ -202,7 +202,7 @@ def test_refine_config_is_checked():
         TrackerConfig(refine_particles=1)
     with pytest.raises(ValueError, match="refine_spread"):
         TrackerConfig(refine_particles=10, refine_spread=0.0)
-    from vimocap.tracking.run import TrackConfig
+    from vimocap.stages.track import TrackConfig
 
     for bad in ({"refine_particles": 60.0}, {"refine_layers": -1}, {"refine_particles": 1}):
         with pytest.raises(ValueError, match="refine_"):
@@ -289,7 +289,7 @@ def test_twist_prior_measures_the_turn_about_the_bone_whatever_the_swing():
         TrackerConfig(twist_centres=(("r_shoulder",),))
     with pytest.raises(ValueError, match="twist_centres"):
         TrackerConfig(twist_centres=(("r_shoulder", float("nan")),))
-    from vimocap.tracking.run import TrackConfig
+    from vimocap.stages.track import TrackConfig
 
     with pytest.raises(ValueError, match="twist_centres_deg"):
         TrackConfig(twist_centres_deg={"r_shoulder": "a lot"})
@@ -363,7 +363,7 @@ def test_the_first_pose_search_keeps_the_best_of_its_restarts():
     for bad in (0, 1.5, True):
         with pytest.raises(ValueError, match="restarts"):
             initial_pose(trk, frames[0], 0, restarts=bad)
-    from vimocap.tracking.run import TrackConfig
+    from vimocap.stages.track import TrackConfig
 
     with pytest.raises(ValueError, match="init_restarts"):
         TrackConfig(init_restarts=0)
@@ -423,7 +423,7 @@ def test_the_track_and_batch_commands_pass_the_twist_motion_weight():
 
     from vimocap.cli import batch
     from vimocap.cli.track import add_parser, config_from_args
-    from vimocap.tracking.run import TrackConfig
+    from vimocap.stages.track import TrackConfig
 
     ap = argparse.ArgumentParser()
     add_parser(ap.add_subparsers())
@@ -478,7 +478,7 @@ def test_the_twist_motion_prior_measures_each_named_joints_turn_since_the_refere
 
 
 def test_twist_motion_prior_config_is_checked():
-    from vimocap.tracking.run import TrackConfig
+    from vimocap.stages.track import TrackConfig
 
     for bad in ((("r_shoulder",),), (("r_shoulder", 0.0),), (("r_shoulder", float("nan")),), 3):
         with pytest.raises(ValueError, match="twist_motion_std"):

@@ -23,8 +23,8 @@ import numpy as np
 
 from vimocap.pipeline import PipelineConfig, process_session
 from vimocap.results.format import write_atomic_bytes
-from vimocap.tracking.run import TrackConfig
-from vimocap.tracking.session_inputs import InputConfig
+from vimocap.stages.track import TrackConfig
+from vimocap.session.inputs import InputConfig
 
 log = logging.getLogger(__name__)
 

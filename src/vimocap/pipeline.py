@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from vimocap.results.format import RESULT_FILE, load_result, write_atomic_bytes
-from vimocap.tracking.run import TrackConfig, track_session
+from vimocap.stages.track import TrackConfig, track_session
 
 log = logging.getLogger(__name__)
 
@@ -31,9 +31,9 @@ class PipelineConfig:
     configuration (its ``mode`` is replaced per run). resync / recalibrate: redo those stages even
     when the session has them. calibrate: estimate R_WI (False: keep the session's / identity).
     source_from_video: place the clap at the subject (silhouettes) and re-synchronise without the
-    sound's propagation delay (:mod:`vimocap.sync.source_estimate`). heading_pass: after the
+    sound's propagation delay (:mod:`vimocap.stages.source`). heading_pass: after the
     heading search, refine ``R_WI``'s heading by one hybrid tracking pass at every second frame
-    (:func:`vimocap.calibration.session_calib.refine_heading_by_tracking`; only when the
+    (:func:`vimocap.stages.calibrate.refine_heading_by_tracking`; only when the
     calibration stage runs and the session has tracking IMUs)."""
 
     modes: tuple[str, ...] = ("hybrid",)
@@ -57,10 +57,10 @@ def process_session(session_folder, out, config: PipelineConfig = PipelineConfig
                     progress: bool = False) -> dict:
     """Run the stages on one session; returns (and writes to ``<out>/summary.json``) a summary:
     per stage its seconds and results, per mode the evaluation without the per-frame series."""
-    from vimocap.calibration.session_calib import calibrate_session
+    from vimocap.stages.calibrate import calibrate_session
     from vimocap.evaluate.result_eval import evaluate_result
     from vimocap.session.io import load_session
-    from vimocap.sync.session_sync import sync_session
+    from vimocap.stages.sync import sync_session
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -70,7 +70,7 @@ def process_session(session_folder, out, config: PipelineConfig = PipelineConfig
     if session.sync is None or config.resync:
         sync = sync_session(session_folder)
         if config.source_from_video:
-            from vimocap.sync.source_estimate import sound_source_from_video
+            from vimocap.stages.source import sound_source_from_video
 
             # the first pass pairs the frames; the second removes the propagation delay
             source = sound_source_from_video(session_folder)
@@ -88,7 +88,7 @@ def process_session(session_folder, out, config: PipelineConfig = PipelineConfig
     if config.calibrate and (cal is None or cal.R_WI is None or config.recalibrate):
         cal = calibrate_session(session_folder)
         if config.heading_pass and any(e.role == "tracking" for e in session.imus):
-            from vimocap.calibration.session_calib import refine_heading_by_tracking
+            from vimocap.stages.calibrate import refine_heading_by_tracking
 
             cal = refine_heading_by_tracking(session_folder, config.track)
         summary["stages"]["calibrate"] = {"seconds": time.perf_counter() - t1, "ran": True}

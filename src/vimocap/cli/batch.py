@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import json
 
-from vimocap.tracking.run import TrackConfig
-from vimocap.tracking.session_inputs import InputConfig
+from vimocap.stages.track import TrackConfig
+from vimocap.session.inputs import InputConfig
 from vimocap.tracking.tracker import MODES
 
 

@@ -139,7 +139,7 @@ def _run_session(args, folder: Path) -> int:
 
     from vimocap.session.format import CalibrationResults
     from vimocap.session.io import load_cameras, load_session, update_calibration
-    from vimocap.tracking.session_inputs import InputConfig, load_inputs
+    from vimocap.session.inputs import InputConfig, load_inputs
     from vimocap.vision.calib_io import save_calibration
 
     if args.keypoints or args.names:

@@ -1,6 +1,6 @@
 """``vimocap calibrate SESSION`` (short for ``vimocap calibrate session SESSION``): ``R_WI`` and
 ``R_BS`` of a synchronised session, stored in its ``[calibration]`` section with their residuals
-(:func:`vimocap.calibration.session_calib.calibrate_session`)."""
+(:func:`vimocap.stages.calibrate.calibrate_session`)."""
 
 from __future__ import annotations
 
@@ -38,14 +38,14 @@ def rewrite_argv(argv: list[str]) -> list[str]:
 
 
 def run(args) -> int:
-    from vimocap.calibration.session_calib import calibrate_session
+    from vimocap.stages.calibrate import calibrate_session
 
     cal = calibrate_session(args.session, result=args.from_result, frames=args.frames,
                             include_validation=args.include_validation)
     if args.heading_pass:
-        from vimocap.calibration.session_calib import refine_heading_by_tracking
-        from vimocap.tracking.run import TrackConfig
-        from vimocap.tracking.session_inputs import InputConfig
+        from vimocap.stages.calibrate import refine_heading_by_tracking
+        from vimocap.stages.track import TrackConfig
+        from vimocap.session.inputs import InputConfig
 
         cal = refine_heading_by_tracking(args.session, TrackConfig(inputs=InputConfig(step=2)))
     d = dict(cal.details)

@@ -1,9 +1,9 @@
-"""``vimocap detect SESSION``: :func:`vimocap.perception.session_detect.detect_session`, person masks and
+"""``vimocap detect SESSION``: :func:`vimocap.stages.detect.detect_session`, person masks and
 2D keypoints of every camera from its video, written into the session and named in its session.toml."""
 
 from __future__ import annotations
 
-from vimocap.perception.session_detect import DETECTORS, DetectConfig, detect_session
+from vimocap.stages.detect import DETECTORS, DetectConfig, detect_session
 
 
 def add_parser(sub) -> None:

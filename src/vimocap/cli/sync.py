@@ -46,7 +46,7 @@ def rewrite_argv(argv: list[str]) -> list[str]:
 
 
 def run_session(args) -> int:
-    from vimocap.sync.session_sync import sync_session
+    from vimocap.stages.sync import sync_session
 
     res = sync_session(args.session, source_position=args.source, clap_sensors=args.clap_sensors)
     if args.json:

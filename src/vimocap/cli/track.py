@@ -1,9 +1,9 @@
-"""``vimocap track SESSION --mode hybrid|video|imu --out RESULT``: :func:`vimocap.tracking.run.track_session`."""
+"""``vimocap track SESSION --mode hybrid|video|imu --out RESULT``: :func:`vimocap.stages.track.track_session`."""
 
 from __future__ import annotations
 
-from vimocap.tracking.run import INIT_METHODS, SUBJECT_METHODS, TrackConfig, track_session
-from vimocap.tracking.session_inputs import InputConfig
+from vimocap.stages.track import INIT_METHODS, SUBJECT_METHODS, TrackConfig, track_session
+from vimocap.session.inputs import InputConfig
 from vimocap.tracking.tracker import MODES
 
 

@@ -45,7 +45,7 @@ def image_agreement(result, session=None) -> dict | None:
     ``min``, ``max``, ``count`` over cameras and frames), the same ``per_camera``, and ``per_frame``
     series (the mean over cameras of each frame; NaN-free frames only)."""
     from vimocap.session.io import load_session
-    from vimocap.tracking.session_inputs import InputConfig, load_inputs
+    from vimocap.session.inputs import InputConfig, load_inputs
     from vimocap.vision.render import project_capsules, render_silhouettes
 
     if not isinstance(result, TrackingResult):

@@ -39,7 +39,7 @@ def _num(x) -> float | None:
 def measured_orientations(session, names, times) -> tuple[np.ndarray, np.ndarray]:
     """(T, n, 3, 3) measured ``R_IS`` of sensors ``names`` at reference-clock ``times`` (T,) and a
     (T,) mask of the times every one of them covers (NaN-free rows)."""
-    from vimocap.tracking.session_inputs import read_sensor_recordings
+    from vimocap.session.inputs import read_sensor_recordings
 
     if session.sync is None or session.sync.imu_offset is None:
         raise ValueError(f"{session.folder}: no [sync] imu_offset: run 'vimocap sync {session.folder}' first")

@@ -6,8 +6,8 @@
   cameras without a detector.
 - :mod:`vimocap.perception.masks`: masks over time (centred smoothing) and the subject's blobs.
 - :mod:`vimocap.perception.landmarks`: MediaPipe -> COCO-17, the names the swap fix pairs.
-- :mod:`vimocap.perception.session_detect`: ``vimocap detect``, a session's cameras end to end (a
-  workflow over a session folder: not imported here, so the algorithms above import no session code).
+
+The session workflow (``vimocap detect``) is :mod:`vimocap.stages.detect`, a layer above.
 """
 
 from vimocap.perception.background import OfflineBackgroundConfig, offline_background_masks

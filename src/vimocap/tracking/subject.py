@@ -65,7 +65,7 @@ def keypoint_pose(inputs, keypoints, model: BodyModel | None = None, *, x0=None,
 
 def fit_subject(inputs, *, init_frames=(0, 3, 6, 9), shape_frames: int = 4, shape_span: int = 100,
                 max_error_px: float = 25.0, rng=None) -> SubjectFit:
-    """Fit the subject of ``inputs`` (:class:`~vimocap.tracking.session_inputs.SessionInputs` with
+    """Fit the subject of ``inputs`` (:class:`~vimocap.session.inputs.SessionInputs` with
     keypoints in every camera) as in the module docstring. ``max_error_px``: the triangulation's
     outlier limit in the videos' full-resolution pixels (converted to working pixels here).
     Raises ValueError where the session has no keypoints or too few cameras see the subject."""

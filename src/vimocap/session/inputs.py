@@ -31,7 +31,7 @@ from vimocap.geometry.quaternions import quat_to_matrix, resample_quaternions
 from vimocap.session.format import Session
 from vimocap.session.io import load_cameras, load_session, load_subject_model
 from vimocap.session.timing import camera_frame_numbers
-from vimocap.tracking.init import correct_left_right_swaps
+from vimocap.vision.keypoint_swaps import correct_left_right_swaps
 from vimocap.vision.camera import calibration_warnings
 from vimocap.vision.energy import FrameObservation
 from vimocap.vision.observations import (

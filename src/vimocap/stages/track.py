@@ -1,6 +1,6 @@
 """Tracking a whole session into a RESULT folder, with checkpoints (``vimocap track``).
 
-:func:`track_session` reads the session (:mod:`vimocap.tracking.session_inputs`), fits the
+:func:`track_session` reads the session (:mod:`vimocap.session.inputs`), fits the
 subject's size and shape to its keypoints where the session names no body model
 (:mod:`vimocap.tracking.subject`), finds the first pose (that fit, or a coarse search,
 :mod:`vimocap.tracking.start`), tracks every frame and writes the RESULT
@@ -44,7 +44,7 @@ from vimocap.results.smooth import average_poses
 from vimocap.session.format import Session
 from vimocap.session.io import load_session
 from vimocap.tracking.annealing import AnnealingConfig
-from vimocap.tracking.session_inputs import InputConfig, SessionInputs, load_inputs
+from vimocap.session.inputs import InputConfig, SessionInputs, load_inputs
 from vimocap.tracking.start import initial_pose
 from vimocap.tracking.subject import fit_subject, keypoint_pose
 from vimocap.tracking.tracker import MODES, FrameInput, Tracker, TrackerConfig
@@ -279,7 +279,7 @@ def _detect_where_needed(session_folder, config: TrackConfig, progress: bool) ->
     ``masks="auto"`` and the images in use): what a session of raw videos needs."""
     if config.mode == "imu" or config.inputs.masks != "auto":
         return
-    from vimocap.perception.session_detect import cameras_to_detect, detect_session
+    from vimocap.stages.detect import cameras_to_detect, detect_session
     from vimocap.session.io import load_session
 
     todo = cameras_to_detect(load_session(session_folder, check_calibration=False))

@@ -21,7 +21,7 @@ __all__ = ["sound_source_from_video"]
 def sound_source_from_video(session_folder, *, window: float = 1.5, chest_above_centre: float = 0.35,
                             working_width: int = 160) -> np.ndarray:
     """(3,) world position of the clap, m (module docstring). ValueError without [sync] or masks."""
-    from vimocap.tracking.session_inputs import InputConfig, load_inputs
+    from vimocap.session.inputs import InputConfig, load_inputs
     from vimocap.tracking.start import silhouette_centre
 
     inputs = load_inputs(session_folder, InputConfig(working_width=working_width, need_imus=False, edges=None))

@@ -45,7 +45,7 @@ __all__ = ["calibrate_session", "refine_heading_by_tracking", "HEADING_PASS_RATE
 
 def _tilt(session):
     from vimocap.geometry.quaternions import quat_to_matrix
-    from vimocap.tracking.session_inputs import read_sensor_recordings
+    from vimocap.session.inputs import read_sensor_recordings
 
     acc, R = [], []
     for e, rec in zip(session.imus, read_sensor_recordings(session)):
@@ -192,7 +192,7 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
     but biased where the knees are bent or the arms raised). refine (with video_frames > 0): the
     heading is then refined by hybrid annealing at each heading of a grid around it (the video
     poses' own errors bias the first search by up to ~10 degrees; the re-fitted poses do not)."""
-    from vimocap.tracking.session_inputs import InputConfig, load_inputs
+    from vimocap.session.inputs import InputConfig, load_inputs
 
     session = load_session(folder)
     prev = session.calibration
@@ -289,12 +289,12 @@ def refine_heading_by_tracking(folder, track, *, write: bool = True) -> Calibrat
 
     Why: the heading search fits a few frames and sees the heading only through the bent limbs
     there; measured 5-6.4 deg off on four of the six benchmark sessions, where one pass over the
-    recording brings it within ~2 deg. track: the :class:`~vimocap.tracking.run.TrackConfig`
+    recording brings it within ~2 deg. track: the :class:`~vimocap.stages.track.TrackConfig`
     to start from (its budget and inputs)."""
     import dataclasses
     import tempfile
 
-    from vimocap.tracking.run import TrackConfig, track_session
+    from vimocap.stages.track import TrackConfig, track_session
 
     if not isinstance(track, TrackConfig):
         raise ValueError(f"track: expected a TrackConfig, got {type(track).__name__}")
