@@ -28,7 +28,9 @@ import vimocap
 from vimocap.batch import run_batch
 from vimocap.pipeline import PipelineConfig
 from vimocap.synth import SynthConfig, synthesize
-from vimocap.stages.track import TrackConfig
+from vimocap.stages.track import FirstPoseConfig, TrackConfig
+from vimocap.tracking.annealing import AnnealingConfig
+from vimocap.tracking.config import TrackerConfig
 from vimocap.session.inputs import InputConfig
 
 
@@ -52,9 +54,14 @@ def main() -> None:
     if any(w < 1 for w in args.workers):
         ap.error("--workers must be positive")
 
-    config = PipelineConfig(modes=("hybrid",), track=TrackConfig(
-        particles=args.particles, layers=args.layers, init_refine=2,
-        inputs=InputConfig(working_width=args.working_width, step=args.step)))
+    config = PipelineConfig(
+        modes=("hybrid",),
+        track=TrackConfig(
+            tracker=TrackerConfig(annealing=AnnealingConfig(particles=args.particles, layers=args.layers)),
+            first_pose=FirstPoseConfig(refine=2),
+            inputs=InputConfig(working_width=args.working_width, step=args.step),
+        ),
+    )
     root = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="vimocap-bench-batch-"))
     root.mkdir(parents=True, exist_ok=True)
     try:

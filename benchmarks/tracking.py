@@ -45,6 +45,9 @@ from vimocap.pipeline import PipelineConfig, process_session
 from vimocap.results.smooth import SmoothConfig, smooth_result_folder
 from vimocap.synth import SynthConfig, builtin_clip_names, synthesize
 from vimocap.stages.track import TrackConfig
+from vimocap.tracking.annealing import AnnealingConfig
+from vimocap.tracking.config import ImuHandlingConfig, RefinementConfig, TrackerConfig, TwistMotionConfig
+from vimocap.vision.energy import EnergyWeights
 from vimocap.session.inputs import InputConfig
 
 REPO = Path(__file__).resolve().parents[1]
@@ -125,8 +128,12 @@ def main() -> None:
     ap.add_argument("--layers", type=int, default=TrackConfig.layers)
     ap.add_argument("--refine-particles", type=int, default=TrackConfig.refine_particles)
     ap.add_argument("--refine-layers", type=int, default=TrackConfig.refine_layers)
-    ap.add_argument("--keypoints", type=float, default=0.0,
-                    help="weight of the 2D keypoint term (the sessions' COCO-17 detections; default 0: silhouettes only)")
+    ap.add_argument(
+        "--keypoints",
+        type=float,
+        default=0.0,
+        help="weight of the 2D keypoint term (the sessions' COCO-17 detections; default 0: silhouettes only)",
+    )
     ap.add_argument("--twist-motion", type=float, default=TrackConfig.twist_motion_weight,
                     help="weight of the twist motion prior (default %(default)s; 0 off)")
     ap.add_argument("--passes", type=int, choices=(1, 2), default=TrackConfig.passes,
@@ -139,8 +146,12 @@ def main() -> None:
     ap.add_argument("--modes", nargs="+", default=["hybrid", "video"])
     ap.add_argument("--smooth-window", type=float, default=SmoothConfig.window_s,
                     help="also evaluate each result smoothed offline over this window, s (default %(default)s; 0 off)")
-    ap.add_argument("--body", choices=("capsules", "human"), default="capsules",
-                    help="capsules (the tracker's own body) or human (a MakeHuman person; the tracker gets pixels only)")
+    ap.add_argument(
+        "--body",
+        choices=("capsules", "human"),
+        default="capsules",
+        help="capsules (the tracker's own body) or human (a MakeHuman person; the tracker gets pixels only)",
+    )
     ap.add_argument("--person", type=int, default=1, help="--body human: MakeHuman person 0-5 (default 1, F2_average)")
     ap.add_argument("--garment", choices=("none", "tights", "skirt"), default="none")
     ap.add_argument("--scene", choices=("room", "outdoor"), default="room")
@@ -150,20 +161,39 @@ def main() -> None:
     ap.add_argument("--out", default=None, help="keep the sessions and results here (default: a temporary folder)")
     args = ap.parse_args()
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="vimocap-bench-tracking-"))
-    track = TrackConfig(particles=args.particles, layers=args.layers, refine_particles=args.refine_particles,
-                        refine_layers=args.refine_layers, keypoints=args.keypoints,
-                        twist_motion_weight=args.twist_motion, passes=args.passes, offset_rate=args.offset_rate,
-                        inputs=InputConfig(working_width=args.working_width, step=args.step,
-                                           imu_window=args.imu_window))
-    report = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load_avg_start": os.getloadavg()},
-              "body": args.body, "person": args.person, "garment": args.garment, "scene": args.scene,
-              "cameras": args.cameras, "duration_s": args.duration,
-              "date": time.strftime("%Y-%m-%d"), "particles_x_layers": f"{args.particles}x{args.layers}",
-              "refine_particles_x_layers": f"{args.refine_particles}x{args.refine_layers}",
-              "keypoints": args.keypoints, "twist_motion_weight": args.twist_motion, "passes": args.passes,
-              "offset_rate": args.offset_rate, "imu_window_s": args.imu_window, "velocity_joints": track.velocity_joints,
-              "working_width": args.working_width, "step": args.step, "smooth_window_s": args.smooth_window,
-              "clips": {}}
+    track = TrackConfig(
+        tracker=TrackerConfig(
+            annealing=AnnealingConfig(particles=args.particles, layers=args.layers),
+            refine=RefinementConfig(particles=args.refine_particles, layers=args.refine_layers),
+            energy=EnergyWeights(keypoints=args.keypoints),
+            twist_motion=TwistMotionConfig(weight=args.twist_motion),
+            imu=ImuHandlingConfig(offset_rate=args.offset_rate),
+        ),
+        passes=args.passes,
+        inputs=InputConfig(working_width=args.working_width, step=args.step, imu_window=args.imu_window),
+    )
+    report = {
+        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load_avg_start": os.getloadavg()},
+        "body": args.body,
+        "person": args.person,
+        "garment": args.garment,
+        "scene": args.scene,
+        "cameras": args.cameras,
+        "duration_s": args.duration,
+        "date": time.strftime("%Y-%m-%d"),
+        "particles_x_layers": f"{args.particles}x{args.layers}",
+        "refine_particles_x_layers": f"{args.refine_particles}x{args.refine_layers}",
+        "keypoints": args.keypoints,
+        "twist_motion_weight": args.twist_motion,
+        "passes": args.passes,
+        "offset_rate": args.offset_rate,
+        "imu_window_s": args.imu_window,
+        "velocity_joints": track.velocity_joints,
+        "working_width": args.working_width,
+        "step": args.step,
+        "smooth_window_s": args.smooth_window,
+        "clips": {},
+    }
     for clip in _clips(args.clips):
         name = Path(clip).stem
         sdir = root / name / "session"

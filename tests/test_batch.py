@@ -26,15 +26,23 @@ pytest.importorskip("dask.distributed")
 from vimocap.batch import BATCH_FILE, LOCK_FILE, local_cluster, plan_batch, run_batch  # noqa: E402
 from vimocap.pipeline import SUMMARY_FILE, PipelineConfig, finished, process_session  # noqa: E402
 from vimocap.results.format import RESULT_FILE, load_result  # noqa: E402
-from vimocap.stages.track import TrackConfig, track_session  # noqa: E402
+from vimocap.stages.track import FirstPoseConfig, TrackConfig, track_session  # noqa: E402
+from vimocap.tracking.annealing import AnnealingConfig  # noqa: E402
+from vimocap.tracking.config import TrackerConfig  # noqa: E402
 from vimocap.session.inputs import InputConfig  # noqa: E402
 
 # edges=None: no chamfer term. OpenCV 5.1's cv2.distanceTransform(DIST_MASK_PRECISE), which makes the
 # edge-distance maps, is not deterministic (a few pixels differ by an ulp from call to call), and that
 # makes two runs of the same session differ by ~1e-11 in the poses: bit-for-bit checks need it off.
-CONFIG = PipelineConfig(modes=("hybrid",), track=TrackConfig(
-    particles=40, layers=3, init_refine=2, init_restarts=1, checkpoint_every=10,
-    inputs=InputConfig(working_width=80, step=4, edges=None)))
+CONFIG = PipelineConfig(
+    modes=("hybrid",),
+    track=TrackConfig(
+        tracker=TrackerConfig(annealing=AnnealingConfig(particles=40, layers=3)),
+        first_pose=FirstPoseConfig(refine=2, restarts=1),
+        checkpoint_every=10,
+        inputs=InputConfig(working_width=80, step=4, edges=None),
+    ),
+)
 CLI_TRACK = ["--particles", "40", "--layers", "3", "--init-refine", "2", "--init-restarts", "1",
              "--checkpoint-every", "10",
              "--width", "80", "--step", "4", "--edges", "none"]

@@ -19,11 +19,17 @@ from vimocap.geometry.quaternions import quat_slerp, quat_to_matrix, resample_qu
 from vimocap.pipeline import PipelineConfig, finished, process_session
 from vimocap.results import load_result, save_result, truth_result
 from vimocap.results.build import virtual_sensor_orientations
-from vimocap.stages.track import TrackConfig, track_session
+from vimocap.stages.track import FirstPoseConfig, TrackConfig, track_session
+from vimocap.tracking.annealing import AnnealingConfig
+from vimocap.tracking.config import TrackerConfig
 from vimocap.session.inputs import InputConfig, load_inputs
 
-TINY = TrackConfig(particles=40, layers=3, init_refine=2, checkpoint_every=3,
-                   inputs=InputConfig(working_width=80, step=4))
+TINY = TrackConfig(
+    tracker=TrackerConfig(annealing=AnnealingConfig(particles=40, layers=3)),
+    first_pose=FirstPoseConfig(refine=2),
+    checkpoint_every=3,
+    inputs=InputConfig(working_width=80, step=4),
+)
 
 
 @pytest.fixture(scope="module")
@@ -154,7 +160,11 @@ def test_a_heading_turned_off_is_turned_back_by_a_tracking_pass(processed, tmp_p
     turned = rot_z(np.deg2rad(8.0)) @ truth
     update_calibration(session, CalibrationResults(R_WI=turned, method=cal.method, details=dict(cal.details)))
     before = heading(turned)
-    track = TrackConfig(particles=60, layers=3, init_refine=2, inputs=InputConfig(working_width=120, step=2))
+    track = TrackConfig(
+        tracker=TrackerConfig(annealing=AnnealingConfig(particles=60, layers=3)),
+        first_pose=FirstPoseConfig(refine=2),
+        inputs=InputConfig(working_width=120, step=2),
+    )
     out = refine_heading_by_tracking(session, track)
     after = heading(np.asarray(load_session(session).calibration.R_WI))
     assert after == pytest.approx(heading(np.asarray(out.R_WI)))
@@ -249,7 +259,11 @@ def test_resumed_track_equals_an_uninterrupted_one(processed, tmp_path):
     # the same configuration again does nothing; another one is refused
     assert track_session(session, tmp_path / "part", TINY).frames == full.frames
     with pytest.raises(ValueError, match="another configuration"):
-        track_session(session, tmp_path / "part", TrackConfig(particles=41, layers=3, inputs=TINY.inputs))
+        track_session(
+            session,
+            tmp_path / "part",
+            TrackConfig(tracker=TrackerConfig(annealing=AnnealingConfig(particles=41, layers=3)), inputs=TINY.inputs),
+        )
 
 
 def test_track_cli_needs_a_synchronised_session(processed, tmp_path, capsys):

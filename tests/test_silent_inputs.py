@@ -4,6 +4,7 @@ calibration's, a declared fps that disagrees with the video's, and the like."""
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import shutil
@@ -18,14 +19,23 @@ from vimocap.cli.main import main
 from vimocap.results.format import RESULT_FILE
 from vimocap.session.format import SyncResults
 from vimocap.session.io import update_sync
-from vimocap.stages.track import TrackConfig, track_session
+from vimocap.stages.track import FirstPoseConfig, TrackConfig, track_session
+from vimocap.tracking.annealing import AnnealingConfig
+from vimocap.tracking.config import RefinementConfig, TrackerConfig
 from vimocap.session.inputs import InputConfig, load_inputs
 
 LOCK_FILE = ".vimocap.lock"
 
 #: The cheapest tracking there is: IMU mode from the true first pose, a few frames.
-QUICK = TrackConfig(mode="imu", particles=8, layers=1, refine_particles=0, init_refine=0, init_restarts=1,
-                    init="truth", subject="session", checkpoint_every=2, inputs=InputConfig(working_width=48, step=6))
+QUICK = TrackConfig(
+    tracker=TrackerConfig(
+        mode="imu", annealing=AnnealingConfig(particles=8, layers=1), refine=RefinementConfig(particles=0)
+    ),
+    first_pose=FirstPoseConfig(refine=0, restarts=1, method="truth"),
+    subject="session",
+    checkpoint_every=2,
+    inputs=InputConfig(working_width=48, step=6),
+)
 
 
 @pytest.fixture(scope="module")

@@ -4,6 +4,7 @@ demo through ``vimocap track`` (skipped where ../shared/data is absent)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import shutil
@@ -16,11 +17,19 @@ from vimocap.cli.main import main
 from vimocap.evaluate.image_eval import image_agreement
 from vimocap.results import truth_result
 from vimocap.session.io import load_session, load_subject_model
-from vimocap.stages.track import TrackConfig, track_session
+from vimocap.stages.track import FirstPoseConfig, TrackConfig, track_session
+from vimocap.tracking.annealing import AnnealingConfig
+from vimocap.tracking.config import RefinementConfig, TrackerConfig
 from vimocap.session.inputs import InputConfig, load_inputs
 
-TINY_VIDEO = TrackConfig(mode="video", particles=40, layers=3, init_refine=2, checkpoint_every=0,
-                         refine_particles=20, refine_layers=2, inputs=InputConfig(working_width=120, step=10))
+TINY_VIDEO = TrackConfig(
+    tracker=TrackerConfig(
+        mode="video", annealing=AnnealingConfig(particles=40, layers=3), refine=RefinementConfig(particles=20, layers=2)
+    ),
+    first_pose=FirstPoseConfig(refine=2),
+    checkpoint_every=0,
+    inputs=InputConfig(working_width=120, step=10),
+)
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +70,7 @@ def test_the_subject_is_fitted_to_keypoints_where_the_session_names_no_model(syn
     # its exact shape here: the fitted one (from keypoints with 2 px noise) comes close to it
     # (the real demo below, a clothed person, is where fitting the shape matters)
     fitted = image_agreement(res)
-    plain = track_session(session, tmp_path / "r2", TrackConfig(**{**TINY_VIDEO.__dict__, "subject": "session"}))
+    plain = track_session(session, tmp_path / "r2", dataclasses.replace(TINY_VIDEO, subject="session"))
     assert plain.details["subject"]["method"] == "session" and plain.details["init_method"] == "search"
     assert res.details["subject"]["trunk"] == "model"  # the filled trunk fits this body worse
     assert fitted["silhouette_iou"]["mean"] > 0.65
@@ -76,7 +85,7 @@ def test_the_subject_size_comes_from_the_keypoints_not_the_model_file(synced, tm
     save_model(scale_model(truth, 1.15), session / "subject" / "big.toml")
     text = (session / "session.toml").read_text().replace("[subject]\n", '[subject]\nmodel = "subject/big.toml"\n')
     (session / "session.toml").write_text(text)
-    cfg = TrackConfig(**{**TINY_VIDEO.__dict__, "subject": "keypoints"})
+    cfg = dataclasses.replace(TINY_VIDEO, subject="keypoints")
     res = track_session(session, tmp_path / "r", cfg, stop_after=1)
     assert res.details["subject"]["scale"] == pytest.approx(1 / 1.15, rel=0.04)
     assert standing_height(res.model) == pytest.approx(standing_height(truth), rel=0.04)
@@ -84,7 +93,7 @@ def test_the_subject_size_comes_from_the_keypoints_not_the_model_file(synced, tm
 
 def test_a_run_with_a_fitted_subject_resumes_exactly(synced, tmp_path):
     session = _without_subject(synced, tmp_path / "s")
-    cfg = TrackConfig(**{**TINY_VIDEO.__dict__, "checkpoint_every": 2})
+    cfg = dataclasses.replace(TINY_VIDEO, checkpoint_every=2)
     whole = track_session(session, tmp_path / "whole", cfg)
     part = track_session(session, tmp_path / "part", cfg, stop_after=3)
     assert not part.complete and part.frames == 3
@@ -99,7 +108,7 @@ def test_subject_keypoints_without_keypoints_is_an_error(synced, tmp_path):
     session = _without_subject(synced, tmp_path / "s")
     text = (session / "session.toml").read_text()
     (session / "session.toml").write_text(re.sub(r'(?m)^keypoints = ".*"\n', "", text))
-    cfg = TrackConfig(**{**TINY_VIDEO.__dict__, "subject": "keypoints"})
+    cfg = dataclasses.replace(TINY_VIDEO, subject="keypoints")
     with pytest.raises(ValueError, match="needs 2D keypoints in every camera"):
         track_session(session, tmp_path / "r", cfg)
     # auto falls back to the session's model and the coarse search
@@ -188,8 +197,13 @@ def test_the_real_demo_through_vimocap_track(shared_data, tmp_path):
     inputs = load_inputs(session, InputConfig(working_width=100, need_imus=False))
     # the 1080-px videos on the 1088-px calibration: as the keypoints say (benchmarks/real_video.py)
     assert inputs.alignment == ["left", "center", "left", "left"]
-    cfg = TrackConfig(mode="video", particles=60, layers=4, refine_particles=0, checkpoint_every=0,
-                      inputs=InputConfig(working_width=100, end=0.25, need_imus=False))
+    cfg = TrackConfig(
+        tracker=TrackerConfig(
+            mode="video", annealing=AnnealingConfig(particles=60, layers=4), refine=RefinementConfig(particles=0)
+        ),
+        checkpoint_every=0,
+        inputs=InputConfig(working_width=100, end=0.25, need_imus=False),
+    )
     res = track_session(session, tmp_path / "r", cfg)
     assert res.details["subject"]["method"] == "keypoints"
     agree = image_agreement(res)
@@ -207,7 +221,7 @@ def test_a_subject_out_of_view_in_the_first_frames_is_named(synced, tmp_path):
         for d in dets:
             d["keypoints"] = [0.0] * len(d["keypoints"])  # nothing detected
         f.write_text(_json.dumps(dets))
-    cfg = TrackConfig(**{**TINY_VIDEO.__dict__, "subject": "keypoints"})
+    cfg = dataclasses.replace(TINY_VIDEO, subject="keypoints")
     with pytest.raises(ValueError, match=r"fitting the subject to the keypoints of frames \[0, 3, 6, 9\] failed"):
         track_session(session, tmp_path / "r", cfg)
     assert not (tmp_path / "r" / "result.toml").exists()

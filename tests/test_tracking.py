@@ -15,6 +15,7 @@ from vimocap.manifold import split_for_sensors
 from vimocap.stats.orientation_noise import sample_rotation_noise
 from vimocap.tracking import AnnealingConfig, FrameInput, Tracker, TrackerConfig, anneal, beta_for_survival
 from vimocap.tracking.annealing import _ess, _weights, systematic_resample
+from _tracker_configs import bare, deg_map
 from vimocap.vision.camera import Camera, intrinsic_matrix
 from vimocap.vision.energy import FrameObservation
 from vimocap.vision.render import project_capsules, render_silhouettes
@@ -76,7 +77,7 @@ def test_annealing_config_validation():
     with pytest.raises(ValueError, match="particles"):
         AnnealingConfig(particles=1)
     with pytest.raises(ValueError, match="mode"):
-        TrackerConfig(mode="magic")
+        bare(mode="magic")
 
 
 MODEL = default_humanoid()
@@ -119,7 +120,7 @@ def _observed(cams, X, sens, noise_deg: float, rng, R_WI=np.eye(3)) -> list:
 
 def test_hybrid_tracking_follows_a_synthetic_motion_and_keeps_the_imu_constraints():
     cams, split, sens, X, frames = _scene()
-    cfg = TrackerConfig(mode="hybrid", annealing=AnnealingConfig(particles=60, layers=4), orientation_sigma_deg=2.0)
+    cfg = bare(mode="hybrid", annealing=AnnealingConfig(particles=60, layers=4), imu={"orientation_sigma_deg": 2.0})
     res = Tracker(MODEL, cams, cfg, split=split).track(frames, X[0], rng=3)
     err = np.linalg.norm(joint_positions(MODEL, res.poses) - joint_positions(MODEL, X), axis=-1).mean(axis=1)
     assert err.max() < 0.06  # metres
@@ -134,11 +135,11 @@ def test_hybrid_tracking_follows_a_synthetic_motion_and_keeps_the_imu_constraint
 def test_modes_need_their_inputs():
     cams, split, _, X, frames = _scene(1)
     with pytest.raises(ValueError, match="split"):
-        Tracker(MODEL, cams, TrackerConfig(mode="hybrid"))
-    trk = Tracker(MODEL, cams, TrackerConfig(mode="hybrid", annealing=AnnealingConfig(particles=10, layers=1)), split)
+        Tracker(MODEL, cams, bare(mode="hybrid"))
+    trk = Tracker(MODEL, cams, bare(mode="hybrid", annealing=AnnealingConfig(particles=10, layers=1)), split)
     with pytest.raises(ValueError, match="R_IS"):
         trk.step(X[0], FrameInput(frames[0].obs, None), 0)
-    imu = Tracker(MODEL, cams, TrackerConfig(mode="imu", annealing=AnnealingConfig(particles=10, layers=1)), split)
+    imu = Tracker(MODEL, cams, bare(mode="imu", annealing=AnnealingConfig(particles=10, layers=1)), split)
     pose, _ = imu.step(X[0], FrameInput(None, frames[0].R_IS), 0)
     assert pose.shape == (MODEL.n_dofs,)
 
@@ -177,10 +178,13 @@ def test_limb_refinement_never_raises_the_energy_and_finds_a_misplaced_arm(mode)
     start = X[0].copy()
     arm = [MODEL.dof_index(n) for n in ("r_shoulder_x", "r_shoulder_y", "r_elbow_y")]
     start[arm] += [0.5, -0.6, 0.7]  # the right arm well off
-    base = TrackerConfig(mode=mode, annealing=AnnealingConfig(particles=40, layers=3), orientation_sigma_deg=0.0)
-    refined = TrackerConfig(mode=mode, annealing=AnnealingConfig(particles=40, layers=3), orientation_sigma_deg=0.0,
-                            refine_particles=40, refine_layers=4, refine_spread=6.0, twist_candidates=0,
-                            global_candidates=0)
+    base = bare(mode=mode, annealing=AnnealingConfig(particles=40, layers=3), imu={"orientation_sigma_deg": 0.0})
+    refined = bare(
+        mode=mode,
+        annealing=AnnealingConfig(particles=40, layers=3),
+        imu={"orientation_sigma_deg": 0.0},
+        refine={"particles": 40, "layers": 4, "spread": 6.0, "twist_candidates": 0, "global_candidates": 0},
+    )
     trk0 = Tracker(MODEL, cams, base, split=split)
     trk1 = Tracker(MODEL, cams, refined, split=split)
     assert len(trk1.limb_groups) >= 4 and not trk0.limb_groups
@@ -198,15 +202,15 @@ def test_limb_refinement_never_raises_the_energy_and_finds_a_misplaced_arm(mode)
 
 
 def test_refine_config_is_checked():
-    with pytest.raises(ValueError, match="refine_particles"):
-        TrackerConfig(refine_particles=1)
-    with pytest.raises(ValueError, match="refine_spread"):
-        TrackerConfig(refine_particles=10, refine_spread=0.0)
-    from vimocap.stages.track import TrackConfig
+    with pytest.raises(ValueError, match=r"refine\.particles"):
+        bare(refine={"particles": 1})
+    with pytest.raises(ValueError, match=r"refine\.spread"):
+        bare(refine={"particles": 10, "spread": 0.0})
+    from vimocap.stages.track import config_from_table
 
-    for bad in ({"refine_particles": 60.0}, {"refine_layers": -1}, {"refine_particles": 1}):
-        with pytest.raises(ValueError, match="refine_"):
-            TrackConfig(**bad)
+    for bad in ({"particles": 60.0}, {"layers": -1}, {"particles": 1}):
+        with pytest.raises(ValueError, match=r"tracker\.refine\.(particles|layers)"):
+            config_from_table({"tracker": {"refine": bad}})
 
 
 @pytest.mark.parametrize("turn", [2.2, -1.6, 3.0])
@@ -218,8 +222,12 @@ def test_a_limb_twisted_off_is_turned_back_before_its_refinement(turn):
     truth[MODEL.dof_index("r_elbow_y")] = 1.3  # a bent elbow shows the arm's twist
     masks = render_silhouettes(project_capsules(MODEL, cams, truth[None]))[0]
     obs = FrameObservation(masks)
-    trk = Tracker(MODEL, cams, TrackerConfig(mode="video", refine_particles=10, twist_candidates=12,
-                                             global_candidates=0), split=split)
+    trk = Tracker(
+        MODEL,
+        cams,
+        bare(mode="video", refine={"particles": 10, "twist_candidates": 12, "global_candidates": 0}),
+        split=split,
+    )
     k = next(i for i, g in enumerate(trk.limb_groups) if MODEL.dof_index("r_shoulder_x") in g)
     tj = trk._group_twists[k]
     assert [MODEL.dof_names[d] for d in tj[0].dofs][0] == "r_shoulder_x"
@@ -238,8 +246,12 @@ def test_a_limb_twisted_off_is_turned_back_before_its_refinement(turn):
     right = trk._best_start(obs, truth, g, tj, False, mv, trk._moving_base(obs, truth, mv), None)
     np.testing.assert_allclose(right, truth)
     # off: nothing is tried
-    trk0 = Tracker(MODEL, cams, TrackerConfig(mode="video", refine_particles=10, twist_candidates=0,
-                                              global_candidates=0), split=split)
+    trk0 = Tracker(
+        MODEL,
+        cams,
+        bare(mode="video", refine={"particles": 10, "twist_candidates": 0, "global_candidates": 0}),
+        split=split,
+    )
     np.testing.assert_array_equal(trk0._best_start(obs, off, g, tj, False, mv, base, None), off)
 
 
@@ -248,8 +260,12 @@ def test_a_lost_limb_is_found_again_by_draws_within_its_limits():
     truth = X[0].copy()
     truth[MODEL.dof_index("r_elbow_y")] = 1.3
     obs = FrameObservation(render_silhouettes(project_capsules(MODEL, cams, truth[None]))[0])
-    trk = Tracker(MODEL, cams, TrackerConfig(mode="video", refine_particles=10, twist_candidates=0,
-                                             global_candidates=256), split=split)
+    trk = Tracker(
+        MODEL,
+        cams,
+        bare(mode="video", refine={"particles": 10, "twist_candidates": 0, "global_candidates": 256}),
+        split=split,
+    )
     k = next(i for i, g in enumerate(trk.limb_groups) if MODEL.dof_index("r_shoulder_x") in g)
     g, mv = trk.limb_groups[k], trk._group_moving[k]
     lost = truth.copy()
@@ -271,7 +287,7 @@ def test_twist_prior_measures_the_turn_about_the_bone_whatever_the_swing():
     from vimocap.tracking.twist_moves import twist_about_bone, twist_angles
 
     cams, split, _, X, _ = _scene(1)
-    cfg = TrackerConfig(mode="video", neutral_weight=1.0, neutral_std=1.0, twist_centres=(("r_shoulder", -0.4),))
+    cfg = bare(mode="video", pose_prior={"weight": 1.0, "std": 1.0, "centres_deg": deg_map((("r_shoulder", -0.4),))})
     trk = Tracker(MODEL, cams, cfg, split=split)
     assert {"r_shoulder", "l_shoulder", "chest"} <= {tj.name for tj, _ in trk._twist_prior}
     tj = next(tj for tj, _ in trk._twist_prior if tj.name == "r_shoulder")
@@ -285,31 +301,28 @@ def test_twist_prior_measures_the_turn_about_the_bone_whatever_the_swing():
     for phi in (np.pi - 1e-9, 1.0, -0.5):
         turned = twist_about_bone(at_centre[None], tj, phi)[0]
         assert trk._neutral_term(turned[None])[0] - base == pytest.approx(phi ** 2 / n, rel=1e-6)
-    with pytest.raises(ValueError, match="twist_centres"):
-        TrackerConfig(twist_centres=(("r_shoulder",),))
-    with pytest.raises(ValueError, match="twist_centres"):
-        TrackerConfig(twist_centres=(("r_shoulder", float("nan")),))
+    for bad in ({"r_shoulder": float("nan")}, {"r_shoulder": "a lot"}, [("r_shoulder", 1.0)], {3: 1.0}):
+        with pytest.raises(ValueError, match=r"pose_prior\.centres_deg"):
+            bare(pose_prior={"centres_deg": bad})
     from vimocap.stages.track import TrackConfig
 
-    with pytest.raises(ValueError, match="twist_centres_deg"):
-        TrackConfig(twist_centres_deg={"r_shoulder": "a lot"})
-    t = TrackConfig().tracker_config()
-    assert dict(t.twist_centres)["l_shoulder"] == pytest.approx(np.deg2rad(25.0))
+    t = Tracker(MODEL, cams, TrackConfig().with_mode("video").tracker)
+    assert dict((tj.name, c) for tj, c in t._twist_prior)["l_shoulder"] == pytest.approx(np.deg2rad(25.0))
 
 
 def test_the_chest_refinement_holds_the_arms_and_head_directions():
     # sensors on the legs only: the arms hang off the chest with no IMU chain through it
     cams, split, _, X, _ = _scene(1, segments=("pelvis", "r_shank", "l_shank", "r_foot", "l_foot"))
-    trk = Tracker(MODEL, cams, TrackerConfig(mode="hybrid", refine_particles=10, refine_hold_children=True),
+    trk = Tracker(MODEL, cams, bare(mode="hybrid", refine={"particles": 10, "hold_children": True}),
                   split=split)
     held = [(h[0].name, sorted(c.name for c in h[1])) for h in trk._group_held if h is not None]
     assert held == [("chest", ["l_shoulder", "neck", "r_shoulder"])]
-    off = Tracker(MODEL, cams, TrackerConfig(mode="hybrid", refine_particles=10), split=split)
+    off = Tracker(MODEL, cams, bare(mode="hybrid", refine={"particles": 10}), split=split)
     assert all(h is None for h in off._group_held)
     # the paper's forearm sensors put the chest on the arms' IMU chains: the hybrid projection
     # re-solves the shoulders when the chest moves, so nothing is held
     cams, split, _, X, _ = _scene(1)
-    on_chain = Tracker(MODEL, cams, TrackerConfig(mode="hybrid", refine_particles=10, refine_hold_children=True),
+    on_chain = Tracker(MODEL, cams, bare(mode="hybrid", refine={"particles": 10, "hold_children": True}),
                        split=split)
     assert all(h is None for h in on_chain._group_held)
 
@@ -318,13 +331,13 @@ def test_the_euler_twist_prior_of_the_heading_search_is_kept():
     from vimocap.tracking.tracker import twist_dofs
 
     cams, split, _, X, _ = _scene(1)
-    trk = Tracker(MODEL, cams, TrackerConfig(mode="video", neutral_weight=0.05, neutral_dofs="twist_euler"))
+    trk = Tracker(MODEL, cams, bare(mode="video", pose_prior={"weight": 0.05, "dofs": "twist_euler"}))
     assert not trk._twist_prior and set(trk._neutral.tolist()) == set(twist_dofs(MODEL).tolist()) - {0, 1, 2, 3, 4, 5}
     x = X[0].copy()
     x[trk._neutral] = 0.5
-    np.testing.assert_allclose(trk._neutral_term(x[None]), (0.5 / trk.config.neutral_std) ** 2)
-    with pytest.raises(ValueError, match="neutral_dofs"):
-        TrackerConfig(neutral_dofs="euler")
+    np.testing.assert_allclose(trk._neutral_term(x[None]), (0.5 / trk.config.pose_prior.std) ** 2)
+    with pytest.raises(ValueError, match=r"pose_prior\.dofs"):
+        bare(pose_prior={"dofs": "euler"})
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -338,7 +351,7 @@ def test_the_uniform_limb_search_unfolds_a_raised_arm(seed):
     obs = FrameObservation(render_silhouettes(project_capsules(MODEL, cams, truth[None]))[0])
     folded = truth.copy()
     folded[MODEL.dof_index("l_elbow_y")] = 1.5
-    trk = Tracker(MODEL, cams, TrackerConfig(mode="video", refine_particles=10, twist_candidates=0), split=split)
+    trk = Tracker(MODEL, cams, bare(mode="video", refine={"particles": 10, "twist_candidates": 0}), split=split)
     hand = MODEL.joint_position_names.index("l_hand")
     err = lambda x: np.linalg.norm(joint_positions(MODEL, x)[hand] - joint_positions(MODEL, truth)[hand])  # noqa: E731
     assert err(folded) > 0.2
@@ -351,7 +364,7 @@ def test_the_first_pose_search_keeps_the_best_of_its_restarts():
     from vimocap.tracking.start import initial_pose
 
     cams, split, _, X, frames = _scene(1)
-    cfg = TrackerConfig(mode="hybrid", annealing=AnnealingConfig(particles=30, layers=2), orientation_sigma_deg=0.0)
+    cfg = bare(mode="hybrid", annealing=AnnealingConfig(particles=30, layers=2), imu={"orientation_sigma_deg": 0.0})
     trk = Tracker(MODEL, cams, cfg, split=split)
     E = lambda x: trk._energy(frames[0].obs, x[None])[0]  # noqa: E731
     one = initial_pose(trk, frames[0], np.random.default_rng(5), refine=2)
@@ -363,12 +376,12 @@ def test_the_first_pose_search_keeps_the_best_of_its_restarts():
     for bad in (0, 1.5, True):
         with pytest.raises(ValueError, match="restarts"):
             initial_pose(trk, frames[0], 0, restarts=bad)
-    from vimocap.stages.track import TrackConfig
+    from vimocap.stages.track import config_from_table
 
-    with pytest.raises(ValueError, match="init_restarts"):
-        TrackConfig(init_restarts=0)
-    with pytest.raises(ValueError, match="limb_prediction"):
-        TrackConfig(limb_prediction=1)
+    with pytest.raises(ValueError, match=r"first_pose\.restarts"):
+        config_from_table({"first_pose": {"restarts": 0}})
+    with pytest.raises(ValueError, match=r"tracker\.refine\.limb_prediction"):
+        config_from_table({"tracker": {"refine": {"limb_prediction": 1}}})
 
 
 def test_a_limb_swung_beyond_the_search_spread_starts_from_its_predicted_angles():
@@ -377,7 +390,7 @@ def test_a_limb_swung_beyond_the_search_spread_starts_from_its_predicted_angles(
     arm = [MODEL.dof_index(n) for n in ("r_shoulder_x", "r_shoulder_y", "r_elbow_y")]
     truth[arm] = [-0.6, -1.2, 1.0]
     obs = FrameObservation(render_silhouettes(project_capsules(MODEL, cams, truth[None]))[0])
-    trk = Tracker(MODEL, cams, TrackerConfig(mode="video", refine_particles=10, twist_candidates=0), split=split)
+    trk = Tracker(MODEL, cams, bare(mode="video", refine={"particles": 10, "twist_candidates": 0}), split=split)
     k = next(i for i, g in enumerate(trk.limb_groups) if MODEL.dof_index("r_shoulder_x") in g)
     g, mv = trk.limb_groups[k], trk._group_moving[k]
     behind = truth.copy()
@@ -405,17 +418,17 @@ def test_the_track_command_passes_its_init_restarts():
     ap = argparse.ArgumentParser()
     add_parser(ap.add_subparsers())
     args = ap.parse_args(["track", "S", "--out", "R", "--init-restarts", "3"])
-    assert config_from_args(args).init_restarts == 3
-    assert config_from_args(ap.parse_args(["track", "S", "--out", "R"])).init_restarts == 2
+    assert config_from_args(args).first_pose.restarts == 3
+    assert config_from_args(ap.parse_args(["track", "S", "--out", "R"])).first_pose.restarts == 2
     args = ap.parse_args(["track", "S", "--out", "R", "--init-restarts", "0"])
-    with pytest.raises(ValueError, match="init_restarts"):
+    with pytest.raises(ValueError, match=r"first_pose\.restarts"):
         config_from_args(args)
     from vimocap.cli import batch
 
     bp = argparse.ArgumentParser()
     batch.add_parser(bp.add_subparsers())
     args = bp.parse_args(["batch", "S", "--out", "R", "--init-restarts", "1"])
-    assert batch.config_from_args(args).track.init_restarts == 1
+    assert batch.config_from_args(args).track.first_pose.restarts == 1
 
 
 def test_the_track_and_batch_commands_pass_the_twist_motion_weight():
@@ -428,29 +441,28 @@ def test_the_track_and_batch_commands_pass_the_twist_motion_weight():
     ap = argparse.ArgumentParser()
     add_parser(ap.add_subparsers())
     args = ap.parse_args(["track", "S", "--out", "R", "--twist-motion", "0.5"])
-    assert config_from_args(args).twist_motion_weight == 0.5
+    assert config_from_args(args).tracker.twist_motion.weight == 0.5
     plain = config_from_args(ap.parse_args(["track", "S", "--out", "R"]))
-    assert plain.twist_motion_weight == TrackConfig().twist_motion_weight
-    assert plain.tracker_config().twist_motion_weight == TrackConfig().twist_motion_weight
-    with pytest.raises(ValueError, match="twist_motion_weight"):
+    assert plain == TrackConfig() and plain.tracker.twist_motion.weight > 0
+    with pytest.raises(ValueError, match=r"tracker\.twist_motion\.weight"):
         config_from_args(ap.parse_args(["track", "S", "--out", "R", "--twist-motion", "-1"]))
     bp = argparse.ArgumentParser()
     batch.add_parser(bp.add_subparsers())
     assert batch.config_from_args(bp.parse_args(["batch", "S", "--out", "R", "--twist-motion", "0"])).track \
-        .twist_motion_weight == 0.0
+        .tracker.twist_motion.weight == 0.0
 
 
 def test_the_twist_motion_prior_measures_each_named_joints_turn_since_the_reference():
     from vimocap.tracking.twist_moves import twist_about_bone
 
     cams, split, _, X, _ = _scene(1)
-    cfg = TrackerConfig(mode="video", twist_motion_weight=1.0, twist_motion_std=(("r_shoulder", 0.1), ("chest", 0.05)))
+    cfg = bare(mode="video", twist_motion={"weight": 1.0, "std_deg": deg_map((("r_shoulder", 0.1), ("chest", 0.05)))})
     trk = Tracker(MODEL, cams, cfg, split=split)
     ref = X[0].copy()
     ref[[MODEL.dof_index(n) for n in ("r_shoulder_x", "r_shoulder_z", "r_shoulder_y")]] = [-1.4, 0.3, 0.2]
     trk._set_reference(ref)
     joint = {tj.name: tj for tj in trk._active_twists}
-    c2 = cfg.twist_motion_cap ** 2
+    c2 = cfg.twist_motion.cap ** 2
     robust = lambda z: c2 * z * z / (c2 + z * z)  # noqa: E731  (quadratic near 0, at most cap^2)
     assert trk._twist_motion_term(ref[None])[0] == pytest.approx(0.0, abs=1e-18)
     for phi in (0.02, 0.3, -1.0, np.pi - 1e-9):
@@ -471,26 +483,30 @@ def test_the_twist_motion_prior_measures_each_named_joints_turn_since_the_refere
     arm = twist_about_bone(ref[None], joint["r_shoulder"], 0.3)[0]
     obs = FrameObservation(render_silhouettes(project_capsules(MODEL, cams, ref[None]))[0])
     fresh = Tracker(MODEL, cams, cfg, split=split)
-    plain = Tracker(MODEL, cams, TrackerConfig(mode="video"), split=split)
+    plain = Tracker(MODEL, cams, bare(mode="video"), split=split)
     e_img = plain._energy(obs, arm[None])[0]
     assert fresh._energy(obs, arm[None])[0] == pytest.approx(e_img)
     assert trk._energy(obs, arm[None])[0] == pytest.approx(e_img + robust(0.3 / 0.1) / 2, rel=1e-6)
 
 
 def test_twist_motion_prior_config_is_checked():
-    from vimocap.stages.track import TrackConfig
+    from vimocap.stages.track import config_from_table
 
-    for bad in ((("r_shoulder",),), (("r_shoulder", 0.0),), (("r_shoulder", float("nan")),), 3):
-        with pytest.raises(ValueError, match="twist_motion_std"):
-            TrackerConfig(twist_motion_std=bad)
-    with pytest.raises(ValueError, match="twist_motion_weight"):
-        TrackerConfig(twist_motion_weight=-0.1)
-    with pytest.raises(ValueError, match="twist_motion_cap"):
-        TrackerConfig(twist_motion_cap=0.0)
-    with pytest.raises(ValueError, match="twist_motion_std_deg"):
-        TrackConfig(twist_motion_std_deg={"chest": -1.0})
-    t = TrackConfig(twist_motion_std_deg={"chest": 3.0}).tracker_config()
-    assert t.twist_motion_std == (("chest", pytest.approx(np.deg2rad(3.0))),)
+    for bad in ({"r_shoulder": 0.0}, {"r_shoulder": float("nan")}, {"chest": -1.0}, 3, (("r_shoulder", 1.0),)):
+        with pytest.raises(ValueError, match=r"twist_motion\.std_deg"):
+            bare(twist_motion={"std_deg": bad})
+    with pytest.raises(ValueError, match=r"twist_motion\.weight"):
+        bare(twist_motion={"weight": -0.1})
+    with pytest.raises(ValueError, match=r"twist_motion\.cap"):
+        bare(twist_motion={"cap": 0.0})
+    with pytest.raises(ValueError, match=r"tracker\.twist_motion\.std_deg"):
+        config_from_table({"tracker": {"twist_motion": {"std_deg": {"chest": -1.0}}}})
+    # the spreads are degrees in the tree, radians in the tracker; joints not named are free
+    cams, split, _, _, _ = _scene(1)
+    tree = config_from_table({"tracker": {"twist_motion": {"std_deg": {"chest": 3.0}}}})
+    t = Tracker(MODEL, cams, tree.tracker, split=split)
+    assert t._motion_std.tolist() == [pytest.approx(np.deg2rad(3.0))]
+    assert [t._active_twists[k].name for k in t._motion_idx] == ["chest"]
 
 
 def test_the_twist_motion_prior_holds_an_unseen_twist():
@@ -504,8 +520,11 @@ def test_the_twist_motion_prior_holds_an_unseen_twist():
     obs = FrameObservation(render_silhouettes(project_capsules(MODEL, cams, pose[None]))[0])
     drift = {}
     for w in (0.0, 0.2):
-        cfg = TrackerConfig(mode="video", annealing=AnnealingConfig(particles=40, layers=3), twist_motion_weight=w,
-                            twist_motion_std=(("r_shoulder", 0.02),))
+        cfg = bare(
+            mode="video",
+            annealing=AnnealingConfig(particles=40, layers=3),
+            twist_motion={"weight": w, "std_deg": deg_map((("r_shoulder", 0.02),))},
+        )
         trk = Tracker(MODEL, cams, cfg, split=split)
         tj = next(t for t in trk._active_twists if t.name == "r_shoulder")
         x, moves = pose.copy(), []
@@ -534,7 +553,7 @@ def test_twist_kernel_equals_the_numpy_twist(seed, scale):
     d = (fast - ref + np.pi) % (2 * np.pi) - np.pi  # -pi and pi are the same turn
     np.testing.assert_allclose(d, 0.0, atol=1e-9)
     assert np.all((fast >= -np.pi) & (fast < np.pi))
-    trk = Tracker(MODEL, [], TrackerConfig(mode="video"))
+    trk = Tracker(MODEL, [], bare(mode="video"))
     np.testing.assert_allclose(twist_from_quaternions(trk._joint_quats(x), trk._twist_bones),
                                np.stack([twist_angles(x, tj) for tj in trk._active_twists], -1), atol=1e-9)
     with pytest.raises(ValueError, match="DoF"):
@@ -576,8 +595,12 @@ def test_the_twist_motion_prior_lets_a_bent_arm_turn():
     cams, split, _, X, _ = _scene(1)
     steps = (("r_shoulder", 0.1),)
     for hinge, elbow, gain in ((True, 0.0, 1.0), (True, np.pi / 3, 0.25), (True, 2.0, 0.0), (False, np.pi / 3, 1.0)):
-        trk = Tracker(MODEL, cams, TrackerConfig(mode="video", twist_motion_weight=1.0, twist_motion_std=steps,
-                                                 twist_motion_hinge=hinge), split=split)
+        trk = Tracker(
+            MODEL,
+            cams,
+            bare(mode="video", twist_motion={"weight": 1.0, "std_deg": deg_map(steps), "hinge": hinge}),
+            split=split,
+        )
         ref = X[0].copy()
         ref[MODEL.dof_index("r_elbow_y")] = elbow
         trk._set_reference(ref)
@@ -592,10 +615,11 @@ def test_the_first_pose_search_has_no_motion_prior():
     from vimocap.tracking.start import initial_pose
 
     cams, split, _, X, frames = _scene(1)
-    base = TrackerConfig(mode="hybrid", annealing=AnnealingConfig(particles=30, layers=2), orientation_sigma_deg=0.0)
+    base = bare(mode="hybrid", annealing=AnnealingConfig(particles=30, layers=2), imu={"orientation_sigma_deg": 0.0})
     plain = Tracker(MODEL, cams, base, split=split)
-    held = Tracker(MODEL, cams, dataclasses.replace(base, twist_motion_weight=5.0, prior_weight=1.0,
-                                                    twist_motion_std=(("chest", 0.01), ("l_shoulder", 0.01))),
+    held = Tracker(MODEL, cams, bare(mode="hybrid", annealing=base.annealing, imu=base.imu, motion={"weight": 1.0},
+                                     twist_motion={"weight": 5.0,
+                                                   "std_deg": deg_map((("chest", 0.01), ("l_shoulder", 0.01)))}),
                    split=split)
     stale = X[0].copy()
     stale[MODEL.dof_index("chest_z")] = 0.6
@@ -636,12 +660,17 @@ def test_learnt_sensor_offsets_absorb_a_strap_turned_against_its_nominal_mountin
     nominal = [(nm, s, R_BS @ exp_so3(delta[nm]) if nm in delta else R_BS) for nm, s, R_BS in true]
     split = split_for_sensors(MODEL, nominal)
     frames = _observed(cams, X, true, 1.0, rng)
-    cfg = TrackerConfig(mode="hybrid", annealing=AnnealingConfig(particles=80, layers=4), orientation_sigma_deg=2.5,
-                        offset_rate=0.2)
+    cfg = bare(
+        mode="hybrid",
+        annealing=AnnealingConfig(particles=80, layers=4),
+        imu={"orientation_sigma_deg": 2.5, "offset_rate": 0.2},
+    )
     truth_j = joint_positions(MODEL, X)
     errors = {}
     for rate in (0.2, 0.0):
-        trk = Tracker(MODEL, cams, dataclasses.replace(cfg, offset_rate=rate), split=split)
+        trk = Tracker(
+            MODEL, cams, dataclasses.replace(cfg, imu=dataclasses.replace(cfg.imu, offset_rate=rate)), split=split
+        )
         res = trk.track(frames, X[0], rng=1)
         errors[rate] = float(np.linalg.norm(joint_positions(MODEL, res.poses) - truth_j, axis=-1)[10:].mean())
         bound = 3.0 * np.deg2rad(2.5) / np.sqrt(3.0)
@@ -650,7 +679,7 @@ def test_learnt_sensor_offsets_absorb_a_strap_turned_against_its_nominal_mountin
             assert np.all(trk.sensor_offsets == 0)
     assert errors[0.2] < errors[0.0], errors
     with pytest.raises(ValueError, match="offset_rate"):
-        TrackerConfig(offset_rate=1.5)
+        bare(imu={"offset_rate": 1.5})
 
 
 def test_an_imu_heading_a_few_degrees_off_is_learnt_from_the_images():
@@ -667,10 +696,19 @@ def test_an_imu_heading_a_few_degrees_off_is_learnt_from_the_images():
     R_WI_true = exp_so3(np.array([0.0, 0.0, 0.6]))
     frames = _observed(cams, X, sens, 1.0, rng, R_WI_true)
     R_WI_off = exp_so3(np.array([0.0, 0.0, np.deg2rad(8.0)])) @ R_WI_true
-    cfg = TrackerConfig(mode="hybrid", annealing=AnnealingConfig(particles=80, layers=4), orientation_sigma_deg=2.5,
-                        heading_rate=0.2)
+    cfg = bare(
+        mode="hybrid",
+        annealing=AnnealingConfig(particles=80, layers=4),
+        imu={"orientation_sigma_deg": 2.5, "heading_rate": 0.2},
+    )
     for rate in (0.2, 0.0):
-        trk = Tracker(MODEL, cams, dataclasses.replace(cfg, heading_rate=rate), split=split, R_WI=R_WI_off)
+        trk = Tracker(
+            MODEL,
+            cams,
+            dataclasses.replace(cfg, imu=dataclasses.replace(cfg.imu, heading_rate=rate)),
+            split=split,
+            R_WI=R_WI_off,
+        )
         trk.track(frames, X[0], rng=2)
         if rate:
             assert -11.0 < np.rad2deg(trk.heading_offset) < -3.0, np.rad2deg(trk.heading_offset)

@@ -10,6 +10,7 @@ import pytest
 
 from vimocap.body import default_humanoid, joint_positions, scale_model
 from vimocap.tracking import AnnealingConfig, FrameInput, Tracker, TrackerConfig
+from _tracker_configs import bare
 from vimocap.tracking.init import (
     RADIUS_GROUPS,
     correct_left_right_swaps,
@@ -169,9 +170,13 @@ def test_tracker_keypoint_term_and_prediction():
         x[MODEL.dof_index("r_elbow_y")] += 0.1 * k
     masks = render_silhouettes(project_capsules(MODEL, cams, np.stack(truth)))
     frames = [FrameInput(FrameObservation(masks[k], None, _keypoints(MODEL, cams, truth[k])[0])) for k in range(3)]
-    cfg = TrackerConfig(mode="video", annealing=AnnealingConfig(particles=40, layers=3),
-                        weights=EnergyWeights(keypoints=1.0, keypoint_tau=3.0), keypoint_prediction=True,
-                        prior_std_joint=0.02, prior_std_root=0.02, prior_std_translation=0.01)
+    cfg = bare(
+        mode="video",
+        annealing=AnnealingConfig(particles=40, layers=3),
+        energy=EnergyWeights(keypoints=1.0, keypoint_tau=3.0),
+        keypoint_prediction=True,
+        motion={"std_joint": 0.02, "std_root": 0.02, "std_translation": 0.01},
+    )
     trk = Tracker(MODEL, cams, cfg, keypoint_mapping=MAP)
     far = truth[0].copy()
     far[MODEL.dof_index("l_shoulder_x")] += 0.8
@@ -183,9 +188,9 @@ def test_tracker_keypoint_term_and_prediction():
     with pytest.raises(ValueError, match="keypoint_mapping"):
         Tracker(MODEL, cams, cfg, keypoint_mapping="mediapipe")
     with pytest.raises(ValueError, match="keypoint_max_error_px"):
-        TrackerConfig(keypoint_max_error_px=0)
-    with pytest.raises(ValueError, match="prior_weight"):
-        TrackerConfig(prior_weight=-1)
+        bare(keypoint_max_error_px=0)
+    with pytest.raises(ValueError, match="motion.weight"):
+        bare(motion={"weight": -1})
 
 
 # ---------------------------------------------------------------------------------------------- real data
@@ -223,10 +228,14 @@ def test_demo_short_video_only_track_keeps_the_iou(demo):
         tobs.append(FrameObservation(o.masks[idx], o.edge_dt[idx], kp))
     init = initialise_from_keypoints(MODEL, tcams, [tobs[0].keypoints], MAP, max_error_px=3.0, rng=0)
     model, _, _ = fit_capsule_radii(fill_torso(init.model), tcams, init.pose[None], tobs[:1], sweeps=1)
-    cfg = TrackerConfig(mode="video", annealing=AnnealingConfig(particles=40, layers=3),
-                        weights=EnergyWeights(keypoints=0.5, keypoint_tau=4.0), keypoint_prediction=True,
-                        keypoint_max_error_px=3.0, prior_std_translation=0.01, prior_std_root=0.02,
-                        prior_std_joint=0.03)
+    cfg = bare(
+        mode="video",
+        annealing=AnnealingConfig(particles=40, layers=3),
+        energy=EnergyWeights(keypoints=0.5, keypoint_tau=4.0),
+        keypoint_prediction=True,
+        keypoint_max_error_px=3.0,
+        motion={"std_translation": 0.01, "std_root": 0.02, "std_joint": 0.03},
+    )
     res = Tracker(model, tcams, cfg, keypoint_mapping=MAP).track([FrameInput(o) for o in tobs], init.pose, rng=0)
     masks = np.stack([o.masks for o in demo.observations])
     iou_t = silhouette_iou(model, tcams, res.poses, masks[:, idx])

@@ -8,7 +8,6 @@ unfinished is resumed from its checkpoint.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import time
@@ -100,7 +99,7 @@ def process_session(session_folder, out, config: PipelineConfig = PipelineConfig
     for mode in config.modes:
         t2 = time.perf_counter()
         rdir = out / f"result-{mode}"
-        tc = dataclasses.replace(config.track, mode=mode)
+        tc = config.track.with_mode(mode)
         track_session(session_folder, rdir, tc, progress=progress)
         ev = evaluate_result(rdir)
         write_atomic_bytes(rdir / "evaluation.json", json.dumps(ev, indent=1).encode("utf-8"))

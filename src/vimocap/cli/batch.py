@@ -6,9 +6,8 @@ from __future__ import annotations
 
 import json
 
-from vimocap.stages.track import TrackConfig
-from vimocap.session.inputs import InputConfig
-from vimocap.tracking.tracker import MODES
+from vimocap.cli.tracking_options import add_tracking_options, tracking_config
+from vimocap.tracking.config import MODES
 
 
 def add_parser(sub) -> None:
@@ -28,27 +27,7 @@ def add_parser(sub) -> None:
                    help="numba / BLAS threads per worker (default 1; one task at a time per worker)")
     p.add_argument("--out", default="vimocap-batch", help="output folder (default ./vimocap-batch)")
     p.add_argument("--modes", nargs="+", choices=MODES, default=["hybrid"], help="tracking modes (default hybrid)")
-    p.add_argument("--particles", type=int, default=TrackConfig.particles,
-                   help="particles per layer (default %(default)s)")
-    p.add_argument("--layers", type=int, default=TrackConfig.layers, help="annealing layers (default %(default)s)")
-    p.add_argument("--width", type=int, default=InputConfig.working_width,
-                   help="working image width, pixels (default %(default)s)")
-    p.add_argument("--step", type=int, default=InputConfig.step,
-                   help="track every STEP-th reference frame (default %(default)s)")
-    p.add_argument("--edges", choices=("mask", "none"), default="mask",
-                   help="the chamfer term's edges: the masks' outlines, or none (default mask)")
-    p.add_argument("--init-refine", type=int, default=TrackConfig.init_refine,
-                   help="annealing passes on the first frame (default %(default)s)")
-    p.add_argument("--init-restarts", type=int, default=TrackConfig.init_restarts,
-                   help="the first pose's coarse search made this many times, the best fit kept (default %(default)s)")
-    p.add_argument("--passes", type=int, choices=(1, 2), default=TrackConfig.passes,
-                   help="tracking passes: 1 forward (default), 2 forward and backward, averaged (twice the time)")
-    p.add_argument("--twist-motion", type=float, default=TrackConfig.twist_motion_weight, metavar="WEIGHT",
-                   help="weight of the twist motion prior: the chest's and a straight arm's unseen turns about "
-                        "their bones held from frame to frame (default %(default)s; 0 off)")
-    p.add_argument("--checkpoint-every", type=int, default=TrackConfig.checkpoint_every,
-                   help="frames between checkpoints (default %(default)s; 0 none)")
-    p.add_argument("--seed", type=int, default=TrackConfig.seed, help="random seed (default %(default)s)")
+    add_tracking_options(p, mode=False)
     p.add_argument("--retries", type=int, default=1,
                    help="Dask re-runs of a task that raised (default 1; a session's own error is reported, "
                         "not retried)")
@@ -61,12 +40,7 @@ def add_parser(sub) -> None:
 def config_from_args(args):
     from vimocap.pipeline import PipelineConfig
 
-    track = TrackConfig(particles=args.particles, layers=args.layers, seed=args.seed, init_refine=args.init_refine,
-                        init_restarts=args.init_restarts, checkpoint_every=args.checkpoint_every,
-                        twist_motion_weight=args.twist_motion, passes=args.passes,
-                        inputs=InputConfig(working_width=args.width, step=args.step,
-                                           edges=None if args.edges == "none" else args.edges))
-    return PipelineConfig(modes=tuple(args.modes), track=track)
+    return PipelineConfig(modes=tuple(args.modes), track=tracking_config(args))
 
 
 def _fmt(v, spec: str) -> str:

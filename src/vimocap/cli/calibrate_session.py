@@ -8,6 +8,8 @@ import json
 
 import numpy as np
 
+from vimocap.cli.tracking_options import add_tracking_options, tracking_config
+
 
 def add_subparser(csub) -> None:
     s = csub.add_parser(
@@ -25,6 +27,7 @@ def add_subparser(csub) -> None:
     s.add_argument("--heading-pass", action="store_true",
                    help="then refine the heading by one hybrid tracking pass at every second frame that learns a "
                         "heading correction shared by all tracking sensors (vimocap demo / batch do this)")
+    add_tracking_options(s, mode=False)
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=run)
 
@@ -44,10 +47,8 @@ def run(args) -> int:
                             include_validation=args.include_validation)
     if args.heading_pass:
         from vimocap.stages.calibrate import refine_heading_by_tracking
-        from vimocap.stages.track import TrackConfig
-        from vimocap.session.inputs import InputConfig
 
-        cal = refine_heading_by_tracking(args.session, TrackConfig(inputs=InputConfig(step=2)))
+        cal = refine_heading_by_tracking(args.session, tracking_config(args))
     d = dict(cal.details)
     if args.json:
         print(json.dumps({"R_WI": np.asarray(cal.R_WI).tolist(), "R_BS": {k: np.asarray(v).tolist()

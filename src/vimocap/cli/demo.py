@@ -15,12 +15,21 @@ def add_parser(sub) -> None:
     p.add_argument("--out", default=None, help="output folder (new or empty; default: a new vimocap-demo-* folder)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    from vimocap.cli.tracking_options import add_tracking_options
+    from vimocap.demo import DemoConfig
+
+    add_tracking_options(p, DemoConfig().track, mode=False)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from vimocap.demo import format_summary, run_demo
+    import dataclasses
 
-    summary = run_demo(args.out, progress=not args.no_progress)
+    from vimocap.cli.tracking_options import tracking_config
+    from vimocap.demo import DemoConfig, format_summary, run_demo
+
+    base = DemoConfig()
+    config = dataclasses.replace(base, track=tracking_config(args, base.track))
+    summary = run_demo(args.out, config, progress=not args.no_progress)
     print(json.dumps(summary) if args.json else format_summary(summary))
     return 0

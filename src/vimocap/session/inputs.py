@@ -22,7 +22,7 @@ from __future__ import annotations
 import logging
 import re
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -59,22 +59,27 @@ class InputConfig:
     or "background". need_imus: restrict the timeline to the IMUs' coverage and load them (False:
     video alone). edges: the chamfer term's edges: "mask" (the mask outline), "image" (Canny edges
     of the video frames at the working resolution: limbs in front of the trunk have edges there,
-    not in the mask) or None. keypoints: use the cameras' 2D keypoints where every camera has them
+    not in the mask) or "none" (None is taken as "none"). keypoints: use the cameras' 2D keypoints where every camera has them
     (below ``keypoint_min_confidence`` a keypoint counts as missing). imu_window: the IMU
     orientations at each tracked frame are their mean over this window, s, centred on the
     frame (None: one tracked-frame period, ``step`` / fps; 0: slerped at the frame time alone;
     :func:`vimocap.geometry.resample_quaternions`)."""
 
-    working_width: int = 200
-    step: int = 1
-    start: float | None = None
-    end: float | None = None
-    masks: str = "auto"
-    need_imus: bool = True
-    edges: str | None = "mask"
-    keypoints: bool = True
-    keypoint_min_confidence: float = 0.5
-    imu_window: float | None = None
+    working_width: int = field(default=200, metadata={"doc": "working image width, pixels (the height follows)"})
+    step: int = field(default=1, metadata={"doc": "track every step-th reference frame"})
+    start: float | None = field(default=None, metadata={"doc": "first time to track, s on the reference clock"})
+    end: float | None = field(default=None, metadata={"doc": "last time to track, s on the reference clock"})
+    masks: str = field(default="auto", metadata={"doc": "person masks: files (the session's), background "
+                                                        "(subtraction) or auto (files where given)"})
+    need_imus: bool = field(default=True, metadata={"doc": "track only where the IMUs cover, and read them"})
+    edges: str = field(default="mask", metadata={"doc": "the chamfer term's edges: mask (outlines), image (Canny "
+                                                        "edges of the video) or none"})
+    keypoints: bool = field(default=True, metadata={"doc": "use the cameras' 2D keypoints where every camera has "
+                                                          "them"})
+    keypoint_min_confidence: float = field(default=0.5, metadata={"doc": "below it a keypoint counts as missing"})
+    imu_window: float | None = field(default=None, metadata={"doc": "IMU orientations averaged over this window "
+                                                                    "around each frame, s (none: one tracked "
+                                                                    "frame; 0: at the frame time)"})
 
     def __post_init__(self) -> None:
         if isinstance(self.working_width, bool) or not isinstance(self.working_width, int) or not 16 <= self.working_width <= 4096:
@@ -83,8 +88,10 @@ class InputConfig:
             raise ValueError(f"step: expected an integer >= 1, got {self.step!r}")
         if self.masks not in ("auto", "files", "background"):
             raise ValueError(f"masks: expected 'auto', 'files' or 'background', got {self.masks!r}")
-        if self.edges not in ("mask", "image", None):
-            raise ValueError(f"edges: expected 'mask', 'image' or None, got {self.edges!r}")
+        if self.edges is None:  # the Python spelling of "none"
+            object.__setattr__(self, "edges", "none")
+        if self.edges not in ("mask", "image", "none"):
+            raise ValueError(f"edges: expected 'mask', 'image' or 'none', got {self.edges!r}")
         w = self.imu_window
         if w is not None and (isinstance(w, bool) or not isinstance(w, (int, float)) or not (np.isfinite(w) and w >= 0)):
             raise ValueError(f"imu_window: expected None (one tracked frame) or a duration >= 0 s, got {w!r}")
@@ -225,7 +232,7 @@ class SessionInputs:
         W, H = self.cameras[0].size
         for i in range(start, self.frames if stop is None else min(stop, self.frames)):
             masks = np.empty((len(readers), H, W), dtype=np.uint8)
-            dts = np.empty((len(readers), H, W), dtype=np.float32) if self.config.edges else None
+            dts = np.empty((len(readers), H, W), dtype=np.float32) if self.config.edges != "none" else None
             for c, rd in enumerate(readers):
                 # no blob filtering here: a capsule body's silhouette is several blobs (head, arms apart from
                 # the trunk), and background masks keep their largest blob at full resolution already

@@ -72,18 +72,28 @@ def _tilt(session):
 HEADING_PRIOR = "twist_euler"
 
 
+def _search_config(mode: str, particles: int, layers: int, orientation_sigma_deg: float = 2.5):
+    """The heading search's tracker: silhouettes alone, the Euler pose prior, no refinement, no
+    motion priors, no learnt offsets (a fit per frame and heading, not a track)."""
+    from vimocap.tracking.annealing import AnnealingConfig
+    from vimocap.tracking.config import ImuHandlingConfig, PosePriorConfig, RefinementConfig, TrackerConfig, \
+        TwistMotionConfig
+    from vimocap.vision.energy import EnergyWeights
+
+    return TrackerConfig(mode=mode, annealing=AnnealingConfig(particles=particles, layers=layers),
+                         energy=EnergyWeights(silhouette=1.0, chamfer=0.0),
+                         pose_prior=PosePriorConfig(weight=0.05, std=0.5, dofs=HEADING_PRIOR, centres_deg={}),
+                         twist_motion=TwistMotionConfig(weight=0.0), refine=RefinementConfig(particles=0),
+                         imu=ImuHandlingConfig(orientation_sigma_deg=orientation_sigma_deg, offset_rate=0.0))
+
+
 def _video_poses(inputs, obs_by_frame: dict, rng) -> dict:
     """Per frame, a video-only first pose (:func:`vimocap.tracking.start.initial_pose`): the
     DoFs the tracking sensors do not give (translation, knees, trunk, arms) for the search."""
-    from vimocap.tracking.annealing import AnnealingConfig
     from vimocap.tracking.start import initial_pose
-    from vimocap.tracking.tracker import FrameInput, Tracker, TrackerConfig
-    from vimocap.vision.energy import EnergyWeights
+    from vimocap.tracking.tracker import FrameInput, Tracker
 
-    cfg = TrackerConfig(mode="video", annealing=AnnealingConfig(particles=150, layers=6),
-                        weights=EnergyWeights(silhouette=1.0, chamfer=0.0), neutral_weight=0.05,
-                        neutral_dofs=HEADING_PRIOR)
-    tracker = Tracker(inputs.model, inputs.cameras, cfg)
+    tracker = Tracker(inputs.model, inputs.cameras, _search_config("video", 150, 6))
     # without the arm grid: measured 1.4-8 deg on five clips; the grid moved a 3-camera test session's heading
     return {i: initial_pose(tracker, FrameInput(o), rng, refine=4, arm_grid=False) for i, o in obs_by_frame.items()}
 
@@ -164,13 +174,9 @@ def _hybrid_energies(inputs, search: _HeadingSearch, tilt, headings, seed: int) 
     joints under ``R_WI = Rz(h) tilt``; translation, knees, trunk and arms are re-fitted from the
     video-only pose for each heading). The same random numbers per frame for every heading keep
     the curve smooth."""
-    from vimocap.tracking.annealing import AnnealingConfig
-    from vimocap.tracking.tracker import FrameInput, Tracker, TrackerConfig
-    from vimocap.vision.energy import EnergyWeights
+    from vimocap.tracking.tracker import FrameInput, Tracker
 
-    cfg = TrackerConfig(mode="hybrid", annealing=AnnealingConfig(particles=200, layers=8),
-                        weights=EnergyWeights(silhouette=1.0, chamfer=0.0), neutral_weight=0.05,
-                        neutral_dofs=HEADING_PRIOR, orientation_sigma_deg=0.0)
+    cfg = _search_config("hybrid", 200, 8, orientation_sigma_deg=0.0)
     E = np.zeros((len(search.pick), len(headings)))
     for j, h in enumerate(headings):
         tracker = Tracker(inputs.model, inputs.cameras, cfg, split=search.split, R_WI=rot_z(h) @ tilt)
@@ -282,7 +288,7 @@ HEADING_PASS_RATE = 0.3
 
 def refine_heading_by_tracking(folder, track, *, write: bool = True) -> CalibrationResults:
     """Refine the ``R_WI`` heading of a calibrated session by one hybrid tracking pass that learns
-    a heading correction shared by all tracking sensors (``TrackConfig.heading_rate``
+    a heading correction shared by all tracking sensors (``tracker.imu.heading_rate``
     :data:`HEADING_PASS_RATE`, every second frame of ``track.inputs.step``; see
     :meth:`vimocap.tracking.Tracker.step`): ``R_WI <- Rz(h) R_WI``. With ``write`` the session's
     ``[calibration]`` is updated (``details.heading_pass_deg``, the correction in degrees).
@@ -302,7 +308,9 @@ def refine_heading_by_tracking(folder, track, *, write: bool = True) -> Calibrat
     cal = session.calibration
     if cal is None or cal.R_WI is None:
         raise ValueError(f"{session.folder}: no [calibration] R_WI to refine: run 'vimocap calibrate' first")
-    cfg = dataclasses.replace(track, mode="hybrid", heading_rate=HEADING_PASS_RATE, passes=1, checkpoint_every=0,
+    tracker = dataclasses.replace(track.tracker, mode="hybrid",
+                                  imu=dataclasses.replace(track.tracker.imu, heading_rate=HEADING_PASS_RATE))
+    cfg = dataclasses.replace(track, tracker=tracker, passes=1, checkpoint_every=0,
                               inputs=dataclasses.replace(track.inputs, step=2 * track.inputs.step))
     with tempfile.TemporaryDirectory(prefix="vimocap-heading-") as tmp:
         res = track_session(session.folder, Path(tmp) / "pass", cfg)

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from vimocap._files import folder_lock, to_plain
+from vimocap._validate import check_int
 from vimocap.body.fk import joint_positions
 from vimocap.geometry.euler import rot_z
 from vimocap.manifold.split import split_for_sensors
@@ -43,154 +44,85 @@ from vimocap.results.format import (RESULT_FILE, TrackingResult, check_result_fo
 from vimocap.results.smooth import average_poses
 from vimocap.session.format import Session
 from vimocap.session.io import load_session
-from vimocap.tracking.annealing import AnnealingConfig
 from vimocap.session.inputs import InputConfig, SessionInputs, load_inputs
+from vimocap.tracking.config import TrackerConfig, documented, from_table, to_table
 from vimocap.tracking.start import initial_pose
 from vimocap.tracking.subject import fit_subject, keypoint_pose
-from vimocap.tracking.tracker import MODES, FrameInput, Tracker, TrackerConfig
-from vimocap.vision.energy import EnergyWeights
+from vimocap.tracking.tracker import FrameInput, Tracker
 
 log = logging.getLogger(__name__)
 
-__all__ = ["TrackConfig", "track_session", "tracker_for", "INIT_METHODS", "SUBJECT_METHODS"]
+__all__ = ["TrackConfig", "FirstPoseConfig", "config_from_table", "track_session", "tracker_for", "INIT_METHODS",
+           "SUBJECT_METHODS"]
 
 #: First-pose methods of :class:`TrackConfig` and subject methods.
 INIT_METHODS = ("auto", "search", "keypoints", "truth")
 SUBJECT_METHODS = ("auto", "session", "keypoints")
 
 
-#: Centres of the twist prior (degrees about the bone, :func:`vimocap.tracking.twist_moves.twist_angles`):
-#: a relaxed arm hangs internally rotated, the elbow bending towards the body rather than
-#: straight forward; about 25 degrees (in the six DeepMimic clips the median twist of the
-#: shoulders is +23..+51 (left) and -6..-64 (right) degrees). Joints not named: 0.
-RELAXED_ARM_TWIST_DEG = {"l_shoulder": 25.0, "r_shoulder": -25.0}
+@dataclass(frozen=True)
+class FirstPoseConfig:
+    """How the first frame's pose is found (and, with ``passes = 2``, the last frame's)."""
 
-#: Per-frame spreads of the twist motion prior (degrees a frame, :class:`TrackConfig`): the chest's
-#: turn about the vertical, which a sphere-chested model shows only through where it puts the
-#: shoulders; the shoulders' turn about the upper arm, unseen while the elbow is straight.
-TWIST_MOTION_STD_DEG = {"chest": 2.6, "neck": 5.7, "l_shoulder": 5.7, "r_shoulder": 5.7}
+    method: str = documented("auto", "search (a coarse search of the images), keypoints (the least-squares fit to "
+                                     "the triangulated keypoints), truth (a synthetic session's true pose) or auto "
+                                     "(keypoints where the subject was fitted from them, else search)")
+    refine: int = documented(4, "annealing passes on the first frame after the search")
+    restarts: int = documented(2, "the search made this many times (independent random numbers), the best kept")
+
+    def __post_init__(self) -> None:
+        if self.method not in INIT_METHODS:
+            raise ValueError(f"first_pose.method: expected one of {INIT_METHODS}, got {self.method!r}")
+        check_int(self.refine, "first_pose.refine", 0)
+        check_int(self.restarts, "first_pose.restarts", 1)
 
 
 @dataclass(frozen=True)
 class TrackConfig:
-    """mode: hybrid | video | imu. particles x layers: the annealing budget per frame.
-    inputs: the session reading options. seed: random seed. checkpoint_every: frames between
-    checkpoints (0: none). init: "search" (the coarse search of :mod:`vimocap.tracking.start`),
-    "keypoints" (the least-squares fit to the first frame's triangulated keypoints), "truth" (a
-    synthetic session's true first pose: a known first pose) or "auto" (keypoints where the
-    subject was fitted from them, else search). subject: "session" (the session's model: its
-    file, else the default humanoid at ``[subject] height``), "keypoints" (size, trunk and
-    capsule radii fitted to the first frames' keypoints and masks,
-    :func:`vimocap.tracking.subject.fit_subject`) or "auto" (keypoints where the session names no
-    model file and every camera has keypoints, else session). init_refine: annealing
-    passes on the first frame after the search; init_restarts: the search made this many
-    times (independent random numbers), the lowest image energy kept. keypoints, keypoint_tau: weight of the 2D
-    keypoint term (0: silhouettes only; used where every camera has keypoints) and its robust
-    scale in working pixels. velocity: each frame's search starts from the last pose with its root
-    moved on by this fraction of its last step (0: a random walk); velocity_joints: the joint
-    angles too, not only the root position. refine_particles x refine_layers: the per-limb refinement
-    after each frame's annealing (root translation, chest, then each limb alone; 0: off) and the
-    uniform limb search of the first frame; twist_centres_deg: the twist prior's centres
-    ({joint name: degrees}, :data:`RELAXED_ARM_TWIST_DEG`); twist_motion_weight,
-    twist_motion_std_deg: the twist motion prior's weight and per-frame spreads ({joint name:
-    degrees}, :data:`TWIST_MOTION_STD_DEG`; :mod:`vimocap.tracking.tracker`); twist_candidates,
-    global_candidates, candidate_margin:
-    the jumps tried before a limb's refinement (turns about its bone, draws within its limits),
-    taken where they lower the energy by that fraction (:meth:`~vimocap.tracking.Tracker._best_start`);
-    refine_hold_children: the limbs keep their directions while the chest is refined;
-    limb_prediction: each limb's refinement also tries the limb at the angles of a
-    constant-velocity prediction from the last two frames (:class:`~vimocap.tracking.FrameInput`).
-    passes: 1 (forward in time, the paper's filter) or 2 (offline: then backward from a first-pose
-    search of the last frame, each frame's estimate the mean of the two passes, or the better pass
-    alone where it fits the images better than the mean by ``candidate_margin``; twice the time).
-    The other fields go to :class:`~vimocap.tracking.TrackerConfig`."""
+    """A session's tracking: the tracker's tree (:class:`~vimocap.tracking.config.TrackerConfig`)
+    and the session-level options. Saved whole in every RESULT's ``[config]``; the same table given
+    back (``vimocap track --config``) repeats the run bit for bit."""
 
-    mode: str = "hybrid"
-    particles: int = 150
-    layers: int = 6
-    inputs: InputConfig = field(default_factory=InputConfig)
-    seed: int = 0
-    checkpoint_every: int = 25
-    init_refine: int = 4
-    init_restarts: int = 2
-    init: str = "auto"
-    subject: str = "auto"
-    orientation_sigma_deg: float = 2.5
-    silhouette: float = 1.0
-    chamfer: float = 0.3
-    prior_weight: float = 0.0
-    neutral_weight: float = 0.02
-    neutral_std: float = 1.0
-    twist_motion_weight: float = 0.02
-    twist_motion_std_deg: dict = field(default_factory=lambda: dict(TWIST_MOTION_STD_DEG))
-    twist_centres_deg: dict = field(default_factory=lambda: dict(RELAXED_ARM_TWIST_DEG))
-    keypoints: float = 0.0
-    keypoint_tau: float = 3.0
-    velocity: float = 0.5
-    velocity_joints: bool = True
-    refine_particles: int = 60
-    refine_layers: int = 4
-    twist_candidates: int = 12
-    global_candidates: int = 0
-    candidate_margin: float = 0.05
-    refine_hold_children: bool = False
-    limb_prediction: bool = True
-    passes: int = 1
-    offset_rate: float = 0.1
-    heading_rate: float = 0.0
+    tracker: TrackerConfig = documented(doc="per-frame tracking", factory=TrackerConfig)
+    inputs: InputConfig = documented(doc="how the session is read", factory=InputConfig)
+    first_pose: FirstPoseConfig = documented(doc="the first pose", factory=FirstPoseConfig)
+    subject: str = documented("auto", "the body model: session (its model file, else the default humanoid at "
+                                      "[subject] height), keypoints (size, trunk and capsule radii fitted to the "
+                                      "first frames) or auto (keypoints where the session names no model file and "
+                                      "every camera has keypoints)")
+    seed: int = documented(0, "random seed")
+    checkpoint_every: int = documented(25, "frames between checkpoints (0: none)")
+    passes: int = documented(1, "1: forward in time (the paper's filter); 2: offline, also backward from a search "
+                                "of the last frame, each frame the mean of the two passes (twice the time)")
 
     def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ValueError(f"mode: expected one of {MODES}, got {self.mode!r}")
-        if isinstance(self.init_restarts, bool) or not isinstance(self.init_restarts, int) or self.init_restarts < 1:
-            raise ValueError(f"init_restarts: expected a positive integer, got {self.init_restarts!r}")
-        for f in ("particles", "layers", "seed", "checkpoint_every", "init_refine", "refine_particles",
-                  "refine_layers", "twist_candidates", "global_candidates"):
-            v = getattr(self, f)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise ValueError(f"{f}: expected a non-negative integer, got {v!r}")
-        if not isinstance(self.twist_centres_deg, dict) or not all(
-                isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
-                for k, v in self.twist_centres_deg.items()):
-            raise ValueError(f"twist_centres_deg: expected {{joint name: degrees}}, got {self.twist_centres_deg!r}")
-        steps = self.twist_motion_std_deg
-        if not isinstance(steps, dict) or not all(
-                isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
-                and v > 0 for k, v in steps.items()):
-            raise ValueError(f"twist_motion_std_deg: expected {{joint name: degrees > 0}}, got {steps!r}")
-        for f in ("refine_hold_children", "limb_prediction"):
-            if not isinstance(getattr(self, f), bool):
-                raise ValueError(f"{f}: expected True or False, got {getattr(self, f)!r}")
+        for name, cls in (("tracker", TrackerConfig), ("inputs", InputConfig), ("first_pose", FirstPoseConfig)):
+            if not isinstance(getattr(self, name), cls):
+                raise ValueError(f"{name}: expected a {cls.__name__}, got {type(getattr(self, name)).__name__}")
+        check_int(self.seed, "seed", 0)
+        check_int(self.checkpoint_every, "checkpoint_every", 0)
         if isinstance(self.passes, bool) or self.passes not in (1, 2):
             raise ValueError(f"passes: expected 1 (forward) or 2 (forward and backward), got {self.passes!r}")
-        if self.init not in INIT_METHODS:
-            raise ValueError(f"init: expected one of {INIT_METHODS}, got {self.init!r}")
         if self.subject not in SUBJECT_METHODS:
             raise ValueError(f"subject: expected one of {SUBJECT_METHODS}, got {self.subject!r}")
-        if not isinstance(self.inputs, InputConfig):
-            raise ValueError(f"inputs: expected an InputConfig, got {type(self.inputs).__name__}")
-        self.tracker_config()  # validates the rest
 
-    def tracker_config(self) -> TrackerConfig:
-        return TrackerConfig(mode=self.mode, annealing=AnnealingConfig(particles=self.particles, layers=self.layers),
-                             weights=EnergyWeights(silhouette=self.silhouette, chamfer=self.chamfer,
-                                                   keypoints=self.keypoints, keypoint_tau=self.keypoint_tau),
-                             orientation_sigma_deg=self.orientation_sigma_deg, prior_weight=self.prior_weight,
-                             neutral_weight=self.neutral_weight, neutral_std=self.neutral_std,
-                             twist_motion_weight=self.twist_motion_weight,
-                             twist_motion_std=tuple((k, float(np.deg2rad(v)))
-                                                    for k, v in self.twist_motion_std_deg.items()),
-                             twist_centres=tuple((k, float(np.deg2rad(v))) for k, v in self.twist_centres_deg.items()),
-                             refine_particles=self.refine_particles, refine_layers=self.refine_layers,
-                             twist_candidates=self.twist_candidates, global_candidates=self.global_candidates,
-                             candidate_margin=self.candidate_margin,
-                             refine_hold_children=self.refine_hold_children, offset_rate=self.offset_rate,
-                             heading_rate=self.heading_rate)
+    @property
+    def mode(self) -> str:
+        return self.tracker.mode
+
+    def with_mode(self, mode: str) -> TrackConfig:
+        """The same configuration in another mode."""
+        return dataclasses.replace(self, tracker=dataclasses.replace(self.tracker, mode=mode))
 
     def as_table(self) -> dict:
-        d = dataclasses.asdict(self)
-        d["inputs"] = {k: v for k, v in d["inputs"].items() if v is not None}
-        return d
+        """The whole tree as a TOML-ready table (what a RESULT records)."""
+        return to_table(self)
+
+
+def config_from_table(table: dict, base: TrackConfig | None = None) -> TrackConfig:
+    """A :class:`TrackConfig` from a (partial) table, the rest from ``base`` (the defaults where
+    None); ValueError naming the dotted path of an unknown key or a bad value."""
+    return from_table(TrackConfig, table, base=base)
 
 
 def tracker_for(inputs: SessionInputs, config: TrackConfig) -> Tracker:
@@ -200,8 +132,8 @@ def tracker_for(inputs: SessionInputs, config: TrackConfig) -> Tracker:
         if inputs.R_IS is None or inputs.tracking.size == 0:
             raise ValueError(f"mode {config.mode!r}: the session has no tracking IMUs; use --mode video")
         split = split_for_sensors(inputs.model, inputs.tracking_sensors())
-    mapping = inputs.keypoint_mapping if config.keypoints > 0 else None
-    return Tracker(inputs.model, inputs.cameras, config.tracker_config(), split=split, R_WI=inputs.R_WI,
+    mapping = inputs.keypoint_mapping if config.tracker.energy.keypoints > 0 else None
+    return Tracker(inputs.model, inputs.cameras, config.tracker, split=split, R_WI=inputs.R_WI,
                    keypoint_mapping=mapping)
 
 
@@ -241,20 +173,20 @@ def _true_first_pose(inputs: SessionInputs, i: int = 0) -> np.ndarray:
 
 def _search_start(poses: list, frame: FrameInput, config: TrackConfig, joint_dofs) -> tuple[np.ndarray, FrameInput]:
     """Where a frame's search starts, from the estimates before it in this pass (``poses``,
-    at least one): the last one, its root moved on by ``config.velocity`` of its last step; and the
+    at least one): the last one, its root moved on by ``config.tracker.motion.velocity`` of its last step; and the
     frame with the constant-velocity prediction of the limbs."""
     centre = np.array(poses[-1], dtype=np.float64)
     if len(poses) >= 2:
         # constant-velocity prediction: a runner moves 10+ cm and bends a knee by 0.3 rad
         # per frame at 25 fps, beyond the per-frame spread of the search
         last, before = np.asarray(poses[-1]), np.asarray(poses[-2])
-        if config.limb_prediction:
+        if config.tracker.refine.limb_prediction:
             frame = dataclasses.replace(frame, predicted=2.0 * last - before)
-        if config.velocity > 0:
+        if config.tracker.motion.velocity > 0:
             step = last - before
-            if not config.velocity_joints:
+            if not config.tracker.motion.velocity_joints:
                 step[joint_dofs] = 0.0
-            centre += config.velocity * step
+            centre += config.tracker.motion.velocity * step
     return centre, frame
 
 
@@ -397,7 +329,7 @@ def _track_locked(session_folder, out: Path, config: TrackConfig, *, progress: b
                 _use_model(inputs, fit.model)
                 first_pose, subject_details = fit.pose, fit.details
     t_subject = time.perf_counter() - t_subject
-    init_method = config.init if config.init != "auto" else ("keypoints" if subject_method == "keypoints"
+    init_method = config.first_pose.method if config.first_pose.method != "auto" else ("keypoints" if subject_method == "keypoints"
                                                               else "search")
     tracker = tracker_for(inputs, config)
     tracked_names = [inputs.sensor_names[k] for k in inputs.tracking]
@@ -436,10 +368,10 @@ def _track_locked(session_folder, out: Path, config: TrackConfig, *, progress: b
         # the learnt sensor offsets (TrackerConfig.offset_rate): in the details, so that a resumed
         # run goes on from them
         o, out = tracker.sensor_offsets, {}
-        if o is not None and config.offset_rate > 0:
+        if o is not None and config.tracker.imu.offset_rate > 0:
             out["sensor_offsets_rad"] = {n: [float(v) for v in o[k]] for k, n in enumerate(tracked_names)}
             out["sensor_offsets_deg"] = {n: float(np.rad2deg(np.linalg.norm(o[k]))) for k, n in enumerate(tracked_names)}
-        if config.heading_rate > 0:
+        if config.tracker.imu.heading_rate > 0:
             out["heading_offset_rad"] = float(tracker.heading_offset)
             out["heading_offset_deg"] = float(np.rad2deg(tracker.heading_offset))
         return out
@@ -447,7 +379,7 @@ def _track_locked(session_folder, out: Path, config: TrackConfig, *, progress: b
     def result_R_WI() -> np.ndarray:
         # the heading the tracker learnt (TrackerConfig.heading_rate) is the best R_WI known: the
         # virtual sensors, and so the validation error, are in it
-        return rot_z(tracker.heading_offset) @ inputs.R_WI if config.heading_rate > 0 else inputs.R_WI
+        return rot_z(tracker.heading_offset) @ inputs.R_WI if config.tracker.imu.heading_rate > 0 else inputs.R_WI
 
     def snapshot(complete: bool) -> TrackingResult:
         n = len(poses)
@@ -459,7 +391,7 @@ def _track_locked(session_folder, out: Path, config: TrackConfig, *, progress: b
                             timings=dict(tracker.timings),
                             details={"rng_state": _rng_state(rng), "frames_total": T, "init_seconds": init_seconds,
                                      "init_timings": dict(init_timings),
-                                     "particles_x_layers": f"{config.particles}x{config.layers}",
+                                     "particles_x_layers": f"{config.tracker.annealing.particles}x{config.tracker.annealing.layers}",
                                      "working_size": list(inputs.cameras[0].size), "init_method": init_method,
                                      "subject": subject_details, "session_state": state, **offsets(),
                                      **extra_details})
@@ -481,7 +413,7 @@ def _track_locked(session_folder, out: Path, config: TrackConfig, *, progress: b
                 elif init_method == "keypoints":
                     x = first_pose if first_pose is not None else _keypoint_pose(inputs, obs, rng)
                 else:
-                    x = initial_pose(tracker, frame, rng, refine=config.init_refine, restarts=config.init_restarts)
+                    x = initial_pose(tracker, frame, rng, refine=config.first_pose.refine, restarts=config.first_pose.restarts)
                 init_seconds = time.perf_counter() - t0 + t_subject
                 # the split of the per-frame tracking starts here; the search's own is kept apart
                 init_timings.update(tracker.timings)
@@ -529,8 +461,8 @@ def _track_locked(session_folder, out: Path, config: TrackConfig, *, progress: b
                         elif init_method == "keypoints":
                             xb = _keypoint_pose(inputs, obs, rng, x0=forward[i])
                         else:
-                            xb = initial_pose(tracker, frame, rng, refine=config.init_refine,
-                                              restarts=config.init_restarts)
+                            xb = initial_pose(tracker, frame, rng, refine=config.first_pose.refine,
+                                              restarts=config.first_pose.restarts)
                         backward_init = time.perf_counter() - t0
                         init_seconds += backward_init
                         for k, v in tracker.timings.items():
@@ -546,7 +478,7 @@ def _track_locked(session_folder, out: Path, config: TrackConfig, *, progress: b
                     e3 = tracker.pose_energy(obs, np.stack([mean, forward[i], xb]))
                     # the mean, unless one pass alone fits the images better by the candidate margin
                     # (where a pass has lost a limb, the mean of the two is wrong in both)
-                    k = 0 if e3[0] <= (1.0 + config.candidate_margin) * min(e3[1], e3[2]) else 1 + int(e3[2] < e3[1])
+                    k = 0 if e3[0] <= (1.0 + config.tracker.refine.candidate_margin) * min(e3[1], e3[2]) else 1 + int(e3[2] < e3[1])
                     combined[i] = (mean, forward[i], xb)[k]
                     comb_e[i] = float(e3[k])
                     picked[k] += 1

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -34,12 +34,12 @@ class AnnealingConfig:
     so the set never collapses to one point.
     """
 
-    particles: int = 200
-    layers: int = 8
-    survival_rate: float = 0.5
-    diffusion: float = 0.5
-    diffusion_decay: float = 0.8
-    min_std: float = 1e-3
+    particles: int = field(default=150, metadata={"doc": "particles per layer"})
+    layers: int = field(default=6, metadata={"doc": "annealing layers per frame"})
+    survival_rate: float = field(default=0.5, metadata={"doc": "target effective sample size / N after weighting"})
+    diffusion: float = field(default=0.5, metadata={"doc": "factor on the weighted particle covariance of the diffusion"})
+    diffusion_decay: float = field(default=0.8, metadata={"doc": "the diffusion factor's decay per layer"})
+    min_std: float = field(default=1e-3, metadata={"doc": "floor on the diffusion's spread, parameter units"})
 
     def __post_init__(self) -> None:
         if self.particles < 2:

@@ -141,8 +141,8 @@ def _search_once(tracker: Tracker, frame: FrameInput, rng, refine: int, headings
     x = on_floor(model, x)
     cfg = tracker.config
     wide = Tracker(model, tracker.cameras, dataclasses.replace(
-        cfg, prior_std_joint=0.4, prior_std_root=0.15, prior_std_translation=0.05, prior_weight=0.0,
-        twist_motion_weight=0.0,
+        cfg, motion=dataclasses.replace(cfg.motion, std_joint=0.4, std_root=0.15, std_translation=0.05, weight=0.0),
+        twist_motion=dataclasses.replace(cfg.twist_motion, weight=0.0),
         annealing=dataclasses.replace(cfg.annealing, particles=2 * cfg.annealing.particles,
                                       layers=2 * cfg.annealing.layers)), split=tracker.split, R_WI=tracker.R_WI)
 

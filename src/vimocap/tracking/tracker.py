@@ -10,31 +10,31 @@
   does); where there is video, the root translation is annealed against it.
 
 The motion prior is a Gaussian random walk around the previous estimate (per-DoF spread
-``TrackerConfig.prior_std_*``); the first frame starts from a known pose. With
-``TrackerConfig.prior_weight > 0`` the energy also gets that prior as a term,
-``prior_weight * mean_d ((x_d - x_prev_d) / prior_std_d)^2`` over the sampled DoFs, so the
+``TrackerConfig.motion.std_*``); the first frame starts from a known pose. With
+``TrackerConfig.motion.weight > 0`` the energy also gets that prior as a term,
+``weight * mean_d ((x_d - x_prev_d) / std_d)^2`` over the sampled DoFs, so the
 annealing does not drift where the images are ambiguous.
 
-Pose prior (``TrackerConfig.neutral_weight > 0``): the energy also gets
-``neutral_weight * mean_j (wrap(tau_j - c_j) / neutral_std)^2`` over the sampled ball joints with a
-bone (``neutral_dofs="twist"``), ``tau_j`` the twist of joint j about its bone in the swing-twist
+Pose prior (``TrackerConfig.pose_prior.weight > 0``): the energy also gets
+``weight * mean_j (wrap(tau_j - c_j) / std)^2`` over the sampled ball joints with a
+bone (``dofs="twist"``), ``tau_j`` the twist of joint j about its bone in the swing-twist
 split of its rotation (:func:`vimocap.tracking.twist_moves.twist_angles`) and ``c_j`` its centre
-(``TrackerConfig.twist_centres``, 0 where not given); or ``mean_d (x_d / neutral_std)^2`` over
+(``TrackerConfig.pose_prior.centres_deg``, 0 where not given); or ``mean_d (x_d / std)^2`` over
 every sampled joint angle but the root's (``"all"``). The images leave some rotations nearly
 free — the twist of a straight arm about its own axis, the head inside its small capsule — and
 without a pull the annealing lets them wander; where the images do decide, a few hundredths of
 energy do not move the estimate. An Euler angle would not do: for a raised arm, a half turn about
 the bone reads as small changes spread over all three angles.
 
-Twist motion prior (``TrackerConfig.twist_motion_weight > 0``): the energy also gets
-``twist_motion_weight * mean_j g_j rho(d_j / s_j)`` over the sampled ball joints named in
-``TrackerConfig.twist_motion_std`` (pairs (joint, s_j in rad)): ``d_j`` the joint's turn about its
+Twist motion prior (``TrackerConfig.twist_motion.weight > 0``): the energy also gets
+``weight * mean_j g_j rho(d_j / s_j)`` over the sampled ball joints named in
+``TrackerConfig.twist_motion.std_deg`` ({joint: s_j in degrees}): ``d_j`` the joint's turn about its
 bone since the frame's reference pose (the previous estimate, or the keypoint prediction), the
 twist of ``R_J,ref^T R_J`` (:func:`vimocap.tracking.twist_moves.twist_steps`, defined whatever the
 swing, an arm raised overhead included); ``rho(z) = c^2 z^2 / (c^2 + z^2)``, quadratic for small
-steps and at most ``c^2`` (``twist_motion_cap``), so a turn the images ask for (a twist move, a
+steps and at most ``c^2`` (``cap``), so a turn the images ask for (a twist move, a
 fast dance turn) is never barred; ``g_j = max(cos(hinge), 0)^2`` of the hinge hanging off the
-joint in the reference pose (the elbow under the shoulder, ``twist_motion_hinge``; 1 where
+joint in the reference pose (the elbow under the shoulder, ``hinge``; 1 where
 none): a bent elbow shows the upper arm's turn in the forearm. Where the images do not see a turn
 about the bone (a sphere-chested trunk's turn about the vertical, a straight arm's turn about
 itself) the estimate then keeps the last frame's twist instead of wandering with the diffusion.
@@ -76,6 +76,7 @@ from vimocap.manifold.reconstruct import reconstruct
 from vimocap.manifold.split import ManifoldSplit
 from vimocap.stats.orientation_noise import sample_rotation_noise
 from vimocap.tracking.annealing import AnnealingConfig, _reflect, anneal
+from vimocap.tracking.config import MODES, TrackerConfig
 from vimocap.tracking.twist_moves import (bone_axes, hold_children, joint_quaternions, pack_twist_joints,
                                          twist_about_bone, twist_from_quaternions, twist_joints, twist_steps,
                                          wrap_angle)
@@ -89,126 +90,8 @@ log = logging.getLogger(__name__)
 
 __all__ = ["MODES", "TrackerConfig", "FrameInput", "TrackResult", "Tracker", "limb_groups", "twist_dofs"]
 
-MODES = ("hybrid", "video", "imu")
-
 #: The largest heading correction of ``R_WI`` the tracker learns (:meth:`Tracker.step`), degrees.
 MAX_HEADING_OFFSET_DEG = 15.0
-
-
-@dataclass(frozen=True)
-class TrackerConfig:
-    """mode: hybrid | video | imu. orientation_sigma_deg: the tracking sensors' RMS noise (vMF).
-    prior_std_*: per-frame random-walk spread of translations (m), the root orientation and the
-    other joints (rad). estimate: "mean" (weighted mean of the last layer) or "best".
-    prior_weight: weight of the motion-prior energy term (0: none; see the module docstring).
-    keypoint_prediction: predict each frame's pose from the keypoints (module docstring);
-    keypoint_max_error_px: the triangulation's outlier threshold in working pixels.
-    refine_particles, refine_layers, refine_spread: limb refinement after each frame's annealing
-    (0 particles: off; see :func:`limb_groups`): a small annealing per limb over that limb's DoFs
-    alone, started ``refine_spread`` prior spreads around the estimate, or from a jump
-    (:meth:`Tracker._best_start`): twist_candidates turns of a ball joint about its bone
-    (:mod:`vimocap.tracking.twist_moves`; the twist of a straight arm drifts unseen, and local
-    diffusion does not bring it back when the elbow bends) and global_candidates draws anywhere
-    within the limits (a limb lost for a few frames), taken where the energy falls by the
-    fraction candidate_margin (0 candidates: off). refine_hold_children: while a spine joint (the
-    chest) is refined, the ball joints hanging off it (neck, shoulders) counter-turn so that the
-    limbs keep their world directions (:func:`vimocap.tracking.twist_moves.hold_children`): the
-    chest is then judged by where it puts the shoulders and the head, not by dragging the arms
-    off their silhouettes.
-    neutral_weight, neutral_std, neutral_dofs, twist_centres: the pose prior (module docstring):
-    weight, spread (rad), what it holds ("twist": each sampled ball joint's twist about its own
-    bone, about its centre in ``twist_centres``, pairs (joint name, rad), 0 for the joints not
-    named; "twist_euler": the Euler angles nearest each bone at rest (:func:`twist_dofs`), about 0,
-    as before the swing-twist measure (the heading search keeps it); "all": every joint angle but
-    the root's, about the rest pose). twist_motion_weight, twist_motion_std, twist_motion_hinge,
-    twist_motion_cap: the twist motion prior (module docstring): weight; per joint its per-frame
-    spread, pairs (joint name, rad), joints not named not held; whether a bent hinge below a joint
-    frees its twist; the robust cap (in spreads).
-    offset_rate: hybrid mode, how fast each tracking sensor's constant orientation offset is
-    learnt from the images (see :meth:`Tracker.step`; 0: off, every frame's noise hypotheses
-    are drawn around the measurement); heading_rate: likewise for one heading correction of
-    ``R_WI`` shared by all sensors (0: off)."""
-
-    mode: str = "hybrid"
-    annealing: AnnealingConfig = field(default_factory=AnnealingConfig)
-    weights: EnergyWeights = field(default_factory=EnergyWeights)
-    orientation_sigma_deg: float = 2.5
-    prior_std_translation: float = 0.03
-    prior_std_root: float = 0.05
-    prior_std_joint: float = 0.08
-    estimate: str = "mean"
-    prior_weight: float = 0.0
-    keypoint_prediction: bool = False
-    keypoint_max_error_px: float = 3.0
-    neutral_weight: float = 0.0
-    neutral_std: float = 0.5
-    twist_motion_weight: float = 0.0
-    twist_motion_std: tuple = ()
-    twist_motion_hinge: bool = True
-    twist_motion_cap: float = 2.0
-    neutral_dofs: str = "twist"
-    twist_centres: tuple = ()
-    refine_particles: int = 0
-    refine_layers: int = 4
-    refine_spread: float = 2.0
-    twist_candidates: int = 12
-    global_candidates: int = 0
-    refine_hold_children: bool = False
-    candidate_margin: float = 0.05
-    offset_rate: float = 0.0
-    heading_rate: float = 0.0
-
-    def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ValueError(f"mode: expected one of {MODES}, got {self.mode!r}")
-        if self.estimate not in ("mean", "best"):
-            raise ValueError(f"estimate: expected 'mean' or 'best', got {self.estimate!r}")
-        if self.orientation_sigma_deg < 0:
-            raise ValueError(f"orientation_sigma_deg: expected >= 0, got {self.orientation_sigma_deg}")
-        if not self.prior_weight >= 0:
-            raise ValueError(f"prior_weight: expected >= 0, got {self.prior_weight}")
-        if self.neutral_dofs not in ("twist", "twist_euler", "all"):
-            raise ValueError(f"neutral_dofs: expected 'twist', 'twist_euler' or 'all', got {self.neutral_dofs!r}")
-        try:
-            centres = [(str(n), float(c)) for n, c in self.twist_centres]
-        except (TypeError, ValueError):
-            raise ValueError(f"twist_centres: expected pairs (joint name, radians), got {self.twist_centres!r}") from None
-        if not all(np.isfinite(c) for _, c in centres):
-            raise ValueError(f"twist_centres: expected finite angles, got {self.twist_centres!r}")
-        object.__setattr__(self, "twist_centres", tuple(centres))
-        if not (self.neutral_weight >= 0 and self.neutral_std > 0):
-            raise ValueError(f"neutral_weight, neutral_std: expected >= 0 and > 0, got {self.neutral_weight}, "
-                             f"{self.neutral_std}")
-        off_or_ok = self.refine_particles == 0 or (self.refine_particles >= 2 and self.refine_layers >= 1)
-        if self.refine_particles < 0 or not off_or_ok:
-            raise ValueError(f"refine_particles, refine_layers: expected 0 (off) or >= 2 particles and >= 1 layer, got "
-                             f"{self.refine_particles}, {self.refine_layers}")
-        if not self.refine_spread > 0:
-            raise ValueError(f"refine_spread: expected > 0, got {self.refine_spread}")
-        for f in ("twist_candidates", "global_candidates"):
-            v = getattr(self, f)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise ValueError(f"{f}: expected a non-negative integer, got {v!r}")
-        if not 0.0 <= self.candidate_margin < 1.0:
-            raise ValueError(f"candidate_margin: expected a fraction in [0, 1), got {self.candidate_margin}")
-        if not self.twist_motion_weight >= 0:
-            raise ValueError(f"twist_motion_weight: expected >= 0, got {self.twist_motion_weight}")
-        if not self.twist_motion_cap > 0:
-            raise ValueError(f"twist_motion_cap: expected > 0, got {self.twist_motion_cap}")
-        try:
-            steps = [(str(n), float(c)) for n, c in self.twist_motion_std]
-        except (TypeError, ValueError):
-            raise ValueError(f"twist_motion_std: expected pairs (joint name, radians), got "
-                             f"{self.twist_motion_std!r}") from None
-        if not all(np.isfinite(c) and c > 0 for _, c in steps):
-            raise ValueError(f"twist_motion_std: expected finite spreads > 0, got {self.twist_motion_std!r}")
-        object.__setattr__(self, "twist_motion_std", tuple(steps))
-        if not self.keypoint_max_error_px > 0:
-            raise ValueError(f"keypoint_max_error_px: expected > 0, got {self.keypoint_max_error_px}")
-        for f in ("offset_rate", "heading_rate"):
-            r = getattr(self, f)
-            if isinstance(r, bool) or not isinstance(r, (int, float, np.floating)) or not 0.0 <= r <= 1.0:
-                raise ValueError(f"{f}: expected a fraction in [0, 1], got {r!r}")
 
 
 @dataclass(frozen=True)
@@ -325,9 +208,9 @@ class Tracker:
         self.split = split
         self.R_WI = np.eye(3) if R_WI is None else np.asarray(R_WI, dtype=np.float64)
         D = model.n_dofs
-        std = np.full(D, config.prior_std_joint)
-        std[~model.dof_is_rotation] = config.prior_std_translation
-        std[model.joints[0].rotation_dofs] = config.prior_std_root
+        std = np.full(D, config.motion.std_joint)
+        std[~model.dof_is_rotation] = config.motion.std_translation
+        std[model.joints[0].rotation_dofs] = config.motion.std_root
         self.prior_std = std
         if config.mode == "hybrid":
             self.active = np.asarray(split.active_dofs)
@@ -344,12 +227,12 @@ class Tracker:
         self._active_twists = [tj for tj in self._twist_joints if set(tj.dofs.tolist()) <= act]
         self._twist_pack = pack_twist_joints(self._active_twists)
         self._twist_bones = self._twist_pack[2]
-        steps = dict(config.twist_motion_std)
+        steps = {k: float(np.deg2rad(v)) for k, v in config.twist_motion.std_deg.items()}
         self._motion_idx = np.array([k for k, tj in enumerate(self._active_twists) if tj.name in steps], dtype=np.int64)
         self._motion_std = np.array([steps[self._active_twists[k].name] for k in self._motion_idx])
         # the hinge hanging off each held joint (the elbow under the shoulder), -1 where none
         self._motion_hinge = np.full(self._motion_idx.size, -1, dtype=np.int64)
-        if config.twist_motion_hinge:
+        if config.twist_motion.hinge:
             for i, k in enumerate(self._motion_idx):
                 seg = model.joint(self._active_twists[k].name).segment
                 hinges = [j.rotation_dofs[0] for j in model.joints
@@ -359,12 +242,12 @@ class Tracker:
         self._motion_gain = np.ones(self._motion_idx.size)
         self._q_ref: np.ndarray | None = None
         self._motion_prior_on = True
-        if config.neutral_dofs == "twist":
-            centres = dict(config.twist_centres)
+        if config.pose_prior.dofs == "twist":
+            centres = {k: float(np.deg2rad(v)) for k, v in config.pose_prior.centres_deg.items()}
             self._twist_prior = [(tj, float(centres.get(tj.name, 0.0))) for tj in self._active_twists]
             self._twist_centres = np.array([c for _, c in self._twist_prior])
         else:
-            held = set(twist_dofs(model).tolist()) if config.neutral_dofs == "twist_euler" else set(range(D))
+            held = set(twist_dofs(model).tolist()) if config.pose_prior.dofs == "twist_euler" else set(range(D))
             self._neutral = np.array([d for d in self.active if model.dof_is_rotation[d] and d not in root
                                       and d in held], dtype=np.int64)
         self.lower = np.where(np.isfinite(model.lower), model.lower, -np.inf)
@@ -394,7 +277,7 @@ class Tracker:
         self._group_on_chain: list[bool] = []
         self._group_twists: list[list] = []
         self._group_holds: list = []  # (parent, children) for a chest-like group, else None
-        if config.refine_particles and config.mode != "imu":
+        if config.refine.particles and config.mode != "imu":
             chains = set()
             if split is not None and config.mode == "hybrid":
                 chains = {int(d) for g in split.groups for a in (g.dofs, g.before, g.between1, g.between2, g.after)
@@ -427,24 +310,24 @@ class Tracker:
         t1 = time.perf_counter()
         proj = project_capsules(self.model, self.cameras, fk=fk)
         if moving is None:
-            V = image_energy(proj, obs, self.config.weights)
+            V = image_energy(proj, obs, self.config.energy)
         else:
-            V = image_energy_moving(proj, obs, moving, self.config.weights, base=base)
-        w = self.config.weights
+            V = image_energy_moving(proj, obs, moving, self.config.energy, base=base)
+        w = self.config.energy
         if obs.keypoints is not None and w.keypoints > 0 and self.keypoint_mapping is not None:
             V = V + w.keypoints * self._keypoint_energy(fk, obs.keypoints)
         cfg = self.config
-        neutral = cfg.neutral_weight > 0 and (self._neutral.size or self._twist_prior)
-        motion = (cfg.twist_motion_weight > 0 and self._motion_prior_on and self._q_ref is not None
+        neutral = cfg.pose_prior.weight > 0 and (self._neutral.size or self._twist_prior)
+        motion = (cfg.twist_motion.weight > 0 and self._motion_prior_on and self._q_ref is not None
                   and self._motion_idx.size)
         q = self._joint_quats(poses) if (neutral and self._twist_prior) or motion else None
         if neutral:
-            V = V + cfg.neutral_weight * self._neutral_term(poses, q)
-        if cfg.prior_weight > 0 and self._motion_prior_on and self._x_prev is not None:
+            V = V + cfg.pose_prior.weight * self._neutral_term(poses, q)
+        if cfg.motion.weight > 0 and self._motion_prior_on and self._x_prev is not None:
             z = (poses[:, self.active] - self._x_prev[self.active]) / self.prior_std[self.active]
-            V = V + cfg.prior_weight * np.mean(z * z, axis=1)
+            V = V + cfg.motion.weight * np.mean(z * z, axis=1)
         if motion:
-            V = V + cfg.twist_motion_weight * self._twist_motion_term(poses, q)
+            V = V + cfg.twist_motion.weight * self._twist_motion_term(poses, q)
         t2 = time.perf_counter()
         self.timings["fk"] += t1 - t0
         self.timings["render_energy"] += t2 - t1
@@ -459,7 +342,7 @@ class Tracker:
     @contextlib.contextmanager
     def without_motion_prior(self):
         """A context in which the energy has no motion-prior terms (``prior_weight``,
-        ``twist_motion_weight``): the first frame's search, which has no previous frame."""
+        ``twist_motion.weight``): the first frame's search, which has no previous frame."""
         was, self._motion_prior_on = self._motion_prior_on, False
         try:
             yield self
@@ -485,7 +368,7 @@ class Tracker:
             z = wrap_angle(twist_from_quaternions(q, self._twist_bones) - self._twist_centres)
         else:
             z = poses[:, self._neutral]
-        z = z / self.config.neutral_std
+        z = z / self.config.pose_prior.std
         return np.mean(z * z, axis=1)
 
     def _twist_motion_term(self, poses: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
@@ -496,14 +379,14 @@ class Tracker:
         k = self._motion_idx
         z = twist_steps(q[:, k], self._q_ref[k], self._twist_bones[k]) / self._motion_std
         z2 = z * z
-        c2 = self.config.twist_motion_cap ** 2
+        c2 = self.config.twist_motion.cap ** 2
         return np.mean(self._motion_gain * (c2 * z2 / (c2 + z2)), axis=1)
 
     def _moving_base(self, obs: FrameObservation, pose: np.ndarray, moving: np.ndarray) -> MovingBase:
         """The capsules of ``pose`` (D,) outside ``moving``, rendered once for a limb's annealing."""
         t0 = time.perf_counter()
         proj = project_capsules(self.model, self.cameras, np.asarray(pose)[None])
-        out = moving_base(proj, obs, moving, self.config.weights)
+        out = moving_base(proj, obs, moving, self.config.energy)
         self.timings["render_energy"] += time.perf_counter() - t0
         return out
 
@@ -517,7 +400,7 @@ class Tracker:
         sites = p[:, self._site_seg] + np.einsum("pkij,kj->pki", R[:, self._site_seg], self._site_pos)
         pts = mapping.model_points(np.concatenate([p, sites], axis=1))  # (P, J, 3)
         uv = project_to_cameras(self.cameras, pts)  # (P, C, J, 2)
-        return keypoint_energy(uv, keypoints, self.config.weights.keypoint_tau)
+        return keypoint_energy(uv, keypoints, self.config.energy.keypoint_tau)
 
     def _predict_from_keypoints(self, x_prev: np.ndarray, obs: FrameObservation, rng) -> np.ndarray | None:
         """Pose fitted to the keypoints triangulated in the tracker's cameras, from ``x_prev``; None when
@@ -544,7 +427,7 @@ class Tracker:
         sigma per axis. The hypotheses are resampled and diffused with the active DoFs, so the
         image energy selects the sensor orientations within their noise along with the pose.
 
-        With ``offset_rate > 0`` the hypotheses are drawn around a learnt offset ``o_s`` instead
+        With ``imu.offset_rate > 0`` the hypotheses are drawn around a learnt offset ``o_s`` instead
         of zero, and after the frame ``o_s <- o_s + offset_rate (v_s - o_s)`` with ``v_s`` the
         estimate's hypothesis (both bounded to 3 sigma per axis). Why: a strap turned against its
         nominal ``R_BS``, or an ``R_WI`` heading a degree off, is an error the sensor repeats every
@@ -552,9 +435,9 @@ class Tracker:
         truth; averaged over frames that pull finds the constant part (a bias estimate, as an
         inertial filter keeps for its gyroscopes). Likewise one heading hypothesis per particle,
         shared by all its sensors, ``R_WI <- Rz(h) R_WI`` (spread ``sigma``, drawn around the
-        learnt ``heading_offset`` within 3 spreads, learnt at ``heading_rate``, at most
+        learnt ``heading_offset`` within 3 spreads, learnt at ``imu.heading_rate``, at most
         :data:`MAX_HEADING_OFFSET_DEG`): an ``R_WI`` heading a few degrees off turns every sensor
-        alike, which the five together show far better than each alone (``heading_rate > 0``;
+        alike, which the five together show far better than each alone (``imu.heading_rate > 0``;
         off by default: on the benchmark sessions it corrects most of a 6 deg heading error
         but adds a little noise where the heading was right). The offsets persist
         across calls (:attr:`sensor_offsets`, :attr:`heading_offset`).
@@ -569,11 +452,11 @@ class Tracker:
             raise ValueError(f"frame: mode {cfg.mode!r} needs image observations")
         if frame.predicted is not None and np.shape(frame.predicted) != (D,):
             raise ValueError(f"frame.predicted: expected shape ({D},), got {np.shape(frame.predicted)}")
-        sigma = np.deg2rad(cfg.orientation_sigma_deg)
+        sigma = np.deg2rad(cfg.imu.orientation_sigma_deg)
         noisy = cfg.mode == "hybrid" and sigma > 0
         S = 0 if frame.R_IS is None else frame.R_IS.shape[0]
-        learn = noisy and cfg.offset_rate > 0
-        turn = noisy and cfg.heading_rate > 0
+        learn = noisy and cfg.imu.offset_rate > 0
+        turn = noisy and cfg.imu.heading_rate > 0
         K = 3 * S if noisy else 0  # noise dimensions appended to the particle state
         KH = K + 1 if turn else K  # and the shared heading hypothesis
 
@@ -638,10 +521,10 @@ class Tracker:
         est = res.estimate if cfg.estimate == "mean" else res.best
         if learn:
             o = self.sensor_offsets.reshape(K)
-            self.sensor_offsets = np.clip(o + cfg.offset_rate * (est[D:D + K] - o), -bound, bound).reshape(S, 3)
+            self.sensor_offsets = np.clip(o + cfg.imu.offset_rate * (est[D:D + K] - o), -bound, bound).reshape(S, 3)
         if turn:
             hmax = np.deg2rad(MAX_HEADING_OFFSET_DEG)
-            self.heading_offset = float(np.clip(self.heading_offset + cfg.heading_rate * (est[D + K] - self.heading_offset),
+            self.heading_offset = float(np.clip(self.heading_offset + cfg.imu.heading_rate * (est[D + K] - self.heading_offset),
                                                 -hmax, hmax))
             # the frame's pose under the learnt heading, not its own draw: the heading is one
             # constant of the recording, and a per-frame draw would turn every limb by its noise
@@ -679,13 +562,13 @@ class Tracker:
         so the best particle is tried too (the dance's raised arm: 49 -> 31 mm). hold: the
         chest's group holds its children's world directions even in the uniform search."""
         cfg = self.config
-        ann = AnnealingConfig(particles=particles or cfg.refine_particles, layers=layers or cfg.refine_layers,
+        ann = AnnealingConfig(particles=particles or cfg.refine.particles, layers=layers or cfg.refine.layers,
                               survival_rate=cfg.annealing.survival_rate, diffusion=cfg.annealing.diffusion,
                               diffusion_decay=cfg.annealing.diffusion_decay, min_std=cfg.annealing.min_std)
         t0 = time.perf_counter()
         inner_before = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"]
         # the uniform search holds the limbs where asked to; the per-frame refinement where configured
-        hold = hold or (cfg.refine_hold_children and not uniform)
+        hold = hold or (cfg.refine.hold_children and not uniform)
         for g, on_chain, mv, twists, held in zip(self.limb_groups, self._group_on_chain, self._group_moving,
                                                  self._group_twists, self._group_holds):
             # outside the group's subtree every particle holds est's pose: its capsules are drawn once
@@ -700,7 +583,7 @@ class Tracker:
                     hi = np.where(self.model.dof_is_rotation[g], hi, est[g] + 0.2)
                 x0[1:, g] = rng.uniform(lo, hi, size=(ann.particles - 1, g.size))
             else:
-                x0[1:, g] += rng.normal(size=(ann.particles - 1, g.size)) * (cfg.refine_spread * self.prior_std[g])
+                x0[1:, g] += rng.normal(size=(ann.particles - 1, g.size)) * (cfg.refine.spread * self.prior_std[g])
             x0 = _reflect(x0, self.lower, self.upper)
             if held is not None and hold:  # never on an IMU chain (see __init__)
                 def pj(x, rng_, held=held, ref=centre):
@@ -726,7 +609,7 @@ class Tracker:
     @property
     def _group_held(self) -> list:
         """Per limb group, what its per-frame refinement holds (``refine_hold_children``), or None."""
-        return [h if self.config.refine_hold_children else None for h in self._group_holds]
+        return [h if self.config.refine.hold_children else None for h in self._group_holds]
 
     def _held_children(self, g: np.ndarray):
         """(parent, children) when group ``g`` is one ball joint's own three DoFs (a spine joint:
@@ -750,16 +633,16 @@ class Tracker:
         found again; off the IMU chains only, as the hybrid projection would undo the draws)."""
         cfg = self.config
         cands = [est[None]]
-        if twists and cfg.twist_candidates >= 2:
-            phi = np.linspace(-np.pi, np.pi, cfg.twist_candidates, endpoint=False)
+        if twists and cfg.refine.twist_candidates >= 2:
+            phi = np.linspace(-np.pi, np.pi, cfg.refine.twist_candidates, endpoint=False)
             phi = phi[np.abs(phi) > 1e-12]
             for tj in twists:
                 cands.append(twist_about_bone(np.broadcast_to(est, (phi.size, est.size)), tj, phi, self.lower,
                                               self.upper))
-        if (cfg.global_candidates and not on_chain and self.model.dof_is_rotation[g].all()
+        if (cfg.refine.global_candidates and not on_chain and self.model.dof_is_rotation[g].all()
                 and np.isfinite(self.lower[g]).all() and np.isfinite(self.upper[g]).all()):
-            x = np.broadcast_to(est, (cfg.global_candidates, est.size)).copy()
-            x[:, g] = rng.uniform(self.lower[g], self.upper[g], size=(cfg.global_candidates, g.size))
+            x = np.broadcast_to(est, (cfg.refine.global_candidates, est.size)).copy()
+            x[:, g] = rng.uniform(self.lower[g], self.upper[g], size=(cfg.refine.global_candidates, g.size))
             cands.append(x)
         if predicted is not None and not on_chain:
             p = est.copy()
@@ -771,14 +654,14 @@ class Tracker:
         E = self._energy(obs, X, moving, base)
         k = int(np.argmin(E))
         # a straight limb looks the same at every twist: pixel noise alone must not turn it
-        return X[k] if E[k] < E[0] * (1.0 - cfg.candidate_margin) else est
+        return X[k] if E[k] < E[0] * (1.0 - cfg.refine.candidate_margin) else est
 
     def search_limbs(self, x: np.ndarray, frame: FrameInput, rng, *, particles: int = 300,
                      layers: int = 6, hold: bool = True) -> tuple[np.ndarray, float]:
         """A global search of each limb group from anywhere within its joint limits, the rest of
         ``x`` held (the first frame: an arm tucked against the body is a local minimum that the
         diffusion does not leave); returns ``(pose, energy)``, never worse than ``x``. Needs
-        ``refine_particles > 0`` (the groups). hold: the chest turns under the limbs hanging off
+        ``refine.particles > 0`` (the groups). hold: the chest turns under the limbs hanging off
         it, which keep their world directions (:func:`vimocap.tracking.twist_moves.hold_children`),
         whatever ``refine_hold_children`` says: a trunk drawn anywhere would swing the arms off
         their silhouettes."""

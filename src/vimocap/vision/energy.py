@@ -15,7 +15,7 @@ particle into a scratch image and compares it in one pass (numba, parallel over 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -31,11 +31,11 @@ __all__ = ["EnergyWeights", "FrameObservation", "MovingBase", "image_energy", "i
 class EnergyWeights:
     """Weights of the energy terms; ``chamfer_scale`` and ``keypoint_tau`` in working-resolution pixels."""
 
-    silhouette: float = 1.0
-    chamfer: float = 0.3
-    keypoints: float = 0.0
-    chamfer_scale: float = 10.0
-    keypoint_tau: float = 10.0
+    silhouette: float = field(default=1.0, metadata={"doc": "weight of the silhouette term"})
+    chamfer: float = field(default=0.3, metadata={"doc": "weight of the chamfer (edge) term"})
+    keypoints: float = field(default=0.0, metadata={"doc": "weight of the 2D keypoint term (0: silhouettes alone)"})
+    chamfer_scale: float = field(default=10.0, metadata={"doc": "the chamfer term's robust scale, working pixels"})
+    keypoint_tau: float = field(default=3.0, metadata={"doc": "the keypoint term's robust scale, working pixels"})
 
 
 @dataclass(frozen=True)
