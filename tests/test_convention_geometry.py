@@ -1,4 +1,4 @@
-"""Pins the geometry conventions of DESIGN.md section 1 and docs/conventions.md.
+"""Pins the geometry conventions of docs/design.md §1 and docs/conventions.md.
 
 Each expected value here is derived by hand (or by scipy with an explicit order translation),
 never from the code under test.

@@ -1,4 +1,4 @@
-"""Pins the sensor conventions of DESIGN.md section 3 and docs/conventions.md.
+"""Pins the sensor conventions of docs/design.md §3 and docs/conventions.md.
 
 Every expected value is written down by hand from the convention, never computed by the code
 under test: ``R_WI @ R_IS = R_WB @ R_BS``; the accelerometer reads the specific force

@@ -233,7 +233,7 @@ def test_poe_planar_two_link_arm(t1, t2, l1, l2):
 
 @given(unit3, unit3, points, st.floats(-PI, PI), st.floats(-PI, PI))
 def test_poe_orientation_is_product_of_axis_rotations(w1, w2, q, t1, t2):
-    """DESIGN.md section 2: R_WB(x) = exp(t1 hat(w1)) exp(t2 hat(w2)) R_WB(0), with a shared joint centre."""
+    """docs/design.md §2: R_WB(x) = exp(t1 hat(w1)) exp(t2 hat(w2)) R_WB(0), with a shared joint centre."""
     R0 = Rotation.from_rotvec([0.1, 0.2, 0.3]).as_matrix()
     T = product_of_exponentials(twist_from_axis_point(np.stack([w1, w2]), q), [t1, t2], _T(R0, q))
     np.testing.assert_allclose(T[:3, :3], exp_so3(w1 * t1) @ exp_so3(w2 * t2) @ R0, atol=1e-14)

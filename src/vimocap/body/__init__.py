@@ -1,7 +1,7 @@
 """Body model: kinematic tree, forward kinematics, default humanoid, motion import/export.
 
 Convention: world ``W`` is right-handed and Z-up; axes and joint centres are given in ``W`` at
-the zero pose (DESIGN.md section 2); angles in radians, lengths in metres. Y-up sources (URDF,
+the zero pose (docs/design.md §2); angles in radians, lengths in metres. Y-up sources (URDF,
 DeepMimic, BVH) are converted at the boundary by :mod:`vimocap.body.frames`.
 """
 

@@ -11,9 +11,9 @@ The fast kernel evaluates this recursively over the tree: with the parent's runn
 ``C_p`` (``= R_WB_p(x) @ R_WB_p(0)^T``), ``p_k = p_p + C_p (q_k - q_p)`` and
 ``C_k = C_p @ prod(exp(th hat(w)))`` over the joint's own axes. The NumPy reference
 (:func:`forward_kinematics_reference`) evaluates the literal product of 4x4 twist exponentials
-of DESIGN.md section 2 per segment instead; tests hold the two together.
+of docs/design.md §2 per segment instead; tests hold the two together.
 
-Partial products for the passive-joint solve (DESIGN.md section 4):
+Partial products for the passive-joint solve (docs/design.md §4):
 ``R_WB_k(x) = P @ R_J @ Q @ R_WB_k(0)`` for a joint ``J`` on the chain to ``k``, where
 ``P = R_WB_parent(J)(x) @ R_WB_parent(J)(0)^T`` (the FK of the parent segment gives it), ``R_J``
 the joint's own product and ``Q`` the product over the joints after ``J``. Because every axis is
@@ -381,7 +381,7 @@ def partial_products(model: BodyModel, poses, joint, segment) -> tuple[np.ndarra
     ``segment`` (equal to ``R_WB_parent(x) @ R_WB_parent(0)^T`` of the joint's parent segment),
     ``R_J = joint_rotation(model, poses, joint)``, and ``Q`` the product over the DoFs after the
     joint up to and including ``segment``'s own joint (identity when ``segment`` is the joint's
-    segment). ``Q`` does not depend on the joint's own angles. Solving equation (1) of DESIGN.md:
+    segment). ``Q`` does not depend on the joint's own angles. Solving equation (1) of docs/design.md §4:
     ``R_J = P^T R_WB_target R_WB_segment(0)^T Q^T``.
     """
     model = _check_model(model)

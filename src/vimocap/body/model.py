@@ -10,7 +10,7 @@ The pose vector ``x`` (``(..., D)``) is the concatenation of the joints' DoFs in
 entries are named ``"<joint>_<label>"`` (``"root_tx"``, ``"r_hip_y"``...), see
 :attr:`BodyModel.dof_names` and :meth:`BodyModel.dof_indices`.
 
-Convention (DESIGN.md section 2): every axis ``w_j`` and joint centre ``q_j`` is given in the
+Convention (docs/design.md §2): every axis ``w_j`` and joint centre ``q_j`` is given in the
 world frame ``W`` at the zero pose ``x = 0``; a segment's origin is its joint centre; its
 orientation at the zero pose is ``rest_R_WB = R_WB_k(0)``. Then, with the product of
 exponentials over the rotational DoFs on the chain from the root to segment ``k``,

@@ -1,6 +1,6 @@
 """The IMU world ``R_WI`` and the sensor offsets ``R_BS``: least squares on SO(3), pure array functions.
 
-Sensor ``s`` on segment ``k`` satisfies (DESIGN.md section 3)
+Sensor ``s`` on segment ``k`` satisfies (docs/design.md §3)
 
     R_WB_k(t) @ R_BS = R_WI @ R_IS(t)
 
@@ -26,7 +26,7 @@ orientation and the two unknown constant rotations ``R_WI`` (IMU global frame ->
 
 Residuals are geodesic angles in degrees (reports); the rotations themselves are matrices.
 
-Convention: ``I`` and ``W`` are both Z-up frames (DESIGN.md section 1), so for a level camera
+Convention: ``I`` and ``W`` are both Z-up frames (docs/design.md §1), so for a level camera
 world ``R_WI`` is a pure rotation about z; a static accelerometer reads ``+g`` along "up".
 Leading axis 0 of every per-frame array is time (frames); any further leading axes (e.g. sensors)
 broadcast.
@@ -58,7 +58,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: Standard gravity, m/s^2 (DESIGN.md: g = (0, 0, -9.81) in W and I).
+#: Standard gravity, m/s^2 (docs/design.md §1: g = (0, 0, -9.81) in W and I).
 GRAVITY = 9.81
 #: A rank-2 scatter of rotation axes below this ratio s2 / s1 does not determine a rotation.
 _MIN_CONDITION = 1e-3

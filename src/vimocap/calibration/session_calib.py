@@ -1,4 +1,4 @@
-"""``R_WI`` and ``R_BS`` of a synchronised session (``vimocap calibrate SESSION``; DESIGN.md section 3).
+"""``R_WI`` and ``R_BS`` of a synchronised session (``vimocap calibrate SESSION``; docs/design.md §3).
 
 R_WI = Rz(heading) @ R_tilt^T:
 

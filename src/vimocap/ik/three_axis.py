@@ -1,4 +1,4 @@
-"""Closed-form inverse kinematics of a 3-DoF joint (DESIGN.md section 4).
+"""Closed-form inverse kinematics of a 3-DoF joint (docs/design.md §4).
 
 Solves ``exp(th1 hat(w1)) exp(th2 hat(w2)) exp(th3 hat(w3)) = R`` for all solutions
 with Paden-Kahan subproblems 2 and 1: ``p = w3`` lies on the third axis, so
@@ -201,7 +201,7 @@ def three_axis_ik_reference(w1, w2, w3, R) -> ThreeAxisIKResult:
     R = np.where(ortho[..., None, None], project_to_so3(R), R)
     p = w3
     q = np.einsum("...ij,...j->...i", R, p)
-    # subproblem 2 written out as in DESIGN.md, keeping the factored discriminant
+    # subproblem 2 written out as in docs/design.md §4, keeping the factored discriminant
     c12 = np.sum(w1 * w2, axis=-1)
     cr = np.cross(w1, w2)
     s12 = np.linalg.norm(cr, axis=-1)

@@ -1,4 +1,4 @@
-"""Passive joints from sensor orientations: the pose manifold of DESIGN.md section 4.
+"""Passive joints from sensor orientations: the pose manifold of docs/design.md §4.
 
 ``reconstruct`` completes poses whose active entries are set (e.g. the particles of the
 tracker) so that every tracking sensor's virtual orientation equals the given one. Each

@@ -1,4 +1,4 @@
-"""The split of the pose vector into active and passive parameters (DESIGN.md section 4).
+"""The split of the pose vector into active and passive parameters (docs/design.md §4).
 
 For each tracking sensor one 3-DoF group of rotational DoFs on the chain from the root
 to the sensor's segment is passive: it is computed in closed form from the sensor's

@@ -1,6 +1,6 @@
 """Sensors: IMU placement on the body, virtual sensor readings, and noise models.
 
-Convention (DESIGN.md section 3): sensor ``s`` on segment ``k`` measures ``R_IS(t)`` with
+Convention (docs/design.md §3): sensor ``s`` on segment ``k`` measures ``R_IS(t)`` with
 ``R_WI @ R_IS(t) = R_WB_k(x(t)) @ R_BS``; accelerometers measure the specific force
 ``R_WS^T (a_W - g_W)`` (``+9.81`` m/s^2 up at rest, ``g_W = (0, 0, -9.81)``), gyroscopes the
 angular velocity of ``S`` in ``S`` (rad/s). Metres, seconds, radians; quaternions (w, x, y, z).

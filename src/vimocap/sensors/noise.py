@@ -11,7 +11,7 @@ Models (per sensor ``s``, sample ``k``, time step ``dt_k``):
 
 - :class:`OrientationNoise`: ``R_IS~ = D_k @ R_IS @ E_k``. ``E_k`` is white: drawn independently
   per sample from a von Mises-Fisher distribution on S^3 whose RMS rotation angle is
-  ``sigma_rad`` (``kappa = kappa_from_rms_angle(sigma_rad)``, DESIGN.md section 5; isotropic, so
+  ``sigma_rad`` (``kappa = kappa_from_rms_angle(sigma_rad)``, docs/design.md §5; isotropic, so
   the side it multiplies does not matter). ``D_k = exp(hat(d_k))`` is a slow drift in the global
   frame ``I``: ``d_k = (tilt_x, tilt_y, heading)`` is a random walk per axis starting at 0, with
   ``std(d(t)) = rate * sqrt(t)`` (``heading_drift_rad_per_sqrt_s``, ``tilt_drift_rad_per_sqrt_s``),

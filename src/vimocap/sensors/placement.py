@@ -15,7 +15,7 @@ degrees of arbitrary rotation per sensor (straps are never exactly aligned), so 
 accidentally the identity or a signed permutation.
 
 Convention: ``R_BS`` maps sensor coordinates to segment coordinates (``v_B = R_BS @ v_S``); with
-the IMU global frame ``I`` and world ``W`` (DESIGN.md section 3)
+the IMU global frame ``I`` and world ``W`` (docs/design.md §3)
 ``R_WI @ R_IS(t) = R_WB_k(x(t)) @ R_BS``. Positions in metres in the segment frame (origin = the
 segment's joint centre), angles in radians.
 """
@@ -53,7 +53,7 @@ __all__ = [
     "placements_from_dict",
 ]
 
-#: Sensor roles: used by the tracker, or held out for evaluation (DESIGN.md section 6).
+#: Sensor roles: used by the tracker, or held out for evaluation (docs/design.md §6).
 ROLES: tuple[str, ...] = ("tracking", "validation")
 
 # R_BS closer to a rotation than this is re-orthonormalised (hand-written files carry rounded

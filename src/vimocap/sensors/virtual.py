@@ -14,7 +14,7 @@ Why a spline in pose space rather than per-sensor rotation and position splines:
 stays rigidly on its segment between samples (its lever arm is part of the motion), and sensors
 on different segments move consistently.
 
-Convention: ``R_WI @ R_IS = R_WB @ R_BS`` (DESIGN.md section 3); ``acc_S`` is the specific force
+Convention: ``R_WI @ R_IS = R_WB @ R_BS`` (docs/design.md §3); ``acc_S`` is the specific force
 ``R_WS^T (a_W - g_W)`` with ``g_W = (0, 0, -9.81)`` m/s^2, so a sensor at rest with ``z_S`` up
 reads ``(0, 0, +9.81)``; ``gyr_S = vee(R_WS^T dR_WS/dt)`` is the angular velocity of ``S`` in
 ``S`` (rad/s): a rotation about ``+z_S`` at +1 rad/s reads ``(0, 0, +1)``. Both are independent
@@ -52,7 +52,7 @@ __all__ = [
     "virtual_imu_from_derivatives",
 ]
 
-#: Magnitude of gravity, m/s^2 (DESIGN.md section 1).
+#: Magnitude of gravity, m/s^2 (docs/design.md §1).
 STANDARD_GRAVITY = 9.81
 #: Gravity in the world ``W`` (and in ``I``), m/s^2.
 GRAVITY_W = np.array([0.0, 0.0, -STANDARD_GRAVITY])
@@ -75,7 +75,7 @@ def _check_R_WI(R_WI, *, warn_tilt: bool = True) -> np.ndarray:
     tilt = math.degrees(math.acos(min(1.0, max(-1.0, float(R[2, 2])))))
     if warn_tilt and tilt > 1.0:
         logger.warning("R_WI tilts the IMU frame's z axis by %.2f deg from the world's: gravity is along -z in "
-                       "both only when R_WI is a rotation about z (DESIGN.md section 1)", tilt)
+                       "both only when R_WI is a rotation about z (docs/design.md §1)", tilt)
     return R
 
 

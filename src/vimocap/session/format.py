@@ -7,7 +7,7 @@ references every file by a path relative to the folder (see ``docs/session-forma
 :mod:`vimocap.session.io` reads and writes it.
 
 Conventions: seconds, metres, radians; ``R_BS`` maps sensor to segment coordinates
-(``R_WI @ R_IS = R_WB @ R_BS``, DESIGN.md section 3). Time offsets follow the sync convention
+(``R_WI @ R_IS = R_WB @ R_BS``, docs/design.md §3). Time offsets follow the sync convention
 ``t_ref = t_k + offset_k`` (+ ``drift_k * t_k``): a clock whose sample 0 happened 2 s after
 the reference clock's sample 0 has offset ``+2.0``.
 

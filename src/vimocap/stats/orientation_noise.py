@@ -1,7 +1,7 @@
 """Orientation noise as a von Mises-Fisher distribution on the unit quaternions S^3.
 
 A noisy orientation is ``q ~ vMF(q_mean, kappa)`` on S^3, sign-aligned with ``q_mean``
-(DESIGN.md section 5). Its error angle is the rotation angle of ``q_mean^-1 * q``,
+(docs/design.md §5). Its error angle is the rotation angle of ``q_mean^-1 * q``,
 ``theta = 2 arccos(|w|)`` with ``w = q_mean^T q``, in [0, pi]. The noise is isotropic:
 S^3 is bi-invariant, so ``q_mean^-1 * q`` and ``q * q_mean^-1`` are both vMF around the
 identity, and "body-frame" and "world-frame" noise are the same distribution.

@@ -2,7 +2,7 @@
 
 ``f(x; mu, kappa) = C_d(kappa) exp(kappa mu^T x)`` for unit ``x, mu`` in R^d, with
 ``C_d(k) = k^(d/2-1) / ((2 pi)^(d/2) I_(d/2-1)(k))``. ``d = 3`` is the sphere S^2,
-``d = 4`` the unit quaternions S^3 (sensor-orientation noise, DESIGN.md section 5).
+``d = 4`` the unit quaternions S^3 (sensor-orientation noise, docs/design.md §5).
 
 Convention: ``d`` is the length of the vectors (the ambient dimension), not the
 dimension of the sphere. Means need not be unit length: they are normalised (a zero

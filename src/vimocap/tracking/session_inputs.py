@@ -1,4 +1,4 @@
-"""A session folder turned into tracker inputs (DESIGN.md sections 3 and 6).
+"""A session folder turned into tracker inputs (docs/design.md §3 and §6).
 
 - The timeline: the reference camera's frames (``[sync] reference``), every ``step``-th, on the
   reference clock ``t_ref``; each other camera contributes its nearest frame

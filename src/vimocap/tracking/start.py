@@ -1,4 +1,4 @@
-"""The first pose of a track, without a known pose: a coarse search (DESIGN.md section 6).
+"""The first pose of a track, without a known pose: a coarse search (docs/design.md §6).
 
 1. Where: the silhouettes' centroids, back-projected from every camera, meet (least squares)
    near the body's centre; the root goes above that point with the feet on the floor (z = 0).

@@ -1,4 +1,4 @@
-"""Per-frame tracking: hybrid (the paper), video-only and IMU-only (DESIGN.md section 6).
+"""Per-frame tracking: hybrid (the paper), video-only and IMU-only (docs/design.md §6).
 
 - ``hybrid``: particles sample only the active DoFs; each particle carries its own sensor
   orientations, drawn from the vMF noise model around the measurements (and resampled and

@@ -1,4 +1,4 @@
-"""Image energy V(x) of particles against multi-view observations (DESIGN.md section 6).
+"""Image energy V(x) of particles against multi-view observations (docs/design.md §6).
 
 Per camera, with ``M`` the model silhouette and ``O`` the observed foreground mask:
 

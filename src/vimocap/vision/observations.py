@@ -1,5 +1,5 @@
 """Image observations for tracking: foreground masks, edge distance maps and 2D keypoints at a
-working resolution (DESIGN.md section 6).
+working resolution (docs/design.md §6).
 
 Masks come either from files (a folder of PNGs per camera, one per frame, named by frame number:
 ``000000.png``...; any non-zero value of a 0/1 mask, or >= 128 of a 0/255 mask, is foreground)
