@@ -41,7 +41,7 @@ __all__ = [
 ]
 
 # ----------------------------------------------------------------------------- vectorisable sin/cos
-# libm sin/cos are scalar calls and cost as much as the rest of the kernel; this branch-free
+# libm sin/cos are scalar calls, which keep LLVM from vectorising the loop; this branch-free
 # fdlibm-style version (Cody-Waite reduction by pi/2, minimax polynomials on [-pi/4, pi/4]) is
 # vectorised by LLVM and accurate to ~1 ulp for |x| < 1e5 rad.
 _INV_PIO2 = 6.36619772367581382433e-01
@@ -89,7 +89,7 @@ _KIND_GENERAL = 4
 _CHUNK = 64  # poses per sin/cos block: the scratch (2 x 64 x D doubles) stays in L1
 
 
-# contract: FMA where LLVM finds a*b+c (more accurate, ~15% faster); no other fast-math
+# contract: FMA where LLVM finds a*b+c (more accurate, and one instruction for two); no other fast-math
 @njit(cache=True, fastmath={"contract"})
 def _fk_kernel(poses, parent, dof_start, dof_count, kind, sign, axis, offset, rest, rest_is_eye,
                R_out, p_out):  # pragma: no cover - compiled
@@ -274,7 +274,7 @@ def forward_kinematics(model: BodyModel, poses, *, out=None) -> tuple[np.ndarray
     ``p_W`` (..., S, 3), each segment origin (= its joint centre) in ``W``, metres.
     out: optional pair of preallocated C-contiguous float64 arrays of those shapes, filled and
     returned. Pass it in hot loops: a fresh output of N = 1000 poses is ~1.2 MB, whose page
-    faults cost about as much as the kinematics on a small VM.
+    faults every call would pay again.
     """
     model = _check_model(model)
     x = model.check_poses(poses)

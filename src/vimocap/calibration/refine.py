@@ -1,8 +1,8 @@
 """Refining a calibrated rig from the subject itself: camera orientations from 2D keypoints.
 
 A checkerboard or Qualisys calibration can leave one camera's orientation off by a fraction of a
-degree (on the Pose2Sim demo, cam03's keypoints sit 19 px right and 17 px below where the other
-three views triangulate them, about 0.9 deg): every 3D estimate then disagrees with that view
+degree (its keypoints then sit at one constant offset, the same for every joint, from where the
+other views triangulate them): every 3D estimate then disagrees with that view
 by as much, whatever the tracker does. :func:`refine_camera_rotations` corrects each camera's
 orientation about its own centre (the centres, the intrinsics and so the world frame are kept):
 a camera's keypoints are compared with the points triangulated from the *other* cameras (DLT,

@@ -12,8 +12,8 @@ R_WI = Rz(heading) @ R_tilt^T:
   :func:`vimocap.manifold.reconstruct`) for headings every 2 degrees and then 0.25 degrees, feet
   on the floor; the heading of the lowest summed image energy wins; then refined on two grids
   around it (4 then 1.5 degrees, each closed by a parabola) where every heading gets its own hybrid
-  annealing fit of those open DoFs (the video-only poses' errors otherwise bias the heading by up
-  to ~10 degrees: measured 7-9 deg on the run and kick clips, 1 deg after). Residual: the spread (degrees) of
+  annealing fit of those open DoFs (the video-only poses' own errors otherwise bias the heading;
+  the re-fitted poses do not). Residual: the spread (degrees) of
   the per-frame best headings, and the energy margin to the best heading more than 30 degrees
   away (an ambiguity warning when it is small).
 
@@ -66,9 +66,8 @@ def _tilt(session):
     return fit.R_tilt.T, fit
 
 
-#: The pose prior of the heading search's fits: the Euler twist angles it was measured with
-#: (R_WI within 0.6-3.8 deg on the six benchmark clips); the tracker's swing-twist prior moved
-#: the kick's heading from 1.5 to 6.7 deg off (4.6 with the relaxed-arm centres).
+#: The pose prior of the heading search's fits: the Euler twist angles it was tuned with; the
+#: tracker's swing-twist prior biases the heading these fits give (docs/benchmarks.md).
 HEADING_PRIOR = "twist_euler"
 
 
@@ -84,7 +83,8 @@ def _video_poses(inputs, obs_by_frame: dict, rng) -> dict:
                         weights=EnergyWeights(silhouette=1.0, chamfer=0.0), neutral_weight=0.05,
                         neutral_dofs=HEADING_PRIOR)
     tracker = Tracker(inputs.model, inputs.cameras, cfg)
-    # without the arm grid: measured 1.4-8 deg on five clips; the grid moved a 3-camera test session's heading
+    # without the arm grid, as the heading search was measured (docs/benchmarks.md); the grid moved the
+    # heading of a test session
     return {i: initial_pose(tracker, FrameInput(o), rng, refine=4, arm_grid=False) for i, o in obs_by_frame.items()}
 
 
@@ -191,7 +191,7 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
     0: on ``frames`` frames with those DoFs at the rest pose over the silhouettes' centre (cheaper,
     but biased where the knees are bent or the arms raised). refine (with video_frames > 0): the
     heading is then refined by hybrid annealing at each heading of a grid around it (the video
-    poses' own errors bias the first search by up to ~10 degrees; the re-fitted poses do not)."""
+    poses' own errors bias the first search; the re-fitted poses do not)."""
     from vimocap.tracking.session_inputs import InputConfig, load_inputs
 
     session = load_session(folder)
@@ -288,8 +288,8 @@ def refine_heading_by_tracking(folder, track, *, write: bool = True) -> Calibrat
     ``[calibration]`` is updated (``details.heading_pass_deg``, the correction in degrees).
 
     Why: the heading search fits a few frames and sees the heading only through the bent limbs
-    there; measured 5-6.4 deg off on four of the six benchmark sessions, where one pass over the
-    recording brings it within ~2 deg. track: the :class:`~vimocap.tracking.run.TrackConfig`
+    there, so its error is a bias that more frames of the same fits do not remove; one pass over
+    the whole recording sees every frame's limbs. track: the :class:`~vimocap.tracking.run.TrackConfig`
     to start from (its budget and inputs)."""
     import dataclasses
     import tempfile

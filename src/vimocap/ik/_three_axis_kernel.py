@@ -253,7 +253,8 @@ def three_axis_kernel_yx(W, R, Y, X, count, is_ls, status):
     Outputs: Y, X (N, 2, 3) the atan2 arguments of the angles (NaN past count), count (N,),
     is_ls (N,), status (N,) as :func:`_target_status`. Targets with status != 0 are still
     solved so the loop has no early exit; the caller projects or raises. The ``do_atan2``
-    flag is a literal in each kernel: as a runtime argument it made the loop 4x slower.
+    flag is a literal in each kernel, so numba compiles each loop without the other branch; as a
+    runtime argument the branch stays inside the loop, which is markedly slower.
     """
     _batch_loop(W, R, Y, X, Y, count, is_ls, status, False)
 
@@ -408,7 +409,7 @@ def _single_into(w1, w2, w3, R, ang):
             ang[i, j] = np.nan
     if w1.shape[0] != 3 or w2.shape[0] != 3 or w3.shape[0] != 3 or R.shape[0] != 3 or R.shape[1] != 3:
         return -1
-    # one heap allocation for all scratch (each costs ~0.1 us, a tenth of the call)
+    # one heap allocation for all scratch (each allocation is a sizeable share of a single-target call)
     buf = np.empty(50)
     W = buf[:9].reshape((1, 3, 3))
     Rt = buf[9:18].reshape((1, 3, 3))

@@ -189,7 +189,7 @@ def _mask_path(folder: Path, n: int) -> Path:
 
 
 # 8-bit PNG, zlib's run-length strategy without row filters: a 0/255 mask is long runs, and the
-# default adaptive filtering costs four times the time for a larger file
+# default adaptive filtering costs more time for a larger file
 _PNG = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
 if hasattr(cv2, "IMWRITE_PNG_FILTER"):
     _PNG += [cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE]

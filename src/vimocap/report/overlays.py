@@ -48,7 +48,8 @@ def pick_frames(T: int, count: int) -> np.ndarray:
 
 def _decode(video, wanted: set[int]) -> dict[int, np.ndarray]:
     """The frames ``wanted`` of ``video`` (BGR), decoding in order; the others are only grabbed
-    (decoded, not converted), which is about twice as fast as reading every frame."""
+    (decoded, not converted), which is cheaper than reading every frame: the conversion and the
+    copy of the frames not wanted are skipped."""
     from pathlib import Path
 
     got: dict[int, np.ndarray] = {}

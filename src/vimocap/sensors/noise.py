@@ -29,10 +29,10 @@ Default values (:meth:`ImuNoise.xsens_mtw`), for an Xsens MTw/MTx (the paper use
 - orientation: 2 deg RMS white (MTx/MTw datasheets: dynamic accuracy 2 deg RMS, static 0.5 deg
   roll/pitch and 1 deg heading) plus a heading random walk of 1 deg after one minute; tilt is
   gravity-referenced and does not drift.
-- accelerometer: 0.002 m/s^2/sqrt(Hz) (MTx datasheet; the quietest second of the real Xsens
-  recordings in ``shared/data/imu`` gives 0.001-0.003 m/s^2/sqrt(Hz) in this convention), turn-on
+- accelerometer: 0.002 m/s^2/sqrt(Hz) (MTx datasheet; the real Xsens recordings in
+  ``shared/data/imu`` are of that order, docs/benchmarks.md), turn-on
   bias 0.02 m/s^2 (MTx in-run bias stability), bias walk 1e-4 m/s^2/sqrt(s), range +-160 m/s^2.
-- gyroscope: 0.05 deg/s/sqrt(Hz) (MTx datasheet; the real recordings give 0.034), turn-on bias
+- gyroscope: 0.05 deg/s/sqrt(Hz) (MTx datasheet; the real recordings are a little quieter), turn-on bias
   0.2 deg/s (residual after the on-board bias estimation), bias walk 1e-4 rad/s/sqrt(s),
   range +-2000 deg/s (MTw Awinda).
 

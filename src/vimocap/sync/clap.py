@@ -2,7 +2,7 @@
 
 A clap's time is where its signal crosses a threshold on the RISING edge, interpolated
 linearly between the two samples around the crossing; the maximum of ``|a|`` comes late (the
-spike's peak, 6 to 12 ms after the contact at 100 Hz) and is quantised to the sample period.
+spike's peak follows the contact by about a sample period) and is quantised to the sample period.
 
 Convention: the IMU ``offset`` is the time to ADD to the IMUs' own timestamps to place them
 on the reference (audio) timeline, ``t_ref = t_imu + offset + drift * t_imu``. The sound reaches

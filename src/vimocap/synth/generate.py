@@ -90,7 +90,8 @@ BODIES = ("capsules", "human")
 #: Where the capture takes place.
 SETTINGS = ("room", "outdoor")
 #: PNG options of the masks: no row filter, zlib level 1 with run-length strategy (8-bit
-#: greyscale, ~2 KB per 960x540 mask, ~5x faster to write than OpenCV's default filters).
+#: greyscale: a 0/255 mask is long runs, so the files stay small and are written faster than
+#: with OpenCV's default adaptive filters).
 MASK_PNG_PARAMS = (cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE, cv2.IMWRITE_PNG_COMPRESSION, 1,
                    cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE)
 

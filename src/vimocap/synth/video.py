@@ -132,7 +132,8 @@ class VideoWriter:
         f = np.asarray(frame)
         if f.shape != (self.height, self.width, 3) or f.dtype != np.uint8:
             raise ValueError(f"frame: expected ({self.height}, {self.width}, 3) uint8, got {f.shape} {f.dtype}")
-        # OpenCV's RGB -> I420 is BT.601 limited range, like swscale's default, and 4x faster.
+        # OpenCV's RGB -> I420 is BT.601 limited range, like swscale's default, and cheaper than
+        # handing PyAV an RGB frame to convert.
         # The planes sit in a zero-filled buffer with a few spare rows after them (cheap
         # insurance against SIMD code reading a little past the last row).
         h = self.height * 3 // 2

@@ -1,7 +1,7 @@
 """Initialisation of tracking: the first pose and the subject's size from multi-view 2D keypoints.
 
 0. :func:`correct_left_right_swaps`: detectors confuse the subject's left and right in some views
-   (MediaPipe in the demo's cam02, frames 41-74, whole body); per frame the labelling of each view
+   (MediaPipe: the whole body, over stretches of frames); per frame the labelling of each view
    (whole body, then legs and arms separately) that makes the views agree best is chosen.
 1. :func:`triangulate_keypoints`: each matched keypoint seen by >= 2 views (confidence at least
    ``min_confidence``) is triangulated (DLT, :func:`vimocap.vision.camera.triangulate`); while

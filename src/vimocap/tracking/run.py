@@ -61,8 +61,8 @@ SUBJECT_METHODS = ("auto", "session", "keypoints")
 
 #: Centres of the twist prior (degrees about the bone, :func:`vimocap.tracking.twist_moves.twist_angles`):
 #: a relaxed arm hangs internally rotated, the elbow bending towards the body rather than
-#: straight forward; about 25 degrees (in the six DeepMimic clips the median twist of the
-#: shoulders is +23..+51 (left) and -6..-64 (right) degrees). Joints not named: 0.
+#: straight forward; about 25 degrees (the DeepMimic clips' median shoulder twists are
+#: internal on both sides, docs/benchmarks.md). Joints not named: 0.
 RELAXED_ARM_TWIST_DEG = {"l_shoulder": 25.0, "r_shoulder": -25.0}
 
 #: Per-frame spreads of the twist motion prior (degrees a frame, :class:`TrackConfig`): the chest's

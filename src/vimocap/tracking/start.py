@@ -113,8 +113,8 @@ def initial_pose(tracker: Tracker, frame: FrameInput, rng, *, refine: int = 4, h
     limb search (:meth:`Tracker.search_limbs`, with a tracker that refines limbs) and whole-pose
     steps. restarts: the whole search made this many times, the first with ``rng`` itself (so
     ``restarts=1`` is one search), the others with streams seeded from it; the lowest image
-    energy is kept (the search is stochastic: on the dance's first frame one search ends at an
-    energy of 0.08, another at 0.12 with an arm behind the body)."""
+    energy is kept (the search is stochastic: two searches of the same frame can end in different
+    minima, one of them with an arm behind the body)."""
     if isinstance(restarts, bool) or not isinstance(restarts, (int, np.integer)) or restarts < 1:
         raise ValueError(f"restarts: expected a positive integer, got {restarts!r}")
     rng = as_rng(rng)
@@ -189,7 +189,7 @@ def _search_once(tracker: Tracker, frame: FrameInput, rng, refine: int, headings
     if tracker.limb_groups:
         # each limb from anywhere within its limits (what the passes and the grid missed: raised,
         # crossed arms), then whole-pose steps, alternated while the energy still falls by 2%:
-        # a wrong chest hides the right arm and the other way round (dance: 82 -> 30 mm)
+        # a wrong chest hides the right arm and the other way round
         for _ in range(search_rounds):
             x1, e1 = tracker.search_limbs(x, frame, rng, particles=1000, layers=10)
             for _ in range(3):

@@ -1,9 +1,8 @@
 """The subject of a real recording, from its keypoints and masks: size, shape and first pose.
 
 A session that names no body model file gets the default humanoid, whose two trunk spheres and
-thin limbs cover a clothed person's silhouette poorly (the Pose2Sim demo: IoU 0.57 in the
-tracking views). :func:`fit_subject` does what :mod:`vimocap.tracking.init` offers, on the
-session's own frames:
+thin limbs cover a clothed person's silhouette poorly. :func:`fit_subject` does what
+:mod:`vimocap.tracking.init` offers, on the session's own frames:
 
 1. the uniform scale (median over the first frames' least-squares fits to the triangulated
    keypoints; the session's ``[subject] height`` instead where given) and the first frame's pose
@@ -12,7 +11,7 @@ session's own frames:
    the first ``shape_span`` frames, each frame's pose fitted to its triangulated keypoints
    (:func:`~vimocap.tracking.init.fit_capsule_radii`), once for a trunk shaped like one
    (:func:`~vimocap.tracking.init.fill_torso`) and once for the model's own trunk; the better
-   fit is kept (the demo's clothed subject: the filled trunk; a synthetic capsule body: its own).
+   fit is kept (which one that is depends on the subject's build and clothing).
 """
 
 from __future__ import annotations

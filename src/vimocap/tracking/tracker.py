@@ -555,8 +555,9 @@ class Tracker:
         learnt ``heading_offset`` within 3 spreads, learnt at ``heading_rate``, at most
         :data:`MAX_HEADING_OFFSET_DEG`): an ``R_WI`` heading a few degrees off turns every sensor
         alike, which the five together show far better than each alone (``heading_rate > 0``;
-        off by default: on the benchmark sessions it corrects most of a 6 deg heading error
-        but adds a little noise where the heading was right). The offsets persist
+        off by default: it corrects a heading error, but each frame's heading draws add noise
+        where the heading is already right; the calibration's heading pass learns it in one
+        pass before the tracking instead, docs/design.md §7). The offsets persist
         across calls (:attr:`sensor_offsets`, :attr:`heading_offset`).
         """
         rng = as_rng(rng)
@@ -676,7 +677,7 @@ class Tracker:
         hip and a shank sensor). uniform: start the group's particles anywhere within its joint
         limits (the first frame's search) instead of ``refine_spread`` prior spreads around
         ``est``; its particles end round several poses, whose weighted mean may be none of them,
-        so the best particle is tried too (the dance's raised arm: 49 -> 31 mm). hold: the
+        so the best particle is tried too. hold: the
         chest's group holds its children's world directions even in the uniform search."""
         cfg = self.config
         ann = AnnealingConfig(particles=particles or cfg.refine_particles, layers=layers or cfg.refine_layers,

@@ -613,8 +613,8 @@ def read_qualisys_qca(path, *, fps: float | None = None) -> list[Camera]:
 
     Convention: the distortion coefficients are already in OpenCV's normalised units. (Pose2Sim's
     converter divides them by 64 as well, which all but removes the distortion: a checkerboard
-    calibration of the demo's cameras gives ``k1 ~ -0.05`` against Qualisys' ``-0.046``, and the Qualisys
-    intrinsics fit the demo's board images better without the division.)
+    calibration of the same cameras agrees with the coefficients as they are, and the Qualisys
+    intrinsics fit the board images better without the division; docs/benchmarks.md.)
     """
     path = _as_path(path)
     try:
