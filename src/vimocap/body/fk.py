@@ -11,9 +11,9 @@ The fast kernel evaluates this recursively over the tree: with the parent's runn
 ``C_p`` (``= R_WB_p(x) @ R_WB_p(0)^T``), ``p_k = p_p + C_p (q_k - q_p)`` and
 ``C_k = C_p @ prod(exp(th hat(w)))`` over the joint's own axes. The NumPy reference
 (:func:`forward_kinematics_reference`) evaluates the literal product of 4x4 twist exponentials
-of DESIGN.md section 2 per segment instead; tests hold the two together.
+of docs/design.md §2 per segment instead; tests hold the two together.
 
-Partial products for the passive-joint solve (DESIGN.md section 4):
+Partial products for the passive-joint solve (docs/design.md §4):
 ``R_WB_k(x) = P @ R_J @ Q @ R_WB_k(0)`` for a joint ``J`` on the chain to ``k``, where
 ``P = R_WB_parent(J)(x) @ R_WB_parent(J)(0)^T`` (the FK of the parent segment gives it), ``R_J``
 the joint's own product and ``Q`` the product over the joints after ``J``. Because every axis is
@@ -41,7 +41,7 @@ __all__ = [
 ]
 
 # ----------------------------------------------------------------------------- vectorisable sin/cos
-# libm sin/cos are scalar calls and cost as much as the rest of the kernel; this branch-free
+# libm sin/cos are scalar calls, which keep LLVM from vectorising the loop; this branch-free
 # fdlibm-style version (Cody-Waite reduction by pi/2, minimax polynomials on [-pi/4, pi/4]) is
 # vectorised by LLVM and accurate to ~1 ulp for |x| < 1e5 rad.
 _INV_PIO2 = 6.36619772367581382433e-01
@@ -89,7 +89,7 @@ _KIND_GENERAL = 4
 _CHUNK = 64  # poses per sin/cos block: the scratch (2 x 64 x D doubles) stays in L1
 
 
-# contract: FMA where LLVM finds a*b+c (more accurate, ~15% faster); no other fast-math
+# contract: FMA where LLVM finds a*b+c (more accurate, and one instruction for two); no other fast-math
 @njit(cache=True, fastmath={"contract"})
 def _fk_kernel(poses, parent, dof_start, dof_count, kind, sign, axis, offset, rest, rest_is_eye,
                R_out, p_out):  # pragma: no cover - compiled
@@ -274,7 +274,7 @@ def forward_kinematics(model: BodyModel, poses, *, out=None) -> tuple[np.ndarray
     ``p_W`` (..., S, 3), each segment origin (= its joint centre) in ``W``, metres.
     out: optional pair of preallocated C-contiguous float64 arrays of those shapes, filled and
     returned. Pass it in hot loops: a fresh output of N = 1000 poses is ~1.2 MB, whose page
-    faults cost about as much as the kinematics on a small VM.
+    faults every call would pay again.
     """
     model = _check_model(model)
     x = model.check_poses(poses)
@@ -381,7 +381,7 @@ def partial_products(model: BodyModel, poses, joint, segment) -> tuple[np.ndarra
     ``segment`` (equal to ``R_WB_parent(x) @ R_WB_parent(0)^T`` of the joint's parent segment),
     ``R_J = joint_rotation(model, poses, joint)``, and ``Q`` the product over the DoFs after the
     joint up to and including ``segment``'s own joint (identity when ``segment`` is the joint's
-    segment). ``Q`` does not depend on the joint's own angles. Solving equation (1) of DESIGN.md:
+    segment). ``Q`` does not depend on the joint's own angles. Solving equation (1) of docs/design.md §4:
     ``R_J = P^T R_WB_target R_WB_segment(0)^T Q^T``.
     """
     model = _check_model(model)
