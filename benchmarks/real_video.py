@@ -47,6 +47,7 @@ from vimocap.body import default_humanoid, joint_positions
 from vimocap.calibration.refine import refine_camera_rotations
 from vimocap.results.smooth import SmoothConfig, smooth_poses
 from vimocap.tracking import AnnealingConfig, FrameInput, Tracker, TrackerConfig
+from vimocap.tracking.config import MotionPriorConfig, PosePriorConfig, RefinementConfig, TwistMotionConfig
 from vimocap.tracking.init import (
     correct_left_right_swaps,
     fill_torso,
@@ -140,14 +141,16 @@ def run_left_out(left_out: int, names, cams_cal, sizes, tracks, obs, mapping, mo
         prep[k] for k in ("idx", "align", "scores", "wcams", "tcams", "tobs", "init", "model", "factors", "seconds"))
     C, px = len(names), args.scale
     # 5. tracking
+    # as measured before the configuration tree: no pose or twist-motion prior (the bare tracker)
     cfg = TrackerConfig(mode="video", annealing=AnnealingConfig(particles=args.particles, layers=args.layers),
-                        weights=EnergyWeights(silhouette=1.0, chamfer=args.chamfer, keypoints=args.keypoints,
-                                              chamfer_scale=10.0, keypoint_tau=args.keypoint_tau),
-                        prior_std_translation=args.std_translation, prior_std_root=args.std_root,
-                        prior_std_joint=args.std_joint, prior_weight=args.prior_weight,
+                        energy=EnergyWeights(silhouette=1.0, chamfer=args.chamfer, keypoints=args.keypoints,
+                                             chamfer_scale=10.0, keypoint_tau=args.keypoint_tau),
+                        motion=MotionPriorConfig(std_translation=args.std_translation, std_root=args.std_root,
+                                                 std_joint=args.std_joint, weight=args.prior_weight),
+                        pose_prior=PosePriorConfig(weight=0.0), twist_motion=TwistMotionConfig(weight=0.0),
                         keypoint_prediction=args.keypoints > 0 and not args.no_prediction,
-                        keypoint_max_error_px=25.0 * px, refine_particles=args.refine_particles,
-                        refine_layers=args.refine_layers)
+                        keypoint_max_error_px=25.0 * px,
+                        refine=RefinementConfig(particles=args.refine_particles, layers=args.refine_layers))
     tracker = Tracker(model, tcams, cfg, keypoint_mapping=mapping if args.keypoints > 0 else None)
     frames = [FrameInput(o) for o in tobs]
     res = tracker.track(frames, init.pose, rng=rng)

@@ -10,7 +10,6 @@ re-run (default local cluster) skips the finished session and resumes an interru
 from __future__ import annotations
 
 import concurrent.futures
-import dataclasses
 import json
 import os
 import shutil
@@ -264,7 +263,7 @@ def test_cli_rerun_skips_finished_and_resumes_interrupted(killed_batch, capsys):
     before = _arrays(out / "walk2")
     # interrupt walk2: its outputs gone, then a tracking run stopped after 5 frames (a checkpoint)
     shutil.rmtree(out / "walk2")
-    track_session(sessions[1], out / "walk2" / "result-hybrid", dataclasses.replace(CONFIG.track, mode="hybrid"),
+    track_session(sessions[1], out / "walk2" / "result-hybrid", CONFIG.track.with_mode("hybrid"),
                   stop_after=5)
     assert not finished(out / "walk2", CONFIG.modes)
     mtime = (out / "walk1" / "result-hybrid" / RESULT_FILE).stat().st_mtime_ns

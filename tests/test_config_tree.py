@@ -14,7 +14,7 @@ import tomli_w
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vimocap.cli.tracking_options import OPTIONS, add_tracking_options, read_config_file, tracking_config, value_at
+from vimocap.cli.tracking_options import OPTIONS, read_config_file, tracking_config, value_at
 from vimocap.stages.track import TrackConfig, config_from_table
 from vimocap.tracking.config import TrackerConfig, iter_fields
 
@@ -76,8 +76,8 @@ def test_any_partial_table_sets_exactly_its_paths(changes):
 def test_a_bad_table_names_the_dotted_path():
     cases = [({"tracker": {"refine": {"particels": 3}}}, r"tracker\.refine\.particels: unknown setting"),
              ({"tracker": {"annealing": {"particles": 1}}}, r"tracker\.annealing\.particles: expected >= 2"),
-             ({"tracker": {"pose_prior": {"std": 0}}}, r"tracker\.pose_prior\.std: expected > 0"),
-             ({"tracker": {"imu": {"offset_rate": 2.0}}}, r"tracker\.imu\.offset_rate: expected a fraction"),
+             ({"tracker": {"pose_prior": {"std": 0}}}, r"tracker\.pose_prior\.std: expected a finite number > 0"),
+             ({"tracker": {"imu": {"offset_rate": 2.0}}}, r"tracker\.imu\.offset_rate: expected a finite number in \[0, 1\]"),
              ({"inputs": {"masks": "magic"}}, r"inputs\.masks: expected"),
              ({"first_pose": {"restarts": 0}}, r"first_pose\.restarts: expected an integer >= 1"),
              ({"tracker": "video"}, r"tracker: expected a table"), ({"passes": 3}, r"passes: expected 1")]
@@ -194,5 +194,5 @@ def test_the_tracker_reads_the_trees_units():
     cfg = dataclasses.replace(TrackerConfig(mode="video"), pose_prior=dataclasses.replace(
         TrackerConfig().pose_prior, centres_deg={"r_shoulder": -30.0}))
     trk = Tracker(model, [], cfg)
-    centres = {tj.name: c for tj, c in trk._twist_prior}
+    centres = {tj.name: c for tj, c in trk.term("pose_prior").twists}
     assert centres["r_shoulder"] == pytest.approx(np.deg2rad(-30.0)) and centres["l_shoulder"] == 0.0

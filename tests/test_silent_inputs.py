@@ -247,7 +247,6 @@ def test_a_declared_fps_that_disagrees_with_the_video_is_named_and_the_winner_sa
 
 # ---------------------------------------------------------------------------- Ctrl-C, a full disk, extras
 def _quick_cli(monkeypatch, checkpoint_every=2):
-    import dataclasses
 
     import vimocap.cli.track as track_cli
 
@@ -352,7 +351,6 @@ def test_the_imu_files_of_session_toml_are_read_and_checked_at_load(session, tmp
 
 # ---------------------------------------------------------------------------- calibrations that cannot be right
 def test_calibrations_that_cannot_be_right_are_named_before_tracking(session, tmp_path, caplog):
-    import dataclasses
 
     from vimocap.session.io import load_cameras, load_session
     from vimocap.vision.calib_io import save_calibration

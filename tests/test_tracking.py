@@ -13,9 +13,10 @@ from vimocap.body import default_humanoid, forward_kinematics, joint_positions
 from vimocap.geometry import exp_so3, geodesic_angle
 from vimocap.manifold import split_for_sensors
 from vimocap.stats.orientation_noise import sample_rotation_noise
-from vimocap.tracking import AnnealingConfig, FrameInput, Tracker, TrackerConfig, anneal, beta_for_survival
+from vimocap.tracking import AnnealingConfig, FrameInput, Tracker, anneal, beta_for_survival
 from vimocap.tracking.annealing import _ess, _weights, systematic_resample
 from _tracker_configs import bare, deg_map
+from vimocap.tracking.refinement import LimbGroup
 from vimocap.vision.camera import Camera, intrinsic_matrix
 from vimocap.vision.energy import FrameObservation
 from vimocap.vision.render import project_capsules, render_silhouettes
@@ -92,6 +93,17 @@ def _ring_cameras(w: int, h: int, f: float) -> list:
     K = intrinsic_matrix(f, f, w / 2 - 0.5, h / 2 - 0.5)
     return [Camera.look_at(f"c{i}", w, h, K, [4.5 * np.cos(a), 4.5 * np.sin(a), 1.3], [0, 0, 0.9])
             for i, a in enumerate(np.linspace(0, 2 * np.pi, 4, endpoint=False) + 0.4)]
+
+
+def _start(trk, obs, est, g, twists, on_chain, moving, base, rng, predicted=None):
+    """The refinement's best start for a group of the given DoFs, twists and chain (a test's own)."""
+    group = LimbGroup(np.asarray(g), moving, on_chain, tuple(twists), None)
+    return trk.refinement.best_start(trk, obs, est, group, base, rng, predicted)
+
+
+def _held(trk):
+    """Per refinement group, what the per-frame refinement holds (refine.hold_children), or None."""
+    return [g.holds if trk.config.refine.hold_children else None for g in trk.refinement.groups]
 
 
 def _scene(n_frames=4, seed=0, segments=PAPER_SENSORS):
@@ -229,21 +241,21 @@ def test_a_limb_twisted_off_is_turned_back_before_its_refinement(turn):
         split=split,
     )
     k = next(i for i, g in enumerate(trk.limb_groups) if MODEL.dof_index("r_shoulder_x") in g)
-    tj = trk._group_twists[k]
+    tj = trk.refinement.groups[k].twists
     assert [MODEL.dof_names[d] for d in tj[0].dofs][0] == "r_shoulder_x"
     off = twist_about_bone(truth[None], tj[0], turn, MODEL.lower, MODEL.upper)[0]
     hand = MODEL.joint_position_names.index("r_hand")
     err = lambda x: np.linalg.norm(joint_positions(MODEL, x)[hand] - joint_positions(MODEL, truth)[hand])  # noqa: E731
     assert err(off) > 0.1
-    mv = trk._group_moving[k]
+    mv = trk.refinement.groups[k].moving
     base = trk._moving_base(obs, off, mv)
     g = trk.limb_groups[k]
-    back = trk._best_start(obs, off, g, tj, False, mv, base, None)
+    back = _start(trk, obs, off, g, tj, False, mv, base, None)
     # back within one grid step (30 degrees) of the true twist, and the energy no higher
     assert err(back) < err(off) / 2
     assert trk._energy(obs, back[None])[0] <= trk._energy(obs, off[None])[0]
     # already right: the estimate is kept
-    right = trk._best_start(obs, truth, g, tj, False, mv, trk._moving_base(obs, truth, mv), None)
+    right = _start(trk, obs, truth, g, tj, False, mv, trk._moving_base(obs, truth, mv), None)
     np.testing.assert_allclose(right, truth)
     # off: nothing is tried
     trk0 = Tracker(
@@ -252,7 +264,7 @@ def test_a_limb_twisted_off_is_turned_back_before_its_refinement(turn):
         bare(mode="video", refine={"particles": 10, "twist_candidates": 0, "global_candidates": 0}),
         split=split,
     )
-    np.testing.assert_array_equal(trk0._best_start(obs, off, g, tj, False, mv, base, None), off)
+    np.testing.assert_array_equal(_start(trk0, obs, off, g, tj, False, mv, base, None), off)
 
 
 def test_a_lost_limb_is_found_again_by_draws_within_its_limits():
@@ -267,19 +279,19 @@ def test_a_lost_limb_is_found_again_by_draws_within_its_limits():
         split=split,
     )
     k = next(i for i, g in enumerate(trk.limb_groups) if MODEL.dof_index("r_shoulder_x") in g)
-    g, mv = trk.limb_groups[k], trk._group_moving[k]
+    g, mv = trk.limb_groups[k], trk.refinement.groups[k].moving
     lost = truth.copy()
     lost[[MODEL.dof_index(n) for n in ("r_shoulder_x", "r_shoulder_z", "r_elbow_y")]] = [-2.0, 1.2, 0.1]  # arm up
     hand = MODEL.joint_position_names.index("r_hand")
     err = lambda x: np.linalg.norm(joint_positions(MODEL, x)[hand] - joint_positions(MODEL, truth)[hand])  # noqa: E731
     assert err(lost) > 0.5
-    found = trk._best_start(obs, lost, g, [], False, mv, trk._moving_base(obs, lost, mv), np.random.default_rng(1))
+    found = _start(trk, obs, lost, g, [], False, mv, trk._moving_base(obs, lost, mv), np.random.default_rng(1))
     # the draws bring the arm near (the annealing that follows refines it)
     assert err(found) < 0.7 * err(lost) and trk._energy(obs, found[None])[0] < trk._energy(obs, lost[None])[0]
     others = np.setdiff1d(np.arange(MODEL.n_dofs), g)
     np.testing.assert_array_equal(found[others], lost[others])
     # on an IMU chain the draws are not made (the hybrid projection would undo them)
-    same = trk._best_start(obs, lost, g, [], True, mv, trk._moving_base(obs, lost, mv), np.random.default_rng(1))
+    same = _start(trk, obs, lost, g, [], True, mv, trk._moving_base(obs, lost, mv), np.random.default_rng(1))
     np.testing.assert_array_equal(same, lost)
 
 
@@ -289,25 +301,25 @@ def test_twist_prior_measures_the_turn_about_the_bone_whatever_the_swing():
     cams, split, _, X, _ = _scene(1)
     cfg = bare(mode="video", pose_prior={"weight": 1.0, "std": 1.0, "centres_deg": deg_map((("r_shoulder", -0.4),))})
     trk = Tracker(MODEL, cams, cfg, split=split)
-    assert {"r_shoulder", "l_shoulder", "chest"} <= {tj.name for tj, _ in trk._twist_prior}
-    tj = next(tj for tj, _ in trk._twist_prior if tj.name == "r_shoulder")
+    assert {"r_shoulder", "l_shoulder", "chest"} <= {tj.name for tj, _ in trk.term("pose_prior").twists}
+    tj = next(tj for tj, _ in trk.term("pose_prior").twists if tj.name == "r_shoulder")
     raised = X[0].copy()
     raised[tj.dofs] = [-1.4, 0.3, 0.2]  # a raised arm: a turn about the bone moves all three Euler angles
     at_centre = twist_about_bone(raised[None], tj, -0.4 - twist_angles(raised[None], tj))[0]
     np.testing.assert_allclose(twist_angles(at_centre[None], tj), -0.4, atol=1e-9)
-    n = len(trk._twist_prior)
-    base = trk._neutral_term(at_centre[None])[0]
+    n = len(trk.term("pose_prior").twists)
+    base = trk.term_energy("pose_prior", at_centre[None])[0]
     # the right shoulder's share grows by pi^2 / n when the arm is turned half round its bone
     for phi in (np.pi - 1e-9, 1.0, -0.5):
         turned = twist_about_bone(at_centre[None], tj, phi)[0]
-        assert trk._neutral_term(turned[None])[0] - base == pytest.approx(phi ** 2 / n, rel=1e-6)
+        assert trk.term_energy("pose_prior", turned[None])[0] - base == pytest.approx(phi ** 2 / n, rel=1e-6)
     for bad in ({"r_shoulder": float("nan")}, {"r_shoulder": "a lot"}, [("r_shoulder", 1.0)], {3: 1.0}):
         with pytest.raises(ValueError, match=r"pose_prior\.centres_deg"):
             bare(pose_prior={"centres_deg": bad})
     from vimocap.stages.track import TrackConfig
 
     t = Tracker(MODEL, cams, TrackConfig().with_mode("video").tracker)
-    assert dict((tj.name, c) for tj, c in t._twist_prior)["l_shoulder"] == pytest.approx(np.deg2rad(25.0))
+    assert dict((tj.name, c) for tj, c in t.term("pose_prior").twists)["l_shoulder"] == pytest.approx(np.deg2rad(25.0))
 
 
 def test_the_chest_refinement_holds_the_arms_and_head_directions():
@@ -315,16 +327,16 @@ def test_the_chest_refinement_holds_the_arms_and_head_directions():
     cams, split, _, X, _ = _scene(1, segments=("pelvis", "r_shank", "l_shank", "r_foot", "l_foot"))
     trk = Tracker(MODEL, cams, bare(mode="hybrid", refine={"particles": 10, "hold_children": True}),
                   split=split)
-    held = [(h[0].name, sorted(c.name for c in h[1])) for h in trk._group_held if h is not None]
+    held = [(h[0].name, sorted(c.name for c in h[1])) for h in _held(trk) if h is not None]
     assert held == [("chest", ["l_shoulder", "neck", "r_shoulder"])]
     off = Tracker(MODEL, cams, bare(mode="hybrid", refine={"particles": 10}), split=split)
-    assert all(h is None for h in off._group_held)
+    assert all(h is None for h in _held(off))
     # the paper's forearm sensors put the chest on the arms' IMU chains: the hybrid projection
     # re-solves the shoulders when the chest moves, so nothing is held
     cams, split, _, X, _ = _scene(1)
     on_chain = Tracker(MODEL, cams, bare(mode="hybrid", refine={"particles": 10, "hold_children": True}),
                        split=split)
-    assert all(h is None for h in on_chain._group_held)
+    assert all(h is None for h in _held(on_chain))
 
 
 def test_the_euler_twist_prior_of_the_heading_search_is_kept():
@@ -332,10 +344,10 @@ def test_the_euler_twist_prior_of_the_heading_search_is_kept():
 
     cams, split, _, X, _ = _scene(1)
     trk = Tracker(MODEL, cams, bare(mode="video", pose_prior={"weight": 0.05, "dofs": "twist_euler"}))
-    assert not trk._twist_prior and set(trk._neutral.tolist()) == set(twist_dofs(MODEL).tolist()) - {0, 1, 2, 3, 4, 5}
+    assert not trk.term("pose_prior").twists and set(trk.term("pose_prior").held.tolist()) == set(twist_dofs(MODEL).tolist()) - {0, 1, 2, 3, 4, 5}
     x = X[0].copy()
-    x[trk._neutral] = 0.5
-    np.testing.assert_allclose(trk._neutral_term(x[None]), (0.5 / trk.config.pose_prior.std) ** 2)
+    x[trk.term("pose_prior").held] = 0.5
+    np.testing.assert_allclose(trk.term_energy("pose_prior", x[None]), (0.5 / trk.config.pose_prior.std) ** 2)
     with pytest.raises(ValueError, match=r"pose_prior\.dofs"):
         bare(pose_prior={"dofs": "euler"})
 
@@ -392,20 +404,20 @@ def test_a_limb_swung_beyond_the_search_spread_starts_from_its_predicted_angles(
     obs = FrameObservation(render_silhouettes(project_capsules(MODEL, cams, truth[None]))[0])
     trk = Tracker(MODEL, cams, bare(mode="video", refine={"particles": 10, "twist_candidates": 0}), split=split)
     k = next(i for i, g in enumerate(trk.limb_groups) if MODEL.dof_index("r_shoulder_x") in g)
-    g, mv = trk.limb_groups[k], trk._group_moving[k]
+    g, mv = trk.limb_groups[k], trk.refinement.groups[k].moving
     behind = truth.copy()
     behind[arm] = [-0.2, -0.4, 0.4]  # last frame's arm, a swing of 0.8 rad ago
     predicted = truth + 0.02  # a constant-velocity prediction, a little off; the other limbs too
     base = trk._moving_base(obs, behind, mv)
-    start = trk._best_start(obs, behind, g, [], False, mv, base, None, predicted)
+    start = _start(trk, obs, behind, g, [], False, mv, base, None, predicted)
     # the group's own DoFs jump to the prediction, the rest of the pose stays
     np.testing.assert_allclose(start[g], np.clip(predicted[g], MODEL.lower[g], MODEL.upper[g]))
     others = np.setdiff1d(np.arange(MODEL.n_dofs), g)
     np.testing.assert_array_equal(start[others], behind[others])
     # a prediction no better than the estimate is not taken, nor one on an IMU chain
-    np.testing.assert_array_equal(trk._best_start(obs, behind, g, [], False, mv, base, None, behind.copy()), behind)
-    np.testing.assert_array_equal(trk._best_start(obs, behind, g, [], True, mv, base, None, predicted), behind)
-    np.testing.assert_array_equal(trk._best_start(obs, behind, g, [], False, mv, base, None, None), behind)
+    np.testing.assert_array_equal(_start(trk, obs, behind, g, [], False, mv, base, None, behind.copy()), behind)
+    np.testing.assert_array_equal(_start(trk, obs, behind, g, [], True, mv, base, None, predicted), behind)
+    np.testing.assert_array_equal(_start(trk, obs, behind, g, [], False, mv, base, None, None), behind)
     with pytest.raises(ValueError, match="frame.predicted"):
         trk.step(behind, FrameInput(obs, None, predicted=predicted[:5]), np.random.default_rng(0))
 
@@ -460,25 +472,25 @@ def test_the_twist_motion_prior_measures_each_named_joints_turn_since_the_refere
     trk = Tracker(MODEL, cams, cfg, split=split)
     ref = X[0].copy()
     ref[[MODEL.dof_index(n) for n in ("r_shoulder_x", "r_shoulder_z", "r_shoulder_y")]] = [-1.4, 0.3, 0.2]
-    trk._set_reference(ref)
-    joint = {tj.name: tj for tj in trk._active_twists}
+    trk.set_reference(ref)
+    joint = {tj.name: tj for tj in trk.sampled_twists}
     c2 = cfg.twist_motion.cap ** 2
     robust = lambda z: c2 * z * z / (c2 + z * z)  # noqa: E731  (quadratic near 0, at most cap^2)
-    assert trk._twist_motion_term(ref[None])[0] == pytest.approx(0.0, abs=1e-18)
+    assert trk.term_energy("twist_motion", ref[None])[0] == pytest.approx(0.0, abs=1e-18)
     for phi in (0.02, 0.3, -1.0, np.pi - 1e-9):
         arm = twist_about_bone(ref[None], joint["r_shoulder"], phi)[0]
         chest = twist_about_bone(ref[None], joint["chest"], phi)[0]
         other = twist_about_bone(ref[None], joint["l_shoulder"], phi)[0]  # not named: free
-        assert trk._twist_motion_term(arm[None])[0] == pytest.approx(robust(phi / 0.1) / 2, rel=1e-6)
-        assert trk._twist_motion_term(chest[None])[0] == pytest.approx(robust(phi / 0.05) / 2, rel=1e-6)
-        assert trk._twist_motion_term(other[None])[0] == pytest.approx(0.0, abs=1e-12)
+        assert trk.term_energy("twist_motion", arm[None])[0] == pytest.approx(robust(phi / 0.1) / 2, rel=1e-6)
+        assert trk.term_energy("twist_motion", chest[None])[0] == pytest.approx(robust(phi / 0.05) / 2, rel=1e-6)
+        assert trk.term_energy("twist_motion", other[None])[0] == pytest.approx(0.0, abs=1e-12)
         # a jump costs at most cap^2 (a twist move the images ask for is not barred)
-        assert trk._twist_motion_term(arm[None])[0] < c2 / 2
+        assert trk.term_energy("twist_motion", arm[None])[0] < c2 / 2
     small = twist_about_bone(ref[None], joint["r_shoulder"], 0.01)[0]
-    assert trk._twist_motion_term(small[None])[0] == pytest.approx((0.01 / 0.1) ** 2 / 2, rel=0.01)
+    assert trk.term_energy("twist_motion", small[None])[0] == pytest.approx((0.01 / 0.1) ** 2 / 2, rel=0.01)
     # a turn the other way round measures the short way: the term wraps
     full = twist_about_bone(ref[None], joint["r_shoulder"], 2 * np.pi - 0.2)[0]
-    assert trk._twist_motion_term(full[None])[0] == pytest.approx(robust(0.2 / 0.1) / 2, rel=1e-6)
+    assert trk.term_energy("twist_motion", full[None])[0] == pytest.approx(robust(0.2 / 0.1) / 2, rel=1e-6)
     # the energy adds it with its weight, and only once a frame has set the reference
     arm = twist_about_bone(ref[None], joint["r_shoulder"], 0.3)[0]
     obs = FrameObservation(render_silhouettes(project_capsules(MODEL, cams, ref[None]))[0])
@@ -505,8 +517,8 @@ def test_twist_motion_prior_config_is_checked():
     cams, split, _, _, _ = _scene(1)
     tree = config_from_table({"tracker": {"twist_motion": {"std_deg": {"chest": 3.0}}}})
     t = Tracker(MODEL, cams, tree.tracker, split=split)
-    assert t._motion_std.tolist() == [pytest.approx(np.deg2rad(3.0))]
-    assert [t._active_twists[k].name for k in t._motion_idx] == ["chest"]
+    assert t.term("twist_motion").std.tolist() == [pytest.approx(np.deg2rad(3.0))]
+    assert t.term("twist_motion").names == ["chest"]
 
 
 def test_the_twist_motion_prior_holds_an_unseen_twist():
@@ -526,7 +538,7 @@ def test_the_twist_motion_prior_holds_an_unseen_twist():
             twist_motion={"weight": w, "std_deg": deg_map((("r_shoulder", 0.02),))},
         )
         trk = Tracker(MODEL, cams, cfg, split=split)
-        tj = next(t for t in trk._active_twists if t.name == "r_shoulder")
+        tj = next(t for t in trk.sampled_twists if t.name == "r_shoulder")
         x, moves = pose.copy(), []
         for k in range(12):
             x_new, _ = trk.step(x, FrameInput(obs), np.random.default_rng(k))
@@ -554,8 +566,8 @@ def test_twist_kernel_equals_the_numpy_twist(seed, scale):
     np.testing.assert_allclose(d, 0.0, atol=1e-9)
     assert np.all((fast >= -np.pi) & (fast < np.pi))
     trk = Tracker(MODEL, [], bare(mode="video"))
-    np.testing.assert_allclose(twist_from_quaternions(trk._joint_quats(x), trk._twist_bones),
-                               np.stack([twist_angles(x, tj) for tj in trk._active_twists], -1), atol=1e-9)
+    np.testing.assert_allclose(twist_from_quaternions(trk.joint_quats(x), trk.twist_pack[2]),
+                               np.stack([twist_angles(x, tj) for tj in trk.sampled_twists], -1), atol=1e-9)
     with pytest.raises(ValueError, match="DoF"):
         joint_quaternions(x[:, :5], joints)
 
@@ -603,10 +615,10 @@ def test_the_twist_motion_prior_lets_a_bent_arm_turn():
         )
         ref = X[0].copy()
         ref[MODEL.dof_index("r_elbow_y")] = elbow
-        trk._set_reference(ref)
-        tj = next(t for t in trk._active_twists if t.name == "r_shoulder")
+        trk.set_reference(ref)
+        tj = next(t for t in trk.sampled_twists if t.name == "r_shoulder")
         turned = twist_about_bone(ref[None], tj, 0.3)[0]
-        assert trk._twist_motion_term(turned[None])[0] == pytest.approx(gain * 4 * 9 / 13, rel=1e-6, abs=1e-12)
+        assert trk.term_energy("twist_motion", turned[None])[0] == pytest.approx(gain * 4 * 9 / 13, rel=1e-6, abs=1e-12)
 
 
 def test_the_first_pose_search_has_no_motion_prior():
@@ -623,12 +635,12 @@ def test_the_first_pose_search_has_no_motion_prior():
                    split=split)
     stale = X[0].copy()
     stale[MODEL.dof_index("chest_z")] = 0.6
-    held._set_reference(stale)
+    held.set_reference(stale)
     a = initial_pose(plain, frames[0], np.random.default_rng(5), refine=2, search_rounds=1)
     b = initial_pose(held, frames[0], np.random.default_rng(5), refine=2, search_rounds=1)
     np.testing.assert_array_equal(a, b)
-    assert held._motion_prior_on
-    held._set_reference(stale)
+    assert held.motion_prior_on
+    held.set_reference(stale)
     assert held._energy(frames[0].obs, X[:1])[0] > plain._energy(frames[0].obs, X[:1])[0] + 1.0
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from vimocap.body import default_humanoid, joint_positions, scale_model
-from vimocap.tracking import AnnealingConfig, FrameInput, Tracker, TrackerConfig
+from vimocap.tracking import AnnealingConfig, FrameInput, Tracker
 from _tracker_configs import bare
 from vimocap.tracking.init import (
     RADIUS_GROUPS,

@@ -103,24 +103,31 @@ def check_int(value, name: str, minimum: int | None = None, maximum: int | None 
 
 
 def check_number(value, name: str, low: float | None = None, high: float | None = None, *,
-                 high_open: bool = False, optional: bool = False) -> float | None:
-    """A finite real number (not a bool) in [low, high] (or [low, high) with ``high_open``); None passes
-    where ``optional``."""
+                 low_open: bool = False, high_open: bool = False, optional: bool = False) -> float | None:
+    """A finite real number (not a bool) in [low, high] (``low_open`` / ``high_open``: the bound
+    itself excluded); None passes where ``optional``."""
     if value is None and optional:
         return None
     ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
-    if ok and np.isfinite(value) and (low is None or value >= low) and (
+    if ok and np.isfinite(value) and (low is None or (value > low if low_open else value >= low)) and (
             high is None or (value < high if high_open else value <= high)):
         return float(value)
     if low is not None and high is not None:
-        where = f" in [{low:g}, {high:g}{')' if high_open else ']'}"
+        where = f" in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
     elif low is not None:
-        where = f" >= {low:g}"
+        where = f" {'>' if low_open else '>='} {low:g}"
     elif high is not None:
         where = f" {'<' if high_open else '<='} {high:g}"
     else:
         where = ""
     raise ValueError(f"{name}: expected {'None or ' if optional else ''}a finite number{where}, got {value!r}")
+
+
+def check_bool(value, name: str) -> bool:
+    """True or False (not 0 / 1, not a string), else ValueError."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise ValueError(f"{name}: expected True or False, got {value!r}")
 
 
 def check_choice(value, name: str, choices) -> str:

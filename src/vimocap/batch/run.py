@@ -60,7 +60,7 @@ def _already_done(out_dir: Path, config: PipelineConfig) -> dict | None:
         if not finished(out_dir, config.modes):
             return None
         for m in config.modes:
-            table = dataclasses.replace(config.track, mode=m).as_table()
+            table = config.track.with_mode(m).as_table()
             if dict(load_result(out_dir / f"result-{m}").config) != table:
                 log.info("%s: finished with another tracking configuration; running it again", out_dir)
                 return None

@@ -28,7 +28,6 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -40,7 +39,8 @@ from vimocap.session.io import load_session, update_calibration
 
 log = logging.getLogger(__name__)
 
-__all__ = ["calibrate_session", "refine_heading_by_tracking", "HEADING_PASS_RATE"]
+__all__ = ["calibrate_session", "estimate_heading_by_tracking", "refine_heading_by_tracking", "HeadingEstimate",
+           "HEADING_PASS_RATE"]
 
 
 def _tilt(session):
@@ -286,36 +286,51 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
 HEADING_PASS_RATE = 0.3
 
 
-def refine_heading_by_tracking(folder, track, *, write: bool = True) -> CalibrationResults:
-    """Refine the ``R_WI`` heading of a calibrated session by one hybrid tracking pass that learns
-    a heading correction shared by all tracking sensors (``tracker.imu.heading_rate``
-    :data:`HEADING_PASS_RATE`, every second frame of ``track.inputs.step``; see
-    :meth:`vimocap.tracking.Tracker.step`): ``R_WI <- Rz(h) R_WI``. With ``write`` the session's
-    ``[calibration]`` is updated (``details.heading_pass_deg``, the correction in degrees).
+class HeadingEstimate(NamedTuple):
+    """The heading correction a tracking pass learnt: ``heading_rad`` (``R_WI <- Rz(h) R_WI``) over
+    ``frames`` tracked frames."""
 
-    Why: the heading search fits a few frames and sees the heading only through the bent limbs
-    there, so its error is a bias that more frames of the same fits do not remove; one pass over
-    the whole recording sees every frame's limbs. track: the :class:`~vimocap.stages.track.TrackConfig`
-    to start from (its budget and inputs)."""
+    heading_rad: float
+    frames: int
+
+
+def estimate_heading_by_tracking(folder, track) -> HeadingEstimate:
+    """One hybrid tracking pass over a calibrated session (every second frame of
+    ``track.inputs.step``) that learns a heading correction shared by all tracking sensors
+    (``tracker.imu.heading_rate`` :data:`HEADING_PASS_RATE`; :meth:`vimocap.tracking.Tracker.step`),
+    in memory: nothing is written. track: the :class:`~vimocap.stages.track.TrackConfig` to start
+    from (its budget and inputs)."""
     import dataclasses
-    import tempfile
 
-    from vimocap.stages.track import TrackConfig, track_session
+    from vimocap.stages.passes import PassClock, prepare_tracking, track_pass
+    from vimocap.stages.track import TrackConfig
 
     if not isinstance(track, TrackConfig):
         raise ValueError(f"track: expected a TrackConfig, got {type(track).__name__}")
-    session = load_session(folder)
-    cal = session.calibration
-    if cal is None or cal.R_WI is None:
-        raise ValueError(f"{session.folder}: no [calibration] R_WI to refine: run 'vimocap calibrate' first")
     tracker = dataclasses.replace(track.tracker, mode="hybrid",
                                   imu=dataclasses.replace(track.tracker.imu, heading_rate=HEADING_PASS_RATE))
     cfg = dataclasses.replace(track, tracker=tracker, passes=1, checkpoint_every=0,
                               inputs=dataclasses.replace(track.inputs, step=2 * track.inputs.step))
-    with tempfile.TemporaryDirectory(prefix="vimocap-heading-") as tmp:
-        res = track_session(session.folder, Path(tmp) / "pass", cfg)
-        h = float(res.details["heading_offset_rad"])
-        frames = res.frames
+    setup = prepare_tracking(folder, cfg)
+    poses: list = []
+    track_pass(setup, enumerate(setup.inputs.observations()), np.random.default_rng(cfg.seed), poses, [],
+               PassClock())
+    return HeadingEstimate(float(setup.tracker.heading_offset), len(poses))
+
+
+def refine_heading_by_tracking(folder, track, *, write: bool = True) -> CalibrationResults:
+    """Refine the ``R_WI`` heading of a calibrated session by :func:`estimate_heading_by_tracking`:
+    ``R_WI <- Rz(h) R_WI``. With ``write`` the session's ``[calibration]`` is updated
+    (``details.heading_pass_deg``, the correction in degrees).
+
+    Why: the heading search fits a few frames and sees the heading only through the bent limbs
+    there, so its error is a bias that more frames of the same fits do not remove; one pass over
+    the whole recording sees every frame's limbs."""
+    session = load_session(folder)
+    cal = session.calibration
+    if cal is None or cal.R_WI is None:
+        raise ValueError(f"{session.folder}: no [calibration] R_WI to refine: run 'vimocap calibrate' first")
+    h, frames = estimate_heading_by_tracking(session.folder, track)
     details = dict(cal.details)
     details.update(heading_pass_deg=math.degrees(h), heading_pass_frames=frames)
     out = CalibrationResults(R_WI=rot_z(h) @ np.asarray(cal.R_WI), R_BS=dict(cal.R_BS), cameras=cal.cameras,

@@ -21,6 +21,7 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any
 
+from vimocap._validate import check_bool, check_choice, check_int, check_number
 from vimocap.tracking.annealing import AnnealingConfig
 from vimocap.vision.energy import EnergyWeights
 
@@ -63,17 +64,6 @@ def _check_degree_map(name: str, value, positive: bool) -> dict:
     return {k: float(v) for k, v in value.items()}
 
 
-def _check_fraction(name: str, v, upper_open: bool = False) -> None:
-    ok = not isinstance(v, bool) and isinstance(v, (int, float)) and 0.0 <= v and (v < 1.0 if upper_open else v <= 1.0)
-    if not ok:
-        raise ValueError(f"{name}: expected a fraction in [0, 1{')' if upper_open else ']'}, got {v!r}")
-
-
-def _check_count(name: str, v, lowest: int = 0) -> None:
-    if isinstance(v, bool) or not isinstance(v, int) or v < lowest:
-        raise ValueError(f"{name}: expected an integer >= {lowest}, got {v!r}")
-
-
 @dataclass(frozen=True)
 class MotionPriorConfig:
     """The per-frame motion model: a Gaussian random walk around where the frame's search starts."""
@@ -88,15 +78,10 @@ class MotionPriorConfig:
 
     def __post_init__(self) -> None:
         for f in ("std_translation", "std_root", "std_joint"):
-            v = getattr(self, f)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
-                raise ValueError(f"motion.{f}: expected a spread > 0, got {v!r}")
-        if isinstance(self.weight, bool) or not isinstance(self.weight, (int, float)) or not self.weight >= 0:
-            raise ValueError(f"motion.weight: expected >= 0, got {self.weight!r}")
-        if isinstance(self.velocity, bool) or not isinstance(self.velocity, (int, float)) or not self.velocity >= 0:
-            raise ValueError(f"motion.velocity: expected a fraction >= 0, got {self.velocity!r}")
-        if not isinstance(self.velocity_joints, bool):
-            raise ValueError(f"motion.velocity_joints: expected True or False, got {self.velocity_joints!r}")
+            check_number(getattr(self, f), f"motion.{f}", 0.0, low_open=True)
+        check_number(self.weight, "motion.weight", 0.0)
+        check_number(self.velocity, "motion.velocity", 0.0)
+        check_bool(self.velocity_joints, "motion.velocity_joints")
 
 
 @dataclass(frozen=True)
@@ -111,12 +96,9 @@ class PosePriorConfig:
                                    factory=lambda: dict(RELAXED_ARM_TWIST_DEG))
 
     def __post_init__(self) -> None:
-        if isinstance(self.weight, bool) or not isinstance(self.weight, (int, float)) or not self.weight >= 0:
-            raise ValueError(f"pose_prior.weight: expected >= 0, got {self.weight!r}")
-        if isinstance(self.std, bool) or not isinstance(self.std, (int, float)) or not self.std > 0:
-            raise ValueError(f"pose_prior.std: expected > 0, got {self.std!r}")
-        if self.dofs not in ("twist", "twist_euler", "all"):
-            raise ValueError(f"pose_prior.dofs: expected 'twist', 'twist_euler' or 'all', got {self.dofs!r}")
+        check_number(self.weight, "pose_prior.weight", 0.0)
+        check_number(self.std, "pose_prior.std", 0.0, low_open=True)
+        check_choice(self.dofs, "pose_prior.dofs", ("twist", "twist_euler", "all"))
         centres = _check_degree_map("pose_prior.centres_deg", self.centres_deg, positive=False)
         object.__setattr__(self, "centres_deg", centres)
 
@@ -132,13 +114,10 @@ class TwistMotionConfig:
     cap: float = documented(2.0, "the robust cap of each joint's term, in spreads")
 
     def __post_init__(self) -> None:
-        if isinstance(self.weight, bool) or not isinstance(self.weight, (int, float)) or not self.weight >= 0:
-            raise ValueError(f"twist_motion.weight: expected >= 0, got {self.weight!r}")
+        check_number(self.weight, "twist_motion.weight", 0.0)
         object.__setattr__(self, "std_deg", _check_degree_map("twist_motion.std_deg", self.std_deg, positive=True))
-        if not isinstance(self.hinge, bool):
-            raise ValueError(f"twist_motion.hinge: expected True or False, got {self.hinge!r}")
-        if isinstance(self.cap, bool) or not isinstance(self.cap, (int, float)) or not self.cap > 0:
-            raise ValueError(f"twist_motion.cap: expected > 0, got {self.cap!r}")
+        check_bool(self.hinge, "twist_motion.hinge")
+        check_number(self.cap, "twist_motion.cap", 0.0, low_open=True)
 
 
 @dataclass(frozen=True)
@@ -158,16 +137,14 @@ class RefinementConfig:
 
     def __post_init__(self) -> None:
         for f in ("particles", "layers", "twist_candidates", "global_candidates"):
-            _check_count(f"refine.{f}", getattr(self, f))
+            check_int(getattr(self, f), f"refine.{f}", 0)
         if self.particles and (self.particles < 2 or self.layers < 1):
             raise ValueError(f"refine.particles, refine.layers: expected 0 (off) or >= 2 particles and >= 1 layer, got "
                              f"{self.particles}, {self.layers}")
-        if isinstance(self.spread, bool) or not isinstance(self.spread, (int, float)) or not self.spread > 0:
-            raise ValueError(f"refine.spread: expected > 0, got {self.spread!r}")
-        _check_fraction("refine.candidate_margin", self.candidate_margin, upper_open=True)
+        check_number(self.spread, "refine.spread", 0.0, low_open=True)
+        check_number(self.candidate_margin, "refine.candidate_margin", 0.0, 1.0, high_open=True)
         for f in ("hold_children", "limb_prediction"):
-            if not isinstance(getattr(self, f), bool):
-                raise ValueError(f"refine.{f}: expected True or False, got {getattr(self, f)!r}")
+            check_bool(getattr(self, f), f"refine.{f}")
 
 
 @dataclass(frozen=True)
@@ -181,11 +158,9 @@ class ImuHandlingConfig:
                                           "per frame (0: off)")
 
     def __post_init__(self) -> None:
-        s = self.orientation_sigma_deg
-        if isinstance(s, bool) or not isinstance(s, (int, float)) or not s >= 0:
-            raise ValueError(f"imu.orientation_sigma_deg: expected >= 0, got {s!r}")
-        _check_fraction("imu.offset_rate", self.offset_rate)
-        _check_fraction("imu.heading_rate", self.heading_rate)
+        check_number(self.orientation_sigma_deg, "imu.orientation_sigma_deg", 0.0)
+        check_number(self.offset_rate, "imu.offset_rate", 0.0, 1.0)
+        check_number(self.heading_rate, "imu.heading_rate", 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -203,22 +178,25 @@ class TrackerConfig:
     estimate: str = documented("mean", "a frame's estimate: the weighted mean of the last layer, or the best particle")
     keypoint_prediction: bool = documented(False, "predict each frame's pose from its triangulated keypoints first")
     keypoint_max_error_px: float = documented(3.0, "that triangulation's outlier threshold, working pixels")
+    terms: dict = documented(doc="registered energy terms and their settings, {name: {weight: ..., ...}} "
+                                 "(vimocap.tracking.energy_terms.register_term)", factory=dict)
 
     def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ValueError(f"mode: expected one of {MODES}, got {self.mode!r}")
-        if self.estimate not in ("mean", "best"):
-            raise ValueError(f"estimate: expected 'mean' or 'best', got {self.estimate!r}")
+        check_choice(self.mode, "mode", MODES)
+        check_choice(self.estimate, "estimate", ("mean", "best"))
         for name, cls in (("annealing", AnnealingConfig), ("energy", EnergyWeights), ("motion", MotionPriorConfig),
                           ("pose_prior", PosePriorConfig), ("twist_motion", TwistMotionConfig),
                           ("refine", RefinementConfig), ("imu", ImuHandlingConfig)):
             if not isinstance(getattr(self, name), cls):
                 raise ValueError(f"{name}: expected a {cls.__name__}, got {type(getattr(self, name)).__name__}")
-        if not isinstance(self.keypoint_prediction, bool):
-            raise ValueError(f"keypoint_prediction: expected True or False, got {self.keypoint_prediction!r}")
-        k = self.keypoint_max_error_px
-        if isinstance(k, bool) or not isinstance(k, (int, float)) or not k > 0:
-            raise ValueError(f"keypoint_max_error_px: expected > 0, got {k!r}")
+        check_bool(self.keypoint_prediction, "keypoint_prediction")
+        check_number(self.keypoint_max_error_px, "keypoint_max_error_px", 0.0, low_open=True)
+        if not isinstance(self.terms, dict):
+            raise ValueError(f"terms: expected {{term name: its settings}}, got {self.terms!r}")
+        from vimocap.tracking.energy_terms import term_config
+
+        # each entry validated by its term's Config, and kept as a plain table (TOML, equality)
+        object.__setattr__(self, "terms", {str(n): to_table(term_config(n, t)) for n, t in self.terms.items()})
 
 
 # -- the tree as a table ----------------------------------------------------------------------
@@ -292,6 +270,6 @@ def _located(message: str, where: str, names: set) -> str:
     parent, _, last = where.rpartition(".")
     if head.startswith(last + "."):
         return f"{parent + '.' if parent else ''}{message}"
-    if head.split(",")[0].strip() in names:
+    if head.split(",")[0].strip().split(".")[0] in names:
         return f"{where}.{message}"
     return f"{where}: {message}"

@@ -165,7 +165,7 @@ def _search_once(tracker: Tracker, frame: FrameInput, rng, refine: int, headings
         x2, e2 = passes(x2)
         return (x2, e2) if e2 < e1 else (x1, e1)
 
-    if cfg.mode in ("hybrid", "imu"):
+    if tracker.mode.needs_imus:
         from vimocap.manifold.reconstruct import reconstruct
 
         res = reconstruct(tracker.split, x[None], frame.R_IS, R_WI=tracker.R_WI)

@@ -9,6 +9,14 @@
 - ``imu``: the passive joints come from the measured orientations alone (as OpenSense
   does); where there is video, the root translation is annealed against it.
 
+Each mode is a strategy (:mod:`vimocap.tracking.modes`: the DoFs it samples, the particle layout,
+the projection onto the sensors, what it learns); the per-limb refinement is its own part
+(:mod:`vimocap.tracking.refinement`); what the tracker learns is a :class:`TrackerState`.
+
+The energy is the weighted sum of :attr:`Tracker.terms`, one part per term
+(:mod:`vimocap.tracking.energy_terms`: the image, the keypoints and the priors below; a registered
+term is added by one entry of ``TrackerConfig.terms``).
+
 The motion prior is a Gaussian random walk around the previous estimate (per-DoF spread
 ``TrackerConfig.motion.std_*``); the first frame starts from a known pose. With
 ``TrackerConfig.motion.weight > 0`` the energy also gets that prior as a term,
@@ -70,28 +78,22 @@ import numpy as np
 from vimocap._validate import as_rng
 from vimocap.body.fk import forward_kinematics
 from vimocap.body.model import BodyModel
-from vimocap.geometry.euler import rot_z
-from vimocap.geometry.rotations import exp_so3, log_so3
 from vimocap.manifold.reconstruct import reconstruct
 from vimocap.manifold.split import ManifoldSplit
-from vimocap.stats.orientation_noise import sample_rotation_noise
-from vimocap.tracking.annealing import AnnealingConfig, _reflect, anneal
+from vimocap.tracking.annealing import anneal
 from vimocap.tracking.config import MODES, TrackerConfig
-from vimocap.tracking.twist_moves import (bone_axes, hold_children, joint_quaternions, pack_twist_joints,
-                                         twist_about_bone, twist_from_quaternions, twist_joints, twist_steps,
-                                         wrap_angle)
-from vimocap.vision.energy import (EnergyWeights, FrameObservation, MovingBase, image_energy, image_energy_moving,
-                                   keypoint_energy, moving_base)
+from vimocap.tracking.energy_terms import EnergyContext, EnergyTerm, build_terms, weighted_sum
+from vimocap.tracking.modes import MODE_CLASSES, TrackingMode
+from vimocap.tracking.refinement import LimbRefinement, limb_groups
+from vimocap.tracking.twist_moves import bone_axes, joint_quaternions, pack_twist_joints, twist_joints
+from vimocap.vision.energy import FrameObservation, MovingBase, moving_base
 from vimocap.vision.keypoints import KeypointMapping
-from vimocap.vision.camera import project_to_cameras
 from vimocap.vision.render import project_capsules
 
 log = logging.getLogger(__name__)
 
-__all__ = ["MODES", "TrackerConfig", "FrameInput", "TrackResult", "Tracker", "limb_groups", "twist_dofs"]
+__all__ = ["MODES", "TrackerConfig", "TrackerState", "FrameInput", "TrackResult", "Tracker", "limb_groups", "twist_dofs"]
 
-#: The largest heading correction of ``R_WI`` the tracker learns (:meth:`Tracker.step`), degrees.
-MAX_HEADING_OFFSET_DEG = 15.0
 
 
 @dataclass(frozen=True)
@@ -105,6 +107,43 @@ class FrameInput:
     obs: FrameObservation | None
     R_IS: np.ndarray | None = None
     predicted: np.ndarray | None = None
+
+
+@dataclass
+class TrackerState:
+    """What a tracker learns while it tracks, to checkpoint and resume a track
+    (:meth:`Tracker.state`, :meth:`Tracker.restore`). sensor_offsets: (S, 3) the tracking sensors'
+    learnt orientation offsets (rotation vectors, sensor frame, rad) or None before the first hybrid
+    frame; heading_offset: the learnt heading correction of ``R_WI``, rad; timings: seconds per
+    stage so far."""
+
+    sensor_offsets: np.ndarray | None = None
+    heading_offset: float = 0.0
+    timings: dict = field(default_factory=dict)
+
+    def to_table(self, sensor_names: Sequence[str]) -> dict:
+        """TOML-ready: the offsets by sensor name (rad), the heading (rad), the timings."""
+        out: dict = {"heading_offset_rad": float(self.heading_offset),
+                     "timings": {k: float(v) for k, v in self.timings.items()}}
+        if self.sensor_offsets is not None:
+            o = np.asarray(self.sensor_offsets, dtype=np.float64).reshape(-1, 3)
+            if len(sensor_names) != o.shape[0]:
+                raise ValueError(f"sensor_names: {len(sensor_names)} names for {o.shape[0]} learnt offsets")
+            out["sensor_offsets_rad"] = {n: [float(v) for v in o[k]] for k, n in enumerate(sensor_names)}
+        return out
+
+    @classmethod
+    def from_table(cls, table: dict, sensor_names: Sequence[str]) -> TrackerState:
+        """The state of :meth:`to_table` (ValueError naming a sensor the table lacks)."""
+        offsets = None
+        if table.get("sensor_offsets_rad") is not None:
+            rad = table["sensor_offsets_rad"]
+            missing = [n for n in sensor_names if n not in rad]
+            if missing:
+                raise ValueError(f"sensor_offsets_rad: no learnt offset for the tracking sensor(s) {missing}")
+            offsets = np.array([rad[n] for n in sensor_names], dtype=np.float64).reshape(-1, 3)
+        return cls(offsets, float(table.get("heading_offset_rad", 0.0)),
+                   {k: float(v) for k, v in dict(table.get("timings", {})).items()})
 
 
 @dataclass
@@ -135,61 +174,6 @@ def twist_dofs(model: BodyModel, min_cos: float = 0.8) -> np.ndarray:
     return np.array(sorted(out), dtype=np.int64)
 
 
-def _subtree_segments(model: BodyModel, roots: set) -> set:
-    """The segments of the subtrees rooted at the segments ``roots`` (themselves included)."""
-    out, stack = set(), list(roots)
-    while stack:
-        sgm = stack.pop()
-        if sgm in out:
-            continue
-        out.add(sgm)
-        stack.extend(j.segment for j in model.joints if j.parent_segment == sgm)
-    return out
-
-
-def _limb_subtrees(model: BodyModel) -> list[tuple[np.ndarray, set]]:
-    """The refinement groups, each as (its DoFs, the segments it moves): the root translation, each
-    spine joint's own DoFs (3-DoF joints from the root that branch: the chest; its subtree follows
-    rigidly), then every DoF of the subtree of each joint hanging off that trunk (neck, shoulders,
-    hips)."""
-    joints = model.joints
-    n_kids = {j.segment: sum(1 for jj in joints if jj.parent_segment == j.segment) for j in joints}
-    trunk = {joints[0].segment}
-    seg = joints[0].segment
-    while True:
-        spine = [j for j in joints if j.parent_segment == seg and j.rotation_dofs.size >= 3 and n_kids[j.segment] >= 2]
-        if len(spine) != 1:
-            break
-        seg = spine[0].segment
-        trunk.add(seg)
-    root = joints[0]
-    out = [(np.array([int(d) for d in root.dofs if not model.dof_is_rotation[d]], dtype=np.int64),
-            _subtree_segments(model, {root.segment}))]
-    out += [(np.array(j.dofs, dtype=np.int64), _subtree_segments(model, {j.segment}))
-            for j in joints[1:] if j.segment in trunk]
-    for j in joints[1:]:
-        if j.parent_segment not in trunk or j.segment in trunk:
-            continue
-        segs = _subtree_segments(model, {j.segment})
-        dofs = sorted({int(d) for jj in joints if jj.segment in segs for d in jj.dofs})
-        out.append((np.array(dofs, dtype=np.int64), segs))
-    return out
-
-
-def limb_groups(model: BodyModel, sampled: np.ndarray) -> list[np.ndarray]:
-    """DoF groups for the per-limb refinement, in refinement order: the root translation, the
-    spine joints (the chest), then for each joint hanging off the trunk (neck, shoulders, hips of
-    the humanoid) the ``sampled`` DoFs of its whole subtree.
-
-    Why: the image energy is nearly a sum over limbs, but the annealing weighs whole particles,
-    so a particle with a good left arm and a bad right one is lost with both; per limb, with the
-    rest held, the images decide each limb alone (the partitioned sampling of MacCormick and
-    Isard, as a last stage of each frame's annealing)."""
-    sampled = np.asarray(sampled, dtype=np.int64)
-    groups = [np.intersect1d(dofs, sampled) for dofs, _ in _limb_subtrees(model)]
-    return [g for g in groups if g.size]
-
-
 class Tracker:
     """Tracks a body model through frames with the configured mode.
 
@@ -200,7 +184,9 @@ class Tracker:
 
     def __init__(self, model: BodyModel, cameras: Sequence, config: TrackerConfig, split: ManifoldSplit | None = None,
                  R_WI=None, *, keypoint_mapping: KeypointMapping | None = None):
-        if config.mode in ("hybrid", "imu") and split is None:
+        #: the mode's strategy (:mod:`vimocap.tracking.modes`)
+        self.mode: TrackingMode = MODE_CLASSES[config.mode]()
+        if self.mode.needs_imus and split is None:
             raise ValueError(f"split: mode {config.mode!r} needs the active/passive split of the tracking sensors")
         self.model = model
         self.cameras = list(cameras)
@@ -212,44 +198,15 @@ class Tracker:
         std[~model.dof_is_rotation] = config.motion.std_translation
         std[model.joints[0].rotation_dofs] = config.motion.std_root
         self.prior_std = std
-        if config.mode == "hybrid":
-            self.active = np.asarray(split.active_dofs)
-        elif config.mode == "video":
-            self.active = np.arange(D)
-        else:
-            self.active = np.flatnonzero(~model.dof_is_rotation)
-        root = set(model.joints[0].dofs.tolist())
-        self._neutral = np.zeros(0, dtype=np.int64)
-        self._twist_prior: list = []
-        self._twist_joints = twist_joints(model)
+        #: the DoFs the particles sample
+        self.active = self.mode.sampled_dofs(model, split)
+        self.twist_joints = twist_joints(model)
         act = set(self.active.tolist())
-        # the sampled ball joints' twists, computed once per energy call for both twist terms
-        self._active_twists = [tj for tj in self._twist_joints if set(tj.dofs.tolist()) <= act]
-        self._twist_pack = pack_twist_joints(self._active_twists)
-        self._twist_bones = self._twist_pack[2]
-        steps = {k: float(np.deg2rad(v)) for k, v in config.twist_motion.std_deg.items()}
-        self._motion_idx = np.array([k for k, tj in enumerate(self._active_twists) if tj.name in steps], dtype=np.int64)
-        self._motion_std = np.array([steps[self._active_twists[k].name] for k in self._motion_idx])
-        # the hinge hanging off each held joint (the elbow under the shoulder), -1 where none
-        self._motion_hinge = np.full(self._motion_idx.size, -1, dtype=np.int64)
-        if config.twist_motion.hinge:
-            for i, k in enumerate(self._motion_idx):
-                seg = model.joint(self._active_twists[k].name).segment
-                hinges = [j.rotation_dofs[0] for j in model.joints
-                          if j.parent_segment == seg and j.rotation_dofs.size == 1]
-                if len(hinges) == 1:
-                    self._motion_hinge[i] = hinges[0]
-        self._motion_gain = np.ones(self._motion_idx.size)
-        self._q_ref: np.ndarray | None = None
-        self._motion_prior_on = True
-        if config.pose_prior.dofs == "twist":
-            centres = {k: float(np.deg2rad(v)) for k, v in config.pose_prior.centres_deg.items()}
-            self._twist_prior = [(tj, float(centres.get(tj.name, 0.0))) for tj in self._active_twists]
-            self._twist_centres = np.array([c for _, c in self._twist_prior])
-        else:
-            held = set(twist_dofs(model).tolist()) if config.pose_prior.dofs == "twist_euler" else set(range(D))
-            self._neutral = np.array([d for d in self.active if model.dof_is_rotation[d] and d not in root
-                                      and d in held], dtype=np.int64)
+        #: the sampled ball joints (their twists are computed once per energy call for every term)
+        self.sampled_twists = [tj for tj in self.twist_joints if set(tj.dofs.tolist()) <= act]
+        self.twist_pack = pack_twist_joints(self.sampled_twists)
+        #: False inside :meth:`without_motion_prior`
+        self.motion_prior_on = True
         self.lower = np.where(np.isfinite(model.lower), model.lower, -np.inf)
         self.upper = np.where(np.isfinite(model.upper), model.upper, np.inf)
         self.timings = {"render_energy": 0.0, "ik": 0.0, "resampling": 0.0, "fk": 0.0}
@@ -260,78 +217,46 @@ class Tracker:
                 raise ValueError(f"keypoint_mapping: made for joint positions {keypoint_mapping.model_names}, but the "
                                  f"model has {model.joint_position_names}")
         self.keypoint_mapping = keypoint_mapping
-        self._site_seg = np.array([model.segment_index(st.segment) for st in model.sites], dtype=np.int64)
-        self._site_pos = np.array([st.position for st in model.sites]).reshape(-1, 3)
-        self._x_prev: np.ndarray | None = None
+        #: the energy's weighted terms, in summation order (:mod:`vimocap.tracking.energy_terms`)
+        self.terms: list[EnergyTerm] = build_terms(self, config)
         #: (S, 3) the tracking sensors' learnt orientation offsets (rotation vectors, sensor
         #: frame, rad; :meth:`step`), or None before the first hybrid frame
         self.sensor_offsets: np.ndarray | None = None
         #: the learnt correction of the IMU frame's heading, rad (:meth:`step`): the tracking
         #: runs with ``R_WI <- Rz(heading_offset) @ R_WI``
         self.heading_offset: float = 0.0
-        # per-limb refinement groups, with the capsules each moves (None: all; the rest is drawn
-        # once per group) and whether it runs through the hybrid projection (a leg under shank and
-        # foot sensors holds passive DoFs; arms and head are on no IMU chain)
-        self.limb_groups: list[np.ndarray] = []
-        self._group_moving: list[np.ndarray | None] = []
-        self._group_on_chain: list[bool] = []
-        self._group_twists: list[list] = []
-        self._group_holds: list = []  # (parent, children) for a chest-like group, else None
-        if config.refine.particles and config.mode != "imu":
-            chains = set()
-            if split is not None and config.mode == "hybrid":
-                chains = {int(d) for g in split.groups for a in (g.dofs, g.before, g.between1, g.between2, g.after)
-                          for d in a}
-            cap_seg = model.capsule_arrays()[0]
-            for dofs, segs in _limb_subtrees(model):
-                g = np.intersect1d(dofs, self.active)
-                if not g.size:
-                    continue
-                mv = np.isin(cap_seg, sorted(segs))
-                self.limb_groups.append(g)
-                self._group_moving.append(None if mv.all() else mv)
-                on_chain = bool(set(dofs.tolist()) & chains)
-                self._group_on_chain.append(on_chain)
-                # a twist move is made on the group's own DoFs; through the hybrid projection it
-                # would be undone by the passive joints
-                in_g = set(g.tolist())
-                self._group_twists.append([] if on_chain else
-                                          [tj for tj in self._twist_joints if set(tj.dofs.tolist()) <= in_g])
-                self._group_holds.append(None if on_chain else self._held_children(g))
+        #: the per-limb refinement after each frame's annealing (:mod:`vimocap.tracking.refinement`)
+        self.refinement = LimbRefinement(self)
 
     # ------------------------------------------------------------------ energy
     def _energy(self, obs: FrameObservation, poses: np.ndarray, moving: np.ndarray | None = None,
                 base: MovingBase | None = None) -> np.ndarray:
-        """Energies (P,) of poses (P, D); ``moving``: (K,) capsule flags when the poses differ only
-        in those capsules (:func:`vimocap.vision.energy.image_energy_moving`), with ``base`` the
-        held capsules already rendered (:meth:`_moving_base`)."""
+        """Energies (P,) of poses (P, D): the weighted sum of :attr:`terms`. ``moving``: (K,)
+        capsule flags when the poses differ only in those capsules
+        (:func:`vimocap.vision.energy.image_energy_moving`), with ``base`` the held capsules
+        already rendered (:meth:`_moving_base`)."""
         t0 = time.perf_counter()
         fk = forward_kinematics(self.model, poses)
         t1 = time.perf_counter()
-        proj = project_capsules(self.model, self.cameras, fk=fk)
-        if moving is None:
-            V = image_energy(proj, obs, self.config.energy)
-        else:
-            V = image_energy_moving(proj, obs, moving, self.config.energy, base=base)
-        w = self.config.energy
-        if obs.keypoints is not None and w.keypoints > 0 and self.keypoint_mapping is not None:
-            V = V + w.keypoints * self._keypoint_energy(fk, obs.keypoints)
-        cfg = self.config
-        neutral = cfg.pose_prior.weight > 0 and (self._neutral.size or self._twist_prior)
-        motion = (cfg.twist_motion.weight > 0 and self._motion_prior_on and self._q_ref is not None
-                  and self._motion_idx.size)
-        q = self._joint_quats(poses) if (neutral and self._twist_prior) or motion else None
-        if neutral:
-            V = V + cfg.pose_prior.weight * self._neutral_term(poses, q)
-        if cfg.motion.weight > 0 and self._motion_prior_on and self._x_prev is not None:
-            z = (poses[:, self.active] - self._x_prev[self.active]) / self.prior_std[self.active]
-            V = V + cfg.motion.weight * np.mean(z * z, axis=1)
-        if motion:
-            V = V + cfg.twist_motion.weight * self._twist_motion_term(poses, q)
+        V = weighted_sum(self.terms, EnergyContext(self, obs, poses, fk, moving, base),
+                         motion_prior=self.motion_prior_on)
         t2 = time.perf_counter()
         self.timings["fk"] += t1 - t0
         self.timings["render_energy"] += t2 - t1
         return V
+
+    def term(self, name: str) -> EnergyTerm:
+        """The energy term called ``name`` (KeyError naming the terms there are)."""
+        for t in self.terms:
+            if t.name == name:
+                return t
+        raise KeyError(f"no energy term {name!r}; the tracker has {[t.name for t in self.terms]}")
+
+    def term_energy(self, name: str, poses: np.ndarray, obs: FrameObservation | None = None) -> np.ndarray:
+        """(P,) term ``name`` of poses (P, D) before its weight (``obs`` where it reads the images)."""
+        poses = np.atleast_2d(np.asarray(poses, dtype=np.float64))
+        fk = forward_kinematics(self.model, poses)
+        return self.term(name)(EnergyContext(self, obs, poses, fk))
 
     def pose_energy(self, obs: FrameObservation, poses: np.ndarray) -> np.ndarray:
         """Energies (P,) of poses (P, D) against one frame, as the tracker weighs them but without
@@ -341,46 +266,23 @@ class Tracker:
 
     @contextlib.contextmanager
     def without_motion_prior(self):
-        """A context in which the energy has no motion-prior terms (``prior_weight``,
-        ``twist_motion.weight``): the first frame's search, which has no previous frame."""
-        was, self._motion_prior_on = self._motion_prior_on, False
+        """A context in which the energy has no motion-prior terms (those with
+        ``EnergyTerm.motion_prior``): the first frame's search, which has no previous frame."""
+        was, self.motion_prior_on = self.motion_prior_on, False
         try:
             yield self
         finally:
-            self._motion_prior_on = was
+            self.motion_prior_on = was
 
-    def _set_reference(self, centre: np.ndarray) -> None:
+    def set_reference(self, centre: np.ndarray) -> None:
         """The pose (D,) the motion-prior terms of this frame's energy measure steps from."""
-        self._x_prev = centre
-        self._q_ref = self._joint_quats(centre[None])[0] if self._active_twists else None
-        h = self._motion_hinge
-        self._motion_gain = np.where(h >= 0, np.maximum(np.cos(centre[np.maximum(h, 0)]), 0.0) ** 2, 1.0)
+        q = self.joint_quats(centre[None])[0] if self.sampled_twists else None
+        for t in self.terms:
+            t.set_reference(self, centre, q)
 
-    def _joint_quats(self, poses: np.ndarray) -> np.ndarray:
-        """(P, n, 4) rotations (w, x, y, z) of the sampled ball joints, ``_active_twists``."""
-        return joint_quaternions(poses, self._active_twists, self._twist_pack)
-
-    def _neutral_term(self, poses: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
-        """(P,) the pose prior's mean squared deviation (module docstring), before its weight;
-        ``q``: :meth:`_joint_quats` of ``poses`` where already computed."""
-        if self._twist_prior:
-            q = self._joint_quats(poses) if q is None else q
-            z = wrap_angle(twist_from_quaternions(q, self._twist_bones) - self._twist_centres)
-        else:
-            z = poses[:, self._neutral]
-        z = z / self.config.pose_prior.std
-        return np.mean(z * z, axis=1)
-
-    def _twist_motion_term(self, poses: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
-        """(P,) the twist motion prior's robust mean squared step (module docstring), before its
-        weight: each named joint's turn about its bone since the frame's reference pose
-        (:func:`~vimocap.tracking.twist_moves.twist_steps`), over its spread."""
-        q = self._joint_quats(poses) if q is None else q
-        k = self._motion_idx
-        z = twist_steps(q[:, k], self._q_ref[k], self._twist_bones[k]) / self._motion_std
-        z2 = z * z
-        c2 = self.config.twist_motion.cap ** 2
-        return np.mean(self._motion_gain * (c2 * z2 / (c2 + z2)), axis=1)
+    def joint_quats(self, poses: np.ndarray) -> np.ndarray:
+        """(P, n, 4) rotations (w, x, y, z) of the sampled ball joints, :attr:`sampled_twists`."""
+        return joint_quaternions(poses, self.sampled_twists, self.twist_pack)
 
     def _moving_base(self, obs: FrameObservation, pose: np.ndarray, moving: np.ndarray) -> MovingBase:
         """The capsules of ``pose`` (D,) outside ``moving``, rendered once for a limb's annealing."""
@@ -389,18 +291,6 @@ class Tracker:
         out = moving_base(proj, obs, moving, self.config.energy)
         self.timings["render_energy"] += time.perf_counter() - t0
         return out
-
-    def _keypoint_energy(self, fk, keypoints: np.ndarray) -> np.ndarray:
-        """(P,) keypoint term for FK results ((P, S, 3, 3), (P, S, 3)) against keypoints (C, J, 3)."""
-        mapping = self.keypoint_mapping
-        if keypoints.shape[1] != len(mapping):
-            raise ValueError(f"obs.keypoints: {keypoints.shape[1]} keypoints per camera but the keypoint mapping has "
-                             f"{len(mapping)} ({mapping.names})")
-        R, p = fk
-        sites = p[:, self._site_seg] + np.einsum("pkij,kj->pki", R[:, self._site_seg], self._site_pos)
-        pts = mapping.model_points(np.concatenate([p, sites], axis=1))  # (P, J, 3)
-        uv = project_to_cameras(self.cameras, pts)  # (P, C, J, 2)
-        return keypoint_energy(uv, keypoints, self.config.energy.keypoint_tau)
 
     def _predict_from_keypoints(self, x_prev: np.ndarray, obs: FrameObservation, rng) -> np.ndarray | None:
         """Pose fitted to the keypoints triangulated in the tracker's cameras, from ``x_prev``; None when
@@ -417,6 +307,19 @@ class Tracker:
                                  restarts=0, x0=x_prev, reference=x_prev, max_nfev=50, rng=rng)
         self.timings["keypoint_fit"] = self.timings.get("keypoint_fit", 0.0) + time.perf_counter() - t0
         return fit.pose
+
+    def state(self) -> TrackerState:
+        """A copy of what this tracker has learnt (:class:`TrackerState`)."""
+        o = self.sensor_offsets
+        return TrackerState(None if o is None else o.copy(), float(self.heading_offset), dict(self.timings))
+
+    def restore(self, state: TrackerState) -> None:
+        """Go on from ``state`` (a checkpoint's): the learnt offsets, heading and timings."""
+        if state.sensor_offsets is not None:
+            self.sensor_offsets = np.array(state.sensor_offsets, dtype=np.float64).reshape(-1, 3)
+        self.heading_offset = float(state.heading_offset)
+        for k, v in state.timings.items():
+            self.timings[k] = float(v)
 
     def step(self, x_prev: np.ndarray, frame: FrameInput, rng) -> tuple[np.ndarray, float]:
         """One frame from the previous estimate; returns (pose (D,), energy).
@@ -436,7 +339,7 @@ class Tracker:
         inertial filter keeps for its gyroscopes). Likewise one heading hypothesis per particle,
         shared by all its sensors, ``R_WI <- Rz(h) R_WI`` (spread ``sigma``, drawn around the
         learnt ``heading_offset`` within 3 spreads, learnt at ``imu.heading_rate``, at most
-        :data:`MAX_HEADING_OFFSET_DEG`): an ``R_WI`` heading a few degrees off turns every sensor
+        :data:`vimocap.tracking.modes.MAX_HEADING_OFFSET_DEG`): an ``R_WI`` heading a few degrees off turns every sensor
         alike, which the five together show far better than each alone (``imu.heading_rate > 0``;
         off by default: it corrects a heading error, but each frame's heading draws add noise
         where the heading is already right; the calibration's heading pass learns it in one
@@ -445,46 +348,22 @@ class Tracker:
         """
         rng = as_rng(rng)
         cfg = self.config
+        mode = self.mode
         N = cfg.annealing.particles
         D = self.model.n_dofs
-        if cfg.mode in ("hybrid", "imu") and frame.R_IS is None:
-            raise ValueError(f"frame: mode {cfg.mode!r} needs the tracking sensors' orientations R_IS")
-        if cfg.mode in ("hybrid", "video") and frame.obs is None:
-            raise ValueError(f"frame: mode {cfg.mode!r} needs image observations")
+        mode.check_frame(frame)
         if frame.predicted is not None and np.shape(frame.predicted) != (D,):
             raise ValueError(f"frame.predicted: expected shape ({D},), got {np.shape(frame.predicted)}")
-        sigma = np.deg2rad(cfg.imu.orientation_sigma_deg)
-        noisy = cfg.mode == "hybrid" and sigma > 0
-        S = 0 if frame.R_IS is None else frame.R_IS.shape[0]
-        learn = noisy and cfg.imu.offset_rate > 0
-        turn = noisy and cfg.imu.heading_rate > 0
-        K = 3 * S if noisy else 0  # noise dimensions appended to the particle state
-        KH = K + 1 if turn else K  # and the shared heading hypothesis
-
-        def project(x, rng_):
-            if cfg.mode == "video":
-                return x, np.ones(x.shape[0], dtype=bool)
-            t0 = time.perf_counter()
-            if noisy:
-                v = x[:, D:D + K].reshape(-1, S, 3)
-                draws = frame.R_IS[None] @ exp_so3(v)
-                if turn:
-                    # Rz(h) R_WI as a turn of each draw in I: R_WI^T Rz(h) R_WI R_IS
-                    draws = (self.R_WI.T @ rot_z(x[:, D + K]) @ self.R_WI)[:, None] @ draws
-            else:
-                draws = frame.R_IS
-            res = reconstruct(self.split, x[:, :D], draws, R_WI=self.R_WI, reference=x_prev)
-            self.timings["ik"] += time.perf_counter() - t0
-            out = np.concatenate([res.poses.reshape(-1, D), x[:, D:]], axis=1) if KH else res.poses.reshape(-1, D)
-            return out, res.feasible.reshape(-1)
-
+        layout = mode.layout(self, frame)
+        KH = layout.extra
+        project = mode.projection(self, frame, layout, x_prev)
         if frame.obs is None:
             # IMU only without video: the orientations alone
             pose, _ = project(x_prev[None], rng)
             return pose[0, :D], float("nan")
         x_pred = None
-        if (cfg.keypoint_prediction and frame.obs.keypoints is not None and self.keypoint_mapping is not None
-                and cfg.mode != "imu"):
+        if cfg.keypoint_prediction and frame.obs.keypoints is not None and self.keypoint_mapping is not None \
+                and mode.keypoint_prediction:
             if frame.obs.keypoints.shape[1] != len(self.keypoint_mapping):
                 raise ValueError(f"frame.obs.keypoints: {frame.obs.keypoints.shape[1]} keypoints per camera but the "
                                  f"keypoint mapping has {len(self.keypoint_mapping)}")
@@ -492,25 +371,8 @@ class Tracker:
         centre = np.asarray(x_prev if x_pred is None else x_pred, dtype=np.float64)
         x0 = np.broadcast_to(centre, (N, D)).copy()
         x0[:, self.active] += rng.normal(size=(N, self.active.size)) * self.prior_std[self.active]
-        lower, upper, active = self.lower, self.upper, self.active
-        if K:
-            bound = np.full(K, 3.0 * sigma / np.sqrt(3.0))
-            if self.sensor_offsets is None or self.sensor_offsets.shape != (S, 3):
-                self.sensor_offsets = np.zeros((S, 3))
-            o = self.sensor_offsets.reshape(K) if learn else np.zeros(K)
-            draws = sample_rotation_noise(np.eye(3), sigma, size=(N, S), rng=rng)
-            v0 = np.clip(o + log_so3(draws).reshape(N, K), o - bound, o + bound)
-            x0 = np.concatenate([x0, v0], axis=1)
-            lower, upper = np.concatenate([lower, o - bound]), np.concatenate([upper, o + bound])
-            if turn:
-                hb = 3.0 * sigma
-                h0 = np.clip(self.heading_offset + rng.normal(size=(N, 1)) * sigma,
-                             self.heading_offset - hb, self.heading_offset + hb)
-                x0 = np.concatenate([x0, h0], axis=1)
-                lower = np.concatenate([lower, [self.heading_offset - hb]])
-                upper = np.concatenate([upper, [self.heading_offset + hb]])
-            active = np.concatenate([active, D + np.arange(KH)])
-        self._set_reference(centre)
+        x0, lower, upper, active = mode.extend(self, frame, layout, x0, self.lower, self.upper, self.active, rng)
+        self.set_reference(centre)
         inner_before = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"]
         t0 = time.perf_counter()
         res = anneal(lambda x: self._energy(frame.obs, x[:, :D]), x0, cfg.annealing, rng, project=project,
@@ -519,143 +381,25 @@ class Tracker:
         inner = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"] - inner_before
         # what is left of the annealing time: weighting, resampling and diffusion
         self.timings["resampling"] += elapsed - inner
-        est = res.estimate if cfg.estimate == "mean" else res.best
-        if learn:
-            o = self.sensor_offsets.reshape(K)
-            self.sensor_offsets = np.clip(o + cfg.imu.offset_rate * (est[D:D + K] - o), -bound, bound).reshape(S, 3)
-        if turn:
-            hmax = np.deg2rad(MAX_HEADING_OFFSET_DEG)
-            self.heading_offset = float(np.clip(self.heading_offset + cfg.imu.heading_rate * (est[D + K] - self.heading_offset),
-                                                -hmax, hmax))
-            # the frame's pose under the learnt heading, not its own draw: the heading is one
-            # constant of the recording, and a per-frame draw would turn every limb by its noise
-            est = est.copy()
-            est[D + K] = self.heading_offset
-        if cfg.mode != "video":
+        est = mode.learn(self, res.estimate if cfg.estimate == "mean" else res.best, layout)
+        if mode.projects_estimate:
             est = project(est[None], rng)[0][0]
         noise = est[D:]
         est = est[:D]
         energy = float(self._energy(frame.obs, est[None])[0])
-        if self.limb_groups:
+        if self.refinement.groups:
             def project_fixed(x, rng_):
                 # the estimate's own sensor-noise hypotheses, held while one limb is refined
                 out, feasible = project(np.concatenate([x, np.broadcast_to(noise, (x.shape[0], KH))], axis=1), rng_)
                 return out[:, :D], feasible
-            est, energy = self._refine_limbs(est, energy, frame.obs, rng,
-                                             None if cfg.mode == "video" else project_fixed,
+            est, energy = self.refinement.refine(self, est, energy, frame.obs, rng,
+                                                 project_fixed if mode.projects_estimate else None,
                                              predicted=frame.predicted)
-        if x_pred is not None and cfg.mode == "video":
+        if x_pred is not None and mode.keeps_better_prediction:
             e_pred = float(self._energy(frame.obs, x_pred[None])[0])
             if e_pred < energy:
                 est, energy = x_pred.copy(), e_pred
         return est, energy
-
-    def _refine_limbs(self, est: np.ndarray, energy: float, obs: FrameObservation, rng, project=None, *,
-                      particles: int | None = None, layers: int | None = None,
-                      uniform: bool = False, hold: bool = False,
-                      predicted: np.ndarray | None = None) -> tuple[np.ndarray, float]:
-        """Per limb group, a small annealing over its DoFs with the rest of ``est`` held; a limb's
-        result is kept where it lowers the energy (see :func:`limb_groups`). ``project``: the
-        hybrid projection (D-dim particles), for groups on an IMU chain (a knee between a passive
-        hip and a shank sensor). uniform: start the group's particles anywhere within its joint
-        limits (the first frame's search) instead of ``refine_spread`` prior spreads around
-        ``est``; its particles end round several poses, whose weighted mean may be none of them,
-        so the best particle is tried too. hold: the
-        chest's group holds its children's world directions even in the uniform search."""
-        cfg = self.config
-        ann = AnnealingConfig(particles=particles or cfg.refine.particles, layers=layers or cfg.refine.layers,
-                              survival_rate=cfg.annealing.survival_rate, diffusion=cfg.annealing.diffusion,
-                              diffusion_decay=cfg.annealing.diffusion_decay, min_std=cfg.annealing.min_std)
-        t0 = time.perf_counter()
-        inner_before = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"]
-        # the uniform search holds the limbs where asked to; the per-frame refinement where configured
-        hold = hold or (cfg.refine.hold_children and not uniform)
-        for g, on_chain, mv, twists, held in zip(self.limb_groups, self._group_on_chain, self._group_moving,
-                                                 self._group_twists, self._group_holds):
-            # outside the group's subtree every particle holds est's pose: its capsules are drawn once
-            base = None if mv is None else self._moving_base(obs, est, mv)
-            centre = est if uniform else self._best_start(obs, est, g, twists, on_chain, mv, base, rng, predicted)
-            x0 = np.broadcast_to(centre, (ann.particles, est.size)).copy()
-            if uniform:
-                lo = np.where(np.isfinite(self.lower[g]), self.lower[g], est[g] - np.pi)
-                hi = np.where(np.isfinite(self.upper[g]), self.upper[g], est[g] + np.pi)
-                if not self.model.dof_is_rotation[g].all():  # translations: around the estimate
-                    lo = np.where(self.model.dof_is_rotation[g], lo, est[g] - 0.2)
-                    hi = np.where(self.model.dof_is_rotation[g], hi, est[g] + 0.2)
-                x0[1:, g] = rng.uniform(lo, hi, size=(ann.particles - 1, g.size))
-            else:
-                x0[1:, g] += rng.normal(size=(ann.particles - 1, g.size)) * (cfg.refine.spread * self.prior_std[g])
-            x0 = _reflect(x0, self.lower, self.upper)
-            if held is not None and hold:  # never on an IMU chain (see __init__)
-                def pj(x, rng_, held=held, ref=centre):
-                    # the trunk turns under the limbs: they keep their world directions
-                    return hold_children(x, held[0], held[1], ref, self.lower, self.upper)
-            else:
-                pj = project if on_chain else None
-            res = anneal(lambda x, mv=mv, base=base: self._energy(obs, x, mv, base), x0, ann, rng, project=pj,
-                         lower=self.lower, upper=self.upper, active=g)
-            # a uniform start may end round several poses: the best particle is tried as well
-            cands = ([res.estimate] if cfg.estimate == "mean" else []) + (
-                [res.best] if uniform or cfg.estimate != "mean" else [])
-            for cand in cands:
-                if pj is not None:
-                    cand = pj(cand[None], rng)[0][0]
-                e = float(self._energy(obs, cand[None])[0])
-                if e < energy:
-                    est, energy = cand, e
-        inner = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"] - inner_before
-        self.timings["resampling"] += time.perf_counter() - t0 - inner
-        return est, energy
-
-    @property
-    def _group_held(self) -> list:
-        """Per limb group, what its per-frame refinement holds (``refine_hold_children``), or None."""
-        return [h if self.config.refine.hold_children else None for h in self._group_holds]
-
-    def _held_children(self, g: np.ndarray):
-        """(parent, children) when group ``g`` is one ball joint's own three DoFs (a spine joint:
-        the chest) with sampled ball joints hanging off its segment (neck, shoulders); else None."""
-        joints = {tj.name: tj for tj in self._twist_joints}
-        parent = next((tj for tj in joints.values() if sorted(tj.dofs.tolist()) == sorted(g.tolist())), None)
-        if parent is None:
-            return None
-        seg = self.model.joint(parent.name).segment
-        act = set(self.active.tolist())
-        kids = [joints[j.name] for j in self.model.joints if j.parent_segment == seg and j.name in joints
-                and set(joints[j.name].dofs.tolist()) <= act]
-        return (parent, kids) if kids else None
-
-    def _best_start(self, obs: FrameObservation, est: np.ndarray, g: np.ndarray, twists, on_chain: bool, moving,
-                    base, rng, predicted: np.ndarray | None = None) -> np.ndarray:
-        """The start of one limb group's refinement: ``est``, or the best of its jumps where that
-        lowers the energy by the fraction ``candidate_margin``: each ball joint of ``twists`` turned
-        about its bone to ``twist_candidates`` evenly spaced angles, and ``global_candidates``
-        draws of the group's DoFs anywhere within their limits (a limb lost behind the body is
-        found again; off the IMU chains only, as the hybrid projection would undo the draws)."""
-        cfg = self.config
-        cands = [est[None]]
-        if twists and cfg.refine.twist_candidates >= 2:
-            phi = np.linspace(-np.pi, np.pi, cfg.refine.twist_candidates, endpoint=False)
-            phi = phi[np.abs(phi) > 1e-12]
-            for tj in twists:
-                cands.append(twist_about_bone(np.broadcast_to(est, (phi.size, est.size)), tj, phi, self.lower,
-                                              self.upper))
-        if (cfg.refine.global_candidates and not on_chain and self.model.dof_is_rotation[g].all()
-                and np.isfinite(self.lower[g]).all() and np.isfinite(self.upper[g]).all()):
-            x = np.broadcast_to(est, (cfg.refine.global_candidates, est.size)).copy()
-            x[:, g] = rng.uniform(self.lower[g], self.upper[g], size=(cfg.refine.global_candidates, g.size))
-            cands.append(x)
-        if predicted is not None and not on_chain:
-            p = est.copy()
-            p[g] = np.clip(predicted[g], self.lower[g], self.upper[g])
-            cands.append(p[None])
-        if len(cands) == 1:
-            return est
-        X = np.concatenate(cands)
-        E = self._energy(obs, X, moving, base)
-        k = int(np.argmin(E))
-        # a straight limb looks the same at every twist: pixel noise alone must not turn it
-        return X[k] if E[k] < E[0] * (1.0 - cfg.refine.candidate_margin) else est
 
     def search_limbs(self, x: np.ndarray, frame: FrameInput, rng, *, particles: int = 300,
                      layers: int = 6, hold: bool = True) -> tuple[np.ndarray, float]:
@@ -671,7 +415,7 @@ class Tracker:
         if frame.obs is None:
             raise ValueError("frame: the limb search needs image observations")
         project = None
-        if self.config.mode == "hybrid":
+        if self.mode.needs_imus:
             if frame.R_IS is None:
                 raise ValueError("frame: mode 'hybrid' needs the tracking sensors' orientations R_IS")
 
@@ -681,8 +425,13 @@ class Tracker:
                 self.timings["ik"] += time.perf_counter() - t0
                 return res.poses.reshape(-1, p.shape[1]), res.feasible.reshape(-1)
         e = float(self._energy(frame.obs, x[None])[0])
-        return self._refine_limbs(x, e, frame.obs, rng, project, particles=particles, layers=layers, uniform=True,
-                                  hold=hold)
+        return self.refinement.refine(self, x, e, frame.obs, rng, project, particles=particles, layers=layers,
+                                      uniform=True, hold=hold)
+
+    @property
+    def limb_groups(self) -> list[np.ndarray]:
+        """The DoFs of each refinement group, in refinement order (empty without refinement)."""
+        return [g.dofs for g in self.refinement.groups]
 
     def track(self, frames: Iterable[FrameInput], x0: np.ndarray, rng=None, *, progress: bool = False,
               total: int | None = None) -> TrackResult:

@@ -1,0 +1,230 @@
+"""The per-limb refinement after each frame's annealing (docs/design.md §6.4).
+
+The image energy is nearly a sum over limbs, but the annealing weighs whole particles, so a
+particle with a good left arm and a bad right one is lost with both; per limb, with the rest held,
+the images decide each limb alone (the partitioned sampling of MacCormick and Isard, as a last
+stage of each frame's annealing). :class:`LimbRefinement` holds the groups (:func:`limb_groups`:
+the root translation, the chest, then each limb hanging off the trunk), what each moves, and runs
+a small annealing per group (``TrackerConfig.refine``), from the best of a few jumps
+(:meth:`LimbRefinement.best_start`: a ball joint turned about its bone, a draw anywhere within the
+limits, the constant-velocity prediction).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from vimocap.body.model import BodyModel
+from vimocap.tracking.annealing import AnnealingConfig, _reflect, anneal
+from vimocap.tracking.twist_moves import TwistJoint, hold_children, twist_about_bone
+from vimocap.vision.energy import FrameObservation
+
+__all__ = ["LimbGroup", "LimbRefinement", "limb_groups"]
+
+
+def _subtree_segments(model: BodyModel, roots: set) -> set:
+    """The segments of the subtrees rooted at the segments ``roots`` (themselves included)."""
+    out, stack = set(), list(roots)
+    while stack:
+        sgm = stack.pop()
+        if sgm in out:
+            continue
+        out.add(sgm)
+        stack.extend(j.segment for j in model.joints if j.parent_segment == sgm)
+    return out
+
+
+def _limb_subtrees(model: BodyModel) -> list[tuple[np.ndarray, set]]:
+    """The refinement groups, each as (its DoFs, the segments it moves): the root translation, each
+    spine joint's own DoFs (3-DoF joints from the root that branch: the chest; its subtree follows
+    rigidly), then every DoF of the subtree of each joint hanging off that trunk (neck, shoulders,
+    hips)."""
+    joints = model.joints
+    n_kids = {j.segment: sum(1 for jj in joints if jj.parent_segment == j.segment) for j in joints}
+    trunk = {joints[0].segment}
+    seg = joints[0].segment
+    while True:
+        spine = [j for j in joints if j.parent_segment == seg and j.rotation_dofs.size >= 3 and n_kids[j.segment] >= 2]
+        if len(spine) != 1:
+            break
+        seg = spine[0].segment
+        trunk.add(seg)
+    root = joints[0]
+    out = [(np.array([int(d) for d in root.dofs if not model.dof_is_rotation[d]], dtype=np.int64),
+            _subtree_segments(model, {root.segment}))]
+    out += [(np.array(j.dofs, dtype=np.int64), _subtree_segments(model, {j.segment}))
+            for j in joints[1:] if j.segment in trunk]
+    for j in joints[1:]:
+        if j.parent_segment not in trunk or j.segment in trunk:
+            continue
+        segs = _subtree_segments(model, {j.segment})
+        dofs = sorted({int(d) for jj in joints if jj.segment in segs for d in jj.dofs})
+        out.append((np.array(dofs, dtype=np.int64), segs))
+    return out
+
+
+def limb_groups(model: BodyModel, sampled: np.ndarray) -> list[np.ndarray]:
+    """DoF groups for the per-limb refinement, in refinement order: the root translation, the
+    spine joints (the chest), then for each joint hanging off the trunk (neck, shoulders, hips of
+    the humanoid) the ``sampled`` DoFs of its whole subtree.
+
+    Why: the image energy is nearly a sum over limbs, but the annealing weighs whole particles,
+    so a particle with a good left arm and a bad right one is lost with both; per limb, with the
+    rest held, the images decide each limb alone (the partitioned sampling of MacCormick and
+    Isard, as a last stage of each frame's annealing)."""
+    sampled = np.asarray(sampled, dtype=np.int64)
+    groups = [np.intersect1d(dofs, sampled) for dofs, _ in _limb_subtrees(model)]
+    return [g for g in groups if g.size]
+
+
+@dataclass(frozen=True)
+class LimbGroup:
+    """One refinement group: dofs (its sampled DoFs); moving: (K,) flags of the capsules it moves,
+    or None for all (the rest is drawn once per group); on_chain: it runs through the hybrid
+    projection (a leg under shank and foot sensors holds passive DoFs; arms and head are on no IMU
+    chain); twists: the ball joints a twist jump turns (none on a chain: the passive joints would
+    undo it); holds: (parent, children) for a chest-like group (its children keep their world
+    directions while it turns), else None."""
+
+    dofs: np.ndarray
+    moving: np.ndarray | None
+    on_chain: bool
+    twists: tuple[TwistJoint, ...]
+    holds: tuple | None
+
+
+class LimbRefinement:
+    """The refinement groups of a tracker's sampled DoFs (none with ``refine.particles = 0`` or in
+    imu mode) and the refinement itself; it evaluates poses through the tracker's energy."""
+
+    def __init__(self, tracker) -> None:
+        model, config, split = tracker.model, tracker.config, tracker.split
+        self.groups: list[LimbGroup] = []
+        if not config.refine.particles or not tracker.mode.refines:
+            return
+        chains = set()
+        if split is not None and tracker.mode.needs_imus:  # hybrid: the imu mode does not refine
+            chains = {int(d) for g in split.groups for a in (g.dofs, g.before, g.between1, g.between2, g.after)
+                      for d in a}
+        cap_seg = model.capsule_arrays()[0]
+        for dofs, segs in _limb_subtrees(model):
+            g = np.intersect1d(dofs, tracker.active)
+            if not g.size:
+                continue
+            mv = np.isin(cap_seg, sorted(segs))
+            on_chain = bool(set(dofs.tolist()) & chains)
+            # a twist move is made on the group's own DoFs; through the hybrid projection it
+            # would be undone by the passive joints
+            in_g = set(g.tolist())
+            twists = () if on_chain else tuple(tj for tj in tracker.twist_joints if set(tj.dofs.tolist()) <= in_g)
+            holds = None if on_chain else _held_children(tracker, g)
+            self.groups.append(LimbGroup(g, None if mv.all() else mv, on_chain, twists, holds))
+
+    def refine(self, tracker, est: np.ndarray, energy: float, obs: FrameObservation, rng, project=None, *,
+                      particles: int | None = None, layers: int | None = None,
+                      uniform: bool = False, hold: bool = False,
+                      predicted: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+        """Per limb group, a small annealing over its DoFs with the rest of ``est`` held; a limb's
+        result is kept where it lowers the energy (see :func:`limb_groups`). ``project``: the
+        hybrid projection (D-dim particles), for groups on an IMU chain (a knee between a passive
+        hip and a shank sensor). uniform: start the group's particles anywhere within its joint
+        limits (the first frame's search) instead of ``refine_spread`` prior spreads around
+        ``est``; its particles end round several poses, whose weighted mean may be none of them,
+        so the best particle is tried too. hold: the
+        chest's group holds its children's world directions even in the uniform search."""
+        t = tracker
+        cfg = t.config
+        ann = AnnealingConfig(particles=particles or cfg.refine.particles, layers=layers or cfg.refine.layers,
+                              survival_rate=cfg.annealing.survival_rate, diffusion=cfg.annealing.diffusion,
+                              diffusion_decay=cfg.annealing.diffusion_decay, min_std=cfg.annealing.min_std)
+        t0 = time.perf_counter()
+        inner_before = t.timings["fk"] + t.timings["render_energy"] + t.timings["ik"]
+        # the uniform search holds the limbs where asked to; the per-frame refinement where configured
+        hold = hold or (cfg.refine.hold_children and not uniform)
+        for group in self.groups:
+            g, on_chain, mv, held = group.dofs, group.on_chain, group.moving, group.holds
+            # outside the group's subtree every particle holds est's pose: its capsules are drawn once
+            base = None if mv is None else t._moving_base(obs, est, mv)
+            centre = est if uniform else self.best_start(t, obs, est, group, base, rng, predicted)
+            x0 = np.broadcast_to(centre, (ann.particles, est.size)).copy()
+            if uniform:
+                lo = np.where(np.isfinite(t.lower[g]), t.lower[g], est[g] - np.pi)
+                hi = np.where(np.isfinite(t.upper[g]), t.upper[g], est[g] + np.pi)
+                if not t.model.dof_is_rotation[g].all():  # translations: around the estimate
+                    lo = np.where(t.model.dof_is_rotation[g], lo, est[g] - 0.2)
+                    hi = np.where(t.model.dof_is_rotation[g], hi, est[g] + 0.2)
+                x0[1:, g] = rng.uniform(lo, hi, size=(ann.particles - 1, g.size))
+            else:
+                x0[1:, g] += rng.normal(size=(ann.particles - 1, g.size)) * (cfg.refine.spread * t.prior_std[g])
+            x0 = _reflect(x0, t.lower, t.upper)
+            if held is not None and hold:  # never on an IMU chain (see __init__)
+                def pj(x, rng_, held=held, ref=centre):
+                    # the trunk turns under the limbs: they keep their world directions
+                    return hold_children(x, held[0], held[1], ref, t.lower, t.upper)
+            else:
+                pj = project if on_chain else None
+            res = anneal(lambda x, mv=mv, base=base: t._energy(obs, x, mv, base), x0, ann, rng, project=pj,
+                         lower=t.lower, upper=t.upper, active=g)
+            # a uniform start may end round several poses: the best particle is tried as well
+            cands = ([res.estimate] if cfg.estimate == "mean" else []) + (
+                [res.best] if uniform or cfg.estimate != "mean" else [])
+            for cand in cands:
+                if pj is not None:
+                    cand = pj(cand[None], rng)[0][0]
+                e = float(t._energy(obs, cand[None])[0])
+                if e < energy:
+                    est, energy = cand, e
+        inner = t.timings["fk"] + t.timings["render_energy"] + t.timings["ik"] - inner_before
+        t.timings["resampling"] += time.perf_counter() - t0 - inner
+        return est, energy
+
+    def best_start(self, tracker, obs: FrameObservation, est: np.ndarray, group: LimbGroup, base, rng,
+                   predicted: np.ndarray | None = None) -> np.ndarray:
+        """The start of one limb group's refinement: ``est``, or the best of its jumps where that
+        lowers the energy by the fraction ``candidate_margin``: each ball joint of ``twists`` turned
+        about its bone to ``twist_candidates`` evenly spaced angles, and ``global_candidates``
+        draws of the group's DoFs anywhere within their limits (a limb lost behind the body is
+        found again; off the IMU chains only, as the hybrid projection would undo the draws)."""
+        t = tracker
+        cfg = t.config
+        g, twists, on_chain, moving = group.dofs, group.twists, group.on_chain, group.moving
+        cands = [est[None]]
+        if twists and cfg.refine.twist_candidates >= 2:
+            phi = np.linspace(-np.pi, np.pi, cfg.refine.twist_candidates, endpoint=False)
+            phi = phi[np.abs(phi) > 1e-12]
+            for tj in twists:
+                cands.append(twist_about_bone(np.broadcast_to(est, (phi.size, est.size)), tj, phi, t.lower,
+                                              t.upper))
+        if (cfg.refine.global_candidates and not on_chain and t.model.dof_is_rotation[g].all()
+                and np.isfinite(t.lower[g]).all() and np.isfinite(t.upper[g]).all()):
+            x = np.broadcast_to(est, (cfg.refine.global_candidates, est.size)).copy()
+            x[:, g] = rng.uniform(t.lower[g], t.upper[g], size=(cfg.refine.global_candidates, g.size))
+            cands.append(x)
+        if predicted is not None and not on_chain:
+            p = est.copy()
+            p[g] = np.clip(predicted[g], t.lower[g], t.upper[g])
+            cands.append(p[None])
+        if len(cands) == 1:
+            return est
+        X = np.concatenate(cands)
+        E = t._energy(obs, X, moving, base)
+        k = int(np.argmin(E))
+        # a straight limb looks the same at every twist: pixel noise alone must not turn it
+        return X[k] if E[k] < E[0] * (1.0 - cfg.refine.candidate_margin) else est
+
+
+def _held_children(tracker, g: np.ndarray):
+    """(parent, children) when group ``g`` is one ball joint's own three DoFs (a spine joint: the
+    chest) with sampled ball joints hanging off its segment (neck, shoulders); else None."""
+    joints = {tj.name: tj for tj in tracker.twist_joints}
+    parent = next((tj for tj in joints.values() if sorted(tj.dofs.tolist()) == sorted(g.tolist())), None)
+    if parent is None:
+        return None
+    seg = tracker.model.joint(parent.name).segment
+    act = set(tracker.active.tolist())
+    kids = [joints[j.name] for j in tracker.model.joints if j.parent_segment == seg and j.name in joints
+            and set(joints[j.name].dofs.tolist()) <= act]
+    return (parent, kids) if kids else None
