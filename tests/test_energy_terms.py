@@ -76,7 +76,7 @@ def test_the_documented_term_is_one_class_and_one_configuration_entry(floor_term
     ref = np.mean((np.maximum(-p[0, feet, 2], 0.0) / 0.02) ** 2)
     assert ref > 0
     assert with_floor.term_energy("floor", x)[0] == pytest.approx(ref, rel=1e-12)
-    gap = with_floor._energy(obs, x[None])[0] - plain._energy(obs, x[None])[0]
+    gap = with_floor.energy(obs, x[None])[0] - plain.energy(obs, x[None])[0]
     assert gap == pytest.approx(0.5 * ref, rel=1e-9)
     # the rest pose stands on the floor: no energy
     assert with_floor.term_energy("floor", _standing())[0] == 0.0
@@ -139,7 +139,7 @@ def test_the_energy_is_the_weighted_sum_of_its_terms_in_order(mode):
     assert [type(t) for t in trk.terms] == list(BUILTIN_TERMS)
     poses = truth + rng.normal(scale=0.1, size=(6, MODEL.n_dofs))
     trk.set_reference(truth + 0.05)
-    total = trk._energy(obs, poses)
+    total = trk.energy(obs, poses)
     parts = [t.weight * trk.term_energy(t.name, poses, obs) for t in trk.terms
              if t.name != "keypoints"]  # no keypoints in this observation: the term does not apply
     expected = parts[0]
@@ -148,5 +148,5 @@ def test_the_energy_is_the_weighted_sum_of_its_terms_in_order(mode):
     np.testing.assert_array_equal(total, expected)
     assert all(np.all(part > 0) for part in parts)
     with trk.without_motion_prior():
-        still = trk._energy(obs, poses)
+        still = trk.energy(obs, poses)
     np.testing.assert_array_equal(still, parts[0] + parts[1])

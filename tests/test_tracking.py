@@ -248,14 +248,14 @@ def test_a_limb_twisted_off_is_turned_back_before_its_refinement(turn):
     err = lambda x: np.linalg.norm(joint_positions(MODEL, x)[hand] - joint_positions(MODEL, truth)[hand])  # noqa: E731
     assert err(off) > 0.1
     mv = trk.refinement.groups[k].moving
-    base = trk._moving_base(obs, off, mv)
+    base = trk.moving_base(obs, off, mv)
     g = trk.limb_groups[k]
     back = _start(trk, obs, off, g, tj, False, mv, base, None)
     # back within one grid step (30 degrees) of the true twist, and the energy no higher
     assert err(back) < err(off) / 2
-    assert trk._energy(obs, back[None])[0] <= trk._energy(obs, off[None])[0]
+    assert trk.energy(obs, back[None])[0] <= trk.energy(obs, off[None])[0]
     # already right: the estimate is kept
-    right = _start(trk, obs, truth, g, tj, False, mv, trk._moving_base(obs, truth, mv), None)
+    right = _start(trk, obs, truth, g, tj, False, mv, trk.moving_base(obs, truth, mv), None)
     np.testing.assert_allclose(right, truth)
     # off: nothing is tried
     trk0 = Tracker(
@@ -285,13 +285,13 @@ def test_a_lost_limb_is_found_again_by_draws_within_its_limits():
     hand = MODEL.joint_position_names.index("r_hand")
     err = lambda x: np.linalg.norm(joint_positions(MODEL, x)[hand] - joint_positions(MODEL, truth)[hand])  # noqa: E731
     assert err(lost) > 0.5
-    found = _start(trk, obs, lost, g, [], False, mv, trk._moving_base(obs, lost, mv), np.random.default_rng(1))
+    found = _start(trk, obs, lost, g, [], False, mv, trk.moving_base(obs, lost, mv), np.random.default_rng(1))
     # the draws bring the arm near (the annealing that follows refines it)
-    assert err(found) < 0.7 * err(lost) and trk._energy(obs, found[None])[0] < trk._energy(obs, lost[None])[0]
+    assert err(found) < 0.7 * err(lost) and trk.energy(obs, found[None])[0] < trk.energy(obs, lost[None])[0]
     others = np.setdiff1d(np.arange(MODEL.n_dofs), g)
     np.testing.assert_array_equal(found[others], lost[others])
     # on an IMU chain the draws are not made (the hybrid projection would undo them)
-    same = _start(trk, obs, lost, g, [], True, mv, trk._moving_base(obs, lost, mv), np.random.default_rng(1))
+    same = _start(trk, obs, lost, g, [], True, mv, trk.moving_base(obs, lost, mv), np.random.default_rng(1))
     np.testing.assert_array_equal(same, lost)
 
 
@@ -368,8 +368,8 @@ def test_the_uniform_limb_search_unfolds_a_raised_arm(seed):
     err = lambda x: np.linalg.norm(joint_positions(MODEL, x)[hand] - joint_positions(MODEL, truth)[hand])  # noqa: E731
     assert err(folded) > 0.2
     found, e = trk.search_limbs(folded, FrameInput(obs, None), np.random.default_rng(seed), particles=300, layers=6)
-    assert e == pytest.approx(trk._energy(obs, found[None])[0])
-    assert e < trk._energy(obs, folded[None])[0] and err(found) < 0.06
+    assert e == pytest.approx(trk.energy(obs, found[None])[0])
+    assert e < trk.energy(obs, folded[None])[0] and err(found) < 0.06
 
 
 def test_the_first_pose_search_keeps_the_best_of_its_restarts():
@@ -378,7 +378,7 @@ def test_the_first_pose_search_keeps_the_best_of_its_restarts():
     cams, split, _, X, frames = _scene(1)
     cfg = bare(mode="hybrid", annealing=AnnealingConfig(particles=30, layers=2), imu={"orientation_sigma_deg": 0.0})
     trk = Tracker(MODEL, cams, cfg, split=split)
-    E = lambda x: trk._energy(frames[0].obs, x[None])[0]  # noqa: E731
+    E = lambda x: trk.energy(frames[0].obs, x[None])[0]  # noqa: E731
     one = initial_pose(trk, frames[0], np.random.default_rng(5), refine=2)
     # the first search of the restarts draws the same random numbers as the single search
     again = initial_pose(trk, frames[0], np.random.default_rng(5), refine=2, restarts=1)
@@ -408,7 +408,7 @@ def test_a_limb_swung_beyond_the_search_spread_starts_from_its_predicted_angles(
     behind = truth.copy()
     behind[arm] = [-0.2, -0.4, 0.4]  # last frame's arm, a swing of 0.8 rad ago
     predicted = truth + 0.02  # a constant-velocity prediction, a little off; the other limbs too
-    base = trk._moving_base(obs, behind, mv)
+    base = trk.moving_base(obs, behind, mv)
     start = _start(trk, obs, behind, g, [], False, mv, base, None, predicted)
     # the group's own DoFs jump to the prediction, the rest of the pose stays
     np.testing.assert_allclose(start[g], np.clip(predicted[g], MODEL.lower[g], MODEL.upper[g]))
@@ -496,9 +496,9 @@ def test_the_twist_motion_prior_measures_each_named_joints_turn_since_the_refere
     obs = FrameObservation(render_silhouettes(project_capsules(MODEL, cams, ref[None]))[0])
     fresh = Tracker(MODEL, cams, cfg, split=split)
     plain = Tracker(MODEL, cams, bare(mode="video"), split=split)
-    e_img = plain._energy(obs, arm[None])[0]
-    assert fresh._energy(obs, arm[None])[0] == pytest.approx(e_img)
-    assert trk._energy(obs, arm[None])[0] == pytest.approx(e_img + robust(0.3 / 0.1) / 2, rel=1e-6)
+    e_img = plain.energy(obs, arm[None])[0]
+    assert fresh.energy(obs, arm[None])[0] == pytest.approx(e_img)
+    assert trk.energy(obs, arm[None])[0] == pytest.approx(e_img + robust(0.3 / 0.1) / 2, rel=1e-6)
 
 
 def test_twist_motion_prior_config_is_checked():
@@ -641,7 +641,7 @@ def test_the_first_pose_search_has_no_motion_prior():
     np.testing.assert_array_equal(a, b)
     assert held.motion_prior_on
     held.set_reference(stale)
-    assert held._energy(frames[0].obs, X[:1])[0] > plain._energy(frames[0].obs, X[:1])[0] + 1.0
+    assert held.energy(frames[0].obs, X[:1])[0] > plain.energy(frames[0].obs, X[:1])[0] + 1.0
 
 
 def _swinging_scene(n: int, swings) -> tuple[list, np.ndarray]:

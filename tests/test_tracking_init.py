@@ -180,7 +180,7 @@ def test_tracker_keypoint_term_and_prediction():
     trk = Tracker(MODEL, cams, cfg, keypoint_mapping=MAP)
     far = truth[0].copy()
     far[MODEL.dof_index("l_shoulder_x")] += 0.8
-    V = trk._energy(frames[0].obs, np.stack([truth[0], far]))
+    V = trk.energy(frames[0].obs, np.stack([truth[0], far]))
     assert V[0] < V[1]
     res = trk.track(frames, x0, rng=0)
     err = np.linalg.norm(joint_positions(MODEL, res.poses) - joint_positions(MODEL, np.stack(truth)), axis=-1)

@@ -147,7 +147,7 @@ class LimbRefinement:
         for group in self.groups:
             g, on_chain, mv, held = group.dofs, group.on_chain, group.moving, group.holds
             # outside the group's subtree every particle holds est's pose: its capsules are drawn once
-            base = None if mv is None else t._moving_base(obs, est, mv)
+            base = None if mv is None else t.moving_base(obs, est, mv)
             centre = est if uniform else self.best_start(t, obs, est, group, base, rng, predicted)
             x0 = np.broadcast_to(centre, (ann.particles, est.size)).copy()
             if uniform:
@@ -166,7 +166,7 @@ class LimbRefinement:
                     return hold_children(x, held[0], held[1], ref, t.lower, t.upper)
             else:
                 pj = project if on_chain else None
-            res = anneal(lambda x, mv=mv, base=base: t._energy(obs, x, mv, base), x0, ann, rng, project=pj,
+            res = anneal(lambda x, mv=mv, base=base: t.energy(obs, x, mv, base), x0, ann, rng, project=pj,
                          lower=t.lower, upper=t.upper, active=g)
             # a uniform start may end round several poses: the best particle is tried as well
             cands = ([res.estimate] if cfg.estimate == "mean" else []) + (
@@ -174,7 +174,7 @@ class LimbRefinement:
             for cand in cands:
                 if pj is not None:
                     cand = pj(cand[None], rng)[0][0]
-                e = float(t._energy(obs, cand[None])[0])
+                e = float(t.energy(obs, cand[None])[0])
                 if e < energy:
                     est, energy = cand, e
         inner = t.timings["fk"] + t.timings["render_energy"] + t.timings["ik"] - inner_before
@@ -210,7 +210,7 @@ class LimbRefinement:
         if len(cands) == 1:
             return est
         X = np.concatenate(cands)
-        E = t._energy(obs, X, moving, base)
+        E = t.energy(obs, X, moving, base)
         k = int(np.argmin(E))
         # a straight limb looks the same at every twist: pixel noise alone must not turn it
         return X[k] if E[k] < E[0] * (1.0 - cfg.refine.candidate_margin) else est

@@ -94,12 +94,12 @@ def limb_grid(tracker: Tracker, x: np.ndarray, obs: FrameObservation, passes: in
     grids = _limb_grids(tracker)
     if not grids:
         return x
-    e0 = float(tracker._energy(obs, x[None])[0])
+    e0 = float(tracker.energy(obs, x[None])[0])
     for _ in range(passes):
         for dofs, grid in grids:
             cands = np.broadcast_to(x, (grid.shape[0] + 1, x.size)).copy()
             cands[1:, dofs] = grid
-            E = tracker._energy(obs, cands)
+            E = tracker.energy(obs, cands)
             k = int(np.argmin(E))
             if E[k] < e0 - margin:
                 x, e0 = cands[k], float(E[k])
@@ -177,7 +177,7 @@ def _search_once(tracker: Tracker, frame: FrameInput, rng, refine: int, headings
             c = x.copy()
             c[h_dof] = h
             cands.append(c)
-        E = tracker._energy(frame.obs, np.array(cands))
+        E = tracker.energy(frame.obs, np.array(cands))
         best = cands[int(np.argmin(E))]
         # a silhouette hardly tells front from back: refine both and keep the better
         flipped = best.copy()

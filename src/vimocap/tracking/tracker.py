@@ -86,7 +86,8 @@ from vimocap.tracking.energy_terms import EnergyContext, EnergyTerm, build_terms
 from vimocap.tracking.modes import MODE_CLASSES, TrackingMode
 from vimocap.tracking.refinement import LimbRefinement, limb_groups
 from vimocap.tracking.twist_moves import bone_axes, joint_quaternions, pack_twist_joints, twist_joints
-from vimocap.vision.energy import FrameObservation, MovingBase, moving_base
+from vimocap.vision.energy import FrameObservation, MovingBase
+from vimocap.vision.energy import moving_base as render_held_capsules
 from vimocap.vision.keypoints import KeypointMapping
 from vimocap.vision.render import project_capsules
 
@@ -229,12 +230,12 @@ class Tracker:
         self.refinement = LimbRefinement(self)
 
     # ------------------------------------------------------------------ energy
-    def _energy(self, obs: FrameObservation, poses: np.ndarray, moving: np.ndarray | None = None,
+    def energy(self, obs: FrameObservation, poses: np.ndarray, moving: np.ndarray | None = None,
                 base: MovingBase | None = None) -> np.ndarray:
         """Energies (P,) of poses (P, D): the weighted sum of :attr:`terms`. ``moving``: (K,)
         capsule flags when the poses differ only in those capsules
         (:func:`vimocap.vision.energy.image_energy_moving`), with ``base`` the held capsules
-        already rendered (:meth:`_moving_base`)."""
+        already rendered (:meth:`moving_base`)."""
         t0 = time.perf_counter()
         fk = forward_kinematics(self.model, poses)
         t1 = time.perf_counter()
@@ -262,7 +263,7 @@ class Tracker:
         """Energies (P,) of poses (P, D) against one frame, as the tracker weighs them but without
         the motion-prior terms (which depend on the last frame): the image terms and the pose prior."""
         with self.without_motion_prior():
-            return self._energy(obs, np.atleast_2d(np.asarray(poses, dtype=np.float64)))
+            return self.energy(obs, np.atleast_2d(np.asarray(poses, dtype=np.float64)))
 
     @contextlib.contextmanager
     def without_motion_prior(self):
@@ -284,11 +285,11 @@ class Tracker:
         """(P, n, 4) rotations (w, x, y, z) of the sampled ball joints, :attr:`sampled_twists`."""
         return joint_quaternions(poses, self.sampled_twists, self.twist_pack)
 
-    def _moving_base(self, obs: FrameObservation, pose: np.ndarray, moving: np.ndarray) -> MovingBase:
+    def moving_base(self, obs: FrameObservation, pose: np.ndarray, moving: np.ndarray) -> MovingBase:
         """The capsules of ``pose`` (D,) outside ``moving``, rendered once for a limb's annealing."""
         t0 = time.perf_counter()
         proj = project_capsules(self.model, self.cameras, np.asarray(pose)[None])
-        out = moving_base(proj, obs, moving, self.config.energy)
+        out = render_held_capsules(proj, obs, moving, self.config.energy)
         self.timings["render_energy"] += time.perf_counter() - t0
         return out
 
@@ -375,7 +376,7 @@ class Tracker:
         self.set_reference(centre)
         inner_before = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"]
         t0 = time.perf_counter()
-        res = anneal(lambda x: self._energy(frame.obs, x[:, :D]), x0, cfg.annealing, rng, project=project,
+        res = anneal(lambda x: self.energy(frame.obs, x[:, :D]), x0, cfg.annealing, rng, project=project,
                      lower=lower, upper=upper, active=active)
         elapsed = time.perf_counter() - t0
         inner = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"] - inner_before
@@ -386,7 +387,7 @@ class Tracker:
             est = project(est[None], rng)[0][0]
         noise = est[D:]
         est = est[:D]
-        energy = float(self._energy(frame.obs, est[None])[0])
+        energy = float(self.energy(frame.obs, est[None])[0])
         if self.refinement.groups:
             def project_fixed(x, rng_):
                 # the estimate's own sensor-noise hypotheses, held while one limb is refined
@@ -396,7 +397,7 @@ class Tracker:
                                                  project_fixed if mode.projects_estimate else None,
                                              predicted=frame.predicted)
         if x_pred is not None and mode.keeps_better_prediction:
-            e_pred = float(self._energy(frame.obs, x_pred[None])[0])
+            e_pred = float(self.energy(frame.obs, x_pred[None])[0])
             if e_pred < energy:
                 est, energy = x_pred.copy(), e_pred
         return est, energy
@@ -424,7 +425,7 @@ class Tracker:
                 res = reconstruct(self.split, p, frame.R_IS, R_WI=self.R_WI, reference=x)
                 self.timings["ik"] += time.perf_counter() - t0
                 return res.poses.reshape(-1, p.shape[1]), res.feasible.reshape(-1)
-        e = float(self._energy(frame.obs, x[None])[0])
+        e = float(self.energy(frame.obs, x[None])[0])
         return self.refinement.refine(self, x, e, frame.obs, rng, project, particles=particles, layers=layers,
                                       uniform=True, hold=hold)
 
