@@ -51,6 +51,8 @@ from vimocap.vision.energy import EnergyWeights
 from vimocap.session.inputs import InputConfig
 
 REPO = Path(__file__).resolve().parents[1]
+#: the configuration tree's defaults, shown by the options
+_DEFAULT = TrackConfig()
 
 
 def _clips(names) -> list[str]:
@@ -124,21 +126,21 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=5.0)
     ap.add_argument("--width", type=int, default=640, help="video width (default 640)")
     ap.add_argument("--working-width", type=int, default=InputConfig.working_width)
-    ap.add_argument("--particles", type=int, default=TrackConfig.particles)
-    ap.add_argument("--layers", type=int, default=TrackConfig.layers)
-    ap.add_argument("--refine-particles", type=int, default=TrackConfig.refine_particles)
-    ap.add_argument("--refine-layers", type=int, default=TrackConfig.refine_layers)
+    ap.add_argument("--particles", type=int, default=_DEFAULT.tracker.annealing.particles)
+    ap.add_argument("--layers", type=int, default=_DEFAULT.tracker.annealing.layers)
+    ap.add_argument("--refine-particles", type=int, default=_DEFAULT.tracker.refine.particles)
+    ap.add_argument("--refine-layers", type=int, default=_DEFAULT.tracker.refine.layers)
     ap.add_argument(
         "--keypoints",
         type=float,
         default=0.0,
         help="weight of the 2D keypoint term (the sessions' COCO-17 detections; default 0: silhouettes only)",
     )
-    ap.add_argument("--twist-motion", type=float, default=TrackConfig.twist_motion_weight,
+    ap.add_argument("--twist-motion", type=float, default=_DEFAULT.tracker.twist_motion.weight,
                     help="weight of the twist motion prior (default %(default)s; 0 off)")
-    ap.add_argument("--passes", type=int, choices=(1, 2), default=TrackConfig.passes,
+    ap.add_argument("--passes", type=int, choices=(1, 2), default=_DEFAULT.passes,
                     help="tracking passes (2: forward and backward, averaged; default %(default)s)")
-    ap.add_argument("--offset-rate", type=float, default=TrackConfig.offset_rate,
+    ap.add_argument("--offset-rate", type=float, default=_DEFAULT.tracker.imu.offset_rate,
                     help="hybrid: learning rate of the tracking sensors' constant offsets (default %(default)s; 0 off)")
     ap.add_argument("--imu-window", type=float, default=None,
                     help="IMU orientations averaged over this window, s (default: one tracked frame; 0: slerp alone)")
