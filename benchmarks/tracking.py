@@ -190,7 +190,7 @@ def main() -> None:
         "passes": args.passes,
         "offset_rate": args.offset_rate,
         "imu_window_s": args.imu_window,
-        "velocity_joints": track.velocity_joints,
+        "velocity_joints": track.tracker.motion.velocity_joints,
         "working_width": args.working_width,
         "step": args.step,
         "smooth_window_s": args.smooth_window,
@@ -215,7 +215,7 @@ def main() -> None:
                 row[mode]["mesh"] = score_result_against_mesh(root / name / f"result-{mode}")
                 row[mode]["mesh_limbs"] = score_result_against_mesh(root / name / f"result-{mode}", subset=LIMB_JOINTS)
         if args.smooth_window > 0:
-            for mode in list(row):
+            for mode in list(s["results"]):
                 out = smooth_result_folder(root / name / f"result-{mode}", root / name / f"result-{mode}-smoothed",
                                            SmoothConfig(window_s=args.smooth_window), overwrite=True)
                 ev = evaluate_result(out.folder)
