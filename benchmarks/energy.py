@@ -78,9 +78,11 @@ def main() -> None:
         arm = image_energy_moving(proj_a, obs, moving, weights, base=base)
         ref_full = image_energy_reference(proj, obs, weights)
         ref_arm = image_energy_reference(proj_a, obs, weights)
-        nb_best, nb_med = best_and_median_ms(lambda: image_energy(proj, obs, weights), args.repeats)
-        mv_best, mv_med = best_and_median_ms(lambda: image_energy_moving(proj_a, obs, moving, weights, base=base), args.repeats)
-        np_best, np_med = best_and_median_ms(lambda: image_energy_reference(proj, obs, weights), max(1, args.repeats // 10))
+        nb_best, nb_med = best_and_median_ms(lambda proj=proj: image_energy(proj, obs, weights), args.repeats)
+        mv_best, mv_med = best_and_median_ms(
+            lambda proj_a=proj_a, base=base: image_energy_moving(proj_a, obs, moving, weights, base=base), args.repeats)
+        np_best, np_med = best_and_median_ms(lambda proj=proj: image_energy_reference(proj, obs, weights),
+                                            max(1, args.repeats // 10))
         out["results"].append({
             "particles": n,
             "numba_ms_best": round(nb_best, 3), "numba_ms_median": round(nb_med, 3),

@@ -33,11 +33,11 @@ def main() -> None:
     for n in (1, 1000, 100000):
         x = rng.uniform(-1.5, 1.5, size=(n, model.n_dofs))
         reps = args.repeats or {1: 2000, 1000: 300, 100000: 10}[n]
-        nb_best, nb_med = best_and_median_ms(lambda: forward_kinematics(model, x), reps)
+        nb_best, nb_med = best_and_median_ms(lambda x=x: forward_kinematics(model, x), reps)
         buf = (np.empty((n, model.n_segments, 3, 3)), np.empty((n, model.n_segments, 3)))
-        out_best, out_med = best_and_median_ms(lambda: forward_kinematics(model, x, out=buf), reps)
+        out_best, out_med = best_and_median_ms(lambda x=x, buf=buf: forward_kinematics(model, x, out=buf), reps)
         ref_reps = max(1, min(reps, {1: 200, 1000: 10, 100000: 1}[n]))
-        np_best, np_med = best_and_median_ms(lambda: forward_kinematics_reference(model, x), ref_reps)
+        np_best, np_med = best_and_median_ms(lambda x=x: forward_kinematics_reference(model, x), ref_reps)
         R1, p1 = forward_kinematics(model, x[:100])
         R2, p2 = forward_kinematics_reference(model, x[:100])
         out["results"].append({

@@ -86,9 +86,9 @@ def main() -> None:
     mu = np.array([0.5, 0.5, 0.5, 0.5])
     for sig_deg in (2.0, 10.0):
         kappa = float(kappa_from_rms_angle(np.deg2rad(sig_deg)))
-        t_v = best(lambda: vmf_sample(mu, kappa, 1_000_000, rng=1), 3)
+        t_v = best(lambda kappa=kappa: vmf_sample(mu, kappa, 1_000_000, rng=1), 3)
         dist = vonmises_fisher(mu, kappa)
-        t_s = best(lambda: dist.rvs(1_000_000, random_state=1), 3)
+        t_s = best(lambda dist=dist: dist.rvs(1_000_000, random_state=1), 3)
         out["vmf_sampling_1e6_quaternions"].append(
             {"rms_angle_deg": sig_deg, "kappa": kappa, "vimocap_s": t_v, "scipy_s": t_s, "speedup": t_s / t_v}
         )

@@ -80,7 +80,7 @@ def build_opensim_model(model, imus):
     om.setName("vimocap_minimal")
     om.setGravity(osim.Vec3(0.0, 0.0, -9.81))
     bodies = []
-    for k, seg in enumerate(model.segments):
+    for seg in model.segments:
         b = osim.Body(seg.name, 1.0, osim.Vec3(0.0), osim.Inertia(0.01, 0.01, 0.01))
         om.addBody(b)
         bodies.append(b)

@@ -128,7 +128,7 @@ def prepare(left_out: int, names, cams_cal, sizes, tracks, obs, mapping, model0,
                                         scale=1.0, x0=poses[-1], headings=1, restarts=0, rng=rng).pose)
     factors = {}
     if not args.no_radii:
-        model, factors, iou_fit = fit_capsule_radii(model, tcams, np.array(poses), [tobs[k] for k in shape_frames])
+        model, factors, _iou_fit = fit_capsule_radii(model, tcams, np.array(poses), [tobs[k] for k in shape_frames])
     return dict(refinement=refinement, n_swapped=n_swapped, idx=idx, align=align, scores=scores, wcams=wcams, tcams=tcams, tobs=tobs,
                 init=init, model=model, factors=factors, seconds=time.perf_counter() - t_start)
 

@@ -117,7 +117,7 @@ def make_pair(src, rng, *, snr, room, dur_range=(10.0, 20.0), drift=0.0, claps=0
         s = add_claps(s, sorted(rng.uniform(lo, hi, claps)), 30.0, rng)
     rates = rates or [(48000, 44100), (44100, 48000), (48000, 48000), (44100, 44100)][rng.integers(4)]
     tracks = []
-    for k, (o, d, dur, r) in enumerate([(0.0, 0.0, dur_a, rates[0]), (off, drift, dur_b, rates[1])]):
+    for _k, (o, d, dur, r) in enumerate([(0.0, 0.0, dur_a, rates[0]), (off, drift, dur_b, rates[1])]):
         h = None
         if room is not None:
             h = sim.room_impulse_response(FS, rt60=room["rt60"], drr_db=rng.uniform(*room["drr"]), rng=rng)
@@ -226,7 +226,7 @@ def run_peers(jobs, truths, groups, tmp: Path, timeout: float):
         v0 = vals[0][0]
         sign = 1.0 if v0 is None or abs(v0 - truths[0]) <= abs(-v0 - truths[0]) else -1.0
         per_group = {}
-        for (v, dt, err), truth, g in zip(vals, truths, groups):
+        for (v, dt, _err), truth, g in zip(vals, truths, groups):
             e = 1e3 * (sign * v - truth) if v is not None else 1e9
             per_group.setdefault(g, ([], []))
             per_group[g][0].append(e)
@@ -324,7 +324,7 @@ def main() -> None:
     def case(group, n, **kw):
         errs, times, drifts = [], [], []
         for k in range(n):
-            a, ra, b, rb, off, dr = make_pair(speech, rng, **kw)
+            a, ra, b, rb, off, _dr = make_pair(speech, rng, **kw)
             fa, fb = write_pair(tmp, f"{group}{k}", a, ra, b, rb)
             res, dt = ours(fa, fb)
             errs.append(1e3 * (res.offsets[fb] - off))

@@ -44,8 +44,8 @@ def main() -> None:
         dist = vonmises_fisher(mu, kappa)
         vmf_sample(mu, kappa, args.n, rng=0)  # warm-up
         dist.rvs(args.n, random_state=0)
-        t_ours = _best(lambda r: vmf_sample(mu, kappa, args.n, rng=r + 1), args.repeats)
-        t_scipy = _best(lambda r: dist.rvs(args.n, random_state=r + 1), args.repeats)
+        t_ours = _best(lambda r, kappa=kappa: vmf_sample(mu, kappa, args.n, rng=r + 1), args.repeats)
+        t_scipy = _best(lambda r, dist=dist: dist.rvs(args.n, random_state=r + 1), args.repeats)
         results.append(
             {
                 "kappa": kappa,

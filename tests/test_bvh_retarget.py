@@ -105,12 +105,12 @@ def build_bvh(rig: str, poses: np.ndarray, frame_time: float, *, to_file=TO_YUP,
     rel = Rotation.from_matrix(np.swapaxes(R_model[:, _seg("pelvis")], -1, -2) @ R_model[:, _seg("chest")])
     half = Rotation.from_rotvec(rel.as_rotvec() / 2).as_matrix()
     W = {}  # each joint's world rotation from the file's rest, in model axes: its bone follows the model's
-    for key, parent, _, seg in J:
+    for key, _, _, seg in J:
         W[key] = R_model[:, _seg(seg)] @ A.get(key, np.eye(3)).T
         if key in ("lower_back", "spine"):
             W[key] = R_model[:, _seg("pelvis")] @ half
     joints, cols = [], []
-    for key, parent, o, seg in J:
+    for key, parent, o, _ in J:
         Wf = to_file @ W[key] @ to_file.T
         L = Wf if parent is None else np.swapaxes(to_file @ W[parent] @ to_file.T, -1, -2) @ Wf
         chans = ("Zrotation", "Xrotation", "Yrotation")  # L = Rz Rx Ry, intrinsic
@@ -210,7 +210,7 @@ def test_synth_cli_takes_up_for_a_bvh_motion():
     synth_cli.add_parser(parser.add_subparsers(dest="command"))
     args = parser.parse_args(["synth", "--motion", "clip.bvh", "--up", "z", "--out", "x"])
     assert args.up == "z" and SynthConfig(motion=args.motion, bvh_up=args.up).bvh_up == "z"
-    with pytest.raises(ValueError, match="SynthConfig.bvh_up: expected one of"):
+    with pytest.raises(ValueError, match=r"SynthConfig\.bvh_up: expected one of"):
         SynthConfig(bvh_up="x")
 
 

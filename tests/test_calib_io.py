@@ -374,7 +374,7 @@ def test_real_qca_world_origin_is_one_floor_point_in_all_views(shared_data):
 
 
 def _largest_blob(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    n, lab, stats, cent = cv2.connectedComponentsWithStats((mask > 0).astype(np.uint8))
+    _n, lab, stats, cent = cv2.connectedComponentsWithStats((mask > 0).astype(np.uint8))
     big = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
     return lab == big, cent[big]
 

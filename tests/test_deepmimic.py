@@ -41,7 +41,6 @@ C = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
 def reference_pose(frames: np.ndarray, urdf_offsets: dict | None = None):
     """World orientations (T, 13, 3, 3) and positions (T, 13, 3) in Z-up, by composing the
     clip's normalised quaternions along the tree in the file's Y-up frame (scipy rotations)."""
-    T = frames.shape[0]
     col = 8
     local = {"root": Rotation.from_quat(frames[:, [5, 6, 7, 4]]).as_matrix()}  # scipy is (x, y, z, w)
     for name in ORDER[1:]:

@@ -182,7 +182,7 @@ def test_hdf5_reads_every_sensor(tmp_path):
     table = read_apdm_h5(p)
     assert list(table) == list(SENSORS)
     for k, s in enumerate(SENSORS):
-        t, acc, gyr, mag, q = _motion(50, k)
+        t, _acc, gyr, _mag, q = _motion(50, k)
         r = table[s]
         assert r.rate_hz == RATE and r.metadata["sensor_id"].startswith("XI-")
         np.testing.assert_allclose(r.t, t, atol=1e-6)

@@ -160,7 +160,7 @@ def test_empty_and_blank_files(cases, name):
     case = cases[name]
     for blob in (b"", b"\n", b"  \r\n\t\n"):
         case.path.write_bytes(blob)
-        with pytest.raises(ValueError, match="empty file|too short") as info:
+        with pytest.raises(ValueError, match=r"empty file|too short") as info:
             case.reader(case.path)
         assert str(case.path) in str(info.value)
 

@@ -39,7 +39,7 @@ def _synthetic_leg(seconds=8.0):
 
 
 def test_synthetic_hinge_is_recovered_from_the_fused_imus():
-    t, flex, j_T, R_IT, R_IS = _synthetic_leg()
+    _t, flex, j_T, R_IT, R_IS = _synthetic_leg()
     thigh, shank = _imu("thigh", R_IT), _imu("shank", R_IS)
     k = knee_angles(thigh, shank)
     assert k.static.start == 0

@@ -68,7 +68,7 @@ def test_mediapipe_reader_rejects_malformed_files_naming_file_and_field(tmp_path
     doc = _mp_doc(3)
     mutate(doc)
     path = _write(tmp_path / "bad.json", doc)
-    with pytest.raises(ValueError, match="bad.json") as exc:
+    with pytest.raises(ValueError, match=r"bad\.json") as exc:
         read_mediapipe_json(path)
     assert field in str(exc.value)
 
@@ -77,9 +77,9 @@ def test_readers_reject_invalid_json_and_missing_files(tmp_path):
     bad = tmp_path / "broken.json"
     bad.write_text("{not json")
     for reader in (read_mediapipe_json, read_coco_json, read_keypoints):
-        with pytest.raises(ValueError, match="broken.json.*not valid JSON"):
+        with pytest.raises(ValueError, match=r"broken\.json.*not valid JSON"):
             reader(bad)
-    with pytest.raises(ValueError, match="nothere.json"):
+    with pytest.raises(ValueError, match=r"nothere\.json"):
         read_mediapipe_json(tmp_path / "nothere.json")
 
 

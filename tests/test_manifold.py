@@ -29,7 +29,8 @@ def random_poses(rng, n, shrink=0.9):
     return x
 
 
-def virtual(x, sens, R_WI=np.eye(3)):
+def virtual(x, sens, R_WI=None):
+    R_WI = np.eye(3) if R_WI is None else R_WI
     R, _ = forward_kinematics(MODEL, x)
     return np.stack([R_WI.T @ R[..., MODEL.segment_index(seg), :, :] @ R_BS for _, seg, R_BS in sens], axis=-3)
 

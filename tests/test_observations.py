@@ -56,7 +56,7 @@ def test_read_mask_accepts_0_255_and_0_1_images(tmp_path):
     np.testing.assert_array_equal(read_mask(tmp_path / "a.png"), m)
     np.testing.assert_array_equal(read_mask(tmp_path / "b.png"), m)
     (tmp_path / "c.png").write_bytes(b"not a png")
-    with pytest.raises(ValueError, match="c.png: cannot read"):
+    with pytest.raises(ValueError, match=r"c\.png: cannot read"):
         read_mask(tmp_path / "c.png")
 
 
@@ -65,9 +65,9 @@ def test_mask_files_sorted_by_frame_number(tmp_path):
         cv2.imwrite(str(tmp_path / f"{n:06d}.png"), np.zeros((4, 4), np.uint8))
     assert [p.name for p in mask_files(tmp_path)] == ["000001.png", "000002.png", "000010.png"]
     cv2.imwrite(str(tmp_path / "mask.png"), np.zeros((4, 4), np.uint8))
-    with pytest.raises(ValueError, match="mask.png: expected the file name to end in a frame number"):
+    with pytest.raises(ValueError, match=r"mask\.png: expected the file name to end in a frame number"):
         mask_files(tmp_path)
-    with pytest.raises(ValueError, match="no .png masks"):
+    with pytest.raises(ValueError, match=r"no \.png masks"):
         (tmp_path / "empty").mkdir()
         mask_files(tmp_path / "empty")
 
@@ -159,7 +159,7 @@ def test_read_video_frames(tmp_path, backend):
     assert len(out) == 12 and out[0].shape == (60, 80, 3) and out[0].dtype == np.uint8
     grey = next(read_video_frames(path, backend=backend, grey=True))
     assert grey.shape == (60, 80)
-    with pytest.raises(ValueError, match="missing.mp4"):
+    with pytest.raises(ValueError, match=r"missing\.mp4"):
         next(read_video_frames(tmp_path / "missing.mp4", backend=backend))
 
 
@@ -182,7 +182,7 @@ def test_iter_observations_on_synthetic_masks(tmp_path):
     np.testing.assert_array_equal(o.masks[0], resize_mask(truth[0], (40, 30)))
     with pytest.raises(ValueError, match="c1: no mask for frames \\[3\\]"):
         list(iter_observations([d0, d1], cfg, frames=[3]))
-    assert list(iter_observations([d0], ObservationConfig((40, 30), edges=None)))[0][1].edge_dt is None
+    assert next(iter_observations([d0], ObservationConfig((40, 30), edges=None)))[1].edge_dt is None
     with pytest.raises(ValueError, match="videos"):
         list(iter_observations([d0], ObservationConfig((40, 30), edges="image")))
     with pytest.raises(ValueError, match="edges"):
@@ -197,7 +197,7 @@ def test_keypoint_image_size_must_match_the_masks(tmp_path):
     (tmp_path / "k.json").write_text(json.dumps(doc))
     tr = read_mediapipe_json(tmp_path / "k.json")
     mp = keypoint_mapping("mediapipe_pose_33", default_humanoid())
-    with pytest.raises(ValueError, match="k.json: field 'image_size'"):
+    with pytest.raises(ValueError, match=r"k\.json: field 'image_size'"):
         list(iter_observations([d0], ObservationConfig((40, 30)), keypoints=[tr], mapping=mp))
 
 

@@ -51,5 +51,8 @@ def test_convention_opensim_model_in_w_recovers_sensed_segments():
     Jt = joint_positions(m, poses)
     names = list(m.joint_position_names)
     on_sensed = [names.index(n) for n in ("r_knee", "r_ankle", "l_knee", "l_ankle", "r_elbow", "r_hand", "chest")]
-    rr = lambda X: X - X[:, :1]
+
+    def rr(X):
+        return X - X[:, :1]
+
     assert 1000.0 * np.abs(rr(J)[:, on_sensed] - rr(Jt)[:, on_sensed]).max() < 1.0

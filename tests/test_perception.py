@@ -218,7 +218,7 @@ def test_bad_videos_and_foreign_mask_folders_are_refused_naming_them(tmp_path):
     root.mkdir()
     (root / "a.mp4").write_bytes(b"not a video at all" * 100)
     _session(root, {"a": "a.mp4"}, _calibration(root, ["a"]), 25.0)
-    with pytest.raises(ValueError, match="a.mp4"):
+    with pytest.raises(ValueError, match=r"a\.mp4"):
         detect_session(root, DetectConfig(detector="background"), progress=False)
     frames, _ = _textured_scene(np.random.default_rng(4), n=10)
     _write_video(root / "a.mp4", frames)
@@ -560,7 +560,7 @@ def test_a_view_on_someone_else_is_flagged_with_where_the_others_see_the_subject
     other[2, :, 0] += 150.0  # view 2's detector on a person beside the subject
     flags = _consistent_views(cams, other, 0.5, 0.15)
     assert [f is not None for f in flags] == [False, False, True, False]
-    lo, hi, err, size, proj = flags[2]
+    lo, _hi, err, _size, proj = flags[2]
     np.testing.assert_allclose(proj, kp[2, :, :2], atol=1e-6)  # the subject where view 2 should see it
     assert err == pytest.approx(150.0, abs=1.0) and np.all(lo <= kp[2, :, :2].min(axis=0) + 1e-6)
     three = _consistent_views(cams[:3], other[:3], 0.5, 0.15)  # one pair each: the worst view alone

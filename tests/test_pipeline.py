@@ -109,7 +109,7 @@ def test_windowed_resample_divides_white_noise():
 
 # ---------------------------------------------------------------------------- inputs and stages
 def test_inputs_pair_frames_and_imus_on_the_reference_clock(processed):
-    session, _, _, truth = processed
+    session, _, _, _truth = processed
     inputs = load_inputs(session, InputConfig(working_width=80))
     with np.load(session / "ground_truth" / "truth.npz") as z:
         names = [str(n) for n in z["camera_names"]]
@@ -280,7 +280,7 @@ def test_result_files_are_validated(processed, tmp_path):
     back = load_result(tmp_path / "copy")
     np.testing.assert_array_equal(back.poses, r.poses)
     (tmp_path / "copy" / "result.npz").write_bytes(b"PK\x03\x04 not really")
-    with pytest.raises(ValueError, match="result.npz"):
+    with pytest.raises(ValueError, match=r"result\.npz"):
         load_result(tmp_path / "copy")
     with pytest.raises(ValueError, match="dimension D"):
         r.with_arrays(arrays={**r.arrays, "poses": r.poses[:, :5]})

@@ -190,7 +190,7 @@ def test_session_without_sync_still_reports(data, tmp_path):
 
 
 def test_bad_inputs(data, tmp_path):
-    with pytest.raises(ValueError, match="expected an .html file"):
+    with pytest.raises(ValueError, match=r"expected an \.html file"):
         write_report(data["hybrid"], out=tmp_path / "r.pdf")
     with pytest.raises(ValueError, match="result file not found"):
         write_report(tmp_path / "nothing")

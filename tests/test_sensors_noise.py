@@ -184,17 +184,17 @@ def test_defaults_are_those_documented():
 
 
 def test_validation_names_the_field():
-    with pytest.raises(ValueError, match="AccelerometerNoise.noise_density"):
+    with pytest.raises(ValueError, match=r"AccelerometerNoise\.noise_density"):
         AccelerometerNoise(noise_density=-1.0)
-    with pytest.raises(ValueError, match="GyroscopeNoise.bias_sigma"):
+    with pytest.raises(ValueError, match=r"GyroscopeNoise\.bias_sigma"):
         GyroscopeNoise(bias_sigma=float("nan"))
     with pytest.raises(ValueError, match="full_scale"):
         GyroscopeNoise(full_scale=0.0)
-    with pytest.raises(ValueError, match="OrientationNoise.sigma_rad"):
+    with pytest.raises(ValueError, match=r"OrientationNoise\.sigma_rad"):
         OrientationNoise(sigma_rad=4.0)
     with pytest.raises(ValueError, match="drift_time_constant_s"):
         OrientationNoise(drift_time_constant_s=0.0)
-    with pytest.raises(ValueError, match="ImuNoise.gyroscope"):
+    with pytest.raises(ValueError, match=r"ImuNoise\.gyroscope"):
         ImuNoise(gyroscope=AccelerometerNoise())
     with pytest.raises(ValueError, match="signals"):
         ImuNoise().apply({"acc_S": 0}, 0)

@@ -190,7 +190,7 @@ def test_spec_and_config_validation():
         SensorSpec("a", "pelvis", role="x")
     with pytest.raises(ValueError, match="capsule"):
         SensorSpec("a", "pelvis", capsule=-1)
-    with pytest.raises(ValueError, match="outward_B.*along the capsule axis"):
+    with pytest.raises(ValueError, match=r"outward_B.*along the capsule axis"):
         place_sensor(HUMAN, SensorSpec("a", "r_shank", outward_B=(0, 0, 1)))
     with pytest.raises(ValueError, match="x_hint_B"):
         place_sensor(HUMAN, SensorSpec("a", "r_shank", outward_B=(0, -1, 0), x_hint_B=(0, 1, 0)))

@@ -143,7 +143,7 @@ def test_not_toml_and_missing_folder(tmp_path, folder):
     (folder / SESSION_FILE).write_text("format = [unclosed\n")
     with pytest.raises(ValueError, match="not valid TOML"):
         load_session(folder)
-    with pytest.raises(ValueError, match="session folder .* not found"):
+    with pytest.raises(ValueError, match=r"session folder .* not found"):
         load_session(tmp_path / "nope")
     empty = tmp_path / "empty"
     empty.mkdir()
@@ -186,7 +186,7 @@ def test_invalid_update_leaves_the_file_alone(folder):
         update_section(folder, "sync", {"reference": "cam0", "camera_offsets": {"cam0": 0.0, "cam1": 0.1, "cam9": 1.0}})
     with pytest.raises(ValueError, match="no offset for cameras"):
         update_sync(folder, SyncResults("cam0", {"cam0": 0.0}))
-    with pytest.raises(ValueError, match="calibration.R_BS: unknown sensors"):
+    with pytest.raises(ValueError, match=r"calibration\.R_BS: unknown sensors"):
         update_calibration(folder, CalibrationResults(R_BS={"nose": np.eye(3)}))
     with pytest.raises(ValueError, match="section: expected one of"):
         update_section(folder, "cameras", {})
@@ -195,7 +195,7 @@ def test_invalid_update_leaves_the_file_alone(folder):
 
 
 def test_dataclass_validation():
-    with pytest.raises(ValueError, match="camera.name: expected a non-empty name"):
+    with pytest.raises(ValueError, match=r"camera\.name: expected a non-empty name"):
         CameraEntry("", "v.mp4", "c.toml", 30.0)
     with pytest.raises(ValueError, match="use '/' as the path separator"):
         CameraEntry("c", "videos\\c.mp4", "c.toml", 30.0)
@@ -203,9 +203,9 @@ def test_dataclass_validation():
         ImuEntry("s", "pelvis", "s.txt").placement()
     with pytest.raises(ValueError, match="cameras: expected at least one camera entry"):
         Session("x", ())
-    with pytest.raises(ValueError, match="sync.camera_offsets: expected an offset for the reference camera"):
+    with pytest.raises(ValueError, match=r"sync\.camera_offsets: expected an offset for the reference camera"):
         SyncResults("cam0", {"cam1": 0.0})
-    with pytest.raises(ValueError, match="calibration.R_WI: expected a rotation"):
+    with pytest.raises(ValueError, match=r"calibration\.R_WI: expected a rotation"):
         CalibrationResults(R_WI=np.ones((3, 3)))
     g = GroundTruthFiles("a.toml", "b.npz")
     assert (g.summary, g.arrays) == ("a.toml", "b.npz")

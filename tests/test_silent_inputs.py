@@ -111,9 +111,8 @@ def test_the_lock_is_held_while_tracking_and_refuses_a_second_holder(tmp_path):
 
     with folder_lock(tmp_path / "x") as path:
         assert path.read_text().startswith(f"pid={os.getpid()}\n")
-        with pytest.raises(ValueError, match="another run"):
-            with folder_lock(tmp_path / "x"):
-                pass
+        with pytest.raises(ValueError, match="another run"), folder_lock(tmp_path / "x"):
+            pass
         assert path.exists()
     assert not (tmp_path / "x").exists()  # made by the lock, left empty: removed
 
@@ -136,7 +135,7 @@ def test_resume_after_the_sync_or_calibration_changed_is_refused(session, tmp_pa
     update_sync(s, sync)
     cal = s / "calibration" / "cameras.toml"
     cal.write_text(cal.read_text() + "\n# edited\n")
-    with pytest.raises(ValueError, match="calibration file calibration/cameras.toml"):
+    with pytest.raises(ValueError, match=r"calibration file calibration/cameras\.toml"):
         track_session(s, out, QUICK)
     assert load_result_frames(out) == part.frames  # the checkpoint is kept as it was
 
@@ -386,14 +385,15 @@ def test_the_lock_of_a_killed_unreaped_process_is_stale(tmp_path):
     child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     (tmp_path / LOCK_FILE).write_text(f"pid={child.pid}\nhost={os.uname().nodename}\n")
     try:
-        with pytest.raises(ValueError, match="another run"):
-            with folder_lock(tmp_path):
-                pass
+        with pytest.raises(ValueError, match="another run"), folder_lock(tmp_path):
+            pass
         child.kill()
         import time
 
         for _ in range(100):  # until the kernel has made it a zombie (not reaped: no wait() yet)
-            if open(f"/proc/{child.pid}/stat").read().rsplit(")", 1)[1].split()[0] == "Z":
+            with open(f"/proc/{child.pid}/stat") as fh:
+                stat = fh.read()
+            if stat.rsplit(")", 1)[1].split()[0] == "Z":
                 break
             time.sleep(0.01)
         with folder_lock(tmp_path) as path:

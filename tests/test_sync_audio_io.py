@@ -36,8 +36,7 @@ def _write_video(path, audio=None, rate=48000, codec="aac", seconds=1.0):
             n = 1024
             for s in range(0, audio.shape[0], n):
                 chunk = audio[s:s + n]
-                frame = av.AudioFrame.from_ndarray(chunk[None, :].astype(np.float32) if fmt.endswith("p")
-                                                   else chunk[None, :].astype(np.float32), format=fmt, layout="mono")
+                frame = av.AudioFrame.from_ndarray(chunk[None, :].astype(np.float32), format=fmt, layout="mono")
                 frame.sample_rate = rate
                 frame.pts = s
                 for pkt in a.encode(frame):
@@ -47,7 +46,7 @@ def _write_video(path, audio=None, rate=48000, codec="aac", seconds=1.0):
 
 
 def test_missing_file(tmp_path):
-    with pytest.raises(ValueError, match="nope.wav: no such file"):
+    with pytest.raises(ValueError, match=r"nope\.wav: no such file"):
         read_audio(tmp_path / "nope.wav")
 
 

@@ -53,7 +53,7 @@ def test_cli_table(tmp_path, capsys):
 def test_cli_bad_input_exit_2(tmp_path, capsys):
     files = _files(tmp_path)
     args = _parser().parse_args(["sync", "audio", files[0], str(tmp_path / "missing.mp4")])
-    with pytest.raises(ValueError, match="missing.mp4: no such file"):
+    with pytest.raises(ValueError, match=r"missing\.mp4: no such file"):
         args.func(args)
     from vimocap.cli import main as cli_main
 

@@ -36,7 +36,7 @@ def test_rejects_corrupted_pair():
     pairs = _pairs(off, [0.0] * 4, noise=1e-6)
     bad = pairs[3]  # (1, 2)
     pairs[3] = PairMeasurement(bad.i, bad.j, bad.offset + 0.25, bad.drift, bad.confidence)
-    o, d, acc, rej = solve_offsets(4, pairs)
+    o, _d, _acc, rej = solve_offsets(4, pairs)
     assert [(p.i, p.j) for p in rej] == [(1, 2)]
     np.testing.assert_allclose(o, off, atol=1e-5)
 

@@ -56,7 +56,7 @@ def test_silence_is_no_match_not_a_random_offset():
     silent = np.zeros(4 * RATE)
     r = pair_offset(as_track(src, RATE), as_track(silent, RATE))
     assert r.confidence == 0.0 and np.isnan(r.offset)
-    with pytest.raises(ValueError, match="track1.*silent"):
+    with pytest.raises(ValueError, match=r"track1.*silent"):
         sync_audio([(src, RATE), (silent, RATE)])
     res = sync_audio([(src, RATE), (silent, RATE)], strict=False)
     assert np.isnan(res.offsets["track1"]) and res.confidence["track1"] == 0.0

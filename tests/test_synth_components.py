@@ -53,7 +53,7 @@ def test_builtin_clips_and_paths(tmp_path, walk):
         resolve_motion("moonwalk")
     bad = tmp_path / "bad.txt"
     bad.write_text("{not json")
-    with pytest.raises(ValueError, match="bad.txt: not valid JSON"):
+    with pytest.raises(ValueError, match=r"bad\.txt: not valid JSON"):
         resolve_motion(bad)
 
 
@@ -106,13 +106,13 @@ def test_circle_path_stays_in_the_volume(walk):
 
 
 def test_config_validation():
-    with pytest.raises(ValueError, match="ClapConfig.lead"):
+    with pytest.raises(ValueError, match=r"ClapConfig\.lead"):
         ClapConfig(lead=0.8)
-    with pytest.raises(ValueError, match="RigConfig.width: expected an even number"):
+    with pytest.raises(ValueError, match=r"RigConfig\.width: expected an even number"):
         RigConfig(width=961)
-    with pytest.raises(ValueError, match="AudioConfig.clap_level"):
+    with pytest.raises(ValueError, match=r"AudioConfig\.clap_level"):
         AudioConfig(clap_level=(0.5, 1.5))
-    with pytest.raises(ValueError, match="PathConfig.path"):
+    with pytest.raises(ValueError, match=r"PathConfig\.path"):
         PathConfig(path="zigzag")
 
 
@@ -212,10 +212,9 @@ def test_video_writer_and_fallback(tmp_path, monkeypatch, caplog):
     frames = [(rng.random((48, 64, 3)) * 255).astype(np.uint8) for _ in range(10)]
     audio = (0.1 * rng.standard_normal(int(10 / 20 * 48000))).astype(np.float32)
     monkeypatch.setattr(av, "codecs_available", set(av.codecs_available) - {"libx264"})
-    with caplog.at_level("WARNING"):
-        with video_mod.VideoWriter(tmp_path / "v.mp4", 64, 48, 20.0, audio, 48000) as w:
-            for f in frames:
-                w.write(f)
+    with caplog.at_level("WARNING"), video_mod.VideoWriter(tmp_path / "v.mp4", 64, 48, 20.0, audio, 48000) as w:
+        for f in frames:
+            w.write(f)
     assert "no libx264" in caplog.text
     with av.open(str(tmp_path / "v.mp4")) as c:
         assert c.streams.video[0].codec_context.name == "mpeg4"

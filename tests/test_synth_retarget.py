@@ -102,7 +102,7 @@ def test_mesh_joints_match_their_bones_and_the_tracker_joints(rt):
 
 
 def test_bone_map_names_exist():
-    for bone, seg, frm, f, al in BONE_MAP:
+    for bone, seg, _frm, f, _al in BONE_MAP:
         HUMAN.bone_index(bone)
         MODEL.segment_index(seg)
         assert 0 < f <= 1

@@ -57,7 +57,7 @@ def test_session_loads_and_is_complete(made, truth):
     assert [i.name for i in s.imus_with_role("tracking")] == ["pelvis", "r_shank", "l_shank", "r_forearm", "l_forearm"]
     assert s.rates.imu_hz == 100.0 and s.rates.audio_hz == 48000.0
     assert s.sync is None and s.calibration is None  # offsets and R_WI are unknown to the session
-    gt, summary = truth
+    _gt, summary = truth
     assert summary["reference_camera"] == "cam0" and summary["camera_offsets"]["cam0"] == 0.0
     assert 20 <= abs(summary["R_WI_heading_deg"]) <= 60
     assert set(timings) >= {"motion", "render_encode", "total"}
@@ -102,7 +102,7 @@ def summary_frames(truth, cam: str) -> int:
 
 def test_videos_and_audio(made, truth):
     s, _ = made
-    gt, summary = truth
+    gt, _summary = truth
     for k, name in enumerate(s.camera_names):
         frames, a_t0, rate, audio = _decode(s.path(s.camera(name).video))
         n = summary_frames(truth, name)
@@ -192,7 +192,7 @@ def test_out_dir_rules(made, tmp_path):
     s, _ = made
     with pytest.raises(ValueError, match="exists and is not empty"):
         synthesize(CFG, s.folder, progress=False)
-    with pytest.raises(ValueError, match="SynthConfig.duration"):
+    with pytest.raises(ValueError, match=r"SynthConfig\.duration"):
         SynthConfig(duration=1.0)
     with pytest.raises(ValueError, match="neither a built-in clip"):
         synthesize(SynthConfig(motion="no-such-clip", duration=2.0, width=64, height=48), tmp_path / "x",

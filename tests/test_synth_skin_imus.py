@@ -32,7 +32,7 @@ RT = HumanRetarget(MODEL, HUMAN)
 
 @pytest.fixture(scope="module")
 def placed():
-    nominal, true = make_placements(MODEL, 2.0, np.random.default_rng(1))
+    _nominal, true = make_placements(MODEL, 2.0, np.random.default_rng(1))
     return true, place_on_skin(RT, true)
 
 
@@ -67,7 +67,7 @@ def test_imu_on_a_rigid_triangle_follows_its_bone(seed):
         R_FS *= np.sign(np.linalg.det(R_FS))
         s = SkinSensor("s", seg, "tracking", tri, np.array([0.2, 0.3, 0.5]), R_FS, np.eye(3))
         x = np.concatenate([x0[None], _poses(seed)])
-        R_WS, p_W = sensor_frames(RT, [s], x)
+        R_WS, _p_W = sensor_frames(RT, [s], x)
         G = RT.pose(x).G[:, HUMAN.bone_index(bone)]
         expect = G @ G[0].T @ R_WS[0, 0]
         np.testing.assert_allclose(R_WS[:, 0], expect, atol=1e-9)
@@ -140,7 +140,7 @@ def test_signals_at_rest_and_turning(placed):
     imu = ImuConfig(rate_hz=100.0)
     off = SkinImuConfig(magnetic_rate_per_min=0.0, clock_drift_ppm=0.0)
     x0 = standing_rest_pose(MODEL)
-    clean, noisy, info = simulate_skin_imus(RT, _Still(x0), skin, np.eye(3), 0.0, 50, imu, off,
+    clean, _noisy, info = simulate_skin_imus(RT, _Still(x0), skin, np.eye(3), 0.0, 50, imu, off,
                                             np.random.default_rng(0))
     R_WS = clean.R_IS
     g = np.einsum("tkji,j->tki", R_WS, [0, 0, 9.81])

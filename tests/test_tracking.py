@@ -107,9 +107,10 @@ def _scene(n_frames=4, seed=0, segments=PAPER_SENSORS):
     return cams, split, sens, X, _observed(cams, X, sens, 2.0, rng)
 
 
-def _observed(cams, X, sens, noise_deg: float, rng, R_WI=np.eye(3)) -> list:
+def _observed(cams, X, sens, noise_deg: float, rng, R_WI=None) -> list:
     """The frames of poses X (T, D) as the tracker sees them: rendered masks and the sensors'
     (name, segment, R_BS) orientations ``R_WI^T R_WB R_BS`` with vMF noise of noise_deg RMS."""
+    R_WI = np.eye(3) if R_WI is None else R_WI
     R, _ = forward_kinematics(MODEL, X)
     R_IS = np.stack([R_WI.T @ R[:, MODEL.segment_index(s)] @ R_BS for _, s, R_BS in sens], axis=1)
     noisy = np.stack([sample_rotation_noise(R_IS[i], np.deg2rad(noise_deg), rng=rng) for i in range(len(X))])
@@ -213,7 +214,7 @@ def test_refine_config_is_checked():
 def test_a_limb_twisted_off_is_turned_back_before_its_refinement(turn):
     from vimocap.tracking.twist_moves import twist_about_bone
 
-    cams, split, sens, X, frames = _scene(1)
+    cams, split, _sens, X, _frames = _scene(1)
     truth = X[0].copy()
     truth[MODEL.dof_index("r_elbow_y")] = 1.3  # a bent elbow shows the arm's twist
     masks = render_silhouettes(project_capsules(MODEL, cams, truth[None]))[0]
@@ -222,7 +223,7 @@ def test_a_limb_twisted_off_is_turned_back_before_its_refinement(turn):
                                              global_candidates=0), split=split)
     k = next(i for i, g in enumerate(trk.limb_groups) if MODEL.dof_index("r_shoulder_x") in g)
     tj = trk._group_twists[k]
-    assert [MODEL.dof_names[d] for d in tj[0].dofs][0] == "r_shoulder_x"
+    assert MODEL.dof_names[tj[0].dofs[0]] == "r_shoulder_x"
     off = twist_about_bone(truth[None], tj[0], turn, MODEL.lower, MODEL.upper)[0]
     hand = MODEL.joint_position_names.index("r_hand")
     err = lambda x: np.linalg.norm(joint_positions(MODEL, x)[hand] - joint_positions(MODEL, truth)[hand])  # noqa: E731
@@ -244,7 +245,7 @@ def test_a_limb_twisted_off_is_turned_back_before_its_refinement(turn):
 
 
 def test_a_lost_limb_is_found_again_by_draws_within_its_limits():
-    cams, split, sens, X, frames = _scene(1)
+    cams, split, _sens, X, _frames = _scene(1)
     truth = X[0].copy()
     truth[MODEL.dof_index("r_elbow_y")] = 1.3
     obs = FrameObservation(render_silhouettes(project_capsules(MODEL, cams, truth[None]))[0])
@@ -299,7 +300,7 @@ def test_twist_prior_measures_the_turn_about_the_bone_whatever_the_swing():
 
 def test_the_chest_refinement_holds_the_arms_and_head_directions():
     # sensors on the legs only: the arms hang off the chest with no IMU chain through it
-    cams, split, _, X, _ = _scene(1, segments=("pelvis", "r_shank", "l_shank", "r_foot", "l_foot"))
+    cams, split, _, _X, _ = _scene(1, segments=("pelvis", "r_shank", "l_shank", "r_foot", "l_foot"))
     trk = Tracker(MODEL, cams, TrackerConfig(mode="hybrid", refine_particles=10, refine_hold_children=True),
                   split=split)
     held = [(h[0].name, sorted(c.name for c in h[1])) for h in trk._group_held if h is not None]
@@ -308,7 +309,7 @@ def test_the_chest_refinement_holds_the_arms_and_head_directions():
     assert all(h is None for h in off._group_held)
     # the paper's forearm sensors put the chest on the arms' IMU chains: the hybrid projection
     # re-solves the shoulders when the chest moves, so nothing is held
-    cams, split, _, X, _ = _scene(1)
+    cams, split, _, _X, _ = _scene(1)
     on_chain = Tracker(MODEL, cams, TrackerConfig(mode="hybrid", refine_particles=10, refine_hold_children=True),
                        split=split)
     assert all(h is None for h in on_chain._group_held)
@@ -317,7 +318,7 @@ def test_the_chest_refinement_holds_the_arms_and_head_directions():
 def test_the_euler_twist_prior_of_the_heading_search_is_kept():
     from vimocap.tracking.tracker import twist_dofs
 
-    cams, split, _, X, _ = _scene(1)
+    cams, _split, _, X, _ = _scene(1)
     trk = Tracker(MODEL, cams, TrackerConfig(mode="video", neutral_weight=0.05, neutral_dofs="twist_euler"))
     assert not trk._twist_prior and set(trk._neutral.tolist()) == set(twist_dofs(MODEL).tolist()) - {0, 1, 2, 3, 4, 5}
     x = X[0].copy()
@@ -332,7 +333,7 @@ def test_the_uniform_limb_search_unfolds_a_raised_arm(seed):
     # a raised straight arm (as at the start of the dance) started folded: the search's particles
     # gather round more than one arm pose, and their weighted mean is none of them; the search keeps
     # the better of the mean and the best particle
-    cams, split, _, X, frames = _scene(1)
+    cams, split, _, X, _frames = _scene(1)
     truth = X[0].copy()
     truth[[MODEL.dof_index(n) for n in ("l_shoulder_x", "l_shoulder_z", "l_elbow_y")]] = [2.3, 0.45, 0.1]
     obs = FrameObservation(render_silhouettes(project_capsules(MODEL, cams, truth[None]))[0])
@@ -350,7 +351,7 @@ def test_the_uniform_limb_search_unfolds_a_raised_arm(seed):
 def test_the_first_pose_search_keeps_the_best_of_its_restarts():
     from vimocap.tracking.start import initial_pose
 
-    cams, split, _, X, frames = _scene(1)
+    cams, split, _, _X, frames = _scene(1)
     cfg = TrackerConfig(mode="hybrid", annealing=AnnealingConfig(particles=30, layers=2), orientation_sigma_deg=0.0)
     trk = Tracker(MODEL, cams, cfg, split=split)
     E = lambda x: trk._energy(frames[0].obs, x[None])[0]  # noqa: E731
@@ -372,7 +373,7 @@ def test_the_first_pose_search_keeps_the_best_of_its_restarts():
 
 
 def test_a_limb_swung_beyond_the_search_spread_starts_from_its_predicted_angles():
-    cams, split, _, X, frames = _scene(1)
+    cams, split, _, X, _frames = _scene(1)
     truth = X[0].copy()
     arm = [MODEL.dof_index(n) for n in ("r_shoulder_x", "r_shoulder_y", "r_elbow_y")]
     truth[arm] = [-0.6, -1.2, 1.0]
@@ -393,7 +394,7 @@ def test_a_limb_swung_beyond_the_search_spread_starts_from_its_predicted_angles(
     np.testing.assert_array_equal(trk._best_start(obs, behind, g, [], False, mv, base, None, behind.copy()), behind)
     np.testing.assert_array_equal(trk._best_start(obs, behind, g, [], True, mv, base, None, predicted), behind)
     np.testing.assert_array_equal(trk._best_start(obs, behind, g, [], False, mv, base, None, None), behind)
-    with pytest.raises(ValueError, match="frame.predicted"):
+    with pytest.raises(ValueError, match=r"frame\.predicted"):
         trk.step(behind, FrameInput(obs, None, predicted=predicted[:5]), np.random.default_rng(0))
 
 

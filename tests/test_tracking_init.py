@@ -90,7 +90,7 @@ def test_left_right_swaps_are_found_by_view_consistency():
     fixed, flips = correct_left_right_swaps(cams, bad, MAP.names)
     np.testing.assert_allclose(fixed, kp)
     assert flips[1, 0] and flips[3, 1] and flips.sum() == 2
-    same, flips = correct_left_right_swaps(cams, kp, MAP.names)
+    _same, flips = correct_left_right_swaps(cams, kp, MAP.names)
     assert not flips.any()
     _, flips = correct_left_right_swaps(cams[:2], bad[:2], MAP.names)  # two views cannot tell
     assert not flips.any()
@@ -153,7 +153,7 @@ def test_capsule_radii_fit_recovers_thicker_thighs():
     masks = render_silhouettes(project_capsules(truth, cams, poses))
     obs = [FrameObservation(m) for m in masks]
     assert silhouette_iou(truth, cams, poses, masks).min() == 1.0
-    fitted, factors, iou = fit_capsule_radii(MODEL, cams, poses, obs, candidates=(0.85, 1.0, 1.3 / 1.0), sweeps=2)
+    _fitted, factors, iou = fit_capsule_radii(MODEL, cams, poses, obs, candidates=(0.85, 1.0, 1.3 / 1.0), sweeps=2)
     assert factors["thighs"] == pytest.approx(1.3) and factors["torso"] == pytest.approx(0.85)
     assert iou > 0.97 and set(factors) == set(RADIUS_GROUPS)
     with pytest.raises(ValueError, match="unknown group"):

@@ -116,7 +116,7 @@ def test_geometry_helpers(result_folder, caplog):
     R_WB, p_WB = forward_kinematics(model, result.poses)
 
     # capsules: start + q (0, 0, length) is the far end p1 in the world
-    start, q, length, radius, seg = rw.capsule_poses(model, R_WB, p_WB)
+    start, q, length, _radius, seg = rw.capsule_poses(model, R_WB, p_WB)
     _, p0, p1, _ = model.capsule_arrays()
     far = start + rw._rotate_z(q, length)
     assert np.allclose(far, p_WB[:, seg] + np.einsum("tkij,kj->tki", R_WB[:, seg], p1), atol=1e-9)

@@ -94,7 +94,7 @@ def test_distortion_fold_over_is_masked():
     r_lim = np.sqrt(cam.max_r2)
     r = np.array([0.5 * r_lim, 0.99 * r_lim, 1.01 * r_lim, 1.6])
     pts = np.column_stack([r, np.zeros(4), np.ones(4)])
-    uv, ok = cam.project_with_mask(pts)
+    _uv, ok = cam.project_with_mask(pts)
     assert ok.tolist() == [True, True, False, False]
     # Without the mask, the point 58 deg off axis would land inside the image, nearer the centre
     # than the valid point at 0.99 r_lim: the reason for the mask.

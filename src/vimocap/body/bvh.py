@@ -298,7 +298,7 @@ def _root_position_file(bvh: BvhMotion) -> np.ndarray:
     for c, name in zip(bvh.channel_columns(0), root.channels):
         if name.endswith("position"):
             p[:, "XYZ".index(name[0])] += bvh.values[:, c]
-    for k, j in enumerate(bvh.joints[1:], start=1):
+    for _k, j in enumerate(bvh.joints[1:], start=1):
         if any(c.endswith("position") for c in j.channels):
             logger.warning("%s: position channels of non-root joint %s are ignored", bvh.source, j.name)
     return p

@@ -407,7 +407,7 @@ def estimate_R_WI_and_R_BS(R_WB, R_IS, *, weights=None, max_iter: int = 100,
     # Alternate the two exact chordal least-squares steps.
     X = None
     it = 0
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 -- the count is reported after the loop
         X_new, _ = _svd_rotation(np.einsum("ts,tsji,jk,tskl->sil", w, A, Y, B))  # R_BS = mean A^T Y B
         Y_new, _ = _svd_rotation(np.einsum("ts,tsij,sjk,tslk->il", w, A, X_new, B))  # R_WI = mean A X B^T
         dY = float(geodesic_angle(Y, Y_new))

@@ -213,7 +213,7 @@ def subproblem3(k, p, q, d) -> Subproblem3Result:
     d = np.asarray(d, dtype=np.float64)
     if not np.all(np.isfinite(d)) or np.any(d < 0):
         raise ValueError("d: expected finite distances >= 0")
-    (k, p, q, d), batch = broadcast_batch((k, 1), (p, 1), (q, 1), (d, 0), names=("k", "p", "q", "d"))
+    (k, p, q, d), _batch = broadcast_batch((k, 1), (p, 1), (q, 1), (d, 0), names=("k", "p", "q", "d"))
     kp, kq = _dot(k, p), _dot(k, q)
     pp = p - k * kp[..., None]
     qq = q - k * kq[..., None]
@@ -255,7 +255,7 @@ def subproblem4(k, p, h, d) -> Subproblem4Result:
     d = np.asarray(d, dtype=np.float64)
     if not np.all(np.isfinite(d)):
         raise ValueError("d: expected finite values, found NaN or inf")
-    (k, p, h, d), batch = broadcast_batch((k, 1), (p, 1), (h, 1), (d, 0), names=("k", "p", "h", "d"))
+    (k, p, h, d), _batch = broadcast_batch((k, 1), (p, 1), (h, 1), (d, 0), names=("k", "p", "h", "d"))
     kp = _dot(k, p)
     pp = p - k * kp[..., None]
     A = _dot(h, pp)

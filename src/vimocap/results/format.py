@@ -133,9 +133,8 @@ class TrackingResult:
                 raise ValueError(f"arrays[{key!r}]: expected finite numbers")
             a.setflags(write=False)
             arrays[key] = a
-        if self.model is not None:
-            if tuple(arrays["dof_names"]) != tuple(self.model.dof_names):
-                raise ValueError("arrays['dof_names']: do not match the model's DoF names")
+        if self.model is not None and tuple(arrays["dof_names"]) != tuple(self.model.dof_names):
+            raise ValueError("arrays['dof_names']: do not match the model's DoF names")
         object.__setattr__(self, "arrays", arrays)
         object.__setattr__(self, "seconds", float(self.seconds))
 

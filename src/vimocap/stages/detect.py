@@ -451,7 +451,7 @@ def _across_cameras(session: Session, names: list[str], tracks: dict[str, np.nda
 def _redetect(session, names, tracks, results, off, fitted, config: DetectConfig, folder: Path) -> None:
     """Views off the subject: detect again in a crop around where the others see the subject; where
     that fails, drop the frame's keypoints and cut its mask to that region."""
-    for c, n in enumerate(names):
+    for _c, n in enumerate(names):
         todo = off[n]
         if not todo:
             continue
@@ -573,7 +573,7 @@ def detect_session(folder, config: DetectConfig = DetectConfig(), *, cameras: Se
     if detector == "mediapipe" and tracks:
         _across_cameras(session, list(tracks), tracks, results, config, root)
     fields, meta = {}, {}
-    date = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    date = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
     for j in jobs:
         r = results[j.name]
         kp_rel = None

@@ -72,7 +72,8 @@ def _mean_sq_angle(kappa: float) -> float:
             return math.exp(-kappa * t) * math.sqrt(t) * (_theta_sq(t) if sq else 1.0)
 
         num, den = (
-            _alg_quad(lambda t: lo(t, sq), 0.0, 1.0, 0.5, 0.0) + _alg_quad(lambda t: hi(t, sq), 1.0, 2.0, 0.0, 0.5)
+            _alg_quad(functools.partial(lo, sq=sq), 0.0, 1.0, 0.5, 0.0)
+            + _alg_quad(functools.partial(hi, sq=sq), 1.0, 2.0, 0.0, 0.5)
             for sq in (True, False)
         )
         return num / den

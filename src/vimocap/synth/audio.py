@@ -92,7 +92,7 @@ class AudioConfig:
         _pair(self.pause, "pause", 0.0)
         _pair(self.rt60, "rt60", 0.01)
         _pair(self.drr_db, "drr_db")
-        lo, hi = _pair(self.clap_level, "clap_level", 0.0)
+        _lo, hi = _pair(self.clap_level, "clap_level", 0.0)
         if hi > 1.0:
             raise ValueError(f"AudioConfig.clap_level: expected a range within (0, 1] of full scale, got {self.clap_level!r}")
         _pair(self.snr_db, "snr_db")

@@ -24,7 +24,6 @@ Convention: frames RGB (H, W, 3) uint8, masks (H, W) uint8 0/255; ``W`` Z-up, me
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -115,7 +114,7 @@ class HumanSurfaces:
 
     @classmethod
     def build(cls, human: MeshBody, garment: str = "none") -> HumanSurfaces:
-        V, I, Wt, F, bias, mat, part = [], [], [], [], [], [], []
+        V, Ix, Wt, F, bias, mat, part = [], [], [], [], [], [], []
         off = 0
         hair = _hair(human)
         # the waistband: a horizontal line at the spine04 head (rest pose), not the weights' border
@@ -136,14 +135,14 @@ class HumanSurfaces:
             else:
                 tm = np.full(len(tp), m["skirt" if s.name == "skirt" else "eyes"])
             V.append(s.vertices)
-            I.append(s.skin_indices)
+            Ix.append(s.skin_indices)
             Wt.append(s.skin_weights)
             F.append(s.triangles + off)
             bias.append(np.full(len(s.vertices), LAYER_DEPTH_BIAS[s.name]))
             mat.append(tm)
             part.append(tp)
             off += len(s.vertices)
-        return cls(*(np.ascontiguousarray(np.concatenate(a)) for a in (V, I, Wt, F, bias, mat, part)))
+        return cls(*(np.ascontiguousarray(np.concatenate(a)) for a in (V, Ix, Wt, F, bias, mat, part)))
 
 
 @njit(cache=True, nogil=True)

@@ -202,7 +202,7 @@ def _project_many_kernel(P, R, t, intr, d, r2_max, uv):  # pragma: no cover - nu
     for n in range(N):
         for c in range(R.shape[0]):
             for j in range(J):
-                u, v, _, ok = project_point(P[n, j, 0], P[n, j, 1], P[n, j, 2], R[c], t[c], intr[c, 0], intr[c, 1],
+                u, v, _, _ok = project_point(P[n, j, 0], P[n, j, 1], P[n, j, 2], R[c], t[c], intr[c, 0], intr[c, 1],
                                             intr[c, 2], intr[c, 3], d[c], r2_max[c])
                 uv[n, c, j, 0] = u
                 uv[n, c, j, 1] = v

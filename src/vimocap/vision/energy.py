@@ -133,7 +133,7 @@ def _camera_terms(model_px, overlap, oc, cham, ncont, use_dt, w_sil, w_cham, out
 
 @njit(cache=True, parallel=True)
 def _energy_kernel(ends, radius, valid, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale, out, terms):
-    P, C, K = valid.shape
+    P, C, _K = valid.shape
     H = masks.shape[1]
     W = masks.shape[2]
     for p in prange(P):
@@ -142,7 +142,7 @@ def _energy_kernel(ends, radius, valid, masks, obs_count, dt, use_dt, w_sil, w_c
         rhi = np.full(H, -1, dtype=np.int64)
         total = 0.0
         for c in range(C):
-            bu0, bu1, bv0, bv1 = _draw(buf, ends, radius, valid, p, c, _ALL, False, rlo, rhi)
+            _bu0, _bu1, bv0, bv1 = _draw(buf, ends, radius, valid, p, c, _ALL, False, rlo, rhi)
             model_px = 0
             overlap = 0
             cham = 0.0
@@ -211,7 +211,7 @@ def _static_base(ends, radius, valid, moving, masks, dt, use_dt, cham_scale, bas
 @njit(cache=True, parallel=True)
 def _moving_energy_kernel(ends, radius, valid, moving, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale,
                           base, cont_sat, stats, out, terms):
-    P, C, K = valid.shape
+    P, C, _K = valid.shape
     H = masks.shape[1]
     W = masks.shape[2]
     for p in prange(P):
@@ -326,7 +326,7 @@ def image_energy_moving(proj: ProjectedCapsules, obs: FrameObservation, moving,
     """
     args = _moving_args(proj, obs, moving, weights)
     moving, use_dt, dt, ends, radius, valid = args
-    P, C, K = proj.valid.shape
+    P, C, _K = proj.valid.shape
     if base is None:
         base = _render_base(args, obs, weights)
     elif not isinstance(base, MovingBase) or base.base.shape != obs.masks.shape or not np.array_equal(base.moving,
@@ -378,10 +378,10 @@ def image_energy_reference(proj: ProjectedCapsules, obs: FrameObservation, weigh
 
     _check(proj, obs)
     sil = render_silhouettes_reference(proj).astype(bool)  # (P, C, H, W)
-    O = obs.masks.astype(bool)[None]
+    obs_mask = obs.masks.astype(bool)[None]  # O in the module docstring
     model_px = sil.sum(axis=(2, 3))
-    overlap = (sil & O).sum(axis=(2, 3))
-    oc = O.sum(axis=(2, 3))
+    overlap = (sil & obs_mask).sum(axis=(2, 3))
+    oc = obs_mask.sum(axis=(2, 3))
     e_sil = 0.5 * ((model_px - overlap) / np.maximum(model_px, 1) + (oc - overlap) / np.maximum(oc, 1))
     e_sil = np.where(model_px == 0, 1.0, e_sil)
     total = weights.silhouette * e_sil

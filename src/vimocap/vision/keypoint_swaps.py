@@ -51,7 +51,7 @@ def _swap_scores(cameras, kps: np.ndarray, min_confidence: float) -> np.ndarray:
     good = np.isfinite(kps[..., :2]).all(axis=-1) & (kps[..., 2] >= min_confidence)  # (K, C, J)
     uv = np.where(good[..., None], kps[..., :2], np.nan)
     X = triangulate(cameras, np.moveaxis(uv, 1, 2))  # (K, J, 3), NaN where seen fewer than twice
-    K, C, J = good.shape
+    K, _C, J = good.shape
     err = np.stack([np.linalg.norm(c.project(X.reshape(-1, 3)).reshape(K, J, 2) - uv[:, i], axis=-1)
                     for i, c in enumerate(cameras)], axis=1)  # (K, C, J)
     fin = np.isfinite(err)

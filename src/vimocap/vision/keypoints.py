@@ -36,6 +36,7 @@ import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -221,7 +222,7 @@ def read_mediapipe_json(path, *, pixel_origin: str = "corner") -> KeypointTrack:
 
 
 def _check_increasing(idx: list[int], path) -> None:
-    if any(b <= a for a, b in zip(idx, idx[1:])):
+    if any(b <= a for a, b in pairwise(idx)):
         raise ValueError(f"{path}: field 'frame': expected strictly increasing frame indices, got {idx[:10]}...")
 
 
@@ -247,7 +248,7 @@ def read_coco_json(path, *, pixel_origin: str = "center") -> KeypointTrack:
                          f"{type(doc).__name__}")
     per_frame: dict[int, list[np.ndarray]] = {}
     for i, item in enumerate(doc):
-        def where(field: str) -> str:
+        def where(field: str, i: int = i) -> str:
             return f"{path}: field '[{i}]{field}'"
 
         if not isinstance(item, dict):
