@@ -70,3 +70,18 @@ def test_real_fusion_agrees_with_the_sensors_own_orientations(shared_data):
     assert np.median(tilt) < 2.0
     # and not a rotated convention: swapping in ENU would be 90 degrees off
     assert np.median(np.degrees(geodesic_angle(rot_z(np.pi / 2) @ R_ours, R_xsens))) > 60
+
+
+def test_session_sensors_without_orientations_get_fused_ones(monkeypatch):
+    # read_sensor_recordings once replaced such a recording by the bare quaternion array
+    import types
+
+    import vimocap.io
+    from vimocap.session.inputs import read_sensor_recordings
+
+    monkeypatch.setattr(vimocap.io, "read_imu", lambda path, fmt, sensor=None: _still())
+    entry = types.SimpleNamespace(name="s", format="xsens_txt", column=None, data="s.txt")
+    session = types.SimpleNamespace(imus=[entry], path=lambda rel: rel)
+    (rec,) = read_sensor_recordings(session)
+    assert isinstance(rec, ImuRecording) and rec.q_IS_wxyz.shape == (101, 4)
+    np.testing.assert_allclose(quat_to_matrix(rec.q_IS_wxyz[-1]), np.eye(3), atol=1e-6)

@@ -345,7 +345,7 @@ def read_sensor_recordings(session: Session) -> list:
             from vimocap.io import fuse_orientations
 
             log.info("%s: no orientations in %s: fusing its accelerometer and gyroscope", e.name, e.data)
-            rec = fuse_orientations(rec)
+            rec = rec.with_orientations(fuse_orientations(rec), fused="imufusion")
         recs.append(rec)
     return recs
 
