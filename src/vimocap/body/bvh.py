@@ -488,8 +488,8 @@ def model_from_bvh(bvh: BvhMotion, *, units_per_metre: float = 100.0, name: str 
             if len(rot) != 3 or sorted(pos) != ["Xposition", "Yposition", "Zposition"]:
                 raise ValueError(f"bvh: {bvh.source}: root {j.name!r} needs 3 position and 3 rotation channels, "
                                  f"got {list(j.channels)}")
-            joint = Joint(names[i], "root", axes, tuple("r" + lab for lab in labels), [-math.inf, -math.pi, -math.pi],
-                          [math.inf, math.pi, math.pi])
+            joint = Joint(names[i], "root", np.array(axes), tuple("r" + lab for lab in labels),
+                          np.array([-math.inf, -math.pi, -math.pi]), np.array([math.inf, math.pi, math.pi]))
         else:
             if pos:
                 raise ValueError(f"bvh: {bvh.source}: joint {j.name!r} has position channels; only the root may")
@@ -497,7 +497,7 @@ def model_from_bvh(bvh: BvhMotion, *, units_per_metre: float = 100.0, name: str 
                 raise ValueError(f"bvh: {bvh.source}: joint {j.name!r}: expected 1 or 3 distinct rotation channels, "
                                  f"got {list(j.channels)}")
             typ = "ball3" if len(rot) == 3 else "hinge"
-            joint = Joint(names[i], typ, axes, labels, [-math.pi] * len(rot), [math.pi] * len(rot))
+            joint = Joint(names[i], typ, np.array(axes), labels, np.full(len(rot), -math.pi), np.full(len(rot), math.pi))
         ends = [yup_to_zup(e / upm) for e in j.end_sites]
         tips = [yup_to_zup(bvh.joints[c].offset / upm) for c in children.get(i, [])] + ends
         caps = []

@@ -118,6 +118,14 @@ def _vec(text: str | None) -> np.ndarray:
     return np.array([float(t) for t in (text or "0 0 0").split()])
 
 
+def _child(el: ET.Element, tag: str) -> ET.Element:
+    """The first ``tag`` child of a URDF element (the bundled file has them all)."""
+    found = el.find(tag)
+    if found is None:
+        raise ValueError(f"humanoid.urdf: <{el.tag} name={el.get('name')!r}> has no <{tag}>")
+    return found
+
+
 def _read_urdf() -> ET.Element:
     text = resources.files("vimocap").joinpath("data", "humanoid.urdf").read_text(encoding="utf-8")
     # the pybullet file ends with a NUL byte, which XML parsers reject; the copy stays unmodified
@@ -133,14 +141,13 @@ def _link_capsules(link: ET.Element) -> list[Capsule]:
         rpy = _vec(org.get("rpy") if org is not None else None)
         # URDF rpy: fixed-axis roll, pitch, yaw = extrinsic "xyz"
         R = euler_to_matrix(rpy, "xyz", intrinsic=False)
-        geom = col.find("geometry")
-        shape = geom[0]
+        shape = _child(col, "geometry")[0]
         if shape.tag == "sphere":
-            r = float(shape.get("radius")) * URDF_SCALE
+            r = float(shape.attrib["radius"]) * URDF_SCALE
             p0 = p1 = xyz
         elif shape.tag == "capsule":
-            r = float(shape.get("radius")) * URDF_SCALE
-            half = 0.5 * float(shape.get("length")) * URDF_SCALE  # cylinder part; caps add r
+            r = float(shape.attrib["radius"]) * URDF_SCALE
+            half = 0.5 * float(shape.attrib["length"]) * URDF_SCALE  # cylinder part; caps add r
             ax = R @ np.array([0.0, 0.0, 1.0])
             p0, p1 = xyz + half * ax, xyz - half * ax
         elif shape.tag == "box":
@@ -197,13 +204,13 @@ def default_humanoid(config: HumanoidConfig | None = None) -> BodyModel:
             # knee flexion moves the shank back: +y; elbow flexion moves the forearm forward: -y
             axis = _E["y"] if joint_name.endswith("knee") else -_E["y"]
             lo, hi = limits(joint_name, "y")
-            joint = Joint(joint_name, "hinge", axis[None], ("y",), [lo], [hi])
+            joint = Joint(joint_name, "hinge", axis[None], ("y",), np.array([lo]), np.array([hi]))
         else:
             order = order_for(joint_name)
             lims = [limits(joint_name, c) for c in order]
             labels = tuple(("r" + c) if joint_name == "root" else c for c in order)
             joint = Joint(joint_name, "root" if parent is None else "ball3", np.stack([_E[c] for c in order]),
-                          labels, [a for a, _ in lims], [b for _, b in lims])
+                          labels, np.array([a for a, _ in lims]), np.array([b for _, b in lims]))
         caps = _link_capsules(links[urdf_name])
         segments.append(Segment(seg_name, parent, joint, offset, np.eye(3), tuple(caps)))
     # fixed wrist links: their sphere joins the forearm, their origin is the hand site
@@ -221,12 +228,12 @@ def default_humanoid(config: HumanoidConfig | None = None) -> BodyModel:
     sites.insert(0, Site("head_top", "head", head.p1 + np.array([0.0, 0.0, head.radius])))
     for side in ("r", "l"):
         foot = links["right_ankle" if side == "r" else "left_ankle"]
-        box = foot.find("collision")
-        centre = yup_to_zup(_vec(box.find("origin").get("xyz")) * URDF_SCALE)
-        size = _vec(box.find("geometry")[0].get("size")) * URDF_SCALE  # Y-up x (length), y (height), z
+        box = _child(foot, "collision")
+        centre = yup_to_zup(_vec(_child(box, "origin").get("xyz")) * URDF_SCALE)
+        size = _vec(_child(box, "geometry")[0].get("size")) * URDF_SCALE  # Y-up x (length), y (height), z
         sole = centre[2] - 0.5 * size[1]
-        sites.append(Site(f"{side}_toe", f"{side}_foot", [centre[0] + 0.5 * size[0], 0.0, sole]))
-        sites.append(Site(f"{side}_heel", f"{side}_foot", [centre[0] - 0.5 * size[0], 0.0, sole]))
+        sites.append(Site(f"{side}_toe", f"{side}_foot", np.array([centre[0] + 0.5 * size[0], 0.0, sole])))
+        sites.append(Site(f"{side}_heel", f"{side}_foot", np.array([centre[0] - 0.5 * size[0], 0.0, sole])))
     return BodyModel(cfg.name, tuple(segments), tuple(sites))
 
 
@@ -261,6 +268,7 @@ def scale_model(model: BodyModel, factor: float, name: str | None = None) -> Bod
     for s in model.segments:
         j = s.joint
         if j.type == "root":
+            assert j.translation_lower is not None and j.translation_upper is not None  # Joint sets them
             j = Joint(j.name, j.type, j.axes, j.axis_labels, j.lower, j.upper,
                       j.translation_lower * f, j.translation_upper * f)
         segs.append(Segment(s.name, s.parent, j, s.offset * f, s.rest_R_WB, tuple(c.scaled(f) for c in s.capsules)))

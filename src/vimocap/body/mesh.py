@@ -264,7 +264,7 @@ def load_human(person: int = 1, *, data_dir: str | os.PathLike | None = None) ->
     """
     person = _check_person(person)
     folder = Path(data_dir) if data_dir is not None else human_data_dir()
-    if data_dir is not None and not (folder / "body.npz").is_file():
+    if data_dir is not None and not (Path(data_dir) / "body.npz").is_file():
         raise ValueError(f"data_dir: expected a folder with body.npz and subjects.npz, got {folder}")
     if folder is not None:
         raw, source = _from_full(folder, person), str(folder)

@@ -309,6 +309,11 @@ class BodyModel:
     upper: np.ndarray = field(init=False, repr=False)
     zero_centres: np.ndarray = field(init=False, repr=False)
     rest_R_WB: np.ndarray = field(init=False, repr=False)
+    _segment_index: dict[str, int] = field(init=False, repr=False)
+    _joint_index: dict[str, int] = field(init=False, repr=False)
+    _dof_index: dict[str, int] = field(init=False, repr=False)
+    _site_index: dict[str, int] = field(init=False, repr=False)
+    _cache: dict = field(init=False, repr=False)  # derived arrays (chains, the FK plan), made on first use
 
     def __post_init__(self) -> None:
         _name(self.name, "name")
@@ -319,9 +324,9 @@ class BodyModel:
         for i, s in enumerate(segs):
             if not isinstance(s, Segment):
                 raise ValueError(f"segments[{i}]: expected a Segment, got {type(s).__name__}")
-        for i, s in enumerate(sites):
-            if not isinstance(s, Site):
-                raise ValueError(f"sites[{i}]: expected a Site, got {type(s).__name__}")
+        for i, st in enumerate(sites):
+            if not isinstance(st, Site):
+                raise ValueError(f"sites[{i}]: expected a Site, got {type(st).__name__}")
         set_ = object.__setattr__
         set_(self, "segments", segs)
         set_(self, "sites", sites)
@@ -358,12 +363,14 @@ class BodyModel:
         centres = np.zeros((S, 3))
         for k, s in enumerate(segs):
             centres[k] = s.offset if parents[k] < 0 else centres[parents[k]] + s.offset
-        dof_names, dof_seg, dof_rot, dof_axis, dof_centre, lo, hi = [], [], [], [], [], [], []
+        dof_names: list[str] = []
+        dof_seg, dof_rot, dof_axis, dof_centre, lo, hi = [], [], [], [], [], []
         joints = []
         for k, s in enumerate(segs):
             j = s.joint
             start = len(dof_names)
             if j.type == "root":
+                assert j.translation_lower is not None and j.translation_upper is not None  # Joint sets them
                 for a, lab in enumerate(TRANSLATION_LABELS):
                     dof_names.append(f"{j.name}_{lab}")
                     dof_rot.append(False)
@@ -429,10 +436,10 @@ class BodyModel:
             if not 0 <= int(segment) < self.n_segments:
                 raise ValueError(f"segment: expected an index in [0, {self.n_segments}), got {segment}")
             return int(segment)
-        try:
-            return self._segment_index[segment]
-        except (KeyError, TypeError):
-            raise ValueError(f"segment: unknown segment {segment!r}; known: {', '.join(self.segment_names)}") from None
+        k = self._segment_index.get(segment) if isinstance(segment, str) else None
+        if k is None:
+            raise ValueError(f"segment: unknown segment {segment!r}; known: {', '.join(self.segment_names)}")
+        return k
 
     def joint(self, joint: str | int) -> JointInfo:
         """:class:`JointInfo` by joint name (``"r_hip"``), segment name (``"r_thigh"``) or index."""

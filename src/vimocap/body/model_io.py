@@ -75,7 +75,7 @@ def model_to_dict(model: BodyModel) -> dict:
         if j.type == "root":
             jd["translation_lower_m"] = _lst(j.translation_lower)
             jd["translation_upper_m"] = _lst(j.translation_upper)
-        sd = {"name": s.name}
+        sd: dict[str, object] = {"name": s.name}
         if s.parent is not None:
             sd["parent"] = s.parent
         sd["offset_m"] = _lst(s.offset)

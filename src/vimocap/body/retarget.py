@@ -103,11 +103,11 @@ def match_human_bvh(bvh: BvhMotion, model: BodyModel,
         else:
             out[seg] = hit
     if "chest" in model.segment_names:
-        arms = [out.get(s) for s in ("r_upper_arm", "l_upper_arm")]
-        if None in arms:
+        r_arm, l_arm = out.get("r_upper_arm"), out.get("l_upper_arm")
+        if r_arm is None or l_arm is None:
             missing.append("chest (the common ancestor of both upper arms)")
         else:
-            out["chest"] = _common_ancestor(bvh, *arms)
+            out["chest"] = _common_ancestor(bvh, r_arm, l_arm)
     if missing:
         raise ValueError(f"bvh: {bvh.source}: cannot retarget onto model {model.name!r}: the file lacks joints for "
                          f"{'; '.join(missing)}. BVH joints: {', '.join(bvh.joint_names)}")

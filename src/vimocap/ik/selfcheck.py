@@ -60,10 +60,11 @@ def run_selfcheck(n: int = 100_000, rng=None) -> list[SelfCheckRow]:
         t0 = time.perf_counter()
         res = three_axis_ik(W[0], W[1], W[2], R)
         dt = time.perf_counter() - t0
+        count, is_ls = np.asarray(res.count), np.asarray(res.is_ls)  # arrays for a batch of targets
         fk_err = 0.0
         ang_err = np.full(n, np.inf)
         for j in range(2):
-            ok = j < res.count
+            ok = j < count
             if ok.any():
                 fk_err = max(fk_err, float(np.abs(_fk(W, res.angles[ok, j]) - R[ok]).max()))
                 d = np.abs((res.angles[:, j] - th + np.pi) % (2 * np.pi) - np.pi).max(axis=1)
@@ -72,8 +73,8 @@ def run_selfcheck(n: int = 100_000, rng=None) -> list[SelfCheckRow]:
             SelfCheckRow(
                 axes=name,
                 targets=n,
-                two_solutions=int((res.count == 2).sum()),
-                least_squares=int(res.is_ls.sum()),
+                two_solutions=int((count == 2).sum()),
+                least_squares=int(is_ls.sum()),
                 max_fk_error=fk_err,
                 max_angle_error_rad=float(ang_err.max()),
                 us_per_target=dt / n * 1e6,

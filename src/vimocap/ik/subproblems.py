@@ -45,20 +45,23 @@ PARALLEL_TOL = 1e-9
 
 class Subproblem1Result(NamedTuple):
     theta: np.ndarray  #: (...) radians
-    count: np.ndarray  #: (...) int, always 1
+    #: (...) int, always 1
+    count: np.ndarray  # type: ignore[assignment]  # shadows tuple.count; the name is public API
     is_ls: np.ndarray  #: (...) bool
 
 
 class Subproblem2Result(NamedTuple):
     theta1: np.ndarray  #: (..., 2) radians, pairs with theta2
     theta2: np.ndarray  #: (..., 2)
-    count: np.ndarray  #: (...) int, 1 or 2
+    #: (...) int, 1 or 2
+    count: np.ndarray  # type: ignore[assignment]  # shadows tuple.count; the name is public API
     is_ls: np.ndarray  #: (...) bool
 
 
 class Subproblem3Result(NamedTuple):
     theta: np.ndarray  #: (..., 2)
-    count: np.ndarray  #: (...) int, 1 or 2
+    #: (...) int, 1 or 2
+    count: np.ndarray  # type: ignore[assignment]  # shadows tuple.count; the name is public API
     is_ls: np.ndarray  #: (...) bool
 
 

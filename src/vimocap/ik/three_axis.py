@@ -34,8 +34,8 @@ class ThreeAxisIKResult(NamedTuple):
     """
 
     angles: np.ndarray
-    count: np.ndarray
-    is_ls: np.ndarray
+    count: np.ndarray | int  # type: ignore[assignment]  # shadows tuple.count; the name is public API
+    is_ls: np.ndarray | bool  # plain int and bool for a single target
 
 
 def _validate(w1, w2, w3, R, *, finite_R: bool = True):

@@ -88,7 +88,7 @@ def initial_orientation(acc: np.ndarray, mag: np.ndarray | None = None) -> np.nd
         what = "sensor axis"
     north = ref - up * (ref @ up)
     nn = np.linalg.norm(north)
-    if not np.isfinite(nn) or nn < 1e-6 * max(np.linalg.norm(ref), 1e-300):
+    if not np.isfinite(nn) or nn < 1e-6 * max(float(np.linalg.norm(ref)), 1e-300):
         raise ValueError(f"{what} is parallel to gravity: no horizontal reference for the heading")
     x = north / nn
     y = np.cross(up, x)
@@ -142,7 +142,7 @@ def fuse_orientations(recording: ImuRecording, *, gain: float = 0.5, use_magneto
 
     k0 = max(1, min(n, int(round(init_s * rate))))
     q0 = initial_orientation(recording.acc[:k0].mean(axis=0),
-                             recording.mag[:k0].mean(axis=0) if use_magnetometer else None)
+                             recording.mag[:k0].mean(axis=0) if use_magnetometer and recording.mag is not None else None)
     settings = imufusion.AhrsSettings(
         sample_rate=rate, convention=imufusion.CONVENTION_NWU, gain=float(gain),
         gyroscope_range=float(gyroscope_range_deg_s), acceleration_rejection=float(acceleration_rejection_deg),

@@ -198,6 +198,7 @@ def _one_sidedness(flex: np.ndarray) -> float:
 
 def _solve(R_IT, R_IS, th: ImuRecording, sh: ImuRecording, h: float, idx: np.ndarray, axis_min_rate: float):
     """Steps 2-5 of the module docstring for one heading offset ``h``."""
+    assert th.gyr is not None and sh.gyr is not None and sh.acc is not None  # knee_angles checks them
     c, s_ = np.cos(h), np.sin(h)
     Rz_h = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
     R_TS = np.swapaxes(R_IT, -1, -2) @ Rz_h @ R_IS
@@ -217,7 +218,7 @@ def _solve(R_IT, R_IS, th: ImuRecording, sh: ImuRecording, h: float, idx: np.nda
     up_shank = sh.acc[idx].mean(axis=0)
     long_thigh = R_TS0 @ (up_shank / np.linalg.norm(up_shank))
 
-    def axes(w1):
+    def axes(w1: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         w3 = long_thigh - w1 * (w1 @ long_thigh)
         n3 = np.linalg.norm(w3)
         if n3 < 0.1:
@@ -250,11 +251,14 @@ def knee_angles(thigh: ImuRecording, shank: ImuRecording, *, static: slice | Non
     for r in (th, sh):
         if r.gyr is None or r.acc is None:
             raise ValueError(f"recording {r.name!r}: knee angles need acc and gyr")
+    assert th.gyr is not None and sh.gyr is not None  # checked just above
     if fuse is None:
         fuse = th.q_IS_wxyz is None or sh.q_IS_wxyz is None
     if fuse:
         qt = fuse_orientations(th, gain=gain, use_magnetometer=use_magnetometer)
         qs = fuse_orientations(sh, gain=gain, use_magnetometer=use_magnetometer)
+    elif th.q_IS_wxyz is None or sh.q_IS_wxyz is None:
+        raise ValueError("fuse=False: both recordings need orientations (q_IS_wxyz)")
     else:
         qt, qs = th.q_IS_wxyz, sh.q_IS_wxyz
     R_IT = quat_to_matrix(qt)

@@ -158,9 +158,9 @@ def read_movella_dot_csv(path: str | os.PathLike, *, gyr_unit: str = "deg/s", na
     linenos = [r[0] for r in rows]
 
     use = [stf_col] + ([pc_col] if pc_col is not None else [])
-    order = [k for k in ("acc", "gyr", "mag", "quat", "euler") if groups[k] and not (k == "euler" and groups["quat"])]
-    for k in order:
-        use += groups[k]
+    order = [g for g in ("acc", "gyr", "mag", "quat", "euler") if groups[g] and not (g == "euler" and groups["quat"])]
+    for g in order:
+        use += groups[g] or []
     data = parse_numeric_rows(path, rows, names, use, delim)
 
     def unwrap(col: int, column: str) -> np.ndarray:
@@ -175,9 +175,9 @@ def read_movella_dot_csv(path: str | os.PathLike, *, gyr_unit: str = "deg/s", na
     t = (stf - stf[0]) / DOT_TICKS_PER_S
     col = 2 if pc_col is not None else 1
     arrays: dict[str, np.ndarray] = {}
-    for k in order:
-        w = len(_GROUPS[k])
-        arrays[k] = data[:, col:col + w]
+    for g in order:
+        w = len(_GROUPS[g])
+        arrays[g] = data[:, col:col + w]
         col += w
 
     # the clock's rate: packets per second over the whole file where a PacketCounter counts them

@@ -269,7 +269,7 @@ def read_xsens_txt(path: str | os.PathLike, rate_hz: float | None = None, name: 
     keep = ~dropout
     kept_linenos = [ln for ln, k in zip(linenos, keep) if k]
     q = None
-    if orient[0] == "quat":
+    if orient[0] == "quat" and quat_cols:
         q = normalise_quaternions(arrays["quat"][keep], path=path, linenos=kept_linenos, column=names[quat_cols[0]])
     elif orient[0] == "mat":
         q = _mat_quaternions(path, arrays["mat"][keep], kept_linenos)
@@ -334,7 +334,7 @@ def read_xsens_txt(path: str | os.PathLike, rate_hz: float | None = None, name: 
         "gaps": [(g.index, g.missing) for g in gaps],
         "dropouts": n_drop,
         "rate_source": rate_source,
-        "orientation_columns": {"quat": "Quat_*", "mat": "Mat[i][j]", "euler": "Roll/Pitch/Yaw"}.get(orient[0]),
+        "orientation_columns": {"quat": "Quat_*", "mat": "Mat[i][j]", "euler": "Roll/Pitch/Yaw"}.get(orient[0] or ""),
         "mag_unit": "a.u." if groups["mag"] else None,
         "orientation_frame": ORIENTATION_FRAME_NOTE if q is not None else None,
     }

@@ -172,6 +172,7 @@ def split_for_sensors(
         name, _, R_BS = fields[i]
         k = segs[i]
         chain = np.asarray(model.chain_dofs(k, rotations_only=True))
+        dofs: np.ndarray | None
         if name in passive:
             dofs, joint = _group_dofs(model, chain, passive[name], name, taken)
         else:

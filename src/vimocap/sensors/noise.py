@@ -212,7 +212,8 @@ class _InertialNoise:
                 logger.info("%s: %d values beyond the full scale +-%g were clipped", type(self).__name__, clipped,
                             self.full_scale)
             np.clip(y, -self.full_scale, self.full_scale, out=y)
-        return dataclasses.replace(s, **{self._field: y})
+        changes: dict = {self._field: y}  # acc_S or gyr_S
+        return dataclasses.replace(s, **changes)
 
 
 @dataclass(frozen=True)

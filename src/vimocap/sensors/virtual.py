@@ -125,7 +125,7 @@ class ImuSignals:
         if len(set(names)) != len(names):
             raise ValueError(f"names: expected unique sensor names, got {list(names)}")
         T, n = t.shape[0], len(names)
-        arrays = {}
+        arrays: dict[str, np.ndarray | None] = {}
         for f, trailing in (("R_IS", (3, 3)), ("acc_S", (3,)), ("gyr_S", (3,)), ("p_W", (3,))):
             v = getattr(self, f)
             if v is None and f == "p_W":
@@ -150,10 +150,10 @@ class ImuSignals:
         t.setflags(write=False)
         set_(self, "times", t)
         set_(self, "names", names)
-        for f, a in arrays.items():
-            if a is not None:
-                a.setflags(write=False)
-            set_(self, f, a)
+        for f, arr in arrays.items():
+            if arr is not None:
+                arr.setflags(write=False)
+            set_(self, f, arr)
         set_(self, "R_WI", R_WI)
         q = matrix_to_quat(arrays["R_IS"])
         if T > 1:

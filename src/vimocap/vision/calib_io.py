@@ -95,7 +95,7 @@ def _as_path(path) -> Path:
         raise ValueError(f"path: expected a file path, got {type(path).__name__}") from None
 
 
-def _atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
+def _atomic_write(path: Path, write: Callable[[Path], object]) -> Path:
     """Call ``write(tmp)`` on a temporary file beside ``path`` (same extension), then rename it to ``path``."""
     path = _as_path(path)
     parent = path.parent if str(path.parent) else Path(".")
@@ -136,7 +136,7 @@ def _float(value, where: str) -> float:
 def _array(value, shape: tuple[int, ...] | None, where: str, *, lengths: tuple[int, ...] | None = None) -> np.ndarray:
     """Nested lists of numbers -> float array of the given shape (or 1-D with one of ``lengths``)."""
     def bad() -> ValueError:
-        want = "x".join(map(str, shape)) + " array" if shape else f"list of {' or '.join(map(str, lengths))} numbers"
+        want = "x".join(map(str, shape)) + " array" if shape else f"list of {' or '.join(map(str, lengths or ()))} numbers"
         return ValueError(f"{where}: expected a {want}, got {value!r}")
 
     def flat(v):

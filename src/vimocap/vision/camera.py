@@ -336,7 +336,7 @@ class Camera:
         z = fwd / n
         x = np.cross(z, up)
         nx = np.linalg.norm(x)
-        if nx <= 1e-9 * max(np.linalg.norm(up), 1e-300):
+        if nx <= 1e-9 * max(float(np.linalg.norm(up)), 1e-300):
             raise ValueError(f"look_at: up_W {up.tolist()} is parallel to the view direction {z.tolist()}")
         x /= nx
         y = np.cross(z, x)

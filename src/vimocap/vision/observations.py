@@ -199,6 +199,13 @@ def _size(value, name: str) -> tuple[int, int]:
 
 
 # ---------------------------------------------------------------------------------------------- masks
+def _frame_number(p: Path) -> int:
+    m = _NUMBER.search(p.stem)
+    if m is None:
+        raise ValueError(f"{p}: expected the file name to end in a frame number (e.g. 000012.png)")
+    return int(m.group(1))
+
+
 def mask_files(folder) -> list[Path]:
     """PNG files of ``folder`` sorted by the frame number ending their stem (``000012.png`` -> 12)."""
     folder = Path(folder)
@@ -206,10 +213,7 @@ def mask_files(folder) -> list[Path]:
         raise ValueError(f"{folder}: expected a folder of mask PNGs, not found")
     items = []
     for p in folder.glob("*.png"):
-        m = _NUMBER.search(p.stem)
-        if m is None:
-            raise ValueError(f"{p}: expected the file name to end in a frame number (e.g. 000012.png)")
-        items.append((int(m.group(1)), p))
+        items.append((_frame_number(p), p))
     if not items:
         raise ValueError(f"{folder}: no .png masks")
     items.sort()
@@ -228,7 +232,8 @@ def read_mask(path) -> np.ndarray:
         raise ValueError(f"{path}: cannot read as an image")
     if img.ndim == 3:
         img = img[..., 0] if img.shape[2] in (1, 2) else cv2.cvtColor(img[..., :3], cv2.COLOR_BGR2GRAY)
-    full = float(np.iinfo(img.dtype).max) if np.issubdtype(img.dtype, np.integer) else 1.0
+    # the stubs cannot tell that issubdtype makes the dtype an integer one
+    full = float(np.iinfo(img.dtype).max) if np.issubdtype(img.dtype, np.integer) else 1.0  # type: ignore[type-var]
     thr = 0 if img.max() <= 1 else 0.5 * full
     return (img > thr).astype(np.uint8)
 
@@ -256,7 +261,7 @@ def resize_mask(mask: np.ndarray, working_size: tuple[int, int], *, largest_comp
     m = np.asarray(mask)
     if m.ndim != 2:
         raise ValueError(f"mask: expected (H, W), got {m.shape}")
-    frac = (m > 0).astype(np.float32)
+    frac: np.ndarray = (m > 0).astype(np.float32)
     if m.shape != (h, w):
         frac = cv2.resize(frac, (w, h), interpolation=cv2.INTER_AREA)
     small = (frac >= 0.5).astype(np.uint8)
@@ -318,8 +323,8 @@ def read_video_frames(path, *, backend: str = "opencv", grey: bool = False) -> I
         except av.error.FFmpegError as exc:
             raise ValueError(f"{path}: PyAV cannot open the video: {exc}") from None
         with container:
-            for frame in container.decode(video=0):
-                yield frame.to_ndarray(format="gray" if grey else "bgr24")
+            for vf in container.decode(video=0):
+                yield vf.to_ndarray(format="gray" if grey else "bgr24")
     else:
         raise ValueError(f"backend: expected 'opencv' or 'pyav', got {backend!r}")
 
@@ -366,8 +371,8 @@ def background_masks(frames: Iterable[np.ndarray], config: BackgroundConfig = Ba
     if background is not None:
         for img in background:
             sub.apply(img, learningRate=-1)
-    frames = list(frames) if config.prime_frames else frames
     if config.prime_frames:
+        frames = list(frames)
         for img in frames[: config.prime_frames]:
             sub.apply(img, learningRate=-1)
     k_open = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (config.open_px, config.open_px)) if config.open_px else None
@@ -428,7 +433,7 @@ def iter_observations(mask_dirs: Sequence, config: ObservationConfig, *, frames:
     ``config.min_confidence`` to confidence 0. videos: per camera a video (for ``edges="image"``;
     frame ``i`` of the video is frame number ``i``).
     """
-    files = [{int(_NUMBER.search(p.stem).group(1)): p for p in mask_files(d)} for d in mask_dirs]
+    files = [{_frame_number(p): p for p in mask_files(d)} for d in mask_dirs]
     C = len(files)
     if C == 0:
         raise ValueError("mask_dirs: expected at least one camera's mask folder")
@@ -443,12 +448,12 @@ def iter_observations(mask_dirs: Sequence, config: ObservationConfig, *, frames:
     if config.edges == "image" and (videos is None or len(videos) != C):
         raise ValueError(f"videos: edges='image' needs one video per camera ({C})")
     W, H = config.working_size
-    readers = None
-    if config.edges == "image":
+    readers: list[_FrameCursor] = []
+    if config.edges == "image" and videos is not None:  # one per camera: checked above
         readers = [_FrameCursor(v) for v in videos]
     for f in todo:
         masks = np.empty((C, H, W), dtype=np.uint8)
-        dts = np.empty((C, H, W), dtype=np.float32) if config.edges else None
+        dts = np.empty((C, H, W), dtype=np.float32)  # passed on only with config.edges
         kps = None
         for c in range(C):
             m = read_mask(files[c][f])
@@ -460,7 +465,7 @@ def iter_observations(mask_dirs: Sequence, config: ObservationConfig, *, frames:
                 grey = readers[c].get(f)
                 small = cv2.resize(grey, (W, H), interpolation=cv2.INTER_AREA)
                 dts[c] = edge_distance(small, low=config.canny_low, high=config.canny_high)
-            if keypoints is not None:
+            if keypoints is not None and mapping is not None:  # both or neither: checked above
                 tr = keypoints[c]
                 if tr.image_size is not None and tuple(tr.image_size) != size:
                     raise ValueError(f"{tr.source}: field 'image_size': {tr.image_size} but the masks in "
@@ -470,7 +475,7 @@ def iter_observations(mask_dirs: Sequence, config: ObservationConfig, *, frames:
                 if kps is None:
                     kps = np.zeros((C, len(mapping), 3))
                 kps[c] = k
-        yield f, FrameObservation(masks, dts, kps)
+        yield f, FrameObservation(masks, dts if config.edges else None, kps)
 
 
 class _FrameCursor:
@@ -480,7 +485,7 @@ class _FrameCursor:
         self.path = path
         self.it = read_video_frames(path, grey=True)
         self.next_index = 0
-        self.last = None
+        self.last: np.ndarray | None = None
 
     def get(self, frame: int) -> np.ndarray:
         if frame < self.next_index - 1:
@@ -492,6 +497,7 @@ class _FrameCursor:
             except StopIteration:
                 raise ValueError(f"{self.path}: has no frame {frame} (ends at {self.next_index - 1})") from None
             self.next_index += 1
+        assert self.last is not None  # frame >= 0 reads at least one frame after a (re)start
         return self.last
 
 
