@@ -340,8 +340,8 @@ def detect_checkerboard(image, board: Checkerboard, options: DetectionOptions | 
 def _fit(obj: np.ndarray, corners: list[np.ndarray], size: tuple[int, int], flags: int):
     objs = [obj.astype(np.float32)] * len(corners)
     imgs = [c.reshape(-1, 1, 2).astype(np.float32) for c in corners]
-    rms, K, dist, rvecs, tvecs, std_i, _std_e, per_view = cv2.calibrateCameraExtended(
-        objs, imgs, size, None, None, flags=flags, criteria=_CALIB_CRITERIA)
+    rms, K, dist, rvecs, tvecs, std_i, _std_e, per_view = cv2.calibrateCameraExtended(  # type: ignore[call-overload]
+        objs, imgs, size, None, None, flags=flags, criteria=_CALIB_CRITERIA)  # (the stubs do not allow the Nones)
     return float(rms), K, dist.reshape(-1), rvecs, tvecs, std_i.reshape(-1), per_view.reshape(-1)
 
 
@@ -446,6 +446,7 @@ def calibrate_intrinsics(images: Sequence, board: Checkerboard, *, names: Sequen
                              "all views of one camera must have the same size")
         corners[name] = detect_checkerboard(grey, board, detection)
         log.debug("%s: board %s", name, "found" if corners[name] is not None else "not found")
+    assert size is not None  # items is not empty
     return calibrate_intrinsics_from_corners(corners, board, size, options)
 
 
@@ -526,6 +527,7 @@ def extrinsics_from_board(image_or_corners, board: Checkerboard, camera: Camera,
     For a board standing upright, give ``T_WB`` (the board's axes are then not the world's).
     """
     arr = None if isinstance(image_or_corners, (str, os.PathLike)) else np.asarray(image_or_corners)
+    corners: np.ndarray | None
     if arr is not None and arr.ndim == 2 and arr.shape == (board.n_corners, 2) and arr.dtype.kind == "f":
         corners = check_vectors(arr, "corners", dim=2)
     else:

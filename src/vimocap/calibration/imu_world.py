@@ -361,7 +361,7 @@ def _relative_pairs(T: int) -> tuple[np.ndarray, np.ndarray]:
     t = np.arange(T)
     pairs = set()
     for h in {max(1, T // 3), max(1, (2 * T) // 3), 1}:
-        for a, b in zip(t, (t + h) % T):
+        for a, b in zip(t.tolist(), ((t + h) % T).tolist()):
             if a != b:
                 pairs.add((min(a, b), max(a, b)))
     p = np.array(sorted(pairs))
@@ -378,6 +378,8 @@ def estimate_R_WI_and_R_BS(R_WB, R_IS, *, weights=None, max_iter: int = 100,
     below which ``R_WI`` counts as undetermined (motion about a single axis) and ValueError is raised.
     Needs T >= 2 frames with rotations about at least two different axes across the sensors.
     """
+    if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 1):
+        raise ValueError(f"max_iter: expected a positive integer, got {max_iter!r}")
     A = _rot(R_WB, "R_WB")
     B = _rot(R_IS, "R_IS")
     if A.ndim == 3:
@@ -415,6 +417,7 @@ def estimate_R_WI_and_R_BS(R_WB, R_IS, *, weights=None, max_iter: int = 100,
         X, Y = X_new, Y_new
         if dY < _ALT_TOL and dX < _ALT_TOL:
             break
+    assert X is not None  # max_iter >= 1
     res = _angle_deg(A @ X[None], Y @ B)
     mask = w > 0
     rms = float(np.sqrt(np.mean(res[mask] ** 2)))

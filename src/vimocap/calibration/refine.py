@@ -174,17 +174,17 @@ def refine_camera_rotations(cameras: Sequence[Camera], keypoints, *, min_confide
     cams = list(cameras)
     if len(cams) < 3:
         raise ValueError(f"cameras: expected at least 3 (each is checked against two others), got {len(cams)}")
-    for i, c in enumerate(cams):
-        if not isinstance(c, Camera):
-            raise ValueError(f"cameras[{i}]: expected a Camera, got {type(c).__name__}")
+    for i, cam in enumerate(cams):
+        if not isinstance(cam, Camera):
+            raise ValueError(f"cameras[{i}]: expected a Camera, got {type(cam).__name__}")
     if not (isinstance(rounds, int) and rounds >= 1):
         raise ValueError(f"rounds: expected an integer >= 1, got {rounds!r}")
     if not (math.isfinite(max_correction_deg) and max_correction_deg > 0):
         raise ValueError(f"max_correction_deg: expected a positive angle, got {max_correction_deg!r}")
     uv = _observations(_check_keypoints(cams, keypoints), min_confidence)
-    names = [c.name for c in cams]
+    names = [cam.name for cam in cams]
     if consistency_px is None:
-        consistency_px = 0.02 * max(max(c.width, c.height) for c in cams)
+        consistency_px = 0.02 * max(max(cam.width, cam.height) for cam in cams)
     before = _loo_distances(cams, uv, uv, consistency_px)
     total = [np.eye(3) for _ in cams]
     counts = [int(e.size) for e in before]

@@ -153,7 +153,7 @@ def _read_pyav(p: Path, name: str, stream: int) -> AudioTrack:
         chunks: list[tuple[float | None, np.ndarray]] = []
         try:
             for frame in container.decode(st):
-                t = None if frame.pts is None else float(frame.pts * frame.time_base)
+                t = None if frame.pts is None or frame.time_base is None else float(frame.pts * frame.time_base)
                 chunks.append((t, _frame_to_mono(frame)))
                 if frame.sample_rate and float(frame.sample_rate) != rate:
                     raise ValueError(f"{name}: sample rate changes inside the stream ({rate} -> {frame.sample_rate} Hz)")

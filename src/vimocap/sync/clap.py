@@ -182,13 +182,14 @@ def match_claps(audio_times, imu_times, *, propagation_delay=0.0, tolerance: flo
         j = np.argmin(d, axis=1)
         ok = d[np.arange(ta.size), j] <= tolerance
         # one IMU clap per audio clap
-        used = {}
+        used: dict = {}  # IMU clap -> audio clap
         for i in np.flatnonzero(ok):
             if j[i] not in used or d[i, j[i]] < d[used[j[i]], j[i]]:
                 used[j[i]] = i
         score = (len(used), -sum(d[i, jj] for jj, i in used.items()))
         if best is None or score > best[0]:
             best = (score, used)
+    assert best is not None  # ta and ti are not empty
     used = best[1]
     if not used:
         raise ValueError("audio_times, imu_times: no clap matches within the tolerance")

@@ -73,7 +73,7 @@ def _connected(n: int, edges, ref: int) -> np.ndarray:
     seen = np.zeros(n, bool)
     seen[ref] = True
     stack = [ref]
-    adj = [[] for _ in range(n)]
+    adj: list[list[int]] = [[] for _ in range(n)]
     for i, j in edges:
         adj[i].append(j)
         adj[j].append(i)

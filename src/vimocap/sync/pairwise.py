@@ -401,7 +401,8 @@ def _warped(spline: np.ndarray, starts: np.ndarray, n: int, drift: float) -> np.
     return map_coordinates(spline, [pos.ravel()], order=3, mode="constant", prefilter=False).reshape(starts.shape[0], n)
 
 
-def pair_offset(a: AudioTrack, b: AudioTrack, options: PairOptions | None = None) -> PairResult:
+def pair_offset(a: AudioTrack | PreparedTrack, b: AudioTrack | PreparedTrack,
+                options: PairOptions | None = None) -> PairResult:
     """Offset and drift of track ``b`` on ``a``'s timeline (same rate; see the module's convention).
 
     A pair with no reliable match (silence, unrelated sounds, no overlap) has ``confidence``
@@ -479,7 +480,7 @@ def _fine(pa: PreparedTrack, pb: PreparedTrack, method: str, lag_c: float, t_c: 
     try_drift = opt.drift and overlap >= 6.0
     starts, n_win = _window_layout(ov0, ov1, rate, opt, min_windows=6 if try_drift else 1)
     tc = (starts + 0.5 * n_win) / rate
-    kw = dict(weighting=opt.fine_weighting, beta=opt.beta, band=pa.band, smooth_hz=30.0,
+    kw: dict = dict(weighting=opt.fine_weighting, beta=opt.beta, band=pa.band, smooth_hz=30.0,
               fade_len=max(1, int(0.005 * rate)), exclude=min(0.001, 0.5 * margin / rate), single=_SINGLE)
     pred = np.full(starts.shape[0], lag_c * rate)
     g1 = WindowedGCC(ya, _cut(yb, starts, n_win), starts, pred, margin, rate, **kw)

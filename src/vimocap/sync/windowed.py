@@ -131,7 +131,7 @@ class WindowedGCC:
         self.Gs = self.W * Rs
         self.nfft, self.margin, self.rate, self.K, self.n = nfft, margin, rate, K, n
         self.ex = int(np.ceil(exclude * rate))
-        self._rs = None
+        self._rs: np.ndarray | None = None  # the summed correlation, made on first use
         self._parts = (Rs, paa, pbb, mask, beta, smooth_hz)
 
     def sum_correlation(self, weighting: str | None = None) -> np.ndarray:
@@ -145,9 +145,12 @@ class WindowedGCC:
             Rs, paa, pbb, mask, beta, smooth_hz = self._parts
             W = _weights(Rs, paa, pbb, self.nfft, self.rate, mask, weighting, beta, smooth_hz, self.margin)
             return irfft(W * Rs, self.nfft)[: 2 * self.margin + 1]
+        return self._summed()[: 2 * self.margin + 1]
+
+    def _summed(self) -> np.ndarray:
         if self._rs is None:
             self._rs = irfft(self.Gs, self.nfft)
-        return self._rs[: 2 * self.margin + 1]
+        return self._rs
 
     def sum_peak(self, index: int | None = None) -> tuple[float, float]:
         """(residual lag, samples, relative to the predictions; PSR) of the summed correlation.
@@ -159,7 +162,7 @@ class WindowedGCC:
         if not np.any(v != 0):
             return float("nan"), 0.0
         i = int(np.argmax(v)) if index is None else int(index)
-        rs = self._rs
+        rs = self._summed()
         rot = self.Gs * np.exp(2j * np.pi * self._kk * (i / self.nfft))
         d = newton_refine_batch(rot[None, :], self.nfft, [rs[(i - 1) % self.nfft]], [rs[i]], [rs[i + 1]])[0]
         psr = float(peak_to_sidelobe(v[None, :], np.array([i]), self.ex)[0])

@@ -240,7 +240,7 @@ def _plain(value):
 def _streams(seed: int, n_cameras: int) -> dict:
     ss = np.random.SeedSequence(int(seed))
     kids = ss.spawn(len(_STREAMS))
-    out = {name: np.random.default_rng(k) for name, k in zip(_STREAMS, kids)}
+    out: dict = {name: np.random.default_rng(k) for name, k in zip(_STREAMS, kids)}  # and "camera": a list
     out["camera"] = [np.random.default_rng(k) for k in kids[-1].spawn(n_cameras)]
     return out
 
@@ -411,7 +411,7 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
     # ---------------------------------------------------------------- rig
     t0 = clock()
     body_pts = joint_positions(model, scene.poses_at(probe_t))
-    if human:  # keep the person's own head top and feet in view too
+    if retarget is not None:  # human: keep the person's own head top and feet in view too
         body_pts = np.concatenate([body_pts, retarget.mesh_joints(retarget.pose(scene.poses_at(probe_t)))], axis=1)
     rig = make_rig(rig_cfg, body_pts, rs["rig"])
     cams = list(rig.cameras)
@@ -422,7 +422,7 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
     t0 = clock()
     nominal, true = make_placements(model, imu_cfg.mounting_jitter_deg, rs["placement"])
     skin_info = None
-    if human:
+    if retarget is not None:  # human
         from vimocap.synth.skin_imus import place_on_skin, simulate_skin_imus
 
         skin = place_on_skin(retarget, true)
@@ -464,9 +464,9 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
     if human:
         from vimocap.synth.human import HumanFrameRenderer, make_human_appearance
 
-        appearance = make_human_appearance(rs["scene"])
+        human_look = make_human_appearance(rs["scene"])
     else:
-        appearance = make_appearance(model, rs["scene"])
+        capsule_look = make_appearance(model, rs["scene"])
     outdoor_info = None
     if cfg.setting == "outdoor":
         from vimocap.synth.outdoor import cloud_cover, make_outdoor_view, sun_direction
@@ -476,7 +476,7 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
         oc = cfg.outdoor
         sun = sun_direction(g_out)
         cloud_seed = int(g_out.integers(0, 2 ** 63))
-        scene_cfg = dataclasses.replace(cfg.scene, light_W=tuple(float(v) for v in sun))
+        scene_cfg = dataclasses.replace(cfg.scene, light_W=(float(sun[0]), float(sun[1]), float(sun[2])))
         cam_dist = max(float(np.linalg.norm(c.center_W[:2] - rig.target_W[:2])) for c in cams)
         passer = None
         outdoor_info = {"sun_W": [float(v) for v in sun], "tree_line_radius_m": 0.0}
@@ -539,18 +539,19 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
             lighting = make_lighting(scene_t, scene_light(scene_t, cfg.scene, np.random.default_rng(light_seed)),
                                      cfg.scene, gk)
             if cfg.setting == "outdoor":
+                assert retarget is not None  # outdoor is for body="human" only
                 cover = cloud_cover(scene_t, oc, np.random.default_rng(cloud_seed))
                 lighting = dataclasses.replace(lighting, gain=lighting.gain * (1.0 - oc.cloud_dim * cover)[:, None])
-                renderer = HumanFrameRenderer(retarget, cam, bg, appearance, scene_cfg, gk, garment=cfg.garment,
+                renderer = HumanFrameRenderer(retarget, cam, bg, human_look, scene_cfg, gk, garment=cfg.garment,
                                               blur_samples=cfg.motion_blur, shutter=cfg.shutter, outdoor=view,
                                               passer_by=passer)
                 frames = renderer.render(scene_t, scene.poses_at, lighting, fps, oc.shadow_strength * (1.0 - cover))
-            elif human:
-                renderer = HumanFrameRenderer(retarget, cam, bg, appearance, cfg.scene, gk, garment=cfg.garment,
+            elif retarget is not None:  # human
+                renderer = HumanFrameRenderer(retarget, cam, bg, human_look, cfg.scene, gk, garment=cfg.garment,
                                               blur_samples=cfg.motion_blur, shutter=cfg.shutter)
                 frames = renderer.render(scene_t, scene.poses_at, lighting, fps)
             else:
-                frames = FrameRenderer(model, cam, bg, appearance, cfg.scene, gk).render(poses, lighting)
+                frames = FrameRenderer(model, cam, bg, capsule_look, cfg.scene, gk).render(poses, lighting)
             mask_dir = masks_root / cam.name
             mask_dir.mkdir()
             with VideoWriter(root / "videos" / f"{cam.name}.mp4", cam.width, cam.height, fps, samples,
@@ -561,7 +562,7 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
                     bar.update(1)
             t_render += clock() - tr
             cam_truth[cam.name] = (scene_t, poses)
-            if human:  # noise-free detections of the person's own joints, as ground truth
+            if retarget is not None:  # human: noise-free detections of the person's own joints, as ground truth
                 from vimocap.synth.detections import coco_detections_from_points, write_coco_detections
                 from vimocap.synth.retarget import COCO_FROM_MESH, MESH_JOINTS
 
@@ -616,7 +617,7 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
     arrays["q_IS_true_wxyz"] = clean.q_IS_wxyz
     arrays["acc_true"] = clean.acc_S
     arrays["gyr_true"] = clean.gyr_S
-    if human:
+    if retarget is not None and skin_info is not None:  # human
         from vimocap.synth.retarget import MESH_JOINTS, MESH_TO_TRACKER_JOINTS
 
         # the IMU clock drifts: sample k was taken at skin_info["scene_times"][k]
@@ -661,7 +662,7 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
         "config": _plain(cfg),
         "arrays": "truth.npz",
     }
-    if human:
+    if retarget is not None and skin_info is not None:  # human
         mh = retarget.human
         summary["body"] = {
             "kind": "human", "person": int(mh.person), "name": mh.name, "height_m": float(mh.height_m),
@@ -683,7 +684,7 @@ def _build(cfg: SynthConfig, root: Path, progress: bool, timings: dict) -> Sessi
     timings["ground_truth"] = clock() - t0
 
     # ---------------------------------------------------------------- session.toml
-    if human:  # no masks, keypoints or model: what a real capture has
+    if retarget is not None:  # human: no masks, keypoints or model: what a real capture has
         cam_entries = tuple(CameraEntry(c.name, f"videos/{c.name}.mp4", "calibration/cameras.toml", fps)
                             for c in cams)
         subject = Subject(height=round(float(retarget.human.height_m), 4))

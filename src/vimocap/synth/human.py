@@ -24,6 +24,7 @@ Convention: frames RGB (H, W, 3) uint8, masks (H, W) uint8 0/255; ``W`` Z-up, me
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -165,7 +166,7 @@ class PasserBy:
     ``poses_at(t)`` (its poses at scene times), ``appearance``."""
 
     retarget: HumanRetarget
-    poses_at: object
+    poses_at: Callable[[np.ndarray], np.ndarray]
     appearance: HumanAppearance
 
 
@@ -328,9 +329,9 @@ class HumanFrameRenderer:
                              pat if S == 1 else self._zero_noise, dv if S == 1 else 0, du if S == 1 else 0,
                              frame, mask)
                     cover += (r.triangle >= 0) & (r.triangle < self._n_subject_tri)
-                    if S > 1:
+                    if acc is not None:  # S > 1
                         acc += frame
-                if S > 1:
+                if acc is not None:
                     acc /= S
                     acc += pat[dv:dv + H, du:du + W].astype(np.float32)
                     np.clip(np.round(acc), 0, 255, out=acc)

@@ -169,7 +169,7 @@ def make_outdoor_view(cam: Camera, config: OutdoorConfig, radius: float, centre_
     hit_cyl = np.isfinite(t_cyl) & (P_cyl[:, 2] >= 0) & (P_cyl[:, 2] <= top) & (t_cyl < t_ground)
     ground = np.isfinite(t_ground) & ~hit_cyl
     sky = ~hit_cyl & ~ground
-    img = np.zeros((H * W, 3), dtype=np.float32)
+    img: np.ndarray = np.zeros((H * W, 3), dtype=np.float32)
     lit = np.float32(ambient + (1.0 - ambient) * max(sun[2], 0.0))
 
     # ground: paving near the centre, grass beyond

@@ -22,6 +22,7 @@ import math
 import os
 from fractions import Fraction
 from pathlib import Path
+from typing import Any
 
 import av
 import cv2
@@ -72,7 +73,8 @@ class VideoWriter:
         self.width, self.height = int(width), int(height)
         self.rate = _fps_fraction(float(fps))
         self.codec = video_codec()
-        self._container = av.open(str(self.path), mode="w")
+        # Any: PyAV's stubs tell stream kinds apart by codec-name literals, and ours are picked at run time
+        self._container: Any = av.open(str(self.path), mode="w")
         try:
             vs = self._container.add_stream(self.codec, rate=self.rate)
             vs.width, vs.height = self.width, self.height
@@ -113,7 +115,7 @@ class VideoWriter:
         return self._n
 
     def _write_audio_until(self, n_samples: int) -> None:
-        if self._as is None:
+        if self._as is None or self._audio is None:
             return
         end = min(n_samples, len(self._audio))
         while self._audio_pos + _AUDIO_CHUNK <= end or (end == len(self._audio) and self._audio_pos < end):
@@ -153,7 +155,7 @@ class VideoWriter:
         try:
             for packet in self._vs.encode(None):
                 self._container.mux(packet)
-            if self._as is not None:
+            if self._as is not None and self._audio is not None:
                 self._write_audio_until(len(self._audio))
                 for packet in self._as.encode(None):
                     self._container.mux(packet)
