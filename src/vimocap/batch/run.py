@@ -38,7 +38,8 @@ def plan_batch(sessions, out) -> list[tuple[Path, Path]]:
     if not sessions:
         raise ValueError("sessions: expected one or more session folders, got none")
     out = Path(out).resolve()
-    plan, seen = [], {}
+    plan = []
+    seen: dict[str, str] = {}  # folder name -> session as given
     for s in sessions:
         folder = Path(s).resolve()
         name = folder.name

@@ -100,7 +100,8 @@ def _cap_threads(threads: int) -> None:
     import cv2
     import numba
 
-    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    # NUMBA_NUM_THREADS is set on numba.config at import, from the environment: the stubs cannot see it
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))  # type: ignore[attr-defined]
     cv2.setNumThreads(threads)
 
 

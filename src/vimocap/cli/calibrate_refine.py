@@ -145,6 +145,7 @@ def _run_session(args, folder: Path) -> int:
     if args.keypoints or args.names:
         raise ValueError("--keypoints / --names: a session names its cameras' keypoint files itself")
     session = load_session(folder)
+    assert session.folder is not None  # load_session sets it
     missing = [c.name for c in session.cameras if c.keypoints is None]
     if missing:
         raise ValueError(f"{folder}: cameras {missing} have no 'keypoints' file in session.toml")
@@ -157,7 +158,7 @@ def _run_session(args, folder: Path) -> int:
         raise ValueError(f"--out: {out} exists (pass --overwrite to replace it)")
     cams = load_cameras(session)  # the current calibration ([calibration] cameras, else the entries' files)
     names = [c.name for c in session.cameras]
-    tracks = _tracks(cams, names, [session.path(c.keypoints) for c in session.cameras])
+    tracks = _tracks(cams, names, [session.path(c.keypoints) for c in session.cameras if c.keypoints is not None])
     # the cameras' frames at the same instants, from [sync] (cameras are not genlocked: each view
     # contributes its nearest frame)
     inputs = load_inputs(session, InputConfig(step=args.step, need_imus=False, keypoints=False, edges=None))

@@ -37,6 +37,7 @@ def run(args) -> int:
 
     config = ViewConfig(images=args.images, every=args.every, image_width=args.image_width)
     result = load_result(args.result)
+    assert result.folder is not None  # load_result sets it
     out = Path(args.out) if args.out else Path(result.folder) / DEFAULT_NAME
     try:
         path = write_recording(result, out, config)

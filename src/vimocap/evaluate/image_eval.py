@@ -84,8 +84,8 @@ def image_agreement(result, session=None) -> dict | None:
 
         mapping = keypoint_mapping(mapping.format, model, feet=False)
     wanted: dict[int, list[int]] = {}
-    for i in np.flatnonzero(on):
-        wanted.setdefault(int(pos[i]), []).append(int(i))
+    for k in np.flatnonzero(on):
+        wanted.setdefault(int(pos[k]), []).append(int(k))
     for frame in sorted(wanted):
         obs = next(iter(inputs.observations(frame, frame + 1)))  # mask files: read only the frames wanted
         for i in wanted[frame]:

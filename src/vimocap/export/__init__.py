@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import inspect
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 from vimocap.export._common import Timeline, as_result, uniform_timeline
@@ -40,7 +41,7 @@ __all__ = [
 ]
 
 #: Format name -> (exporter, file extension).
-_EXPORTERS = {
+_EXPORTERS: dict[str, tuple[Callable[..., Path], str]] = {
     "bvh": (export_bvh, ".bvh"),
     "mot": (export_mot, ".mot"),
     "sto": (export_sto, ".sto"),

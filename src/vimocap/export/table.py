@@ -85,7 +85,7 @@ def export_npz(result, path: str | os.PathLike) -> Path:
 
     res = as_result(result)
     p = check_output_path(path)
-    arrays = {k: np.asarray(v) for k, v in res.arrays.items()}
+    arrays: dict = {k: np.asarray(v) for k, v in res.arrays.items()}  # (dict: savez's **kwds)
     arrays["model_toml"] = np.array(model_to_toml(res.model))
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)

@@ -121,7 +121,7 @@ def subject_mask(mask: np.ndarray, box: tuple[int, int, int, int] | None,
         if len(keep) <= 8:
             m = np.zeros_like(m)
             for k in keep:
-                m |= cv2.compare(labels, k, cv2.CMP_EQ) // 255
+                m |= cv2.compare(labels, k, cv2.CMP_EQ) // 255  # type: ignore[call-overload]  # stubs lack scalar src2
         else:
             lut = np.zeros(n, np.uint8)
             lut[keep] = 1

@@ -180,6 +180,7 @@ class MediaPipePose:
             lm = res.pose_landmarks.landmark
             kp = np.array([[p.x * W - 0.5, p.y * H - 0.5, p.visibility] for p in lm], dtype=np.float64)
         seg = res.segmentation_mask
+        prob: np.ndarray
         if seg is None or res.pose_landmarks is None:
             prob = np.zeros((H, W), dtype=np.float32)
         else:

@@ -250,7 +250,8 @@ def _sync(session, truth, config: ReportConfig) -> str:
         return H.section("sync", "Synchronisation",
                          [H.note(f"The session has no [sync] section: run 'vimocap sync {session.folder}'.")])
     details = dict(sync.details)
-    conf = details.get("confidence") if isinstance(details.get("confidence"), Mapping) else {}
+    conf = details.get("confidence")
+    conf = conf if isinstance(conf, Mapping) else {}
     true_off = {}
     if truth is not None and "camera_names" in truth and "camera_offsets" in truth:
         true_off = {str(n): float(o) for n, o in zip(truth["camera_names"], truth["camera_offsets"])}
@@ -456,17 +457,17 @@ def _angles(entries: Sequence[_Entry], truth) -> str:
             for n in wanted:
                 if n not in truth_s.values:
                     continue
-                r = [n]
+                row: list = [n]
                 for e, s in zip(entries, series):
                     res = e.result
                     fi = res.arrays["frame_index"]
                     if n not in s.values or res.frames == 0 or fi.min() < 0 or fi.max() >= len(truth["poses_ref"]):
-                        r.append(None)
+                        row.append(None)
                         continue
                     t = truth["poses_ref"][fi, tdofs.index(n)]  # radians
                     d = np.angle(np.exp(1j * (np.deg2rad(s.values[n]) - t)))
-                    r.append(float(np.rad2deg(np.sqrt(np.mean(d ** 2)))))
-                err_rows.append(r)
+                    row.append(float(np.rad2deg(np.sqrt(np.mean(d ** 2)))))
+                err_rows.append(row)
         else:
             log.warning("frame_index outside the ground truth's frames: no truth in the joint-angle plots")
     body = [H.image(F.joint_angles(series, truth_s, layout, title="joint angles (right | left)"),

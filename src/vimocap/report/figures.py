@@ -159,7 +159,8 @@ def joint_angles(series: Sequence[Series], truth: Series | None, layout: Sequenc
                 ax.set_ylabel("deg", fontsize=9)
             if r == rows - 1:
                 ax.set_xlabel("time, s", fontsize=9)
-    handles, labels = [], []
+    handles: list = []
+    labels: list[str] = []
     for ax in axes.flat:
         h, lab = ax.get_legend_handles_labels()
         if len(lab) > len(labels):

@@ -94,7 +94,8 @@ def _label(img: np.ndarray, text: str) -> None:
     cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 1, cv2.LINE_AA)
 
 
-def overlay_images(session, cameras, results: Sequence, tracked: Sequence[int], *, width: int = 320) -> list[Overlay]:
+def overlay_images(session, cameras, results: Sequence, tracked: Sequence[int] | np.ndarray, *,
+                   width: int = 320) -> list[Overlay]:
     """One :class:`Overlay` per camera of ``session`` (``cameras``: its full-resolution
     :class:`~vimocap.vision.Camera` list, same order) for the tracked frames ``tracked`` of
     ``results[0]``; the other results' outlines (the comparison, matched by time) are drawn too.

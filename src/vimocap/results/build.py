@@ -69,6 +69,7 @@ def truth_result(session_folder, *, mode: str = "hybrid") -> TrackingResult:
     from vimocap.session.io import load_session, load_subject_model
 
     session = load_session(session_folder)
+    assert session.folder is not None  # load_session sets it
     if session.ground_truth is None:
         raise ValueError(f"{session.folder}: the session has no [ground_truth] (only synthetic sessions do)")
     model = load_subject_model(session)

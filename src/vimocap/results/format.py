@@ -234,7 +234,8 @@ def save_result(result: TrackingResult, folder) -> Path:
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
     buf = io.BytesIO()
-    np.savez_compressed(buf, **{k: np.asarray(v) for k, v in result.arrays.items()})
+    arrays: dict = {k: np.asarray(v) for k, v in result.arrays.items()}  # (dict: savez's **kwds)
+    np.savez_compressed(buf, **arrays)
     write_atomic_bytes(out / ARRAYS_FILE, buf.getvalue())
     write_atomic_bytes(out / MODEL_FILE, model_to_toml(result.model).encode("utf-8"))
     doc = {

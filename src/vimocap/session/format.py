@@ -262,7 +262,7 @@ class ImuEntry:
             (other.name, other.segment, other.data, other.role, other.format, other.column) and \
             same(self.R_BS, other.R_BS) and same(self.position_B, other.position_B)
 
-    __hash__ = None  # mutable-looking arrays: not hashable
+    __hash__ = None  # type: ignore[assignment]  # mutable-looking arrays: not hashable (mypy flags the idiom)
 
     def placement(self) -> ImuPlacement:
         """The nominal :class:`~vimocap.sensors.ImuPlacement` (ValueError if R_BS or position_B is unknown)."""
@@ -360,7 +360,7 @@ class CalibrationResults:
                 and all(np.array_equal(self.R_BS[k], other.R_BS[k]) for k in self.R_BS)
                 and (self.cameras, self.method, dict(self.details)) == (other.cameras, other.method, dict(other.details)))
 
-    __hash__ = None
+    __hash__ = None  # type: ignore[assignment]  # not hashable (mypy flags the idiom)
 
 
 @dataclass(frozen=True)
@@ -409,11 +409,11 @@ class Session:
         for what, typ in (("rates", Rates), ("subject", Subject), ("imu_files", ImuFiles)):
             if not isinstance(getattr(self, what), typ):
                 raise ValueError(f"{what}: expected a {typ.__name__}, got {type(getattr(self, what)).__name__}")
-        for what, typ in (("sync", SyncResults), ("calibration", CalibrationResults),
-                          ("ground_truth", GroundTruthFiles)):
+        for what, opt_typ in (("sync", SyncResults), ("calibration", CalibrationResults),
+                              ("ground_truth", GroundTruthFiles)):
             v = getattr(self, what)
-            if v is not None and not isinstance(v, typ):
-                raise ValueError(f"{what}: expected a {typ.__name__} or None, got {type(v).__name__}")
+            if v is not None and not isinstance(v, opt_typ):
+                raise ValueError(f"{what}: expected a {opt_typ.__name__} or None, got {type(v).__name__}")
         cam_names = [c.name for c in cams]
         imu_names = [i.name for i in imus]
         if self.sync is not None:
@@ -455,7 +455,7 @@ class Session:
         return all(getattr(self, f.name) == getattr(other, f.name)
                    for f in dataclasses.fields(self) if f.name != "folder")
 
-    __hash__ = None
+    __hash__ = None  # type: ignore[assignment]  # not hashable (mypy flags the idiom)
 
     # ------------------------------------------------------------------ lookups
     @property

@@ -27,11 +27,13 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from vimocap.body.model import BodyModel
 from vimocap.geometry.quaternions import quat_to_matrix, resample_quaternions
 from vimocap.session.format import Session
 from vimocap.session.io import load_cameras, load_session, load_subject_model
 from vimocap.session.timing import camera_frame_numbers
 from vimocap.vision.keypoint_swaps import correct_left_right_swaps
+from vimocap.vision.keypoints import KeypointMapping
 from vimocap.vision.camera import calibration_warnings
 from vimocap.vision.energy import FrameObservation
 from vimocap.vision.observations import (
@@ -142,7 +144,7 @@ class _CameraSource:
     name: str
     count: int
     size: tuple[int, int]
-    files: dict[int, object] | None
+    files: dict | None  # frame number -> mask file
     video: object | None
 
     def reader(self) -> _MaskReader:
@@ -155,13 +157,15 @@ class _MaskReader:
     def __init__(self, src: _CameraSource) -> None:
         self.src = src
         self.bg = None if src.files is not None else background_masks(read_video_frames(src.video), BackgroundConfig())
-        self.next_index, self.last = 0, None
+        self.next_index = 0
+        self.last: np.ndarray | None = None
 
     def get(self, n: int) -> np.ndarray:
         if self.src.files is not None:
             if n not in self.src.files:
                 raise ValueError(f"camera {self.src.name!r}: no mask file for frame {n}")
             return read_mask(self.src.files[n])
+        assert self.bg is not None  # no mask files: the video's background masks
         if n < self.next_index - 1:
             raise ValueError(f"camera {self.src.name!r}: background masks are read forward only (frame {n} after "
                              f"{self.next_index - 1})")
@@ -171,6 +175,7 @@ class _MaskReader:
             except StopIteration:
                 raise ValueError(f"{self.src.video}: has no frame {n}") from None
             self.next_index += 1
+        assert self.last is not None  # n >= 0 reads at least one frame
         return self.last
 
 
@@ -185,7 +190,7 @@ class SessionInputs:
     per camera where its video sits on the calibrated sensor ("left" or "center")."""
 
     session: Session
-    model: object
+    model: BodyModel
     cameras: list
     config: InputConfig
     frame_times: np.ndarray
@@ -198,7 +203,7 @@ class SessionInputs:
     R_IS: np.ndarray | None
     R_WI: np.ndarray
     sources: list[_CameraSource]
-    keypoint_mapping: object = None
+    keypoint_mapping: KeypointMapping | None = None
     keypoint_tracks: list | None = None
     alignment: list | None = None
 
@@ -225,7 +230,7 @@ class SessionInputs:
         W, H = self.cameras[0].size
         for i in range(start, self.frames if stop is None else min(stop, self.frames)):
             masks = np.empty((len(readers), H, W), dtype=np.uint8)
-            dts = np.empty((len(readers), H, W), dtype=np.float32) if self.config.edges else None
+            dts = np.empty((len(readers), H, W), dtype=np.float32)  # passed on only with config.edges
             for c, rd in enumerate(readers):
                 # no blob filtering here: a capsule body's silhouette is several blobs (head, arms apart from
                 # the trunk), and background masks keep their largest blob at full resolution already
@@ -233,10 +238,10 @@ class SessionInputs:
                 if videos is not None:
                     grey = videos[c].get(int(self.camera_frames[i, c]))
                     dts[c] = edge_distance(cv2.resize(grey, (W, H), interpolation=cv2.INTER_AREA))
-                elif dts is not None:
+                elif self.config.edges:
                     dts[c] = edge_distance(masks[c])
             kps = None
-            if self.keypoint_tracks is not None:
+            if self.keypoint_tracks is not None and self.keypoint_mapping is not None:  # set together
                 from vimocap.vision.keypoints import to_working_pixels
 
                 kps = np.zeros((len(readers), len(self.keypoint_mapping), 3))
@@ -250,7 +255,7 @@ class SessionInputs:
                     # stretches of the Pose2Sim demo's cam02); the views' agreement undoes it
                     kps = correct_left_right_swaps(self.cameras, kps, self.keypoint_mapping.names,
                                                    min_confidence=self.config.keypoint_min_confidence)[0]
-            yield FrameObservation(masks, dts, kps)
+            yield FrameObservation(masks, dts if self.config.edges else None, kps)
 
 
 #: Frames by which a video's frame count (container metadata, an estimate for some containers) may
@@ -288,13 +293,14 @@ def _check_masks(session: Session, sources: list, cam_frames: np.ndarray) -> Non
 def _sources(session: Session, mode: str) -> list[_CameraSource]:
     out = []
     for cam in session.cameras:
-        use_files = cam.masks is not None and mode in ("auto", "files")
         if mode == "files" and cam.masks is None:
             raise ValueError(f"camera {cam.name!r}: masks='files' but the session gives no 'masks' folder")
-        if use_files:
+        if cam.masks is not None and mode in ("auto", "files"):
             files = {}
             for p in mask_files(session.path(cam.masks)):
-                files[int(re.search(r"(\d+)$", p.stem).group(1))] = p
+                m = re.search(r"(\d+)$", p.stem)
+                if m is not None:  # always: mask_files checks the names
+                    files[int(m.group(1))] = p
             first = read_mask(next(iter(files.values())))
             size = (first.shape[1], first.shape[0])
             count = max(files) + 1
@@ -365,9 +371,11 @@ def load_inputs(folder_or_session, config: InputConfig = InputConfig()) -> Sessi
         if len(names) > 1:
             raise ValueError(f"{session.folder}: the session has no [sync] section: run 'vimocap sync "
                              f"{session.folder}' first")
-        ref, offsets, drifts, imu_offset = names[0], {names[0]: 0.0}, {}, None
+        ref, offsets, imu_offset = names[0], {names[0]: 0.0}, None
+        drifts: dict[str, float] = {}
     else:
-        ref, offsets, drifts = session.sync.reference, session.sync.camera_offsets, session.sync.camera_drifts
+        ref = session.sync.reference
+        offsets, drifts = dict(session.sync.camera_offsets), dict(session.sync.camera_drifts)
         imu_offset = session.sync.imu_offset
     use_imus = config.need_imus and len(session.imus) > 0
     if use_imus and imu_offset is None:
@@ -415,7 +423,7 @@ def load_inputs(folder_or_session, config: InputConfig = InputConfig()) -> Sessi
     if config.keypoints and all(c.keypoints is not None for c in session.cameras):
         from vimocap.vision.keypoints import keypoint_mapping, read_keypoints
 
-        tracks = [read_keypoints(session.path(c.keypoints)) for c in session.cameras]
+        tracks = [read_keypoints(session.path(c.keypoints)) for c in session.cameras if c.keypoints is not None]
         for c, tr, src in zip(session.cameras, tracks, sources):
             _check_keypoint_frames(session, c, tr, src)
         formats = {t.format for t in tracks}

@@ -215,21 +215,21 @@ def session_from_dict(doc: Mapping, source: str = "<session>", folder: Path | No
         imus.append(_construct(ImuEntry, w, **t))
 
     sync = None
-    t = _table(doc, "sync", where, _SYNC_KEYS)
-    if t is not None:
-        _require(t, "reference", f"{where}: [sync]")
-        _require(t, "camera_offsets", f"{where}: [sync]")
-        sync = _construct(SyncResults, f"{where}: [sync]", **t)
+    tab = _table(doc, "sync", where, _SYNC_KEYS)
+    if tab is not None:
+        _require(tab, "reference", f"{where}: [sync]")
+        _require(tab, "camera_offsets", f"{where}: [sync]")
+        sync = _construct(SyncResults, f"{where}: [sync]", **tab)
     calibration = None
-    t = _table(doc, "calibration", where, _CALIB_KEYS)
-    if t is not None:
-        calibration = _construct(CalibrationResults, f"{where}: [calibration]", **t)
+    tab = _table(doc, "calibration", where, _CALIB_KEYS)
+    if tab is not None:
+        calibration = _construct(CalibrationResults, f"{where}: [calibration]", **tab)
     gt = None
-    t = _table(doc, "ground_truth", where, _GT_KEYS)
-    if t is not None:
-        _require(t, "summary", f"{where}: [ground_truth]")
-        _require(t, "arrays", f"{where}: [ground_truth]")
-        gt = _construct(GroundTruthFiles, f"{where}: [ground_truth]", **t)
+    tab = _table(doc, "ground_truth", where, _GT_KEYS)
+    if tab is not None:
+        _require(tab, "summary", f"{where}: [ground_truth]")
+        _require(tab, "arrays", f"{where}: [ground_truth]")
+        gt = _construct(GroundTruthFiles, f"{where}: [ground_truth]", **tab)
     meta = doc.get("metadata", {})
     if not isinstance(meta, dict):
         raise ValueError(f"{where}: field 'metadata': expected a table, got {meta!r}")

@@ -29,7 +29,7 @@ import logging
 import math
 from collections.abc import Callable
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -37,6 +37,9 @@ from vimocap.calibration.imu_world import estimate_R_BS, tilt_from_gravity
 from vimocap.geometry.euler import rot_z
 from vimocap.session.format import CalibrationResults
 from vimocap.session.io import load_session, update_calibration
+
+if TYPE_CHECKING:  # imported where used: the tracking stack is heavy to load
+    from vimocap.manifold.split import ManifoldSplit
 
 log = logging.getLogger(__name__)
 
@@ -97,7 +100,7 @@ class _HeadingSearch(NamedTuple):
     energies: Callable
     starts: dict
     obs: dict
-    split: object
+    split: ManifoldSplit
 
 
 def _heading_search(inputs, frames: int, rng, video_start: bool = False) -> _HeadingSearch:
@@ -233,7 +236,7 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
     total = Ec.sum(axis=0) / len(pick)
     margin = float(total[far].min() - Ef.sum(axis=0).min() / len(pick))
     R_WI = rot_z(heading) @ tilt
-    details = {
+    details: dict[str, object] = {
         "heading_deg": math.degrees(heading),
         "heading_frames": len(pick),
         "heading_spread_deg": float(np.sqrt(np.mean((per_frame - math.degrees(heading)) ** 2))),

@@ -167,7 +167,8 @@ def cameras_to_detect(session: Session) -> list[str]:
 def _read_state(path: Path) -> tuple[list[dict], dict | None]:
     """The frame records of a camera's state file and its ``done`` record (None while unfinished);
     a torn last line (a kill mid-write) is dropped."""
-    frames, done = [], None
+    frames: list[dict] = []
+    done = None
     if not path.is_file():
         return frames, done
     for line in path.read_text(encoding="utf-8").splitlines():
@@ -416,8 +417,8 @@ def _across_cameras(session: Session, names: list[str], tracks: dict[str, np.nda
     align = ["left"] * len(names)
     if any(tuple(sizes[n]) != cams_all[n].size for n in names):
         sample = frames[:: max(1, frames.shape[0] // 10)]
-        kp = [np.stack([tracks[n][f[c]] for c, n in enumerate(names)]) for f in sample]
-        align, _ = choose_alignment(cams, [sizes[n] for n in names], kp, min_confidence=config.min_confidence)
+        kp_sample = [np.stack([tracks[n][f[c]] for c, n in enumerate(names)]) for f in sample]
+        align, _ = choose_alignment(cams, [sizes[n] for n in names], kp_sample, min_confidence=config.min_confidence)
     fitted = [fit_camera_to_image(c, sizes[n], align[i]) for i, (n, c) in enumerate(zip(names, cams))]
     snames = swap_names(MEDIAPIPE_33)
 
@@ -520,6 +521,7 @@ def detect_session(folder, config: DetectConfig = DetectConfig(), *, cameras: Se
     already detected, and replace masks / keypoints a camera entry names (a masks folder that
     vimocap detect did not make is never overwritten). Returns a :class:`DetectReport`."""
     session = load_session(folder, check_calibration=False)
+    assert session.folder is not None  # load_session sets it
     root = Path(session.folder)
     names = list(session.camera_names) if cameras is None else list(cameras)
     unknown = [n for n in names if n not in session.camera_names]

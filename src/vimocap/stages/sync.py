@@ -42,7 +42,7 @@ def sync_session(folder, *, source_position=None, speed_of_sound_m_s: float = SP
     session = load_session(folder)
     names = [c.name for c in session.cameras]
     videos = [str(session.path(c.video)) for c in session.cameras]
-    kwargs = {}
+    kwargs: dict = {}
     cam_pos = None
     if source_position is not None:
         src = np.asarray(source_position, dtype=np.float64)
@@ -186,4 +186,6 @@ def _associate(audio_t: np.ndarray, strength: np.ndarray, imu_t: np.ndarray, sup
             score = float(np.sum(rel[a_idx] * rel_imu[i_idx]))
             if best is None or score > best[0]:
                 best = (score, a_idx, i_idx)
+    if best is None:  # no IMU clap, or no onset strong enough: nothing matched (match_claps says so)
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     return np.array(best[1], dtype=np.int64), np.array(best[2], dtype=np.int64)

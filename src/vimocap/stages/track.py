@@ -435,7 +435,8 @@ def _track_locked(session_folder, out: Path, config: TrackConfig, *, progress: b
     def offsets() -> dict:
         # the learnt sensor offsets (TrackerConfig.offset_rate): in the details, so that a resumed
         # run goes on from them
-        o, out = tracker.sensor_offsets, {}
+        o = tracker.sensor_offsets
+        out: dict = {}
         if o is not None and config.offset_rate > 0:
             out["sensor_offsets_rad"] = {n: [float(v) for v in o[k]] for k, n in enumerate(tracked_names)}
             out["sensor_offsets_deg"] = {n: float(np.rad2deg(np.linalg.norm(o[k]))) for k, n in enumerate(tracked_names)}
@@ -546,10 +547,10 @@ def _track_locked(session_folder, out: Path, config: TrackConfig, *, progress: b
                     e3 = tracker.pose_energy(obs, np.stack([mean, forward[i], xb]))
                     # the mean, unless one pass alone fits the images better by the candidate margin
                     # (where a pass has lost a limb, the mean of the two is wrong in both)
-                    k = 0 if e3[0] <= (1.0 + config.candidate_margin) * min(e3[1], e3[2]) else 1 + int(e3[2] < e3[1])
-                    combined[i] = (mean, forward[i], xb)[k]
-                    comb_e[i] = float(e3[k])
-                    picked[k] += 1
+                    which = 0 if e3[0] <= (1.0 + config.candidate_margin) * min(e3[1], e3[2]) else 1 + int(e3[2] < e3[1])
+                    combined[i] = (mean, forward[i], xb)[which]
+                    comb_e[i] = float(e3[which])
+                    picked[which] += 1
                     seconds += time.perf_counter() - t0
                     done_now += 1
                     if bar is not None:

@@ -366,8 +366,8 @@ def scale_capsule_radii(model: BodyModel, factors: Mapping[str, float],
         f = float(f)
         if not (math.isfinite(f) and f > 0):
             raise ValueError(f"factors[{g!r}]: expected a positive factor, got {f!r}")
-        for s in groups[g]:
-            seg_factor[s] = f
+        for seg in groups[g]:
+            seg_factor[seg] = f
     segs = []
     for s in model.segments:
         f = seg_factor.get(s.name, 1.0)

@@ -59,7 +59,7 @@ def on_floor(model: BodyModel, pose: np.ndarray, floor_z: float = 0.0) -> np.nda
     return x
 
 
-def _limb_grids(tracker: Tracker) -> list[np.ndarray]:
+def _limb_grids(tracker: Tracker) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per active ball joint with an active hinge child (shoulder + elbow): the DoF indices
     (two non-twist axes, the hinge) and a grid of their values, (G, 3) radians."""
     from vimocap.tracking.tracker import twist_dofs
@@ -168,6 +168,7 @@ def _search_once(tracker: Tracker, frame: FrameInput, rng, refine: int, headings
     if cfg.mode in ("hybrid", "imu"):
         from vimocap.manifold.reconstruct import reconstruct
 
+        assert tracker.split is not None  # Tracker requires one in these modes
         res = reconstruct(tracker.split, x[None], frame.R_IS, R_WI=tracker.R_WI)
         x, e = refined(on_floor(model, res.poses[0]))
     else:

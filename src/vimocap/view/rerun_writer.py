@@ -166,8 +166,8 @@ def sensor_frames(model, sensor_names: Sequence[str], q_IS_wxyz, R_WI, R_BS, R_W
                         [n for n in names if n not in entries])
         seg = _sensor_segments(model, names, R_IS, R_WI, np.asarray(R_BS, dtype=np.float64), R_WB) if names else []
         pos = np.zeros((len(names), 3))
-    seg = np.asarray(seg, dtype=np.int64)
-    origin = p_WB[:, seg] + np.einsum("tnij,nj->tni", R_WB[:, seg], pos.reshape(-1, 3))
+    seg_idx = np.asarray(seg, dtype=np.int64)
+    origin = p_WB[:, seg_idx] + np.einsum("tnij,nj->tni", R_WB[:, seg_idx], pos.reshape(-1, 3))
     return R_WS, origin
 
 
