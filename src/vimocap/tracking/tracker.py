@@ -613,7 +613,7 @@ class Tracker:
             bound = np.full(K, 3.0 * sigma / np.sqrt(3.0))
             if self.sensor_offsets is None or self.sensor_offsets.shape != (S, 3):
                 self.sensor_offsets = np.zeros((S, 3))
-            o = self.sensor_offsets.reshape(K) if learn else np.zeros(K)
+            o: np.ndarray = self.sensor_offsets.reshape(K) if learn else np.zeros(K)
             draws = sample_rotation_noise(np.eye(3), sigma, size=(N, S), rng=rng)
             v0 = np.clip(o + log_so3(draws).reshape(N, K), o - bound, o + bound)
             x0 = np.concatenate([x0, v0], axis=1)
