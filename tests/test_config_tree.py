@@ -143,7 +143,7 @@ def test_options_precedence_file_then_flags_then_set(tmp_path):
     with pytest.raises(ValueError, match="no such file"):
         read_config_file(tmp_path / "missing.toml")
     (tmp_path / "bad.toml").write_text("particles = [")
-    with pytest.raises(ValueError, match="bad.toml: not a TOML file"):
+    with pytest.raises(ValueError, match=r"bad\.toml: not a TOML file"):
         read_config_file(tmp_path / "bad.toml")
 
 

@@ -25,7 +25,7 @@ def test_check_number_accepts_exactly_its_interval(v, low, width, low_open, high
 
 def test_check_number_edges():
     assert check_number(0.0, "w", 0.0) == 0.0
-    with pytest.raises(ValueError, match="w: expected a finite number > 0, got 0.0"):
+    with pytest.raises(ValueError, match=r"w: expected a finite number > 0, got 0\.0"):
         check_number(0.0, "w", 0.0, low_open=True)
     for bad in (True, "1", None, [1.0]):
         with pytest.raises(ValueError, match="w: expected a finite number"):

@@ -58,7 +58,7 @@ def image_agreement(result, session=None) -> dict | None:
     fields = {f.name for f in dataclasses.fields(InputConfig)}
     cfg = InputConfig(**{k: v for k, v in stored.items() if k in fields})
     # every frame of the window, without the IMUs' restriction: the result's frames are matched by time
-    cfg = dataclasses.replace(cfg, step=1, need_imus=False, masks="files", edges=None, keypoints=True)
+    cfg = dataclasses.replace(cfg, step=1, need_imus=False, masks="files", edges="none", keypoints=True)
     inputs = load_inputs(session, cfg)
     times = result.arrays["times"]
     # the result's frames on the inputs' timeline (a tracked result's are all on it; a ground-truth
@@ -84,8 +84,8 @@ def image_agreement(result, session=None) -> dict | None:
 
         mapping = keypoint_mapping(mapping.format, model, feet=False)
     wanted: dict[int, list[int]] = {}
-    for i in np.flatnonzero(on):
-        wanted.setdefault(int(pos[i]), []).append(int(i))
+    for k in np.flatnonzero(on):
+        wanted.setdefault(int(pos[k]), []).append(int(k))
     for frame in sorted(wanted):
         obs = next(iter(inputs.observations(frame, frame + 1)))  # mask files: read only the frames wanted
         for i in wanted[frame]:

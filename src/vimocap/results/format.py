@@ -133,9 +133,8 @@ class TrackingResult:
                 raise ValueError(f"arrays[{key!r}]: expected finite numbers")
             a.setflags(write=False)
             arrays[key] = a
-        if self.model is not None:
-            if tuple(arrays["dof_names"]) != tuple(self.model.dof_names):
-                raise ValueError("arrays['dof_names']: do not match the model's DoF names")
+        if self.model is not None and tuple(arrays["dof_names"]) != tuple(self.model.dof_names):
+            raise ValueError("arrays['dof_names']: do not match the model's DoF names")
         object.__setattr__(self, "arrays", arrays)
         object.__setattr__(self, "seconds", float(self.seconds))
 
@@ -235,7 +234,8 @@ def save_result(result: TrackingResult, folder) -> Path:
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
     buf = io.BytesIO()
-    np.savez_compressed(buf, **{k: np.asarray(v) for k, v in result.arrays.items()})
+    arrays: dict = {k: np.asarray(v) for k, v in result.arrays.items()}  # (dict: savez's **kwds)
+    np.savez_compressed(buf, **arrays)
     write_atomic_bytes(out / ARRAYS_FILE, buf.getvalue())
     write_atomic_bytes(out / MODEL_FILE, model_to_toml(result.model).encode("utf-8"))
     doc = {

@@ -28,7 +28,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -36,6 +36,9 @@ from vimocap.calibration.imu_world import estimate_R_BS, tilt_from_gravity
 from vimocap.geometry.euler import rot_z
 from vimocap.session.format import CalibrationResults
 from vimocap.session.io import load_session, update_calibration
+
+if TYPE_CHECKING:  # imported where used: the tracking stack is heavy to load
+    from vimocap.manifold.split import ManifoldSplit
 
 log = logging.getLogger(__name__)
 
@@ -107,7 +110,7 @@ class _HeadingSearch(NamedTuple):
     energies: Callable
     starts: dict
     obs: dict
-    split: object
+    split: ManifoldSplit
 
 
 def _heading_search(inputs, frames: int, rng, video_start: bool = False) -> _HeadingSearch:
@@ -205,7 +208,7 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
     # the search starts from no R_WI and the nominal R_BS
     bare = session.with_calibration(None if prev is None or prev.cameras is None
                                     else CalibrationResults(cameras=prev.cameras))
-    inputs = load_inputs(bare, InputConfig(working_width=working_width, edges=None))
+    inputs = load_inputs(bare, InputConfig(working_width=working_width, edges="none"))
     if inputs.tracking.size == 0:
         raise ValueError(f"{session.folder}: no tracking IMUs: R_WI needs at least one")
     tilt, tilt_fit = _tilt(session)
@@ -239,7 +242,7 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
     total = Ec.sum(axis=0) / len(pick)
     margin = float(total[far].min() - Ef.sum(axis=0).min() / len(pick))
     R_WI = rot_z(heading) @ tilt
-    details = {
+    details: dict[str, object] = {
         "heading_deg": math.degrees(heading),
         "heading_frames": len(pick),
         "heading_spread_deg": float(np.sqrt(np.mean((per_frame - math.degrees(heading)) ** 2))),

@@ -24,7 +24,7 @@ def sound_source_from_video(session_folder, *, window: float = 1.5, chest_above_
     from vimocap.session.inputs import InputConfig, load_inputs
     from vimocap.tracking.start import silhouette_centre
 
-    inputs = load_inputs(session_folder, InputConfig(working_width=working_width, need_imus=False, edges=None))
+    inputs = load_inputs(session_folder, InputConfig(working_width=working_width, need_imus=False, edges="none"))
     t0 = float(inputs.frame_times[0])
     n = int(np.sum(inputs.frame_times <= t0 + window))
     pts = []

@@ -24,7 +24,7 @@ Convention: frames RGB (H, W, 3) uint8, masks (H, W) uint8 0/255; ``W`` Z-up, me
 from __future__ import annotations
 
 import logging
-import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -115,7 +115,7 @@ class HumanSurfaces:
 
     @classmethod
     def build(cls, human: MeshBody, garment: str = "none") -> HumanSurfaces:
-        V, I, Wt, F, bias, mat, part = [], [], [], [], [], [], []
+        V, Ix, Wt, F, bias, mat, part = [], [], [], [], [], [], []
         off = 0
         hair = _hair(human)
         # the waistband: a horizontal line at the spine04 head (rest pose), not the weights' border
@@ -136,14 +136,14 @@ class HumanSurfaces:
             else:
                 tm = np.full(len(tp), m["skirt" if s.name == "skirt" else "eyes"])
             V.append(s.vertices)
-            I.append(s.skin_indices)
+            Ix.append(s.skin_indices)
             Wt.append(s.skin_weights)
             F.append(s.triangles + off)
             bias.append(np.full(len(s.vertices), LAYER_DEPTH_BIAS[s.name]))
             mat.append(tm)
             part.append(tp)
             off += len(s.vertices)
-        return cls(*(np.ascontiguousarray(np.concatenate(a)) for a in (V, I, Wt, F, bias, mat, part)))
+        return cls(*(np.ascontiguousarray(np.concatenate(a)) for a in (V, Ix, Wt, F, bias, mat, part)))
 
 
 @njit(cache=True, nogil=True)
@@ -166,7 +166,7 @@ class PasserBy:
     ``poses_at(t)`` (its poses at scene times), ``appearance``."""
 
     retarget: HumanRetarget
-    poses_at: object
+    poses_at: Callable[[np.ndarray], np.ndarray]
     appearance: HumanAppearance
 
 
@@ -329,9 +329,9 @@ class HumanFrameRenderer:
                              pat if S == 1 else self._zero_noise, dv if S == 1 else 0, du if S == 1 else 0,
                              frame, mask)
                     cover += (r.triangle >= 0) & (r.triangle < self._n_subject_tri)
-                    if S > 1:
+                    if acc is not None:  # S > 1
                         acc += frame
-                if S > 1:
+                if acc is not None:
                     acc /= S
                     acc += pat[dv:dv + H, du:du + W].astype(np.float32)
                     np.clip(np.round(acc), 0, 255, out=acc)

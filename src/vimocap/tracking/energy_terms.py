@@ -37,7 +37,7 @@ class EnergyContext:
     capsules' render where the poses differ only in those capsules (a limb's refinement)."""
 
     tracker: Any
-    obs: FrameObservation
+    obs: FrameObservation | None  # None only for a term that reads no images (Tracker.term_energy)
     poses: np.ndarray
     fk: tuple
     moving: np.ndarray | None = None
@@ -94,6 +94,8 @@ class ImageTerm(EnergyTerm):
 
     def __call__(self, ctx: EnergyContext) -> np.ndarray:
         t = ctx.tracker
+        if ctx.obs is None:
+            raise ValueError("the image term needs the frame's observation")
         proj = project_capsules(t.model, t.cameras, fk=ctx.fk)
         if ctx.moving is None:
             return image_energy(proj, ctx.obs, self.config)
@@ -116,16 +118,17 @@ class KeypointTerm(EnergyTerm):
         self.site_pos = np.array([st.position for st in model.sites]).reshape(-1, 3)
 
     def applies(self, ctx: EnergyContext) -> bool:
-        return self.weight > 0 and ctx.obs.keypoints is not None and self.mapping is not None
+        return self.weight > 0 and ctx.obs is not None and ctx.obs.keypoints is not None and self.mapping is not None
 
     def __call__(self, ctx: EnergyContext) -> np.ndarray:
-        keypoints = ctx.obs.keypoints
-        if keypoints.shape[1] != len(self.mapping):
+        assert ctx.obs is not None and ctx.obs.keypoints is not None and self.mapping is not None  # applies()
+        keypoints, mapping = ctx.obs.keypoints, self.mapping
+        if keypoints.shape[1] != len(mapping):
             raise ValueError(f"obs.keypoints: {keypoints.shape[1]} keypoints per camera but the keypoint mapping has "
-                             f"{len(self.mapping)} ({self.mapping.names})")
+                             f"{len(mapping)} ({mapping.names})")
         R, p = ctx.fk
         sites = p[:, self.site_seg] + np.einsum("pkij,kj->pki", R[:, self.site_seg], self.site_pos)
-        pts = self.mapping.model_points(np.concatenate([p, sites], axis=1))  # (P, J, 3)
+        pts = mapping.model_points(np.concatenate([p, sites], axis=1))  # (P, J, 3)
         uv = project_to_cameras(ctx.tracker.cameras, pts)  # (P, C, J, 2)
         return keypoint_energy(uv, keypoints, self.config.keypoint_tau)
 
@@ -189,6 +192,7 @@ class MotionPriorTerm(EnergyTerm):
         return self.weight > 0 and self.reference is not None
 
     def __call__(self, ctx: EnergyContext) -> np.ndarray:
+        assert self.reference is not None  # applies() holds it
         z = (ctx.poses[:, self.active] - self.reference[self.active]) / self.std
         return np.mean(z * z, axis=1)
 
@@ -233,6 +237,7 @@ class TwistMotionTerm(EnergyTerm):
 
     def __call__(self, ctx: EnergyContext) -> np.ndarray:
         k = self.index
+        assert self.q_ref is not None  # applies() holds it
         z = twist_steps(ctx.quats[:, k], self.q_ref[k], self.bones) / self.std
         z2 = z * z
         c2 = self.config.cap ** 2
@@ -282,15 +287,17 @@ def term_config(name: str, table) -> Any:
     if cls is None:
         known = ", ".join(sorted(_REGISTRY)) or "none registered"
         raise ValueError(f"terms.{name}: unknown energy term (registered: {known})")
-    if isinstance(table, cls.Config):
+    config_cls = cls.Config
+    assert config_cls is not None  # register_term checked it
+    if isinstance(table, config_cls):
         return table
-    return from_table(cls.Config, table, where=f"terms.{name}")
+    return from_table(config_cls, table, where=f"terms.{name}")
 
 
 def build_terms(tracker, config) -> list[EnergyTerm]:
     """The tracker's terms: the built-in ones from their branches of ``config``, then each entry
     of ``config.terms`` (registered terms) in its order."""
-    out: list[EnergyTerm] = [cls(tracker, getattr(config, cls.config_attr)) for cls in BUILTIN_TERMS]
+    out: list[EnergyTerm] = [cls(tracker, getattr(config, str(cls.config_attr))) for cls in BUILTIN_TERMS]
     for name, table in config.terms.items():
         out.append(_REGISTRY[name](tracker, term_config(name, table)))
     return out

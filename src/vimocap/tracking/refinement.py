@@ -13,6 +13,7 @@ limits, the constant-velocity prediction).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -160,14 +161,17 @@ class LimbRefinement:
             else:
                 x0[1:, g] += rng.normal(size=(ann.particles - 1, g.size)) * (cfg.refine.spread * t.prior_std[g])
             x0 = _reflect(x0, t.lower, t.upper)
+            pj: Callable | None
             if held is not None and hold:  # never on an IMU chain (see __init__)
                 def pj(x, rng_, held=held, ref=centre):
                     # the trunk turns under the limbs: they keep their world directions
                     return hold_children(x, held[0], held[1], ref, t.lower, t.upper)
             else:
                 pj = project if on_chain else None
-            res = anneal(lambda x, mv=mv, base=base: t.energy(obs, x, mv, base), x0, ann, rng, project=pj,
-                         lower=t.lower, upper=t.upper, active=g)
+            def energy_of(x, mv=mv, base=base):
+                return t.energy(obs, x, mv, base)
+
+            res = anneal(energy_of, x0, ann, rng, project=pj, lower=t.lower, upper=t.upper, active=g)
             # a uniform start may end round several poses: the best particle is tried as well
             cands = ([res.estimate] if cfg.estimate == "mean" else []) + (
                 [res.best] if uniform or cfg.estimate != "mean" else [])

@@ -304,6 +304,7 @@ class Tracker:
         if ok.sum() < 6:
             return None
         t0 = time.perf_counter()
+        assert self.keypoint_mapping is not None  # the prediction runs only with one
         fit = fit_pose_to_points(self.model, self.keypoint_mapping, X, ok, fit_scale=False, scale=1.0, headings=0,
                                  restarts=0, x0=x_prev, reference=x_prev, max_nfev=50, rng=rng)
         self.timings["keypoint_fit"] = self.timings.get("keypoint_fit", 0.0) + time.perf_counter() - t0
@@ -376,7 +377,8 @@ class Tracker:
         self.set_reference(centre)
         inner_before = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"]
         t0 = time.perf_counter()
-        res = anneal(lambda x: self.energy(frame.obs, x[:, :D]), x0, cfg.annealing, rng, project=project,
+        obs = frame.obs
+        res = anneal(lambda x: self.energy(obs, x[:, :D]), x0, cfg.annealing, rng, project=project,
                      lower=lower, upper=upper, active=active)
         elapsed = time.perf_counter() - t0
         inner = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"] - inner_before
