@@ -112,7 +112,8 @@ def killed_batch(sources, tmp_path_factory) -> dict:
         with Client(cluster) as client, concurrent.futures.ThreadPoolExecutor(1) as pool:
             kill["env"] = client.run(lambda: {v: os.environ.get(v) for v in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS")})
             fut = pool.submit(run_batch, sessions, out, CONFIG, scheduler=cluster.scheduler_address)
-            deadline = time.monotonic() + 300
+            # generous: on a loaded 2-core machine walk1's sync and calibration alone can take minutes
+            deadline = time.monotonic() + 900
             while not fut.done() and time.monotonic() < deadline and "pid" not in kill:
                 if (watched / RESULT_FILE).is_file() and not load_result(watched).complete:
                     addr = _processing_worker(client, "walk1")
