@@ -14,6 +14,8 @@ import tomli_w
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from _sessions import synced_synthetic_session
+
 from vimocap.cli.tracking_options import OPTIONS, read_config_file, tracking_config, value_at
 from vimocap.stages.track import TrackConfig, config_from_table
 from vimocap.tracking.config import TrackerConfig, iter_fields
@@ -149,17 +151,11 @@ def test_options_precedence_file_then_flags_then_set(tmp_path):
 
 @pytest.fixture(scope="module")
 def tiny_session(tmp_path_factory):
-    from vimocap.session.format import SyncResults
-    from vimocap.session.io import update_sync
-    from vimocap.synth import SynthConfig, synthesize
+    from vimocap.synth import SynthConfig
 
     root = tmp_path_factory.mktemp("tree")
-    s = synthesize(SynthConfig(duration=2.0, cameras=2, width=160, height=96, fps=25.0, seed=4), root / "session",
-                   progress=False)
-    truth = tomllib.loads(s.path(s.ground_truth.summary).read_text())
-    update_sync(s.folder, SyncResults(reference=truth["reference_camera"], camera_offsets=truth["camera_offsets"],
-                                      imu_offset=truth["imu_offset"], method="ground truth (test)"))
-    return s.folder
+    return synced_synthetic_session(SynthConfig(duration=2.0, cameras=2, width=160, height=96, fps=25.0, seed=4),
+                                    root / "session")
 
 
 def test_a_results_recorded_configuration_repeats_it_bit_for_bit(tiny_session, tmp_path):

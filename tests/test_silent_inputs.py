@@ -10,10 +10,10 @@ import os
 import shutil
 import subprocess
 import sys
-import tomllib
 
 import numpy as np
 import pytest
+from _sessions import synced_synthetic_session
 
 from vimocap.cli.main import main
 from vimocap.results.format import RESULT_FILE
@@ -41,15 +41,11 @@ QUICK = TrackConfig(
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
     """A small synthetic session (2 cameras, 2.2 s at 25 fps) synchronised with its true clocks."""
-    from vimocap.synth import SynthConfig, synthesize
+    from vimocap.synth import SynthConfig
 
     root = tmp_path_factory.mktemp("silent")
-    s = synthesize(SynthConfig(duration=2.2, cameras=2, width=160, height=96, fps=25.0, seed=3), root / "session",
-                   progress=False)
-    truth = tomllib.loads(s.path(s.ground_truth.summary).read_text())
-    update_sync(s.folder, SyncResults(reference=truth["reference_camera"], camera_offsets=truth["camera_offsets"],
-                                      imu_offset=truth["imu_offset"], method="ground truth (test)"))
-    return s.folder
+    return synced_synthetic_session(SynthConfig(duration=2.2, cameras=2, width=160, height=96, fps=25.0, seed=3),
+                                    root / "session")
 
 
 def _copy(session, tmp_path):

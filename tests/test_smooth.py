@@ -7,6 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from _sessions import synced_synthetic_session
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -203,21 +204,11 @@ def _sensors():
 
 @pytest.fixture(scope="module")
 def synth_session(tmp_path_factory):
-    from vimocap.synth import SynthConfig, synthesize
+    from vimocap.synth import SynthConfig
 
-    import tomllib
-
-    from vimocap.session.format import SyncResults
-    from vimocap.session.io import update_sync
-
-    out = tmp_path_factory.mktemp("synth") / "s"
-    synthesize(SynthConfig(motion="walk", duration=2.0, cameras=1, width=160, height=96, seed=5), out,
-               progress=False)
-    truth = tomllib.loads((out / "ground_truth" / "truth.toml").read_text())
     # the true clocks (the evaluation reads the measured sensors on the reference timeline)
-    update_sync(out, SyncResults(reference=truth["reference_camera"], camera_offsets=truth["camera_offsets"],
-                                 imu_offset=truth["imu_offset"], method="ground truth (test)"))
-    return out
+    return synced_synthetic_session(SynthConfig(motion="walk", duration=2.0, cameras=1, width=160, height=96, seed=5),
+                                    tmp_path_factory.mktemp("synth") / "s")
 
 
 def test_smooth_result_recomputes_sensors_and_keeps_tracking_time(synth_session, tmp_path):

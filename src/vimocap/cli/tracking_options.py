@@ -105,18 +105,19 @@ def add_tracking_options(parser: argparse.ArgumentParser, base: TrackConfig | No
 def read_config_file(path) -> dict:
     """The configuration table of a TOML file: a saved configuration, or a RESULT's result.toml (its
     ``[config]``), or a RESULT folder. ValueError naming the file."""
+    from vimocap.results.format import RESULT_FILE, RESULT_FORMAT
+
     p = Path(path)
     if p.is_dir():
-        p = p / "result.toml"
+        p = p / RESULT_FILE
     if not p.is_file():
         raise ValueError(f"--config {path}: no such file (a configuration TOML or a RESULT folder)")
     try:
         doc = tomllib.loads(p.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"--config {p}: not a TOML file ({exc})") from None
-    if "config" in doc and "poses" not in doc and isinstance(doc["config"], dict) and (
-            "format" in doc or p.name == "result.toml"):
-        return doc["config"]
+    if doc.get("format") == RESULT_FORMAT:  # a RESULT: the configuration it was made with
+        return dict(doc.get("config", {}))
     return doc
 
 

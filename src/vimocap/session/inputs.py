@@ -237,15 +237,17 @@ class SessionInputs:
         W, H = self.cameras[0].size
         for i in range(start, self.frames if stop is None else min(stop, self.frames)):
             masks = np.empty((len(readers), H, W), dtype=np.uint8)
-            dts = np.empty((len(readers), H, W), dtype=np.float32)  # filled and passed on only with edges
+            dts = np.empty((len(readers), H, W), dtype=np.float32) if self.config.edges != "none" else None
             for c, rd in enumerate(readers):
                 # no blob filtering here: a capsule body's silhouette is several blobs (head, arms apart from
                 # the trunk), and background masks keep their largest blob at full resolution already
                 masks[c] = resize_mask(rd.get(int(self.camera_frames[i, c])), (W, H))
-                if videos is not None:
+                if dts is None:
+                    continue
+                if videos is not None:  # edges "image"
                     grey = videos[c].get(int(self.camera_frames[i, c]))
                     dts[c] = edge_distance(cv2.resize(grey, (W, H), interpolation=cv2.INTER_AREA))
-                elif self.config.edges != "none":
+                else:
                     dts[c] = edge_distance(masks[c])
             kps = None
             if self.keypoint_tracks is not None and self.keypoint_mapping is not None:  # set together
@@ -262,7 +264,7 @@ class SessionInputs:
                     # stretches of the Pose2Sim demo's cam02); the views' agreement undoes it
                     kps = correct_left_right_swaps(self.cameras, kps, self.keypoint_mapping.names,
                                                    min_confidence=self.config.keypoint_min_confidence)[0]
-            yield FrameObservation(masks, dts if self.config.edges != "none" else None, kps)
+            yield FrameObservation(masks, dts, kps)
 
 
 #: Frames by which a video's frame count (container metadata, an estimate for some containers) may
