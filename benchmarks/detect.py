@@ -25,6 +25,8 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+import numpy as np
+
 REPO = Path(__file__).resolve().parents[1]
 CAMS = ("cam01", "cam02", "cam03", "cam04")
 
@@ -77,7 +79,9 @@ def main(argv=None) -> None:
     cores = len(os.sched_getaffinity(0))
     workers = min(len(CAMS), cores)
     videos = [str(data / "videos" / f"{c}.mp4") for c in CAMS]
-    direct, ours = [], []
+    direct: list[float] = []
+    ours: list[float] = []
+    stages: list[dict] = []
     frames = 0
     for _ in range(args.repeat):
         t0 = time.perf_counter()
@@ -87,8 +91,9 @@ def main(argv=None) -> None:
         with tempfile.TemporaryDirectory() as tmp:
             _session(Path(tmp), data)
             t0 = time.perf_counter()
-            detect_session(tmp, DetectConfig(workers=workers), progress=False)
+            rep = detect_session(tmp, DetectConfig(workers=workers), progress=False)
             ours.append(time.perf_counter() - t0)
+            stages.append(rep.stage_seconds)
     d, o = min(direct), min(ours)
     print(json.dumps({
         "benchmark": "detect", "date": time.strftime("%F"), "machine": platform.platform(), "cores": cores,
@@ -96,7 +101,7 @@ def main(argv=None) -> None:
         "direct": {"seconds": round(d, 2), "fps": round(frames / d, 2), "fps_per_core": round(frames / d / cores, 2),
                    "runs_s": [round(x, 2) for x in direct]},
         "vimocap": {"seconds": round(o, 2), "fps": round(frames / o, 2), "fps_per_core": round(frames / o / cores, 2),
-                    "runs_s": [round(x, 2) for x in ours]},
+                    "runs_s": [round(x, 2) for x in ours], "stages_s": stages[int(np.argmin(ours))]},
         "wrapper_cost": round(o / d - 1.0, 3),
     }))
 

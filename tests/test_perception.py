@@ -11,14 +11,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from vimocap.cli.main import main
 from vimocap.perception import keypoint_box, mediapipe_to_coco17, smooth_masks, subject_mask, swap_names
 from vimocap.perception.background import OfflineBackgroundConfig, offline_background_masks
-from vimocap.stages.detect import DetectConfig, _read_state, _run_camera, detect_session
+from vimocap.perception.video_detect import CameraJob, read_state, run_camera
+from vimocap.stages.detect import DetectConfig, detect_session
 from vimocap.session.io import load_session
 from vimocap.vision.keypoint_swaps import left_right_permutation
 from vimocap.vision.keypoints import COCO_17, MEDIAPIPE_33, read_keypoints, read_mediapipe_json
@@ -187,10 +188,7 @@ def test_background_detection_of_a_session_names_its_masks_and_resumes(tmp_path)
 def test_an_interrupted_camera_resumes_after_its_last_frame(tmp_path):
     frames, _ = _textured_scene(np.random.default_rng(3), n=20, still=3)
     _write_video(tmp_path / "v.mp4", frames)
-    from vimocap.stages.detect import _Job
-
-    job = _Job("a", str(tmp_path / "v.mp4"), str(tmp_path / "masks"), str(tmp_path / "a.jsonl"), "background",
-               DetectConfig(detector="background"))
+    job = CameraJob("a", str(tmp_path / "v.mp4"), str(tmp_path / "masks"), str(tmp_path / "a.jsonl"), "background")
 
     class Killed(Exception):
         pass
@@ -200,14 +198,14 @@ def test_an_interrupted_camera_resumes_after_its_last_frame(tmp_path):
             raise Killed
 
     with pytest.raises(Killed):
-        _run_camera(job, kill_after_7)
-    records, done = _read_state(tmp_path / "a.jsonl")
+        run_camera(job, kill_after_7)
+    records, done = read_state(tmp_path / "a.jsonl")
     assert done is None and len(records) == 7
     with open(tmp_path / "a.jsonl", "a") as fh:
         fh.write('{"frame": 7, "keypo')  # a torn line, as a kill mid-write leaves it
     stamp = (tmp_path / "masks" / "000003.png").stat().st_mtime_ns
     seen = []
-    done = _run_camera(job, lambda name, n, total: seen.append(n))
+    done = run_camera(job, lambda name, n, total: seen.append(n))
     assert done["frames"] == 20 and seen[0] == 8  # resumed at frame 7 (reported as 8 done)
     assert (tmp_path / "masks" / "000003.png").stat().st_mtime_ns == stamp  # finished frames are not redone
     assert len(list((tmp_path / "masks").glob("*.png"))) == 20
@@ -527,6 +525,192 @@ def test_batched_swap_scores_match_the_per_labelling_reference(seed):
     np.testing.assert_allclose(got, want, rtol=1e-9)
 
 
+def _swaps_reference(cams, keypoints, names, *, min_confidence=0.5, min_gain=0.7, legs, arms):
+    """correct_left_right_swaps one frame at a time, labelling by labelling (the plain form of the
+    batched kernel in vision.keypoint_swaps)."""
+    import itertools
+
+    from vimocap.vision.camera import triangulate
+
+    kp = np.array(keypoints, dtype=np.float64)
+    C = len(cams)
+    perm = left_right_permutation(names)
+    sided = [j for j, n in enumerate(names) if n[:2] in ("r_", "l_") and perm[j] != j]
+    groups = [np.array([j for j in sided if names[j][2:] in part], dtype=np.int64) for part in (legs, arms)]
+    rest = np.array([j for j in sided if names[j][2:] not in tuple(legs) + tuple(arms)], dtype=np.int64)
+
+    def labelled(state):
+        k = kp.copy()
+        for c in range(C):
+            for g, rows in enumerate(groups):
+                if state[c, g] and rows.size:
+                    k[c, rows] = kp[c][perm[rows]]
+            if state[c].all() and rest.size:
+                k[c, rest] = kp[c][perm[rest]]
+        return k
+
+    def score(state):
+        return _swap_score_reference(cams, labelled(state), min_confidence)
+
+    state = np.zeros((C, 2), dtype=bool)
+    best = score(state)
+    for n_swap in range(1, C // 2 + 1):
+        for views in itertools.combinations(range(1, C), n_swap):
+            trial = np.zeros((C, 2), dtype=bool)
+            trial[list(views)] = True
+            sc = score(trial)
+            if sc < min_gain * best:
+                state, best = trial, sc
+    for _ in range(2 * C):
+        trials = []
+        for g in range(2):
+            for c in range(C):
+                trial = state.copy()
+                trial[c, g] = ~trial[c, g]
+                trials.append(trial)
+        sc = [score(t) for t in trials]
+        i = int(np.argmin(sc))
+        if not sc[i] < min_gain * best:
+            break
+        state, best = trials[i], sc[i]
+    k = labelled(state)
+    good = np.isfinite(k[..., :2]).all(axis=-1) & (k[..., 2] >= min_confidence)
+    X = triangulate(cams, np.moveaxis(np.where(good[..., None], k[..., :2], np.nan), 0, 1))
+    idx = {n: i for i, n in enumerate(names)}
+
+    def diff(a, b):
+        d = X[idx[a]] - X[idx[b]]
+        return d if np.all(np.isfinite(d)) else None
+
+    fwd = [d for d in (diff("r_toe", "r_heel"), diff("l_toe", "l_heel")) if d is not None]
+    side = [d for d in (diff("l_hip", "r_hip"), diff("l_shoulder", "r_shoulder")) if d is not None]
+    mirrored = None
+    if fwd and side:
+        mirrored = bool(np.dot(np.mean(side, axis=0), np.cross([0.0, 0.0, 1.0], np.mean(fwd, axis=0))) < 0)
+    if mirrored or (mirrored is None and state.sum() > state.size / 2):
+        state = ~state
+        k = labelled(state)
+    flips = np.stack([state[:, 0] & state[:, 1], state[:, 0] & ~state[:, 1], state[:, 1] & ~state[:, 0]], axis=1)
+    return k, flips
+
+
+def _random_swapped_frames(rng, cams, F):
+    """F frames of a noisy stick figure seen by cams with random confidences, dropouts and swaps
+    (whole body, legs or arms) in random views: (F, C, 33, 3)."""
+    from vimocap.perception.landmarks import SWAP_ARMS, SWAP_LEGS
+
+    names = swap_names()
+    perm = left_right_permutation(names)
+    legs = [j for j, n in enumerate(names) if n[2:] in SWAP_LEGS]
+    arms = [j for j, n in enumerate(names) if n[2:] in SWAP_ARMS]
+    out = []
+    for _ in range(F):
+        X = _stick_figure() + rng.normal(0, 0.02, (33, 3))
+        if rng.uniform() < 0.3:  # some frames without feet: the mirror is then decided by the fewest swaps
+            X[[27, 28, 29, 30, 31, 32]] = np.nan
+        kp = np.stack([np.concatenate([c.project(X), rng.uniform(0.3, 1, (33, 1))], axis=1) for c in cams])
+        kp[..., :2] += rng.normal(0, 1.5, kp[..., :2].shape)
+        for c in range(len(cams)):
+            kind = rng.integers(0, 5)
+            if kind == 1:
+                kp[c] = kp[c][perm]
+            elif kind == 2:
+                kp[c, legs] = kp[c][perm[legs]]
+            elif kind == 3:
+                kp[c, arms] = kp[c][perm[arms]]
+        drop = rng.uniform(size=kp.shape[:2]) < 0.1
+        kp[drop] = [np.nan, np.nan, 0.0]
+        kp[np.isnan(kp[..., 0]), 2] = 0.0
+        out.append(kp)
+    return np.stack(out)
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from([3, 4, 5]))
+def test_batched_swap_correction_matches_the_per_frame_reference(seed, n_cams):
+    from vimocap.perception.landmarks import SWAP_ARMS, SWAP_LEGS
+    from vimocap.vision.keypoint_swaps import correct_left_right_swaps, correct_left_right_swaps_frames
+
+    rng = np.random.default_rng(seed)
+    cams = _ring(n_cams)
+    kps = _random_swapped_frames(rng, cams, 6)
+    names = swap_names()
+    fixed, flips = correct_left_right_swaps_frames(cams, kps, names, legs=SWAP_LEGS, arms=SWAP_ARMS)
+    assert fixed.shape == kps.shape and flips.shape == (6, n_cams, 3)
+    for f in range(6):
+        want_k, want_flips = _swaps_reference(cams, kps[f], names, legs=SWAP_LEGS, arms=SWAP_ARMS)
+        np.testing.assert_array_equal(flips[f], want_flips)
+        np.testing.assert_array_equal(fixed[f], want_k)  # a relabelling: the same numbers, moved
+        one_k, one_flips = correct_left_right_swaps(cams, kps[f], names, legs=SWAP_LEGS, arms=SWAP_ARMS)
+        np.testing.assert_array_equal(one_flips, want_flips)
+        np.testing.assert_array_equal(one_k, want_k)
+
+
+def _consistent_views_reference(cams, kp, min_conf, limit):
+    """One frame's subject check, pair by pair on the points both views see (the plain form of
+    stages.detect._consistent_views_frames)."""
+    import itertools
+
+    from vimocap.vision.camera import triangulate
+
+    C = len(cams)
+    good = np.isfinite(kp[..., :2]).all(axis=-1) & (kp[..., 2] >= min_conf)
+    usable = [i for i in range(C) if good[i].sum() >= 6]
+    best = [None] * C
+    for pair in itertools.combinations(usable, 2):
+        use = good[list(pair)].all(axis=0)
+        if use.sum() < 6:
+            continue
+        uv = kp[list(pair)][:, use, :2]
+        X = triangulate([cams[i] for i in pair], np.moveaxis(uv, 0, 1))
+        for c in range(C):
+            seen = good[c] & use
+            if c in pair or seen.sum() < 3:
+                continue
+            proj = np.stack([cams[c].project(x) for x in X])  # point by point: the reference path
+            err = float(np.median(np.linalg.norm(proj[seen[use]] - kp[c, seen, :2], axis=-1)))
+            if np.isfinite(err) and (best[c] is None or err < best[c][0]):
+                best[c] = (err, use, proj)
+    judged = [None] * C
+    for c in range(C):
+        if best[c] is None:
+            continue
+        err, use, proj = best[c]
+        lo, hi = np.nanmin(proj, axis=0), np.nanmax(proj, axis=0)
+        size = float(np.hypot(*(hi - lo)))
+        if size > 0 and err > limit * size:
+            full = np.full((kp.shape[1], 2), np.nan)
+            full[use] = proj
+            judged[c] = (lo, hi, err, size, full)
+    flagged = [c for c in range(C) if judged[c] is not None]
+    if C == 3 and len(flagged) > 1:
+        worst = max(flagged, key=lambda c: judged[c][2] / judged[c][3])
+        judged = [judged[c] if c == worst else None for c in range(C)]
+    return judged
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from([3, 4, 5]))
+def test_batched_subject_check_matches_the_per_frame_reference(seed, n_cams):
+    from vimocap.stages.detect import _consistent_views_frames
+
+    rng = np.random.default_rng(seed)
+    cams = _ring(n_cams)
+    kps = _random_swapped_frames(rng, cams, 6)
+    off = rng.uniform(size=(6, n_cams)) < 0.25  # views on someone beside the subject
+    kps[..., 0] += np.where(off, rng.uniform(60, 200, off.shape), 0.0)[..., None]
+    kps[rng.uniform(size=6) < 0.2, :2] = [np.nan, np.nan, 0.0]  # frames where two views see nobody
+    got = _consistent_views_frames(cams, kps, 0.5, 0.15)
+    assert len(got) == 6
+    for f in range(6):
+        want = _consistent_views_reference(cams, kps[f], 0.5, 0.15)
+        assert [g is None for g in got[f]] == [w is None for w in want]
+        for g, w in zip(got[f], want):
+            if w is not None:
+                for a, b in zip(g, w):
+                    np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+
+
 def _subject_mask_reference(mask, box, clip):
     """Blobs reaching into box, cut to clip, by scipy's labelling of the clipped mask."""
     from scipy import ndimage
@@ -586,9 +770,9 @@ def test_detect_killed_mid_camera_resumes_and_finishes(mediapipe, demo_clip):
     assert proc.poll() is None, "detect ended before it could be killed"
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    records, done = _read_state(state)
+    records, done = read_state(state)
     assert done is None and 3 <= len(records) < COUNT  # cam02 was half-way
-    assert _read_state(folder / "detect" / "cam01.jsonl")[1] is not None  # cam01 had finished
+    assert read_state(folder / "detect" / "cam01.jsonl")[1] is not None  # cam01 had finished
     assert load_session(folder).camera("cam01").masks is None  # session.toml is written at the end only
     cam01 = (folder / "masks" / "cam01" / "000000.png").stat().st_mtime_ns
     assert subprocess.run(cmd, capture_output=True).returncode == 0

@@ -47,6 +47,19 @@ def test_project_matches_cv2(dist, n):
     np.testing.assert_allclose(uv, _cv2_project(cam, pts), rtol=0, atol=1e-8)
 
 
+
+@pytest.mark.parametrize("n", [7, _NUMBA_MIN_POINTS + 5], ids=["numpy", "numba"])
+def test_project_numpy_matches_project_at_any_batch_size(n):
+    cam = _camera(D8)
+    rng = np.random.default_rng(3)
+    pts = rng.normal(scale=3.0, size=(n, 3))  # some behind the camera, some far off axis
+    pts[::5] = np.nan  # NaN points project to NaN
+    got, want = cam.project_numpy(pts.reshape(1, n, 3)), cam.project(pts)
+    assert got.shape == (1, n, 2)
+    np.testing.assert_array_equal(np.isnan(got[0]), np.isnan(want))
+    np.testing.assert_allclose(got[0], want, rtol=1e-12, atol=1e-7)
+    assert np.isfinite(want).any() and np.isnan(want).any()
+
 def test_numba_kernel_matches_numpy_reference_batched():
     cam = _camera(D8)
     rng = np.random.default_rng(2)

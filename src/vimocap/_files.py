@@ -15,16 +15,21 @@ import numpy as np
 __all__ = ["write_atomic_bytes", "write_atomic_text", "to_plain", "folder_lock", "LOCK_FILE"]
 
 
-def write_atomic_bytes(path, data: bytes) -> None:
+def write_atomic_bytes(path, data: bytes, *, fsync: bool = True) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder, fsync and a rename:
-    readers see the old file or the new one, never a part (the file gets the usual umask mode)."""
+    readers see the old file or the new one, never a part (the file gets the usual umask mode).
+
+    fsync False: no flush to the disk before the rename (a killed process still leaves the old file
+    or the new one; a power cut may leave an empty or torn one, so a caller that writes many small
+    files this way checks them when it resumes)."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+            if fsync:
+                fh.flush()
+                os.fsync(fh.fileno())
         mask = os.umask(0)
         os.umask(mask)
         os.chmod(tmp, 0o666 & ~mask)

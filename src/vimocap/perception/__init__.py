@@ -8,15 +8,38 @@
 - :mod:`vimocap.perception.landmarks`: MediaPipe -> COCO-17, the names the swap fix pairs.
 
 The session workflow (``vimocap detect``) is :mod:`vimocap.stages.detect`, a layer above.
+
+The names below are loaded on first use (a detection worker imports only what it runs).
 """
 
-from vimocap.perception.background import OfflineBackgroundConfig, offline_background_masks
-from vimocap.perception.landmarks import mediapipe_to_coco17, swap_names
-from vimocap.perception.masks import keypoint_box, skeleton_region, smooth_masks, subject_mask
-from vimocap.perception.mediapipe_pose import DetectorUnavailable, MediaPipeConfig, MediaPipePose, PoseDetection
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from vimocap.perception.background import OfflineBackgroundConfig, offline_background_masks
+    from vimocap.perception.landmarks import mediapipe_to_coco17, swap_names
+    from vimocap.perception.masks import keypoint_box, skeleton_region, smooth_masks, subject_mask
+    from vimocap.perception.mediapipe_pose import DetectorUnavailable, MediaPipeConfig, MediaPipePose, PoseDetection
+
+_WHERE = {**dict.fromkeys(("DetectorUnavailable", "MediaPipeConfig", "MediaPipePose", "PoseDetection"),
+                          "vimocap.perception.mediapipe_pose"),
+          **dict.fromkeys(("OfflineBackgroundConfig", "offline_background_masks"), "vimocap.perception.background"),
+          **dict.fromkeys(("keypoint_box", "smooth_masks", "subject_mask", "skeleton_region"),
+                          "vimocap.perception.masks"),
+          **dict.fromkeys(("mediapipe_to_coco17", "swap_names"), "vimocap.perception.landmarks")}
 
 __all__ = [
     "DetectorUnavailable", "MediaPipeConfig", "MediaPipePose", "PoseDetection",
     "OfflineBackgroundConfig", "offline_background_masks",
     "keypoint_box", "smooth_masks", "subject_mask", "skeleton_region", "mediapipe_to_coco17", "swap_names",
 ]
+
+
+def __getattr__(name: str):
+    if name in _WHERE:
+        value = getattr(importlib.import_module(_WHERE[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

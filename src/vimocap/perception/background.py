@@ -17,7 +17,6 @@ import cv2
 import numpy as np
 
 from vimocap._validate import check_choice, check_int, check_number
-from vimocap.vision.observations import keep_largest_component
 
 __all__ = ["BACKGROUND_METHODS", "OfflineBackgroundConfig", "offline_background_masks"]
 
@@ -62,6 +61,9 @@ def offline_background_masks(frames: Callable[[], Iterable[np.ndarray]], n_frame
                              config: OfflineBackgroundConfig = OfflineBackgroundConfig()) -> Iterator[np.ndarray]:
     """0/1 uint8 masks (H, W), one per frame of ``frames()`` (a function returning a fresh iterator of
     BGR frames: the video is read twice, to learn and to apply). n_frames: the video's frame count."""
+    # imported here: vision.observations loads the camera model, which a detection worker never needs
+    from vimocap.vision.observations import keep_largest_component
+
     if n_frames < 1:
         raise ValueError(f"n_frames: expected >= 1, got {n_frames}")
     every = max(1, n_frames // config.learn_frames)

@@ -11,11 +11,13 @@ away from the body, specks of background are dropped).
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-__all__ = ["fill_between", "smooth_masks", "keypoint_box", "subject_mask", "skeleton_region", "MEDIAPIPE_BONES"]
+__all__ = ["fill_between", "smooth_masks", "keypoint_box", "subject_mask", "skeleton_region", "MEDIAPIPE_BONES",
+           "SubjectCut", "subject_from_keypoints"]
 
 #: Landmark pairs (MediaPipe 33 indices) drawn by :func:`skeleton_region`: arms and hands, trunk
 #: outline, legs and feet, shoulders to ears.
@@ -129,4 +131,43 @@ def subject_mask(mask: np.ndarray, box: tuple[int, int, int, int] | None,
     if region is not None:
         m = m & (np.asarray(region)[cy0:cy1, cx0:cx1] > 0).view(np.uint8)
     out[cy0:cy1, cx0:cx1] = m
+    return out
+
+
+@dataclass(frozen=True)
+class SubjectCut:
+    """How :func:`subject_from_keypoints` cuts a frame's mask to the subject: box_margin, clip_margin:
+    the keypoint box grown by these fractions of its larger side (blobs reaching into the first are
+    the subject's, cut to the second); skeleton_radius: the band around the keypoints' skeleton, a
+    fraction of the box diagonal (0: no band)."""
+
+    box_margin: float = 0.1
+    clip_margin: float = 0.35
+    skeleton_radius: float = 0.08
+
+
+def subject_from_keypoints(mask: np.ndarray, keypoints: np.ndarray | None, cut: SubjectCut = SubjectCut()) -> np.ndarray:
+    """The subject's part (0/1 uint8 (H, W)) of a frame's mask (H, W) from its MediaPipe keypoints
+    (33, 3) in the mask's pixels: :func:`subject_mask` with the boxes and the skeleton band of ``cut``;
+    empty without keypoints."""
+    out = np.zeros(mask.shape, dtype=np.uint8)
+    if keypoints is None:
+        return out
+    size = (mask.shape[1], mask.shape[0])
+    box = keypoint_box(keypoints, size, min_confidence=0.3, margin=cut.box_margin)
+    clip = keypoint_box(keypoints, size, min_confidence=0.3, margin=cut.clip_margin)
+    if box is None or clip is None:  # (the clip box holds the box: both are None or neither)
+        return out
+    # everything inside the clip box, outside of which nothing is kept: the skeleton's band is drawn
+    # there only, not over the whole frame
+    x0, y0, x1, y1 = clip
+    region = None
+    if cut.skeleton_radius > 0:
+        local = np.array(keypoints, dtype=np.float64, copy=True)
+        local[:, 0] -= x0
+        local[:, 1] -= y0
+        region = skeleton_region(local, (x1 - x0, y1 - y0),
+                                 cut.skeleton_radius * float(np.hypot(box[2] - box[0], box[3] - box[1])))
+    inner = (box[0] - x0, box[1] - y0, box[2] - x0, box[3] - y0)
+    out[y0:y1, x0:x1] = subject_mask(mask[y0:y1, x0:x1], inner, None, region)
     return out

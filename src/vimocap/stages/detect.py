@@ -25,7 +25,7 @@ every consumer of the keypoints:
   ``consistency`` times the person's size away) is detected again in a crop around where the
   others see the subject; if that fails its keypoints are dropped for the frame and its mask
   cut to the subject's projected region;
-- left/right swaps of the detector undone (:func:`vimocap.vision.keypoint_swaps.correct_left_right_swaps`).
+- left/right swaps of the detector undone (:func:`vimocap.vision.keypoint_swaps.correct_left_right_swaps_frames`).
 
 Finally each camera's entry in ``session.toml`` names its ``masks`` and ``keypoints``, and
 ``[metadata.detection.<camera>]`` records the provenance (detector, version, thresholds, date,
@@ -41,24 +41,38 @@ import logging
 import os
 import shutil
 import time
-from collections.abc import Callable, Sequence
+import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from vimocap._files import write_atomic_bytes, write_atomic_text
+from vimocap._files import write_atomic_text
 from vimocap._validate import check_choice, check_int, check_number, check_unique_names
-from vimocap.perception.background import OfflineBackgroundConfig, offline_background_masks
+from vimocap.perception.background import OfflineBackgroundConfig
 from vimocap.perception.landmarks import SWAP_ARMS, SWAP_LEGS, swap_names
-from vimocap.perception.masks import fill_between, keypoint_box, skeleton_region, subject_mask
+from vimocap.perception.masks import SubjectCut, subject_from_keypoints, subject_mask
 from vimocap.perception.mediapipe_pose import DetectorUnavailable, MediaPipeConfig, MediaPipePose, check_models
+from vimocap.perception.video_detect import (
+    MASKS_MARKER,
+    CameraJob,
+    frame_count,
+    init_worker,
+    keypoint_array,
+    keypoint_list,
+    mask_path,
+    read_state,
+    run_camera,
+    worker,
+    write_mask,
+)
 from vimocap.session.format import Session
 from vimocap.session.io import load_cameras, load_session, update_cameras
 from vimocap.session.timing import camera_frame_numbers
 from vimocap.vision.camera import triangulate
-from vimocap.vision.keypoint_swaps import correct_left_right_swaps
+from vimocap.vision.keypoint_swaps import correct_left_right_swaps_frames
 from vimocap.vision.keypoints import MEDIAPIPE_33
 from vimocap.vision.observations import choose_alignment, fit_camera_to_image, read_mask, read_video_frames
 
@@ -70,7 +84,6 @@ __all__ = ["DETECTORS", "DetectConfig", "CameraDetection", "DetectReport", "dete
 #: Detector names of ``vimocap detect --detector``.
 DETECTORS = ("auto", "mediapipe", "background")
 _STATE_DIR = "detect"
-_MARKER = ".vimocap-detect"  # in a masks folder that vimocap detect made (others are never overwritten)
 
 
 @dataclass(frozen=True)
@@ -128,12 +141,15 @@ class CameraDetection:
 
 @dataclass
 class DetectReport:
-    """detector and version used; cameras: per camera :class:`CameraDetection`; seconds: wall time."""
+    """detector and version used; cameras: per camera :class:`CameraDetection`; seconds: wall time;
+    stage_seconds: its parts (``cameras``: the per-camera detection in the worker processes,
+    ``across_cameras``: the subject check and swap fix, ``files``: keypoint files and session.toml)."""
 
     detector: str
     version: str
     cameras: list[CameraDetection]
     seconds: float
+    stage_seconds: dict[str, float] = field(default_factory=dict)
 
     @property
     def fps(self) -> float:
@@ -163,207 +179,73 @@ def cameras_to_detect(session: Session) -> list[str]:
     return [c.name for c in session.cameras if c.masks is None and c.keypoints is None]
 
 
-# ---------------------------------------------------------------------------------------------- state files
-def _read_state(path: Path) -> tuple[list[dict], dict | None]:
-    """The frame records of a camera's state file and its ``done`` record (None while unfinished);
-    a torn last line (a kill mid-write) is dropped."""
-    frames: list[dict] = []
-    done = None
-    if not path.is_file():
-        return frames, done
-    for line in path.read_text(encoding="utf-8").splitlines():
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            break
-        if rec.get("done"):
-            done = rec
-            break
-        if rec.get("frame") != len(frames):
-            break
-        frames.append(rec)
-    return frames, done
+def _job(name: str, video: str, masks: str, state: str, detector: str, config: DetectConfig) -> CameraJob:
+    """One camera's job, with the parts of the configuration its worker needs."""
+    return CameraJob(name, video, masks, state, detector, config.mask_threshold, _cut(config), config.mediapipe,
+                     config.background)
 
 
-def _mask_path(folder: Path, n: int) -> Path:
-    return folder / f"{n:06d}.png"
+def _cut(config: DetectConfig) -> SubjectCut:
+    return SubjectCut(config.box_margin, config.clip_margin, config.skeleton_radius)
 
 
-# 8-bit PNG, zlib's run-length strategy without row filters: a 0/255 mask is long runs, and the
-# default adaptive filtering costs more time for a larger file
-_PNG = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
-if hasattr(cv2, "IMWRITE_PNG_FILTER"):
-    _PNG += [cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE]
-
-
-def _write_mask(folder: Path, n: int, mask: np.ndarray) -> None:
-    ok, buf = cv2.imencode(".png", (np.asarray(mask) > 0).view(np.uint8) * np.uint8(255), _PNG)
-    if not ok:
-        raise ValueError(f"{folder}: cannot encode the mask of frame {n}")
-    write_atomic_bytes(_mask_path(folder, n), buf.tobytes())
-
-
-def _keypoint_list(kp: np.ndarray | None):
-    if kp is None or not np.isfinite(kp[:, 0]).any():
-        return None
-    return [[round(float(u), 3), round(float(v), 3), round(float(c), 5)] for u, v, c in kp]
-
-
-def _keypoint_array(value) -> np.ndarray:
-    if value is None:
-        k = np.full((33, 3), np.nan)
-        k[:, 2] = 0.0
-        return k
-    return np.asarray(value, dtype=np.float64)
-
-
-# ---------------------------------------------------------------------------------------------- one camera
-@dataclass(frozen=True)
-class _Job:
-    name: str
-    video: str
-    masks: str
-    state: str
-    detector: str
-    config: DetectConfig
-
-
-def _decoded_frames(video: str, start: int):
-    for n, frame in enumerate(read_video_frames(video)):
-        if n >= start:
-            yield n, frame
-
-
-def _run_camera(job: _Job, report: Callable[[str, int, int | None], None] | None = None) -> dict:
-    """Detect one camera into its masks folder and state file (resuming after the state file's last
-    line); returns the done record."""
-    masks, state = Path(job.masks), Path(job.state)
-    masks.mkdir(parents=True, exist_ok=True)
-    (masks / _MARKER).touch()
-    records, done = _read_state(state)
-    if done is not None:
-        return done
-    # a record is written after its mask: trust records whose mask is on disk, redo the rest
-    while records and not _mask_path(masks, records[-1]["frame"]).is_file():
-        records.pop()
-    start = len(records)
-    detected = sum(r["keypoints"] is not None for r in records)
-    t0 = time.perf_counter()
-    with open(state, "w", encoding="utf-8") as fh:  # the trusted records again, then the new ones
-        for rec in records:
-            fh.write(json.dumps(rec) + "\n")
-        fh.flush()
-
-        def emit(n: int, mask: np.ndarray, kp: np.ndarray | None) -> None:
-            nonlocal detected
-            _write_mask(masks, n, mask)
-            fh.write(json.dumps({"frame": n, "keypoints": _keypoint_list(kp)}) + "\n")
-            fh.flush()
-            detected += _keypoint_list(kp) is not None
-            if report is not None:
-                report(job.name, n + 1, None)
-
-        n_frames = start
-        if job.detector == "mediapipe":
-            cfg = job.config
-            prev = cur = None  # (n, binary, keypoints) of the frames before the newest
-            with MediaPipePose(cfg.mediapipe) as det:
-                for n, frame in _decoded_frames(job.video, start):
-                    d = det.detect(frame)
-                    nxt = (n, d.probability > cfg.mask_threshold, d.keypoints if d.found else None)
-                    if cur is not None:
-                        _emit_smoothed(emit, prev, cur, nxt, cfg)
-                    prev, cur = cur, nxt
-                    n_frames = n + 1
-                if cur is not None:
-                    _emit_smoothed(emit, prev, cur, None, cfg)
-        else:
-            # the container's frame count spreads the learnt frames; decoding is the fallback where it has none
-            n_total = _frame_count(job.video) or sum(1 for _ in read_video_frames(job.video))
-            gen = offline_background_masks(lambda: read_video_frames(job.video), n_total, job.config.background)
-            for n, m in enumerate(gen):
-                if n >= start:
-                    emit(n, m, None)
-                n_frames = n + 1
-        if n_frames == 0:
-            raise ValueError(f"{job.video}: camera {job.name!r}: no frame could be decoded (a damaged or "
-                             f"unsupported video?)")
-        done = {"done": True, "frames": n_frames, "detected": detected,
-                "seconds": round(time.perf_counter() - t0, 3)}
-        fh.write(json.dumps(done) + "\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    return done
-
-
-def _emit_smoothed(emit, prev, cur, nxt, cfg: DetectConfig) -> None:
-    """The centred fill of :func:`~vimocap.perception.masks.smooth_masks` for ``cur``, then the subject's blobs."""
-    n, m, kp = cur
-    m = fill_between(None if prev is None else prev[1], m, None if nxt is None else nxt[1])
-    h, w = m.shape
-    emit(n, _subject(m, kp, (w, h), cfg), kp)
-
-
-def _subject(mask: np.ndarray, kp: np.ndarray | None, size, cfg: DetectConfig) -> np.ndarray:
-    """The subject's part of a frame's mask, from its keypoints (empty without them)."""
-    if kp is None:
-        return np.zeros_like(mask, dtype=np.uint8)
-    box = keypoint_box(kp, size, min_confidence=0.3, margin=cfg.box_margin)
-    clip = keypoint_box(kp, size, min_confidence=0.3, margin=cfg.clip_margin)
-    region = None
-    if box is not None and cfg.skeleton_radius > 0:
-        region = skeleton_region(kp, size, cfg.skeleton_radius * float(np.hypot(box[2] - box[0], box[3] - box[1])))
-    return subject_mask(mask, box, clip, region)
-
-
-def _worker(job: _Job, queue) -> dict:
-    return _run_camera(job, None if queue is None else (lambda name, n, total: queue.put((name, n))))
-
-
-# ---------------------------------------------------------------------------------------------- across cameras
 def _consistent_views(cams, kp: np.ndarray, min_conf: float, limit: float):
-    """Per view: None (fine, or too few points to judge) or, where the view's keypoints are off the
-    subject, (lo, hi, error, size, projected): the extent (2,) x 2 of the subject as the other views
-    triangulate it, projected into this view, the median error and the extent's diagonal (pixels),
-    and the projected landmarks (L, 2) (NaN where not triangulated). kp (C, L, 3).
+    """:func:`_consistent_views_frames` of one frame's keypoints kp (C, L, 3): a list over the views."""
+    return _consistent_views_frames(cams, np.asarray(kp)[None], min_conf, limit)[0]
+
+
+def _consistent_views_frames(cams, kp: np.ndarray, min_conf: float, limit: float) -> list[list]:
+    """Per frame of kp (F, C, L, 3), per view: None (fine, or too few points to judge) or, where the
+    view's keypoints are off the subject, (lo, hi, error, size, projected): the extent (2,) x 2 of the
+    subject as the other views triangulate it, projected into this view, the median error and the
+    extent's diagonal (pixels), and the projected landmarks (L, 2) (NaN where not triangulated).
 
     Each view is compared with the triangulation of every pair of the other views and judged by
     the pair it agrees with best (one view on someone else spoils the pairs it is in, not the
-    others). With three views each has one pair: only the view that disagrees most is flagged."""
-    C = len(cams)
-    good = np.isfinite(kp[..., :2]).all(axis=-1) & (kp[..., 2] >= min_conf)
-    usable = [i for i in range(C) if good[i].sum() >= 6]
-    best: list = [None] * C  # per view: (error, points used, projected points) of its best pair
-    for pair in itertools.combinations(usable, 2):  # each pair triangulated once, judged by the other views
-        use = good[list(pair)].all(axis=0)
-        if use.sum() < 6:
+    others). With three views each has one pair: only the view that disagrees most is flagged.
+    All frames are triangulated at once, pair by pair."""
+    F, C, L = kp.shape[:3]
+    good = np.isfinite(kp[..., :2]).all(axis=-1) & (kp[..., 2] >= min_conf)  # (F, C, L)
+    usable = good.sum(axis=-1) >= 6  # (F, C)
+    best_err = np.full((F, C), np.inf)
+    best_proj = np.full((F, C, L, 2), np.nan)  # the best pair's projection, NaN where it triangulates nothing
+    for a, b in itertools.combinations(range(C), 2):  # each pair triangulated once, judged by the other views
+        use = good[:, a] & good[:, b]  # (F, L)
+        ok = usable[:, a] & usable[:, b] & (use.sum(axis=-1) >= 6)
+        if not ok.any():
             continue
-        uv = np.where(good[list(pair)][..., None], kp[list(pair)][..., :2], np.nan)[:, use]
-        X = triangulate([cams[i] for i in pair], np.moveaxis(uv, 0, 1))
+        uv = np.where(use[:, None, :, None], kp[:, [a, b], :, :2], np.nan)  # (F, 2, L, 2)
+        X = triangulate([cams[a], cams[b]], np.moveaxis(uv, 1, 2))  # (F, L, 3), NaN where not used
         for c in range(C):
-            seen = good[c] & use
-            if c in pair or seen.sum() < 3:
+            if c in (a, b):
                 continue
-            proj = cams[c].project(X)
-            err = float(np.median(np.linalg.norm(proj[seen[use]] - kp[c, seen, :2], axis=-1)))
-            if np.isfinite(err) and (best[c] is None or err < best[c][0]):
-                best[c] = (err, use, proj)
-    judged: list = [None] * C
-    for c in range(C):
-        if best[c] is None:
-            continue
-        err, use, proj = best[c]
-        lo, hi = np.nanmin(proj, axis=0), np.nanmax(proj, axis=0)
-        size = float(np.hypot(*(hi - lo)))
-        if size > 0 and err > limit * size:
-            full = np.full((kp.shape[1], 2), np.nan)
-            full[use] = proj
-            judged[c] = (lo, hi, err, size, full)
-    flagged = [c for c in range(C) if judged[c] is not None]
-    if C == 3 and len(flagged) > 1:
-        worst = max(flagged, key=lambda c: judged[c][2] / judged[c][3])
-        judged = [judged[c] if c == worst else None for c in range(C)]
-    return judged
+            seen = good[:, c] & use
+            proj = np.where(use[..., None], cams[c].project_numpy(X), np.nan)  # (F, L, 2)
+            d = np.where(seen, np.linalg.norm(proj - kp[:, c, :, :2], axis=-1), np.nan)
+            judge = ok & (seen.sum(axis=-1) >= 3)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows of frames not judged
+                err = np.nanmedian(np.where(judge[:, None], d, np.nan), axis=-1)
+            better = judge & np.isfinite(err) & (err < best_err[:, c])
+            best_err[better, c] = err[better]
+            best_proj[better, c] = proj[better]
+    out: list[list] = []
+    for f in range(F):
+        judged: list = [None] * C
+        for c in range(C):
+            if not np.isfinite(best_err[f, c]):
+                continue
+            proj = best_proj[f, c]
+            lo, hi = np.nanmin(proj, axis=0), np.nanmax(proj, axis=0)
+            size = float(np.hypot(*(hi - lo)))
+            if size > 0 and best_err[f, c] > limit * size:
+                judged[c] = (lo, hi, float(best_err[f, c]), size, proj.copy())
+        flagged = [c for c in range(C) if judged[c] is not None]
+        if C == 3 and len(flagged) > 1:
+            worst = max(flagged, key=lambda c: judged[c][2] / judged[c][3])
+            judged = [judged[c] if c == worst else None for c in range(C)]
+        out.append(judged)
+    return out
 
 
 def _crop_detect(det: MediaPipePose, frame: np.ndarray, lo, hi, margin: float):
@@ -423,21 +305,23 @@ def _across_cameras(session: Session, names: list[str], tracks: dict[str, np.nda
     snames = swap_names(MEDIAPIPE_33)
 
     def fix_swaps(rows) -> None:
-        for row in rows:
-            kp = np.stack([tracks[n][row[c]] for c, n in enumerate(names)])
-            fixed, flips = correct_left_right_swaps(fitted, kp, snames, min_confidence=config.min_confidence,
-                                                    legs=SWAP_LEGS, arms=SWAP_ARMS)
+        if len(rows) == 0:
+            return
+        kps = np.stack([np.stack([tracks[n][row[c]] for c, n in enumerate(names)]) for row in rows])
+        fixed, flips = correct_left_right_swaps_frames(fitted, kps, snames, min_confidence=config.min_confidence,
+                                                       legs=SWAP_LEGS, arms=SWAP_ARMS)
+        for f, row in enumerate(rows):
             for c, n in enumerate(names):
-                if flips[c].any():
-                    tracks[n][row[c]] = fixed[c]
+                if flips[f, c].any():
+                    tracks[n][row[c]] = fixed[f, c]
                     results[n]["swapped"].append(int(row[c]))
 
     # swaps first: a view with its left and right exchanged is the subject, only mislabelled
     fix_swaps(frames)
     off: dict[str, dict[int, tuple]] = {n: {} for n in names}
-    for row in frames:
-        kp = np.stack([tracks[n][row[c]] for c, n in enumerate(names)])
-        for c, bad in enumerate(_consistent_views(fitted, kp, config.min_confidence, config.consistency)):
+    kps = np.stack([np.stack([tracks[n][row[c]] for c, n in enumerate(names)]) for row in frames])
+    for row, views in zip(frames, _consistent_views_frames(fitted, kps, config.min_confidence, config.consistency)):
+        for c, bad in enumerate(views):
             if bad is not None:
                 off[names[c]][int(row[c])] = bad
     _redetect(session, names, tracks, results, off, fitted, config, folder)
@@ -477,13 +361,13 @@ def _redetect(session, names, tracks, results, off, fitted, config: DetectConfig
                         accepted = err <= config.consistency * size
                 if accepted:
                     tracks[n][f] = kp
-                    mask = _subject(prob > config.mask_threshold, kp, (W, H), config) & _box_mask(clip, (W, H))
+                    mask = subject_from_keypoints(prob > config.mask_threshold, kp, _cut(config)) & _box_mask(clip, (W, H))
                     results[n]["redetected"].append(f)
                 else:
-                    tracks[n][f] = _keypoint_array(None)
-                    mask = subject_mask(read_mask(_mask_path(mask_dir, f)), _box(lo, hi, size, 0.0, (W, H)), clip)
+                    tracks[n][f] = keypoint_array(None)
+                    mask = subject_mask(read_mask(mask_path(mask_dir, f)), _box(lo, hi, size, 0.0, (W, H)), clip)
                     results[n]["dropped"].append(f)
-                _write_mask(mask_dir, f, mask)
+                write_mask(mask_dir, f, mask)
 
 
 def _box_mask(box, image_size) -> np.ndarray:
@@ -504,7 +388,7 @@ def _box(lo, hi, size: float, margin: float, image_size) -> tuple[int, int, int,
 def _check_outputs(folder: Path, session: Session, names: Sequence[str], overwrite: bool) -> None:
     for n in names:
         m = folder / "masks" / n
-        if m.exists() and any(m.iterdir()) and not (m / _MARKER).is_file():
+        if m.exists() and any(m.iterdir()) and not (m / MASKS_MARKER).is_file():
             raise ValueError(f"{m}: exists and was not made by vimocap detect; it is never overwritten (move it away, "
                              f"or remove the camera's 'masks' entry and detect into another session)")
         entry = session.camera(n)
@@ -546,21 +430,22 @@ def detect_session(folder, config: DetectConfig = DetectConfig(), *, cameras: Se
         if overwrite:
             (state_dir / f"{n}.jsonl").unlink(missing_ok=True)
             m = root / "masks" / n
-            if m.is_dir() and (m / _MARKER).is_file():
+            if m.is_dir() and (m / MASKS_MARKER).is_file():
                 shutil.rmtree(m)
     (root / "keypoints").mkdir(exist_ok=True)
     t0 = time.perf_counter()
-    jobs = [_Job(n, str(session.path(session.camera(n).video)), str(root / "masks" / n), str(state_dir / f"{n}.jsonl"),
+    jobs = [_job(n, str(session.path(session.camera(n).video)), str(root / "masks" / n), str(state_dir / f"{n}.jsonl"),
                  detector, config) for n in todo]
     for j in jobs:
         if not Path(j.video).is_file():
             raise ValueError(f"camera {j.name!r}: video {j.video!r} not found")
     done = _run_jobs(jobs, config, progress)
+    stages = {"cameras": time.perf_counter() - t0}
     results: dict[str, dict] = {}
     tracks: dict[str, np.ndarray] = {}
     for j in jobs:
-        records, rec = _read_state(Path(j.state))
-        first = cv2.imread(str(_mask_path(Path(j.masks), 0)), cv2.IMREAD_GRAYSCALE)
+        records, rec = read_state(Path(j.state))
+        first = cv2.imread(str(mask_path(Path(j.masks), 0)), cv2.IMREAD_GRAYSCALE)
         if rec is None or first is None:
             raise ValueError(f"camera {j.name!r}: detection did not finish ({j.state})")
         missed = [r["frame"] for r in records if r["keypoints"] is None]
@@ -569,11 +454,14 @@ def detect_session(folder, config: DetectConfig = DetectConfig(), *, cameras: Se
                              f"frames (0-{len(records) - 1}); check the video shows the subject, or use "
                              f"--detector background for a static camera")
         if detector == "mediapipe":
-            tracks[j.name] = np.stack([_keypoint_array(r["keypoints"]) for r in records])
+            tracks[j.name] = np.stack([keypoint_array(r["keypoints"]) for r in records])
         results[j.name] = {"frames": len(records), "missed": missed, "seconds": done[j.name]["seconds"],
                            "size": (first.shape[1], first.shape[0]), "swapped": [], "redetected": [], "dropped": []}
+    t1 = time.perf_counter()
     if detector == "mediapipe" and tracks:
         _across_cameras(session, list(tracks), tracks, results, config, root)
+    stages["across_cameras"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
     fields, meta = {}, {}
     date = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
     for j in jobs:
@@ -590,6 +478,7 @@ def detect_session(folder, config: DetectConfig = DetectConfig(), *, cameras: Se
                         "dropped_frames": len(r["dropped"])}
     if fields:
         update_cameras(root, fields, {"detection": meta})
+    stages["files"] = time.perf_counter() - t1
     seconds = time.perf_counter() - t0
     out = []
     for n in names:
@@ -605,7 +494,7 @@ def detect_session(folder, config: DetectConfig = DetectConfig(), *, cameras: Se
                                        e.keypoints, True))
             log.info("camera %s: already detected (%s %s, %s): skipped", n, p.get("detector"), p.get("version"),
                      p.get("date"))
-    return DetectReport(detector, version, out, seconds)
+    return DetectReport(detector, version, out, seconds, {k: round(v, 3) for k, v in stages.items()})
 
 
 def _write_keypoints(path: Path, track: np.ndarray, size, fps: float, detector: str, version: str) -> None:
@@ -615,24 +504,23 @@ def _write_keypoints(path: Path, track: np.ndarray, size, fps: float, detector: 
         k = None if not np.isfinite(kp[:, 0]).any() else kp.copy()
         if k is not None:
             k[:, :2] += 0.5  # OpenCV pixel centres -> the format's corner origin
-        frames.append({"frame": n, "keypoints": _keypoint_list(k)})
+        frames.append({"frame": n, "keypoints": keypoint_list(k)})
     doc = {"format": "mediapipe_pose_33", "image_size": [int(size[0]), int(size[1])], "fps": float(fps),
            "frames": frames, "made_by": {"program": "vimocap detect", "detector": detector, "version": version}}
     write_atomic_text(path, json.dumps(doc, separators=(",", ":")))
 
 
-def _run_jobs(jobs: list[_Job], config: DetectConfig, progress: bool) -> dict[str, dict]:
+def _run_jobs(jobs: list[CameraJob], config: DetectConfig, progress: bool) -> dict[str, dict]:
     """Run the cameras' jobs, in worker processes where there are several cores; progress bars per camera."""
     if not jobs:
         return {}
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     workers = min(len(jobs), config.workers or cores)
-    totals = {j.name: _frame_count(j.video) for j in jobs}
     bars = {}
     if progress:
         from tqdm import tqdm
 
-        bars = {j.name: tqdm(total=totals[j.name], desc=f"detect {j.name}", unit="frame", position=i, leave=True)
+        bars = {j.name: tqdm(total=frame_count(j.video), desc=f"detect {j.name}", unit="frame", position=i, leave=True)
                 for i, j in enumerate(jobs)}
 
     def tick(name: str, n: int) -> None:
@@ -641,39 +529,28 @@ def _run_jobs(jobs: list[_Job], config: DetectConfig, progress: bool) -> dict[st
 
     try:
         if workers <= 1:
-            return {j.name: _run_camera(j, lambda name, n, total: tick(name, n)) for j in jobs}
+            return {j.name: run_camera(j, lambda name, n, total: tick(name, n)) for j in jobs}
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, wait
 
         ctx = mp.get_context("spawn")
-        with ctx.Manager() as manager:
-            queue = manager.Queue()
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-                futures = {pool.submit(_worker, j, queue): j.name for j in jobs}
-                pending = set(futures)
-                while pending:
-                    finished, pending = wait(pending, timeout=0.2)
-                    while not queue.empty():
-                        tick(*queue.get())
-                    for f in finished:
-                        f.result()  # raises the worker's error here, naming its camera
-                while not queue.empty():
-                    tick(*queue.get())
-                return {futures[f]: f.result() for f in futures}
+        queue = ctx.SimpleQueue()
+
+        def drain() -> None:
+            while not queue.empty():
+                tick(*queue.get())
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=init_worker,
+                                 initargs=(queue,)) as pool:
+            futures = {pool.submit(worker, j): j.name for j in jobs}
+            pending = set(futures)
+            while pending:
+                finished, pending = wait(pending, timeout=0.2)
+                drain()
+                for f in finished:
+                    f.result()  # raises the worker's error here, naming its camera
+            drain()
+            return {futures[f]: f.result() for f in futures}
     finally:
         for b in bars.values():
             b.close()
-
-
-def _frame_count(video: str) -> int | None:
-    cap = cv2.VideoCapture(video)
-    try:
-        n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) if cap.isOpened() else 0
-    finally:
-        cap.release()
-    if n <= 0:
-        if not cap.isOpened():
-            raise ValueError(f"{video}: the video cannot be opened (not a video, damaged, or an unsupported codec)")
-        return None
-    return n
-

@@ -4,20 +4,34 @@
   projection, back-projection, triangulation.
 - :mod:`vimocap.vision.calib_io`: calibration readers and writers (vimocap TOML, Pose2Sim TOML,
   OpenCV FileStorage YAML/XML/JSON, Qualisys ``.qca.txt``).
+
+The names below are loaded on first use, so that importing one light submodule (e.g.
+:mod:`vimocap.vision.video` in a detection worker) does not load the camera model and numba.
 """
 
-from vimocap.vision.calib_io import (
-    load_calibration,
-    load_calibration_metadata,
-    read_calibration,
-    read_opencv_calibration,
-    read_pose2sim_toml,
-    read_qualisys_qca,
-    save_calibration,
-    write_opencv_calibration,
-    write_pose2sim_toml,
-)
-from vimocap.vision.camera import MIN_DEPTH, Camera, intrinsic_matrix, triangulate
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from vimocap.vision.calib_io import (
+        load_calibration,
+        load_calibration_metadata,
+        read_calibration,
+        read_opencv_calibration,
+        read_pose2sim_toml,
+        read_qualisys_qca,
+        save_calibration,
+        write_opencv_calibration,
+        write_pose2sim_toml,
+    )
+    from vimocap.vision.camera import MIN_DEPTH, Camera, intrinsic_matrix, triangulate
+
+_WHERE = {**dict.fromkeys(("Camera", "MIN_DEPTH", "intrinsic_matrix", "triangulate"), "vimocap.vision.camera"),
+          **dict.fromkeys(("load_calibration", "save_calibration", "load_calibration_metadata", "read_calibration",
+                           "read_pose2sim_toml", "write_pose2sim_toml", "read_opencv_calibration",
+                           "write_opencv_calibration", "read_qualisys_qca"), "vimocap.vision.calib_io")}
 
 __all__ = [
     "Camera",
@@ -34,3 +48,11 @@ __all__ = [
     "write_opencv_calibration",
     "read_qualisys_qca",
 ]
+
+
+def __getattr__(name: str):
+    if name in _WHERE:
+        value = getattr(importlib.import_module(_WHERE[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

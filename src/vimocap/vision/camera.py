@@ -444,6 +444,15 @@ class Camera:
             uv, valid = project_points_reference(Pc, self.K, self.dist, self.max_r2)
         return uv.reshape(batch + (2,)), valid.reshape(batch)
 
+    def project_numpy(self, points_W) -> np.ndarray:
+        """:meth:`project` by the NumPy reference at any batch size: for one-off work in a process that
+        has not loaded the numba kernel (its first call there compiles or loads it, which costs more
+        than projecting tens of thousands of points in NumPy)."""
+        P = check_vectors(points_W, "points_W", finite=False)
+        with np.errstate(invalid="ignore"):
+            Pc = P @ self.R_CW.T + self.t_CW
+        return project_points_reference(Pc, self.K, self.dist, self.max_r2)[0]
+
     def project(self, points_W) -> np.ndarray:
         """(..., 3) world points -> (..., 2) pixels; NaN for points that cannot be projected.
 

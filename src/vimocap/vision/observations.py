@@ -42,6 +42,7 @@ import numpy as np
 from vimocap.vision.camera import Camera, intrinsic_matrix, triangulate
 from vimocap.vision.energy import FrameObservation
 from vimocap.vision.keypoints import KeypointMapping, KeypointTrack, to_working_pixels
+from vimocap.vision.video import read_video_frames
 
 log = logging.getLogger(__name__)
 
@@ -292,41 +293,6 @@ def edge_distance(image: np.ndarray, *, low: float = 50.0, high: float = 150.0) 
     from scipy.ndimage import distance_transform_edt
 
     return distance_transform_edt(edges == 0).astype(np.float32)
-
-
-# ---------------------------------------------------------------------------------------------- videos
-def read_video_frames(path, *, backend: str = "opencv", grey: bool = False) -> Iterator[np.ndarray]:
-    """Decode a video frame by frame: (H, W, 3) uint8 BGR (or (H, W) grey) per frame, in order.
-
-    backend: ``"opencv"`` (cv2.VideoCapture, FFMPEG) or ``"pyav"`` (PyAV; needs the ``av`` package).
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"{path}: video file not found")
-    if backend == "opencv":
-        cap = cv2.VideoCapture(str(path))
-        if not cap.isOpened():
-            raise ValueError(f"{path}: OpenCV cannot open the video")
-        try:
-            while True:
-                ok, frame = cap.read()
-                if not ok:
-                    break
-                yield cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if grey else frame
-        finally:
-            cap.release()
-    elif backend == "pyav":
-        import av
-
-        try:
-            container = av.open(str(path))
-        except av.error.FFmpegError as exc:
-            raise ValueError(f"{path}: PyAV cannot open the video: {exc}") from None
-        with container:
-            for vf in container.decode(video=0):
-                yield vf.to_ndarray(format="gray" if grey else "bgr24")
-    else:
-        raise ValueError(f"backend: expected 'opencv' or 'pyav', got {backend!r}")
 
 
 @dataclass(frozen=True)
