@@ -11,7 +11,7 @@ frame goes through the detector:
   for static cameras without a detector.
 
 Written into the session folder, in the formats the session reads: ``masks/<camera>/NNNNNN.png``
-(0/255, full resolution, one per decoded frame; each file atomic) and ``keypoints/<camera>.json``
+(1-bit greyscale, full resolution, one per decoded frame; each file atomic) and ``keypoints/<camera>.json``
 (MediaPipe's 33-landmark JSON, :func:`vimocap.vision.keypoints.read_mediapipe_json`). While a
 camera runs, ``detect/<camera>.jsonl`` holds one line per finished frame (its mask is on disk
 before its line is written): an interrupted camera resumes after its last line; a finished one
