@@ -13,7 +13,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "vimocap"
 
 #: lowest first; a package may import from its own layer and any lower one
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("__init__", "_validate", "_files", "_runtime"),  # __init__: vimocap/__init__.py, run by every import
+    ("__init__", "_validate", "_files", "_runtime", "_lazy"),  # __init__: vimocap/__init__.py, run by every import
     ("geometry",),
     ("stats", "ik"),
     ("body",),

@@ -14,8 +14,9 @@ The names below are loaded on first use (a detection worker imports only what it
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
+
+from vimocap._lazy import lazy_attributes
 
 if TYPE_CHECKING:
     from vimocap.perception.background import OfflineBackgroundConfig, offline_background_masks
@@ -37,9 +38,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str):
-    if name in _WHERE:
-        value = getattr(importlib.import_module(_WHERE[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_attributes(__name__, _WHERE, globals())

@@ -11,8 +11,9 @@ The names below are loaded on first use, so that importing one light submodule (
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
+
+from vimocap._lazy import lazy_attributes
 
 if TYPE_CHECKING:
     from vimocap.vision.calib_io import (
@@ -50,9 +51,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str):
-    if name in _WHERE:
-        value = getattr(importlib.import_module(_WHERE[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_attributes(__name__, _WHERE, globals())
