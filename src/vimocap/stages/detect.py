@@ -226,6 +226,8 @@ def _consistent_views_frames(cams, kp: np.ndarray, min_conf: float, limit: float
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows of frames not judged
                 err = np.nanmedian(np.where(judge[:, None], d, np.nan), axis=-1)
+            # a seen point that does not project (behind the view) leaves the pair without a verdict
+            err[(seen & ~np.isfinite(proj[..., 0])).any(axis=-1)] = np.nan
             better = judge & np.isfinite(err) & (err < best_err[:, c])
             best_err[better, c] = err[better]
             best_proj[better, c] = proj[better]
