@@ -252,3 +252,162 @@ def test_bad_input_raises_value_error_naming_argument(args, match):
         three_axis_ik(*args)
     with pytest.raises(ValueError, match=match):
         three_axis_ik(*[np.asarray(a, dtype=float) for a in args])
+
+
+def _mixed_joint_and_target(rng):
+    """One joint (raw, non-unit axes) and one target of a kind drawn at random: generic,
+    at or near gimbal lock, noisy (projected first), or unreachable (least squares)."""
+    kind = rng.integers(6)
+    if kind <= 2:
+        proper = bool(rng.integers(2))
+        w1, w2, w3 = orthogonal_axes(rng, proper)
+        t1, t3 = rng.uniform(-np.pi, np.pi, 2)
+        if kind == 0:
+            t2 = rng.uniform(-np.pi, np.pi)
+        else:  # at or within 1e-15 .. 3e-9 of gimbal lock, clear of LOCK_TOL = 1e-12 (where
+            # an ulp decides between one solution and two)
+            lock = 0.0 if proper else min([np.pi / 2, -np.pi / 2], key=lambda a: lock_distance(w1, w2, w3, a))
+            t2 = lock + rng.choice([0.0, 1e-15, -1e-15, 1e-14, -1e-10, 3e-9])
+        R = fk3(w1, w2, w3, (t1, t2, t3))
+        if kind == 2:
+            R = R + 1e-8 * rng.normal(size=(3, 3))
+    elif kind == 3:
+        w1, w2, w3 = general_axes(rng)
+        R = fk3(w1, w2, w3, rng.uniform(-np.pi, np.pi, 3))
+    elif kind == 4:  # non-orthogonal axes, w1 and w2 close (but far from the parallel check)
+        w1 = unit(rng)
+        w2 = unit(rng)
+        w2 = w1 + 1e-3 * (w2 - w1 @ w2 * w1)
+        w3 = unit(rng)
+        R = random_rotation(rng)
+    else:  # non-orthogonal axes whose reachable set misses most targets: least squares
+        w1 = unit(rng)
+        perp = np.cross(w1, unit(rng))
+        perp /= np.linalg.norm(perp)
+        tilt = rng.uniform(0.2, 0.6)
+        w2 = np.cos(tilt) * w1 + np.sin(tilt) * perp
+        w3 = w1.copy()
+        R = rot(perp, 2 * tilt + 0.8) @ rot(w1, rng.uniform(-3, 3))
+    scale = rng.uniform(0.2, 5.0, 3)
+    return (scale[0] * np.asarray(w1), scale[1] * np.asarray(w2), scale[2] * np.asarray(w3)), R
+
+
+@settings(max_examples=40, deadline=None)
+@given(seeds, st.sampled_from([2, 9, 63, 64, 130, 300]))
+def test_per_target_axes_match_shared_axes_target_by_target(seed, n):
+    """The per-target kernel (axes checked and normalised inside) against the shared-axes
+    path called with each target's axes alone, to 1e-12. Both sides use the kernel variant
+    of the same batch size (scalar atan2 below 64 targets, vectorised above), and n = 300
+    crosses a precompute block.
+
+    The two loops may fuse different multiply-adds (LLVM decides per loop), so intermediates
+    can differ by an ulp; what each target determines agrees to 1e-12: the angles where the
+    split of th1 and th3 is determined (w1 and rot(w2, th2) w3 at least 1e-3 from parallel);
+    at and near gimbal lock th2 and the rotation the angles give (an ulp moves the split
+    along the lock family); for least-squares targets the distance to R (their minima are
+    flat: the angles agree to about 1e-9).
+    """
+    rng = np.random.default_rng(seed)
+    joints, targets = zip(*(_mixed_joint_and_target(rng) for _ in range(n)))
+    W = np.array(joints)  # (n, 3 axes, 3)
+    R = np.array(targets)
+    res = three_axis_ik(W[:, 0], W[:, 1], W[:, 2], R)
+    width = 64 if n >= 64 else 1
+    for i in range(n):
+        one = three_axis_ik(*W[i], np.broadcast_to(R[i], (width, 3, 3)))
+        assert res.count[i] == one.count[0] and res.is_ls[i] == one.is_ls[0]
+        np.testing.assert_array_equal(np.isnan(res.angles[i]), np.isnan(one.angles[0]))
+        u1, u2, u3 = (w / np.linalg.norm(w) for w in W[i])
+        P = project_to_so3(R[i])
+        for j in range(int(one.count[0])):
+            a, b = res.angles[i, j], one.angles[0, j]
+            if one.is_ls[0]:
+                assert abs(_geo(u1, u2, u3, a, P) - _geo(u1, u2, u3, b, P)) < 1e-12
+                np.testing.assert_allclose(wrap(a - b), 0.0, atol=1e-7)
+            elif lock_distance(u1, u2, u3, b[1]) > 1e-3:
+                np.testing.assert_allclose(wrap(a - b), 0.0, atol=1e-12)
+            else:
+                assert abs(wrap(a[1] - b[1])) < 1e-12
+                assert np.abs(fk3(u1, u2, u3, a) - fk3(u1, u2, u3, b)).max() < 1e-12
+
+
+def test_per_target_axes_partly_shared_broadcast():
+    """Per-target w2 with shared w1, w3 (broadcast by the caller) against one joint each."""
+    rng = np.random.default_rng(11)
+    w1, w3 = np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])
+    w2 = np.array([np.cross(w3, w1) + 0.3 * rng.normal(size=3) for _ in range(70)])
+    R = np.array([random_rotation(rng) for _ in range(70)])
+    res = three_axis_ik(w1, w2, w3, R)
+    for i in range(70):
+        one = three_axis_ik(w1, w2[i], w3, np.broadcast_to(R[i], (64, 3, 3)))
+        assert res.count[i] == one.count[0] and res.is_ls[i] == one.is_ls[0]
+        np.testing.assert_allclose(res.angles[i], one.angles[0], atol=1e-12, equal_nan=True)
+
+
+@pytest.mark.parametrize("n", [5, 100])
+@pytest.mark.parametrize(
+    "which, bad, match",
+    [
+        (0, np.zeros(3), r"w1: zero-length axis \(norm <= 1e-12\) at index \(3,\)"),
+        (1, np.array([0.0, 1e-13, 0.0]), r"w2: zero-length axis \(norm <= 1e-12\) at index \(3,\)"),
+        (2, np.array([0.0, np.nan, 1.0]), "w3"),
+        (1, np.array([0.0, 0.0, -2.0]), "w1, w2: axes are parallel"),
+        (1, np.array([1.0, 0.0, 1e-11]), "w2, w3: axes are parallel"),
+    ],
+)
+def test_bad_per_target_axes_raise_the_boundary_error(n, which, bad, match):
+    """One bad joint among per-target axes raises what the NumPy validation raises."""
+    W = np.tile(np.eye(3)[[2, 1, 0]], (n, 1, 1))  # Z, Y, X
+    W[3, which] = bad
+    R = np.tile(np.eye(3), (n, 1, 1))
+    with pytest.raises(ValueError, match=match):
+        three_axis_ik(W[:, 0], W[:, 1], W[:, 2], R)
+
+
+def test_per_target_axes_report_bad_targets_as_before():
+    W = np.tile(np.eye(3)[[2, 1, 0]], (100, 1, 1))
+    R = np.tile(np.eye(3), (100, 1, 1))
+    R[7, 0, 0] = -1.0
+    with pytest.raises(ValueError, match=r"batch index \(7,\) has det <= 0"):
+        three_axis_ik(W[:, 0], W[:, 1], W[:, 2], R)
+    R[7, 0, 0] = np.inf
+    with pytest.raises(ValueError, match="R"):
+        three_axis_ik(W[:, 0], W[:, 1], W[:, 2], R)
+
+
+def test_axes_at_the_check_margin_take_the_numpy_path():
+    """Axes the kernel flags (within its margin) but the boundary accepts are still solved."""
+    w1 = np.array([[0.0, 0.0, 1.0]] * 70)
+    w1[5] = [0.0, 0.0, 1.0000001e-12]  # just above the zero-length threshold
+    w2 = np.array([[0.0, 1.0, 0.0]] * 70)
+    w3 = np.array([[1.0, 0.0, 0.0]] * 70)
+    R = np.array([random_rotation(np.random.default_rng(i)) for i in range(70)])
+    res = three_axis_ik(w1, w2, w3, R)
+    ref = three_axis_ik(np.eye(3)[2], np.eye(3)[1], np.eye(3)[0], R)
+    np.testing.assert_allclose(res.angles, ref.angles, atol=1e-12, equal_nan=True)
+
+
+def test_per_target_precompute_matches_numpy_normalisation_bit_for_bit():
+    """The per-target kernel's unit axes and axis quantities are those of the shared path
+    (NumPy normalisation, then the shared precompute), bit for bit: no FMA is involved."""
+    from vimocap._validate import check_unit_axes
+    from vimocap.ik import _three_axis_kernel as _k
+
+    rng = np.random.default_rng(2)
+    m = _k.BLOCK
+    W = rng.normal(size=(m, 3, 3)) * rng.uniform(0.2, 5, (m, 3, 1))
+    S = np.empty(_k.N_SCRATCH * _k.BLOCK)
+    _k._precompute_block(*(np.ascontiguousarray(W[:, k]).reshape(-1) for k in range(3)), 1e-24, 1e-18, S)
+    S = S.reshape(_k.N_SCRATCH, _k.BLOCK)
+    pre = np.empty(_k.N_PRE)
+    for i in range(m):
+        Wn = np.array([check_unit_axes(W[i, k], "w") for k in range(3)])
+        _k._precompute(Wn, pre)
+        np.testing.assert_array_equal(S[:9, i], Wn.reshape(9))
+        np.testing.assert_array_equal(S[9 : 9 + _k.N_PRE, i], pre)
+    assert not S[-1, :m].any()  # no axes flagged
+
+
+def test_empty_batch_of_per_target_axes():
+    res = three_axis_ik(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3, 3)))
+    assert res.angles.shape == (0, 2, 3) and res.count.shape == (0,) and res.is_ls.shape == (0,)

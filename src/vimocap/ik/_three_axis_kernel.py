@@ -30,84 +30,81 @@ def _rot_inv_apply(k0, k1, k2, c, s, x0, x1, x2):
     return (c * x0 - s * cx0 + t * k0, c * x1 - s * cx1 + t * k1, c * x2 - s * cx2 + t * k2)
 
 
-@njit(cache=True)
-def _precompute(w, pre):
-    """Axis-only quantities of one joint; w (3, 3) rows w1, w2, w3 (unit); pre (32,)."""
-    w1 = w[0]
-    w2 = w[1]
-    w3 = w[2]
-    c12 = w1[0] * w2[0] + w1[1] * w2[1] + w1[2] * w2[2]
-    n0 = w1[1] * w2[2] - w1[2] * w2[1]
-    n1 = w1[2] * w2[0] - w1[0] * w2[2]
-    n2 = w1[0] * w2[1] - w1[1] * w2[0]
+#: Number of axis quantities per joint that :func:`_solve_one` reads from ``pre``.
+N_PRE = 20
+
+
+@njit(cache=True, inline="always")
+def _axis_pre(w10, w11, w12, w20, w21, w22, w30, w31, w32):
+    """Axis-only quantities of one joint from unit axes w1, w2, w3 (scalars); an N_PRE-tuple.
+
+    Compiled without FMA contraction in every caller, so the shared-axes and per-target
+    kernels get the same bits for the same axes.
+    """
+    c12 = w10 * w20 + w11 * w21 + w12 * w22
+    n0 = w11 * w22 - w12 * w21
+    n1 = w12 * w20 - w10 * w22
+    n2 = w10 * w21 - w11 * w20
     s12 = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
     n0 /= s12
     n1 /= s12
     n2 /= s12
-    u0 = (w1[0] - c12 * w2[0]) / s12
-    u1 = (w1[1] - c12 * w2[1]) / s12
-    u2 = (w1[2] - c12 * w2[2]) / s12
+    u0 = (w10 - c12 * w20) / s12
+    u1 = (w11 - c12 * w21) / s12
+    u2 = (w12 - c12 * w22) / s12
     # m = w2 x u = -n: the (u, m) plane turns counter-clockwise about w2
-    v0 = (w2[0] - c12 * w1[0]) / s12
-    v1 = (w2[1] - c12 * w1[1]) / s12
-    v2 = (w2[2] - c12 * w1[2]) / s12
-    pz = w2[0] * w3[0] + w2[1] * w3[1] + w2[2] * w3[2]
-    pu = w3[0] * u0 + w3[1] * u1 + w3[2] * u2
-    pm = -(w3[0] * n0 + w3[1] * n1 + w3[2] * n2)
+    v0 = (w20 - c12 * w10) / s12
+    v1 = (w21 - c12 * w11) / s12
+    v2 = (w22 - c12 * w12) / s12
+    pz = w20 * w30 + w21 * w31 + w22 * w32
+    pu = w30 * u0 + w31 * u1 + w32 * u2
+    pm = -(w30 * n0 + w31 * n1 + w32 * n2)
     r = math.sqrt(pu * pu + pm * pm)
     # basis (e, f) of the plane orthogonal to w3, f = w3 x e, for theta3
-    e0 = w2[0] - pz * w3[0]
-    e1 = w2[1] - pz * w3[1]
-    e2 = w2[2] - pz * w3[2]
+    e0 = w20 - pz * w30
+    e1 = w21 - pz * w31
+    e2 = w22 - pz * w32
     ne = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
     e0 /= ne
     e1 /= ne
     e2 /= ne
-    f0 = w3[1] * e2 - w3[2] * e1
-    f1 = w3[2] * e0 - w3[0] * e2
-    f2 = w3[0] * e1 - w3[1] * e0
-    vals = (c12, s12, n0, n1, n2, v0, v1, v2, pz, pu, pm, r, e0, e1, e2, f0, f1, f2, 1.0 / s12, 1.0 / (r * r))
-    for i in range(len(vals)):
+    f0 = w31 * e2 - w32 * e1
+    f1 = w32 * e0 - w30 * e2
+    f2 = w30 * e1 - w31 * e0
+    return (c12, s12, n0, n1, n2, v0, v1, v2, pz, pu, pm, r, e0, e1, e2, f0, f1, f2, 1.0 / s12, 1.0 / (r * r))
+
+
+@njit(cache=True)
+def _precompute(w, pre):
+    """Axis-only quantities of one joint; w (3, 3) rows w1, w2, w3 (unit); pre (N_PRE,)."""
+    vals = _axis_pre(w[0, 0], w[0, 1], w[0, 2], w[1, 0], w[1, 1], w[1, 2], w[2, 0], w[2, 1], w[2, 2])
+    for i in range(N_PRE):
         pre[i] = vals[i]
 
 
 @njit(cache=True, inline="always", fastmath={"contract"})
 def _solve_one(w, pre, R, Y, X, ang, i, do_atan2):
-    """Solve target R (3, 3) with axes w (3, 3); return (count, is_ls).
+    """Solve target R (3, 3) with unit axes w (3, 3) and their quantities pre (N_PRE,) from
+    :func:`_precompute`; return (count, is_ls). Outputs as :func:`_solve_core`."""
+    axes = (w[0, 0], w[0, 1], w[0, 2], w[1, 0], w[1, 1], w[1, 2], w[2, 0], w[2, 1], w[2, 2])
+    q = (pre[0], pre[1], pre[2], pre[3], pre[4], pre[5], pre[6], pre[7], pre[8], pre[9], pre[10], pre[11],
+         pre[12], pre[13], pre[14], pre[15], pre[16], pre[17], pre[18], pre[19])
+    return _solve_core(axes, q, R, Y, X, ang, i, do_atan2)
+
+
+@njit(cache=True, inline="always", fastmath={"contract"})
+def _solve_core(axes, q, R, Y, X, ang, i, do_atan2):
+    """Solve target R (3, 3) given the unit axes (9-tuple: w1, w2, w3) and the quantities of
+    :func:`_axis_pre` (N_PRE-tuple) as scalars; return (count, is_ls). Tuples rather than 29
+    arguments: CPython compiles a call of more than 30 arguments to CALL_FUNCTION_EX, which
+    numba cannot inline.
 
     With ``do_atan2`` the angles go to ang[i] (2, 3); otherwise the ``atan2`` arguments go to
     Y[i], X[i] (2, 3) for one vectorised ``numpy.arctan2`` (SIMD) over the whole batch,
     which is several times faster than scalar libm calls.
     """
-    c12 = pre[0]
-    s12 = pre[1]
-    n0 = pre[2]
-    n1 = pre[3]
-    n2 = pre[4]
-    v0 = pre[5]
-    v1 = pre[6]
-    v2 = pre[7]
-    pz = pre[8]
-    pu = pre[9]
-    pm = pre[10]
-    r = pre[11]
-    e0 = pre[12]
-    e1 = pre[13]
-    e2 = pre[14]
-    f0 = pre[15]
-    f1 = pre[16]
-    f2 = pre[17]
-    inv_s12 = pre[18]
-    inv_r2 = pre[19]
-    w10 = w[0, 0]
-    w11 = w[0, 1]
-    w12 = w[0, 2]
-    w20 = w[1, 0]
-    w21 = w[1, 1]
-    w22 = w[1, 2]
-    w30 = w[2, 0]
-    w31 = w[2, 1]
-    w32 = w[2, 2]
+    w10, w11, w12, w20, w21, w22, w30, w31, w32 = axes
+    c12, s12, n0, n1, n2, v0, v1, v2, pz, pu, pm, r, e0, e1, e2, f0, f1, f2, inv_s12, inv_r2 = q
     # q = R w3 and R e
     q0 = R[0, 0] * w30 + R[0, 1] * w31 + R[0, 2] * w32
     q1 = R[1, 0] * w30 + R[1, 1] * w31 + R[1, 2] * w32
@@ -263,6 +260,139 @@ def three_axis_kernel_yx(W, R, Y, X, count, is_ls, status):
 def three_axis_kernel_ang(W, R, ang, count, is_ls, status):
     """As :func:`three_axis_kernel_yx` but writes the angles ang (N, 2, 3) with scalar atan2."""
     _batch_loop(W, R, ang, ang, ang, count, is_ls, status, True)
+
+
+#: Targets whose axis quantities are computed ahead of their solves, in one SIMD loop; small
+#: enough that the scratch (N_SCRATCH * BLOCK doubles) stays in L1 until the solves read it
+#: (docs/benchmarks.md has the block sizes tried).
+BLOCK = 64
+#: Rows of the scratch: 9 unit-axis components, the N_PRE quantities, the bad-axes flag.
+N_SCRATCH = 9 + N_PRE + 1
+#: Margin of the in-kernel axis checks over the boundary's thresholds: they flag a little
+#: more than :func:`vimocap.ik.three_axis._validate` rejects, and the caller hands every
+#: flagged batch to that NumPy validation, which decides (and words the error) exactly.
+_FLAG_MARGIN = 1.0 + 1e-6
+
+
+@njit(cache=True, inline="always")
+def _unit(x0, x1, x2):
+    """x / |x| as NumPy's ``x / np.linalg.norm(x, axis=-1)`` computes it (same sum order,
+    no FMA, a true division), and |x|^2."""
+    nn2 = x0 * x0 + x1 * x1 + x2 * x2
+    nn = math.sqrt(nn2)
+    return x0 / nn, x1 / nn, x2 / nn, nn2
+
+
+@njit(cache=True, error_model="numpy")
+def _precompute_block(w1, w2, w3, zero_tol2, parallel_tol2, S):
+    """Normalise and check the raw axes of m targets and fill their axis quantities.
+
+    w1, w2, w3: (3m,) flat raw axes (any length, not yet checked; target b at [3b:3b+3]),
+    m <= BLOCK. S: (N_SCRATCH * BLOCK,) scratch, row k of target b at ``S[k * BLOCK + b]``:
+    rows 0-8 the unit axes w1, w2, w3, rows 9.. the quantities of :func:`_axis_pre`, the
+    last row 1.0 where an axis is zero-length or not finite or w1 ~ w2 or w2 ~ w3 (within
+    _FLAG_MARGIN of the thresholds, given squared), else 0.0; flagged targets hold garbage.
+
+    Written for LLVM's loop vectoriser (each step is one SIMD op over several targets, which
+    hides the latency of the chained square roots and divisions): flat inputs give the loads
+    a compile-time stride (with run-time strides LLVM versions the loop on a unit stride and
+    runs the scalar copy), one flat scratch array keeps the run-time alias checks few, and the
+    body is branch-free (the NumPy error model: a zero divisor gives inf or NaN, not an
+    exception). No FMA contraction: see :func:`_axis_pre`.
+    """
+    m = w1.shape[0] // 3
+    for b in range(m):
+        a10, a11, a12, m1 = _unit(w1[3 * b], w1[3 * b + 1], w1[3 * b + 2])
+        a20, a21, a22, m2 = _unit(w2[3 * b], w2[3 * b + 1], w2[3 * b + 2])
+        a30, a31, a32, m3 = _unit(w3[3 * b], w3[3 * b + 1], w3[3 * b + 2])
+        # |w2 x w3|^2 (|w1 x w2| is s12 below); NaN and inf fail the comparisons
+        d0 = a21 * a32 - a22 * a31
+        d1 = a22 * a30 - a20 * a32
+        d2 = a20 * a31 - a21 * a30
+        s23 = d0 * d0 + d1 * d1 + d2 * d2
+        v = _axis_pre(a10, a11, a12, a20, a21, a22, a30, a31, a32)
+        ok = (
+            (m1 > zero_tol2) & (m1 < math.inf) & (m2 > zero_tol2) & (m2 < math.inf) & (m3 > zero_tol2)
+            & (m3 < math.inf) & (v[1] * v[1] >= parallel_tol2) & (s23 >= parallel_tol2)
+        )
+        # written out: a loop over the tuple would index it with a switch, which blocks SIMD
+        S[b] = a10
+        S[BLOCK + b] = a11
+        S[2 * BLOCK + b] = a12
+        S[3 * BLOCK + b] = a20
+        S[4 * BLOCK + b] = a21
+        S[5 * BLOCK + b] = a22
+        S[6 * BLOCK + b] = a30
+        S[7 * BLOCK + b] = a31
+        S[8 * BLOCK + b] = a32
+        S[9 * BLOCK + b] = v[0]
+        S[10 * BLOCK + b] = v[1]
+        S[11 * BLOCK + b] = v[2]
+        S[12 * BLOCK + b] = v[3]
+        S[13 * BLOCK + b] = v[4]
+        S[14 * BLOCK + b] = v[5]
+        S[15 * BLOCK + b] = v[6]
+        S[16 * BLOCK + b] = v[7]
+        S[17 * BLOCK + b] = v[8]
+        S[18 * BLOCK + b] = v[9]
+        S[19 * BLOCK + b] = v[10]
+        S[20 * BLOCK + b] = v[11]
+        S[21 * BLOCK + b] = v[12]
+        S[22 * BLOCK + b] = v[13]
+        S[23 * BLOCK + b] = v[14]
+        S[24 * BLOCK + b] = v[15]
+        S[25 * BLOCK + b] = v[16]
+        S[26 * BLOCK + b] = v[17]
+        S[27 * BLOCK + b] = v[18]
+        S[28 * BLOCK + b] = v[19]
+        S[29 * BLOCK + b] = 0.0 if ok else 1.0
+
+
+@njit(cache=True, inline="always", fastmath={"contract"})
+def _per_target_loop(w1, w2, w3, R, Y, X, ang, count, is_ls, status, zero_tol2, parallel_tol2, do_atan2):
+    n = R.shape[0]
+    f1 = w1.reshape(3 * n)
+    f2 = w2.reshape(3 * n)
+    f3 = w3.reshape(3 * n)
+    S = np.empty(N_SCRATCH * BLOCK)
+    for start in range(0, n, BLOCK):
+        stop = min(start + BLOCK, n)
+        _precompute_block(f1[3 * start:3 * stop], f2[3 * start:3 * stop], f3[3 * start:3 * stop], zero_tol2,
+                          parallel_tol2, S)
+        for i in range(start, stop):
+            b = i - start
+            Ri = R[i]
+            st = _target_status(Ri)
+            status[i] = 4 if S[29 * BLOCK + b] != 0.0 else st
+            axes = (S[b], S[BLOCK + b], S[2 * BLOCK + b], S[3 * BLOCK + b], S[4 * BLOCK + b], S[5 * BLOCK + b],
+                    S[6 * BLOCK + b], S[7 * BLOCK + b], S[8 * BLOCK + b])
+            q = (S[9 * BLOCK + b], S[10 * BLOCK + b], S[11 * BLOCK + b], S[12 * BLOCK + b], S[13 * BLOCK + b],
+                 S[14 * BLOCK + b], S[15 * BLOCK + b], S[16 * BLOCK + b], S[17 * BLOCK + b], S[18 * BLOCK + b],
+                 S[19 * BLOCK + b], S[20 * BLOCK + b], S[21 * BLOCK + b], S[22 * BLOCK + b], S[23 * BLOCK + b],
+                 S[24 * BLOCK + b], S[25 * BLOCK + b], S[26 * BLOCK + b], S[27 * BLOCK + b], S[28 * BLOCK + b])
+            c, ls = _solve_core(axes, q, Ri, Y, X, ang, i, do_atan2)
+            count[i] = c
+            is_ls[i] = ls
+
+
+@njit(cache=True, fastmath={"contract"})
+def three_axis_axes_kernel_yx(w1, w2, w3, R, Y, X, count, is_ls, status, zero_tol2, parallel_tol2):
+    """Per-target axes, checked and normalised here: w1, w2, w3 (N, 3) raw axes; R (N, 3, 3).
+
+    Outputs as :func:`three_axis_kernel_yx`, and status 4 where a target's axes fail the
+    checks of :func:`_precompute_block` (its other outputs are then meaningless). Each target
+    goes through the same operations as in :func:`three_axis_kernel_yx` with its axes
+    normalised by NumPy and shared (the unit axes and axis quantities come out bit for bit
+    the same); LLVM may fuse different multiply-adds in the two solve loops, so the angles
+    can differ by rounding, which moves the split of th1 and th3 near gimbal lock.
+    """
+    _per_target_loop(w1, w2, w3, R, Y, X, Y, count, is_ls, status, zero_tol2, parallel_tol2, False)
+
+
+@njit(cache=True)
+def three_axis_axes_kernel_ang(w1, w2, w3, R, ang, count, is_ls, status, zero_tol2, parallel_tol2):
+    """As :func:`three_axis_axes_kernel_yx` but writes the angles ang (N, 2, 3) with scalar atan2."""
+    _per_target_loop(w1, w2, w3, R, ang, ang, ang, count, is_ls, status, zero_tol2, parallel_tol2, True)
 
 
 # --- least-squares refinement (rare path: non-orthogonal axes, unreachable target) ---------

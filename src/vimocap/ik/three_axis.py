@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from vimocap._validate import broadcast_batch, check_matrices, check_unit_axes
+from vimocap._validate import broadcast_batch, check_matrices, check_unit_axes, check_vectors
 from vimocap.geometry.rotations import project_to_so3
 from vimocap.ik import _three_axis_kernel as _k
 from vimocap.ik.subproblems import LOCK_TOL, PARALLEL_TOL, TANGENT_TOL, _sp1, _sp2_disc
@@ -23,6 +23,11 @@ __all__ = ["ThreeAxisIKResult", "three_axis_ik", "three_axis_ik_reference", "thr
 LS_MAX_ITER = 50
 #: From this batch size on, angles come from one vectorised numpy.arctan2 (SIMD) pass.
 VECTOR_ATAN2_MIN = 64
+#: check_unit_axes' zero-length threshold, which the per-target kernel mirrors.
+_ZERO_TOL = 1e-12
+#: Squared thresholds of the per-target kernel's axis checks (widened by its flag margin).
+_ZERO_TOL2 = (_ZERO_TOL * _k._FLAG_MARGIN) ** 2
+_PARALLEL_TOL2 = (PARALLEL_TOL * _k._FLAG_MARGIN) ** 2
 
 
 class ThreeAxisIKResult(NamedTuple):
@@ -141,6 +146,63 @@ def three_axis_ik(w1, w2, w3, R) -> ThreeAxisIKResult:
         if code >= 0:
             # tuple.__new__ skips the named tuple's Python-level __new__ (a third of the call)
             return _new_tuple(ThreeAxisIKResult, (ang, code & 3, code > 3))
+    checked = _shapes_checked(w1, w2, w3, R)
+    if checked is None:
+        return _three_axis_ik_stacked(w1, w2, w3, R)  # raises the boundary's error
+    a1, a2, a3, Rc, axes_batch, batch = checked
+    if int(np.prod(axes_batch)) != 1:
+        out = _three_axis_ik_per_target(a1, a2, a3, Rc, batch)
+        if out is not None:
+            return out
+    return _three_axis_ik_stacked(a1, a2, a3, Rc)
+
+
+def _shapes_checked(w1, w2, w3, R):
+    """float64 conversion and shape checks only: ``(w1, w2, w3, R, axes_batch, batch)``, or
+    None where they fail, and then :func:`_validate` raises the boundary's errors in their
+    usual order. Finiteness, zero length and parallel axes are checked later: by
+    :func:`_validate` for one joint, by the kernel for per-target axes.
+    """
+    try:
+        a1 = check_vectors(w1, "w1", finite=False)
+        a2 = check_vectors(w2, "w2", finite=False)
+        a3 = check_vectors(w3, "w3", finite=False)
+        Rc = check_matrices(R, "R", finite=False)
+        axes_batch = np.broadcast_shapes(a1.shape[:-1], a2.shape[:-1], a3.shape[:-1])
+        batch = np.broadcast_shapes(axes_batch, Rc.shape[:-2])
+    except ValueError:
+        return None
+    return a1, a2, a3, Rc, axes_batch, batch
+
+
+def _flat_axes(a, batch, n):
+    """(..., 3) axes as (n, 3) C-contiguous: a view where they already have the batch shape."""
+    if a.shape[:-1] != batch:
+        a = np.broadcast_to(a, batch + (3,))
+    return np.ascontiguousarray(a.reshape(n, 3))
+
+
+def _three_axis_ik_per_target(a1, a2, a3, Rc, batch):
+    """Per-target axes a1, a2, a3 (..., 3) and targets Rc (..., 3, 3), float64 of checked
+    shapes: the kernel checks and normalises the raw axes in its own pass (no (N, 3, 3)
+    stack, no NumPy passes over the axes). Returns None where the kernel flags an axis that
+    :func:`_validate` then accepts (a margin case), for the stacked path."""
+    n = int(np.prod(batch))
+    f1, f2, f3 = (_flat_axes(a, batch, n) for a in (a1, a2, a3))
+    Rf = np.ascontiguousarray(np.broadcast_to(Rc, batch + (3, 3)).reshape(n, 3, 3))
+    ang, count, is_ls, bad = _solve_per_target(f1, f2, f3, Rf)
+    if bad is not None:
+        if (bad == 4).any():
+            _validate(a1, a2, a3, Rc, finite_R=False)  # raises the boundary's error for the axes
+            return None
+        if (bad == 3).any():
+            check_matrices(Rc, "R")  # raises, naming the first NaN or inf
+        _raise_reflection(bad, batch)
+    return ThreeAxisIKResult(ang.reshape(batch + (2, 3)), count.reshape(batch), is_ls.reshape(batch))
+
+
+def _three_axis_ik_stacked(w1, w2, w3, R) -> ThreeAxisIKResult:
+    """The general path: NumPy validation, then one (1 or N, 3, 3) array of unit axes."""
     w1, w2, w3, R, axes_batch, batch = _validate(w1, w2, w3, R, finite_R=False)
     n = int(np.prod(batch)) if batch else 1
     W = np.stack(np.broadcast_arrays(w1, w2, w3), axis=-2)
@@ -180,6 +242,45 @@ def solve_unchecked(Wf: np.ndarray, Rf: np.ndarray):
         ang[idx], count[idx], is_ls[idx], _ = _run_kernel(Wsub, np.ascontiguousarray(Rf[idx]))
     if is_ls.any():
         _k.ls_refine_kernel(Wf, Rf, ang, np.flatnonzero(is_ls), LS_MAX_ITER)
+    return ang, count, is_ls, None
+
+
+def _run_axes_kernel(w1, w2, w3, Rf):
+    n = Rf.shape[0]
+    count = np.empty(n, dtype=np.int64)
+    is_ls = np.empty(n, dtype=np.bool_)
+    status = np.empty(n, dtype=np.int8)
+    if n < VECTOR_ATAN2_MIN:
+        ang = np.empty((n, 2, 3))
+        _k.three_axis_axes_kernel_ang(w1, w2, w3, Rf, ang, count, is_ls, status, _ZERO_TOL2, _PARALLEL_TOL2)
+    else:
+        Y = np.empty((n, 2, 3))
+        X = np.empty((n, 2, 3))
+        _k.three_axis_axes_kernel_yx(w1, w2, w3, Rf, Y, X, count, is_ls, status, _ZERO_TOL2, _PARALLEL_TOL2)
+        ang = np.arctan2(Y, X, out=Y)
+    return ang, count, is_ls, status
+
+
+def _solve_per_target(w1, w2, w3, Rf):
+    """:func:`solve_unchecked` for raw per-target axes w1, w2, w3 (N, 3) C-contiguous (any
+    length, not yet checked) and targets Rf (N, 3, 3) C-contiguous. ``bad`` is None, or the
+    status array when some target has bad axes (4), is not finite (3) or has det <= 0 (2).
+    """
+    ang, count, is_ls, status = _run_axes_kernel(w1, w2, w3, Rf)
+    if status.any():
+        if (status >= 2).any():
+            return ang, count, is_ls, status
+        idx = np.flatnonzero(status == 1)
+        Rf = Rf.copy()
+        Rf[idx] = project_to_so3(Rf[idx])
+        ang[idx], count[idx], is_ls[idx], _ = _run_axes_kernel(w1[idx], w2[idx], w3[idx], np.ascontiguousarray(Rf[idx]))
+    if is_ls.any():
+        # the rare least-squares targets: their unit axes as the stacked path normalises them
+        idx = np.flatnonzero(is_ls)
+        W = np.stack([w / np.linalg.norm(w, axis=-1, keepdims=True) for w in (w1[idx], w2[idx], w3[idx])], axis=-2)
+        sub = ang[idx]
+        _k.ls_refine_kernel(W, np.ascontiguousarray(Rf[idx]), sub, np.arange(idx.size), LS_MAX_ITER)
+        ang[idx] = sub
     return ang, count, is_ls, None
 
 
