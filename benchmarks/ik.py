@@ -7,6 +7,14 @@ reading the solutions, and ``.IK_batched`` with one worker thread), and the wors
 error of every returned solution for both. Single-target calls are timed in alternating
 bursts (best burst of each), so load on a shared machine hits both tools alike.
 
+At N = 100000 it also times per-target axes (``w1, w2, w3`` of shape (N, 3), one joint per
+target: the benchmark's joint turned by a random rotation Q_i, with target Q_i R_i Q_i^T so
+the workload matches), alternating with the shared-axes call, and reports their ratio and
+the speed-up over eaik's shared-axes figures of the same run (eaik has no per-target axes:
+one ``HPRobot`` per joint). ``stacked_path_us_per_target`` times the route per-target axes
+took before the per-target kernel (NumPy validation, an (N, 3, 3) stack of unit axes, the
+precompute per target inside the solve loop), which remains as the kernel's fallback.
+
     python benchmarks/ik.py [--repeats 5] [--axes zyx|random]
 
 eaik comes with the ``bench`` extra (``pip install -e '.[bench]'``); without it the eaik
@@ -28,6 +36,7 @@ import numpy as np  # noqa: E402
 
 from vimocap.geometry import axis_angle_to_matrix  # noqa: E402
 from vimocap.ik import three_axis_ik  # noqa: E402
+from vimocap.ik.three_axis import _three_axis_ik_stacked  # noqa: E402
 
 try:
     from eaik.IK_HP import HPRobot
@@ -109,6 +118,46 @@ def bench_vimocap(W, R, repeats):
     return {"us_per_target": t / n * 1e6, "fk_error": fk_error(W, res.angles, R)}
 
 
+def fk_error_per_target(W, angles, R):
+    """As :func:`fk_error` for per-target axes W (3, N, 3)."""
+    worst = 0.0
+    for j in range(angles.shape[1]):
+        th = angles[:, j]
+        ok = ~np.isnan(th).any(axis=1)
+        if ok.any():
+            Wk = [w[ok] for w in W]
+            worst = max(worst, float(np.abs(fk(Wk, th[ok]) - R[ok]).max()))
+    return worst
+
+
+def bench_per_target(W, R, repeats, rng):
+    """Per-target axes against shared axes at the same N, timed in alternating calls (best of each)."""
+    n = R.shape[0]
+    Q = random_rotations(n, rng)
+    Wp = [np.ascontiguousarray(Q @ w) for w in W]  # (N, 3) each: joint i turned by Q_i
+    Rp = Q @ R @ np.swapaxes(Q, 1, 2)
+    fns = {
+        "shared": lambda: three_axis_ik(W[0], W[1], W[2], R),
+        "per_target": lambda: three_axis_ik(Wp[0], Wp[1], Wp[2], Rp),
+        "stacked": lambda: _three_axis_ik_stacked(Wp[0], Wp[1], Wp[2], Rp),
+    }
+    best = {k: np.inf for k in fns}
+    for _ in range(6 * repeats):
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            best[k] = min(best[k], (time.perf_counter() - t0) / n * 1e6)
+    res = three_axis_ik(Wp[0], Wp[1], Wp[2], Rp)
+    return {
+        "shared_us_per_target": best["shared"],
+        "per_target_us_per_target": best["per_target"],
+        "per_target_over_shared": best["per_target"] / best["shared"],
+        "stacked_path_us_per_target": best["stacked"],
+        "stacked_path_over_shared": best["stacked"] / best["shared"],
+        "per_target_fk_error": fk_error_per_target(Wp, res.angles, Rp),
+    }
+
+
 def bench_eaik(W, R, repeats):
     if HPRobot is None:
         return None
@@ -146,7 +195,6 @@ def bench_eaik(W, R, repeats):
     out["fk_error"] = fk_error(W, ang, R)
     out["targets_with_ls"] = n_ls
     return out
-
 
 
 def main() -> None:
@@ -189,6 +237,11 @@ def main() -> None:
             row["speedup_vs_eaik_ik_read"] = e["ik_read_us_per_target"] / v["us_per_target"]
             row["speedup_vs_eaik_batched"] = e["ik_batched_us_per_target"] / v["us_per_target"]
         results["sizes"][str(n)] = row
+    p = bench_per_target(W, R, args.repeats, rng)  # R: the N = 100000 targets
+    if e is not None:
+        p["per_target_speedup_vs_eaik_ik_read"] = e["ik_read_us_per_target"] / p["per_target_us_per_target"]
+        p["per_target_speedup_vs_eaik_batched"] = e["ik_batched_us_per_target"] / p["per_target_us_per_target"]
+    results["per_target_axes_100000"] = p
     print(json.dumps(results, indent=2))
 
 
