@@ -734,7 +734,10 @@ def test_subject_mask_matches_the_scipy_reference(mask, x0, y0, w, h, grow):
 
 
 def test_a_view_on_someone_else_is_flagged_with_where_the_others_see_the_subject():
-    from vimocap.stages.detect import _consistent_views
+    from vimocap.stages.detect import _consistent_views_frames
+
+    def _consistent_views(cams, kp, min_conf, limit):  # one frame
+        return _consistent_views_frames(cams, kp[None], min_conf, limit)[0]
 
     cams = _ring()
     X = _stick_figure()

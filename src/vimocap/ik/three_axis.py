@@ -90,20 +90,44 @@ def three_axis_fk(w1, w2, w3, angles) -> np.ndarray:
     )
 
 
-def _run_kernel(Wf, Rf):
+def _run(ang_kernel, yx_kernel, inputs: tuple, Rf, extra: tuple = ()):
+    """One kernel pass over targets Rf (N, 3, 3): ``ang_kernel`` (angles written directly) below
+    VECTOR_ATAN2_MIN targets, else ``yx_kernel`` and one vectorised arctan2;
+    ``(angles (N, 2, 3), count, is_ls, status)``. inputs: the axes arguments before Rf; extra:
+    the kernel's arguments after its outputs."""
     n = Rf.shape[0]
     count = np.empty(n, dtype=np.int64)
     is_ls = np.empty(n, dtype=np.bool_)
     status = np.empty(n, dtype=np.int8)
     if n < VECTOR_ATAN2_MIN:
         ang = np.empty((n, 2, 3))
-        _k.three_axis_kernel_ang(Wf, Rf, ang, count, is_ls, status)
+        ang_kernel(*inputs, Rf, ang, count, is_ls, status, *extra)
     else:
         Y = np.empty((n, 2, 3))
         X = np.empty((n, 2, 3))
-        _k.three_axis_kernel_yx(Wf, Rf, Y, X, count, is_ls, status)
+        yx_kernel(*inputs, Rf, Y, X, count, is_ls, status, *extra)
         ang = np.arctan2(Y, X, out=Y)
     return ang, count, is_ls, status
+
+
+def _run_kernel(Wf, Rf):
+    return _run(_k.three_axis_kernel_ang, _k.three_axis_kernel_yx, (Wf,), Rf)
+
+
+def _solve_projected(run, Rf):
+    """``run(rows, R)`` (rows None: every target) over Rf, then again, for the targets the kernel
+    found not orthonormal (status 1), on their nearest rotations. ``(angles, count, is_ls, bad, Rf)``:
+    bad None, or the status array where some target has status >= 2 (the caller raises); Rf with
+    the projected targets in place."""
+    ang, count, is_ls, status = run(None, Rf)
+    if status.any():
+        if (status >= 2).any():
+            return ang, count, is_ls, status, Rf
+        idx = np.flatnonzero(status == 1)
+        Rf = Rf.copy()
+        Rf[idx] = project_to_so3(Rf[idx])
+        ang[idx], count[idx], is_ls[idx], _ = run(idx, np.ascontiguousarray(Rf[idx]))
+    return ang, count, is_ls, None, Rf
 
 
 _new_tuple = tuple.__new__
@@ -231,34 +255,20 @@ def solve_unchecked(Wf: np.ndarray, Rf: np.ndarray):
     is_ls (N,), bad)`` where ``bad`` is None, or the status array when some target has
     det <= 0 (the caller raises).
     """
-    ang, count, is_ls, status = _run_kernel(Wf, Rf)
-    if status.any():
-        if (status >= 2).any():
-            return ang, count, is_ls, status
-        idx = np.flatnonzero(status == 1)
-        Rf = Rf.copy()
-        Rf[idx] = project_to_so3(Rf[idx])
-        Wsub = Wf if Wf.shape[0] == 1 else np.ascontiguousarray(Wf[idx])
-        ang[idx], count[idx], is_ls[idx], _ = _run_kernel(Wsub, np.ascontiguousarray(Rf[idx]))
+    def run(rows, R):
+        return _run_kernel(Wf if rows is None or Wf.shape[0] == 1 else np.ascontiguousarray(Wf[rows]), R)
+
+    ang, count, is_ls, bad, Rf = _solve_projected(run, Rf)
+    if bad is not None:
+        return ang, count, is_ls, bad
     if is_ls.any():
         _k.ls_refine_kernel(Wf, Rf, ang, np.flatnonzero(is_ls), LS_MAX_ITER)
     return ang, count, is_ls, None
 
 
 def _run_axes_kernel(w1, w2, w3, Rf):
-    n = Rf.shape[0]
-    count = np.empty(n, dtype=np.int64)
-    is_ls = np.empty(n, dtype=np.bool_)
-    status = np.empty(n, dtype=np.int8)
-    if n < VECTOR_ATAN2_MIN:
-        ang = np.empty((n, 2, 3))
-        _k.three_axis_axes_kernel_ang(w1, w2, w3, Rf, ang, count, is_ls, status, _ZERO_TOL2, _PARALLEL_TOL2)
-    else:
-        Y = np.empty((n, 2, 3))
-        X = np.empty((n, 2, 3))
-        _k.three_axis_axes_kernel_yx(w1, w2, w3, Rf, Y, X, count, is_ls, status, _ZERO_TOL2, _PARALLEL_TOL2)
-        ang = np.arctan2(Y, X, out=Y)
-    return ang, count, is_ls, status
+    return _run(_k.three_axis_axes_kernel_ang, _k.three_axis_axes_kernel_yx, (w1, w2, w3), Rf,
+                (_ZERO_TOL2, _PARALLEL_TOL2))
 
 
 def _solve_per_target(w1, w2, w3, Rf):
@@ -266,14 +276,12 @@ def _solve_per_target(w1, w2, w3, Rf):
     length, not yet checked) and targets Rf (N, 3, 3) C-contiguous. ``bad`` is None, or the
     status array when some target has bad axes (4), is not finite (3) or has det <= 0 (2).
     """
-    ang, count, is_ls, status = _run_axes_kernel(w1, w2, w3, Rf)
-    if status.any():
-        if (status >= 2).any():
-            return ang, count, is_ls, status
-        idx = np.flatnonzero(status == 1)
-        Rf = Rf.copy()
-        Rf[idx] = project_to_so3(Rf[idx])
-        ang[idx], count[idx], is_ls[idx], _ = _run_axes_kernel(w1[idx], w2[idx], w3[idx], np.ascontiguousarray(Rf[idx]))
+    def run(rows, R):
+        return _run_axes_kernel(w1, w2, w3, R) if rows is None else _run_axes_kernel(w1[rows], w2[rows], w3[rows], R)
+
+    ang, count, is_ls, bad, Rf = _solve_projected(run, Rf)
+    if bad is not None:
+        return ang, count, is_ls, bad
     if is_ls.any():
         # the rare least-squares targets: their unit axes as the stacked path normalises them
         idx = np.flatnonzero(is_ls)

@@ -189,11 +189,6 @@ def _cut(config: DetectConfig) -> SubjectCut:
     return SubjectCut(config.box_margin, config.clip_margin, config.skeleton_radius)
 
 
-def _consistent_views(cams, kp: np.ndarray, min_conf: float, limit: float):
-    """:func:`_consistent_views_frames` of one frame's keypoints kp (C, L, 3): a list over the views."""
-    return _consistent_views_frames(cams, np.asarray(kp)[None], min_conf, limit)[0]
-
-
 def _consistent_views_frames(cams, kp: np.ndarray, min_conf: float, limit: float) -> list[list]:
     """Per frame of kp (F, C, L, 3), per view: None (fine, or too few points to judge) or, where the
     view's keypoints are off the subject, (lo, hi, error, size, projected): the extent (2,) x 2 of the
