@@ -5,7 +5,9 @@
 DIR is a ``tracking.py --body human --modes hybrid video imu --out DIR`` folder: per clip the
 session (already detected, synchronised and calibrated) and vimocap's RESULTs. The peers read
 the same session files (never the ground truth) and every row is scored against the mesh rig's
-joints (:mod:`vimocap.evaluate.mesh_eval`, the same function as the vimocap rows):
+joints (:mod:`vimocap.evaluate.mesh_eval`, the same function as the vimocap rows; the rows that
+score a skeleton give the clip skeleton's floor and its scaled floor, ``floor_*`` and
+``scaled_floor_*``, the scale ``floor_scale`` one per session):
 
 - ``opensense_tracking`` / ``opensense_all``: OpenSim's IMU inverse kinematics
   (``opensim.InverseKinematicsSolver`` with an ``OrientationsReference``, what
@@ -241,10 +243,12 @@ def fit_skeleton(model, points, fmt, rng):
 
 # ----------------------------------------------------------------------------------------------- main
 def _keep(d):
-    keys = ("mpjpe_mm", "floor_mpjpe_mm", "offset_free_mpjpe_mm", "floor_offset_free_mpjpe_mm", "pa_mpjpe_mm",
-            "floor_pa_mpjpe_mm",
+    """The reported figures of a :func:`score_against_mesh` dict (None where it has none: the
+    triangulation rows have no floor; the scaled floor's PA-MPJPE and flexion are the floor's)."""
+    keys = ("mpjpe_mm", "floor_mpjpe_mm", "scaled_floor_mpjpe_mm", "offset_free_mpjpe_mm",
+            "floor_offset_free_mpjpe_mm", "scaled_floor_offset_free_mpjpe_mm", "pa_mpjpe_mm", "floor_pa_mpjpe_mm",
             "mpjpe_mm_max", "frames_over_150mm", "flexion_rmse_deg_mean", "floor_flexion_rmse_deg_mean",
-            "flexion_rmse_deg", "joints", "root_relative")
+            "flexion_rmse_deg", "floor_scale", "joints", "root_relative")
     return {k: d.get(k) for k in keys}
 
 
@@ -334,8 +338,8 @@ def main() -> None:
     for c in clips:
         rows = run_clip(src / c, not args.no_opensense, rng)
         report["clips"][c] = rows
-        print(json.dumps({c: {k: {kk: v.get(kk) for kk in ("mpjpe_mm", "floor_mpjpe_mm", "root_relative")}
-                              for k, v in rows.items()}}), flush=True)
+        brief = ("mpjpe_mm", "floor_mpjpe_mm", "scaled_floor_mpjpe_mm", "root_relative")
+        print(json.dumps({c: {k: {kk: v.get(kk) for kk in brief} for k, v in rows.items()}}), flush=True)
     report["machine"]["load_avg_end"] = os.getloadavg()
     print(json.dumps(report, indent=1))
 

@@ -24,8 +24,9 @@ runs ``vimocap detect`` (MediaPipe: masks and keypoints from the pixels, timed a
 ``detect_seconds``, not in the fps), and the tracker fits the subject itself (``--subject auto``;
 its first pose from the detected keypoints, never ``init=truth``). Each mode is then also scored
 against the *mesh rig's* joints (``mesh``: :mod:`vimocap.evaluate.mesh_eval`: MPJPE over the
-common joints with its floor, offset-free MPJPE, PA-MPJPE, frames over 150 mm, lower-limb flexion
-RMSE) beside the usual evaluation (``mpjpe_mm`` there is against the clip's skeleton joints).
+common joints with its floor and the floor of the clip skeleton scaled to the person,
+``scaled_floor_*``, offset-free MPJPE, PA-MPJPE, frames over 150 mm, lower-limb flexion RMSE)
+beside the usual evaluation (``mpjpe_mm`` there is against the clip's skeleton joints).
 The peers on the same sessions: ``benchmarks/peers.py --from DIR``.
 """
 
