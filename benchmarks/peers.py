@@ -218,27 +218,41 @@ def triangulate_session(inputs):
     return out, names, tracks[0].format
 
 
+#: The fewest matched points a frame's skeleton fit takes (``fit_pose_to_points`` refuses fewer).
+MIN_FIT_POINTS = 6
+
+
 def fit_skeleton(model, points, fmt, rng):
-    """(T, J, 3) joints of ``model`` fitted per frame to the triangulated points (T, L, 3)."""
+    """(T, J, 3) joints of ``model`` (``model.joint_position_names``) fitted per frame to the
+    triangulated landmarks ``points`` (T, L, 3) of format ``fmt`` (NaN: not triangulated).
+
+    A matched point of ``keypoint_mapping(fmt, model)`` counts where all its landmarks are
+    triangulated. A frame with fewer than :data:`MIN_FIT_POINTS` of them gives NaN joints (left out
+    of the scores, as a triangulated landmark that is missing); the next frame is warm-started
+    from the last fitted one (a full search where none was fitted yet)."""
     from vimocap.tracking.init import fit_pose_to_points
     from vimocap.vision.keypoints import keypoint_mapping
 
     mapping = keypoint_mapping(fmt, model)
-    poses = []
+    A = mapping.landmark_weights  # (J, L): matched points as weighted means of landmarks
+    out = np.full((points.shape[0], len(model.joint_position_names), 3), np.nan)
     prev = None
     for n in range(points.shape[0]):
-        A = mapping.landmark_weights  # (J, L): matched points as weighted means of landmarks
         ok = np.isfinite(points[n]).all(axis=1)
         Pt = A @ np.where(ok[:, None], points[n], 0.0)
         w = np.where(((A > 0) & ~ok[None, :]).any(axis=1), 0.0, 1.0)
+        if np.count_nonzero(w) < MIN_FIT_POINTS:
+            log.info("frame %d: %d matched points triangulated (< %d): no skeleton fit", n, np.count_nonzero(w),
+                     MIN_FIT_POINTS)
+            continue
         if prev is None:
             fit = fit_pose_to_points(model, mapping, Pt, w, fit_scale=False, rng=rng)
         else:
             fit = fit_pose_to_points(model, mapping, Pt, w, fit_scale=False, headings=0, restarts=0, x0=prev,
                                      reference=prev, rng=rng)
         prev = fit.pose
-        poses.append(fit.pose)
-    return joint_positions(model, np.array(poses))
+        out[n] = joint_positions(model, fit.pose[None])[0]
+    return out
 
 
 # ----------------------------------------------------------------------------------------------- main
