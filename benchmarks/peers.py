@@ -5,7 +5,9 @@
 DIR is a ``tracking.py --body human --modes hybrid video imu --out DIR`` folder: per clip the
 session (already detected, synchronised and calibrated) and vimocap's RESULTs. The peers read
 the same session files (never the ground truth) and every row is scored against the mesh rig's
-joints (:mod:`vimocap.evaluate.mesh_eval`, the same function as the vimocap rows):
+joints (:mod:`vimocap.evaluate.mesh_eval`, the same function as the vimocap rows; the rows that
+score a skeleton give the clip skeleton's floor and its scaled floor, ``floor_*`` and
+``scaled_floor_*``, the scale ``floor_scale`` one per session):
 
 - ``opensense_tracking`` / ``opensense_all``: OpenSim's IMU inverse kinematics
   (``opensim.InverseKinematicsSolver`` with an ``OrientationsReference``, what
@@ -216,35 +218,51 @@ def triangulate_session(inputs):
     return out, names, tracks[0].format
 
 
+#: The fewest matched points a frame's skeleton fit takes (``fit_pose_to_points`` refuses fewer).
+MIN_FIT_POINTS = 6
+
+
 def fit_skeleton(model, points, fmt, rng):
-    """(T, J, 3) joints of ``model`` fitted per frame to the triangulated points (T, L, 3)."""
+    """(T, J, 3) joints of ``model`` (``model.joint_position_names``) fitted per frame to the
+    triangulated landmarks ``points`` (T, L, 3) of format ``fmt`` (NaN: not triangulated).
+
+    A matched point of ``keypoint_mapping(fmt, model)`` counts where all its landmarks are
+    triangulated. A frame with fewer than :data:`MIN_FIT_POINTS` of them gives NaN joints (left out
+    of the scores, as a triangulated landmark that is missing); the next frame is warm-started
+    from the last fitted one (a full search where none was fitted yet)."""
     from vimocap.tracking.init import fit_pose_to_points
     from vimocap.vision.keypoints import keypoint_mapping
 
     mapping = keypoint_mapping(fmt, model)
-    poses = []
+    A = mapping.landmark_weights  # (J, L): matched points as weighted means of landmarks
+    out = np.full((points.shape[0], len(model.joint_position_names), 3), np.nan)
     prev = None
     for n in range(points.shape[0]):
-        A = mapping.landmark_weights  # (J, L): matched points as weighted means of landmarks
         ok = np.isfinite(points[n]).all(axis=1)
         Pt = A @ np.where(ok[:, None], points[n], 0.0)
         w = np.where(((A > 0) & ~ok[None, :]).any(axis=1), 0.0, 1.0)
+        if np.count_nonzero(w) < MIN_FIT_POINTS:
+            log.info("frame %d: %d matched points triangulated (< %d): no skeleton fit", n, np.count_nonzero(w),
+                     MIN_FIT_POINTS)
+            continue
         if prev is None:
             fit = fit_pose_to_points(model, mapping, Pt, w, fit_scale=False, rng=rng)
         else:
             fit = fit_pose_to_points(model, mapping, Pt, w, fit_scale=False, headings=0, restarts=0, x0=prev,
                                      reference=prev, rng=rng)
         prev = fit.pose
-        poses.append(fit.pose)
-    return joint_positions(model, np.array(poses))
+        out[n] = joint_positions(model, fit.pose[None])[0]
+    return out
 
 
 # ----------------------------------------------------------------------------------------------- main
 def _keep(d):
-    keys = ("mpjpe_mm", "floor_mpjpe_mm", "offset_free_mpjpe_mm", "floor_offset_free_mpjpe_mm", "pa_mpjpe_mm",
-            "floor_pa_mpjpe_mm",
+    """The reported figures of a :func:`score_against_mesh` dict (None where it has none: the
+    triangulation rows have no floor; the scaled floor's PA-MPJPE and flexion are the floor's)."""
+    keys = ("mpjpe_mm", "floor_mpjpe_mm", "scaled_floor_mpjpe_mm", "offset_free_mpjpe_mm",
+            "floor_offset_free_mpjpe_mm", "scaled_floor_offset_free_mpjpe_mm", "pa_mpjpe_mm", "floor_pa_mpjpe_mm",
             "mpjpe_mm_max", "frames_over_150mm", "flexion_rmse_deg_mean", "floor_flexion_rmse_deg_mean",
-            "flexion_rmse_deg", "joints", "root_relative")
+            "flexion_rmse_deg", "floor_scale", "joints", "root_relative")
     return {k: d.get(k) for k in keys}
 
 
@@ -334,8 +352,8 @@ def main() -> None:
     for c in clips:
         rows = run_clip(src / c, not args.no_opensense, rng)
         report["clips"][c] = rows
-        print(json.dumps({c: {k: {kk: v.get(kk) for kk in ("mpjpe_mm", "floor_mpjpe_mm", "root_relative")}
-                              for k, v in rows.items()}}), flush=True)
+        brief = ("mpjpe_mm", "floor_mpjpe_mm", "scaled_floor_mpjpe_mm", "root_relative")
+        print(json.dumps({c: {k: {kk: v.get(kk) for kk in brief} for k, v in rows.items()}}), flush=True)
     report["machine"]["load_avg_end"] = os.getloadavg()
     print(json.dumps(report, indent=1))
 
