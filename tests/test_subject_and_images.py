@@ -71,7 +71,8 @@ def test_the_subject_is_fitted_to_keypoints_where_the_session_names_no_model(syn
     # (the real demo below, a clothed person, is where fitting the shape matters)
     fitted = image_agreement(res)
     plain = track_session(session, tmp_path / "r2", dataclasses.replace(TINY_VIDEO, subject="session"))
-    assert plain.details["subject"]["method"] == "session" and plain.details["init_method"] == "search"
+    # the session's model, but the first pose still from the keypoints (auto: every camera has them)
+    assert plain.details["subject"]["method"] == "session" and plain.details["init_method"] == "keypoints"
     assert res.details["subject"]["trunk"] == "model"  # the filled trunk fits this body worse
     assert fitted["silhouette_iou"]["mean"] > 0.65
     assert fitted["silhouette_iou"]["mean"] > image_agreement(plain)["silhouette_iou"]["mean"] - 0.06

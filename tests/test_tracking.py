@@ -622,6 +622,41 @@ def test_the_twist_motion_prior_lets_a_bent_arm_turn():
         assert trk.term_energy("twist_motion", turned[None])[0] == pytest.approx(gain * 4 * 9 / 13, rel=1e-6, abs=1e-12)
 
 
+def test_settle_keeps_the_lowest_energy_of_its_steps_never_the_raw_start():
+    from vimocap.tracking.start import settle
+
+    cams, split, _, X, frames = _scene(1)
+    cfg = bare(mode="hybrid", annealing=AnnealingConfig(particles=30, layers=2), imu={"orientation_sigma_deg": 0.0})
+    off = X[0].copy()
+    off[MODEL.dof_index("r_shoulder_y")] += 0.5  # a keypoint fit's arm, off the IMU manifold
+    off[0] += 0.05
+    trk = Tracker(MODEL, cams, cfg, split=split)
+    x, e = settle(trk, frames[0], off, np.random.default_rng(4), steps=3)
+    # the same steps by hand, each from the best so far
+    ref = Tracker(MODEL, cams, cfg, split=split)
+    rng = np.random.default_rng(4)
+    energies, best, e_best = [], None, np.inf
+    with ref.without_motion_prior():
+        cur = off
+        for _ in range(3):
+            xs, es = ref.step(cur, frames[0], rng)
+            energies.append(es)
+            if es < e_best:
+                best, e_best = xs, es
+            cur = best
+    np.testing.assert_array_equal(x, best)
+    assert e == min(energies) == pytest.approx(float(trk.energy(frames[0].obs, x[None])[0]), rel=1e-9, abs=1e-12)
+    # the steps drew the arm back onto the images (the raw start is not kept even if it scored lower)
+    err = lambda p: np.linalg.norm(joint_positions(MODEL, p) - joint_positions(MODEL, X[0]), axis=-1).mean()  # noqa: E731
+    assert err(x) < err(off)
+    assert trk.motion_prior_on
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="steps"):
+            settle(trk, frames[0], off, 0, steps=bad)
+    with pytest.raises(ValueError, match="image observations"):
+        settle(trk, FrameInput(None, frames[0].R_IS), off, 0)
+
+
 def test_the_first_pose_search_has_no_motion_prior():
     # no previous frame: the search is the same with or without the motion priors, whatever a
     # step before left as the reference, and the tracker's own priors are back afterwards

@@ -24,7 +24,7 @@ import numpy as np
 from vimocap.manifold.split import split_for_sensors
 from vimocap.session.inputs import SessionInputs, load_inputs
 from vimocap.stages.track_config import TrackConfig
-from vimocap.tracking.start import initial_pose
+from vimocap.tracking.start import initial_pose, settle
 from vimocap.tracking.subject import fit_subject, keypoint_pose
 from vimocap.tracking.tracker import FrameInput, Tracker
 from vimocap.vision.energy import FrameObservation
@@ -50,8 +50,12 @@ def tracker_for(inputs: SessionInputs, config: TrackConfig) -> Tracker:
 def _subject_method(inputs: SessionInputs, config: TrackConfig) -> str:
     if config.subject != "auto":
         return config.subject
-    usable = inputs.keypoint_mapping is not None and len(inputs.cameras) >= 2
-    return "keypoints" if usable and inputs.session.subject.model is None else "session"
+    return "keypoints" if _has_keypoints(inputs) and inputs.session.subject.model is None else "session"
+
+
+def _has_keypoints(inputs: SessionInputs) -> bool:
+    """Every camera of the session has 2D keypoints, and there are two cameras or more."""
+    return inputs.keypoint_mapping is not None and len(inputs.cameras) >= 2
 
 
 def _use_model(inputs: SessionInputs, model) -> None:
@@ -154,15 +158,28 @@ class TrackingSetup:
     def first_pose(self, i: int, obs: FrameObservation, frame: FrameInput, rng, x0=None) -> np.ndarray:
         """A pass's first pose at frame ``i`` (the first frame forward, the last backward): the
         synthetic truth, the keypoint fit (the subject fit's own pose at frame 0 of the forward
-        pass; ``x0``: where the fit starts, the forward estimate for the backward pass) or the
-        coarse search."""
+        pass; ``x0``: where the fit starts, the forward estimate for the backward pass) settled by
+        ``first_pose.refine`` tracker steps (:func:`~vimocap.tracking.start.settle`), or the coarse
+        search. With ``first_pose.method = "auto"``, a frame whose keypoints cannot be fitted goes
+        to the search, and ``init_method`` becomes ``search``."""
         cfg = self.config.first_pose
         if self.init_method == "truth":
             return _true_first_pose(self.inputs, i)
         if self.init_method == "keypoints":
             if x0 is None and i == 0 and self.fitted_pose is not None:
-                return self.fitted_pose
-            return _keypoint_pose(self.inputs, obs, rng, x0=x0)
+                x = self.fitted_pose
+            else:
+                try:
+                    x = _keypoint_pose(self.inputs, obs, rng, x0=x0)
+                except ValueError as exc:
+                    if cfg.method != "auto":
+                        raise
+                    # auto: the search, here and for the other pass's first pose (the RESULT says so)
+                    log.warning("%s; the first pose by the coarse search instead", exc)
+                    self.init_method = "search"
+                    return initial_pose(self.tracker, frame, rng, refine=cfg.refine, restarts=cfg.restarts)
+            # the fit knows only the keypoints: a few steps bring in the silhouettes (and the IMUs)
+            return settle(self.tracker, frame, x, rng, cfg.refine)[0] if cfg.refine > 0 else x
         return initial_pose(self.tracker, frame, rng, refine=cfg.refine, restarts=cfg.restarts)
 
 
@@ -195,7 +212,9 @@ def prepare_tracking(session_folder, config: TrackConfig, *, progress: bool = Fa
                 fitted, subject = fit.pose, fit.details
     seconds = time.perf_counter() - t0
     init = config.first_pose.method
-    init_method = init if init != "auto" else ("keypoints" if method == "keypoints" else "search")
+    # auto: the keypoint fit wherever every camera has keypoints (a fraction of a second), the coarse
+    # search of the silhouettes (seconds) only without them
+    init_method = init if init != "auto" else ("keypoints" if _has_keypoints(inputs) else "search")
     return TrackingSetup(inputs, tracker_for(inputs, config), config, init_method, subject, fitted, seconds)
 
 

@@ -24,9 +24,11 @@ class FirstPoseConfig:
     """How the first frame's pose is found (and, with ``passes = 2``, the last frame's)."""
 
     method: str = documented("auto", "search (a coarse search of the images), keypoints (the least-squares fit to "
-                                     "the triangulated keypoints), truth (a synthetic session's true pose) or auto "
-                                     "(keypoints where the subject was fitted from them, else search)")
-    refine: int = documented(4, "annealing passes on the first frame after the search")
+                                     "the triangulated keypoints, then `refine` tracker steps), truth (a synthetic "
+                                     "session's true pose) or auto (keypoints where every camera has 2D keypoints, "
+                                     "else search; search also where a frame's keypoints cannot be fitted)")
+    refine: int = documented(4, "annealing passes on the first frame after the search, or tracker steps after the "
+                                "keypoint fit (the lowest energy kept; 0: the fit as it is)")
     restarts: int = documented(2, "the search made this many times (independent random numbers), the best kept")
 
     def __post_init__(self) -> None:

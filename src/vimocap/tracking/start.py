@@ -1,4 +1,7 @@
-"""The first pose of a track, without a known pose: a coarse search (docs/design.md §6).
+"""The first pose of a track: a keypoint fit settled on the images (:func:`settle`), or, without
+keypoints, a coarse search (:func:`initial_pose`; docs/design.md §6.7).
+
+The search:
 
 1. Where: the silhouettes' centroids, back-projected from every camera, meet (least squares)
    near the body's centre; the root goes above that point with the feet on the floor (z = 0).
@@ -26,7 +29,7 @@ from vimocap.vision.energy import FrameObservation
 
 log = logging.getLogger(__name__)
 
-__all__ = ["silhouette_centre", "on_floor", "initial_pose", "limb_grid"]
+__all__ = ["silhouette_centre", "on_floor", "initial_pose", "limb_grid", "settle"]
 
 
 def silhouette_centre(cameras, obs: FrameObservation) -> np.ndarray:
@@ -104,6 +107,27 @@ def limb_grid(tracker: Tracker, x: np.ndarray, obs: FrameObservation, passes: in
             if E[k] < e0 - margin:
                 x, e0 = cands[k], float(E[k])
     return x
+
+
+def settle(tracker: Tracker, frame: FrameInput, x: np.ndarray, rng, steps: int = 4) -> tuple[np.ndarray, float]:
+    """``steps`` (>= 1) annealing steps of ``tracker`` on ``frame`` from a start ``x`` (D,) that
+    is already near the pose (a keypoint fit), without the motion priors (there is no previous
+    frame), each from the best so far; returns ``(pose, energy)`` of the step with the lowest
+    energy (a step's estimate is its particles' weighted mean, which may fit worse than the one
+    before). The start itself is not a candidate: in the modes with IMUs it is not on their
+    manifold until a step has projected it."""
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise ValueError(f"steps: expected a positive integer, got {steps!r}")
+    if frame.obs is None:
+        raise ValueError("frame: settling the first pose needs image observations")
+    rng = as_rng(rng)
+    with tracker.without_motion_prior():
+        best, e_best = tracker.step(np.array(x, dtype=np.float64), frame, rng)
+        for _ in range(int(steps) - 1):
+            xs, es = tracker.step(best, frame, rng)
+            if es < e_best:
+                best, e_best = xs, es
+    return best, float(e_best)
 
 
 def initial_pose(tracker: Tracker, frame: FrameInput, rng, *, refine: int = 4, headings: int = 12,
