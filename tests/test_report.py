@@ -234,3 +234,35 @@ def test_browser_shows_the_plots(data, tmp_path):
     assert broken != text
     (tmp_path / "broken.html").write_text(broken, encoding="utf-8")
     assert not _plots_shown(_screenshot(tmp_path / "broken.html", tmp_path / "broken.png", tmp_path / "profile"))
+
+
+def test_the_report_reuses_a_current_evaluation_and_redoes_a_stale_one(data, tmp_path):
+    from vimocap.evaluate.result_eval import (EVALUATION_FILE, evaluate_result, load_evaluation,
+                                              write_evaluation)
+
+    res = load_result(data["hybrid"])
+    h = save_result(res, tmp_path / "h")
+    assert load_evaluation(h) is None  # none kept yet
+    ev = evaluate_result(h)
+    # a marked copy: the report shows it only if it reads the kept evaluation instead of evaluating
+    write_evaluation(h, {**ev, "mpjpe_mm": 12345.0})
+    assert load_evaluation(h)["mpjpe_mm"] == 12345.0
+    assert load_evaluation(h, images=False) is None  # made with the image agreement, asked without
+    page = _parse(write_report(h, config=ReportConfig(overlay_frames=0, audio=False)))[1]
+    assert _report_data(page)["results"][0]["evaluation"]["mpjpe_mm"] == 12345.0
+    # the result changes: the kept evaluation is stale and the report evaluates again
+    moved = build_result(res.model, res.poses + 0.01, res.times, res.arrays["frame_index"], session=res.session,
+                         mode=res.mode, sensor_names=res.arrays["sensor_names"],
+                         sensor_roles=res.arrays["sensor_roles"],
+                         segments=[load_session(res.session_path()).imu(str(n)).segment
+                                   for n in res.arrays["sensor_names"]],
+                         R_BS=res.arrays["R_BS"], R_WI=res.arrays["R_WI"])
+    save_result(moved, h)
+    assert load_evaluation(h) is None
+    page = _parse(write_report(h, config=ReportConfig(overlay_frames=0, audio=False)))[1]
+    assert 0.0 < _report_data(page)["results"][0]["evaluation"]["mpjpe_mm"] < 1000.0
+    # an unreadable or source-less file is not reused
+    (h / EVALUATION_FILE).write_text("{not json")
+    assert load_evaluation(h) is None
+    (h / EVALUATION_FILE).write_text('{"mpjpe_mm": 1.0}')
+    assert load_evaluation(h) is None

@@ -57,7 +57,7 @@ def process_session(session_folder, out, config: PipelineConfig = PipelineConfig
     """Run the stages on one session; returns (and writes to ``<out>/summary.json``) a summary:
     per stage its seconds and results, per mode the evaluation without the per-frame series."""
     from vimocap.stages.calibrate import calibrate_session
-    from vimocap.evaluate.result_eval import evaluate_result
+    from vimocap.evaluate.result_eval import evaluate_result, write_evaluation
     from vimocap.session.io import load_session
     from vimocap.stages.sync import sync_session
 
@@ -102,7 +102,7 @@ def process_session(session_folder, out, config: PipelineConfig = PipelineConfig
         tc = config.track.with_mode(mode)
         track_session(session_folder, rdir, tc, progress=progress)
         ev = evaluate_result(rdir)
-        write_atomic_bytes(rdir / "evaluation.json", json.dumps(ev, indent=1).encode("utf-8"))
+        write_evaluation(rdir, ev)
         summary["results"][mode] = {k: v for k, v in ev.items() if k != "per_frame"}
         summary["results"][mode]["folder"] = str(rdir)
         summary["stages"][f"track-{mode}"] = {"seconds": time.perf_counter() - t2, "ran": True}

@@ -4,9 +4,7 @@ evaluation (with the per-frame series) is also written to ``RESULT/evaluation.js
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
-from vimocap.results.format import write_atomic_bytes
 
 
 def add_parser(sub) -> None:
@@ -35,11 +33,11 @@ def _fmt(v, unit: str, spec: str = ".2f") -> str:
 
 
 def run(args) -> int:
-    from vimocap.evaluate.result_eval import evaluate_result
+    from vimocap.evaluate.result_eval import evaluate_result, write_evaluation
 
-    ev = evaluate_result(args.result, images=not getattr(args, "no_images", False),
-                         images_session=getattr(args, "images_session", None))
-    write_atomic_bytes(Path(args.result) / "evaluation.json", json.dumps(ev, indent=1).encode("utf-8"))
+    images, images_session = not getattr(args, "no_images", False), getattr(args, "images_session", None)
+    ev = evaluate_result(args.result, images=images, images_session=images_session)
+    write_evaluation(args.result, ev, images=images, images_session=images_session)
     summary = {k: v for k, v in ev.items() if k != "per_frame"}
     if args.json:
         print(json.dumps(summary))

@@ -15,8 +15,11 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 import logging
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -28,7 +31,11 @@ from vimocap.results.format import TrackingResult, load_result
 
 log = logging.getLogger(__name__)
 
-__all__ = ["evaluate_result", "measured_orientations"]
+__all__ = ["evaluate_result", "measured_orientations", "EVALUATION_FILE", "evaluation_source", "write_evaluation",
+           "load_evaluation"]
+
+#: The evaluation a RESULT folder keeps (``vimocap evaluate``, the pipeline), with its source.
+EVALUATION_FILE = "evaluation.json"
 
 
 def _num(x) -> float | None:
@@ -136,3 +143,69 @@ def evaluate_result(result, *, images: bool = True, images_session=None) -> dict
             per_frame["keypoint_error_px"] = agree["per_frame"]["keypoint_error_px"]
     out["per_frame"] = per_frame
     return out
+
+
+def _sha256(paths) -> str:
+    h = hashlib.sha256()
+    for p in paths:
+        h.update(p.name.encode("utf-8") + b"\0")
+        if p.is_file():
+            with open(p, "rb") as f:
+                for chunk in iter(lambda: f.read(1 << 20), b""):
+                    h.update(chunk)
+        else:
+            h.update(b"(absent)")
+    return h.hexdigest()
+
+
+def evaluation_source(result_folder, *, images: bool = True, images_session=None) -> dict:
+    """What an evaluation of the RESULT folder was made from: SHA-256 digests of the result's own
+    files (``result.toml``, ``result.npz``, ``model.toml``) and of its session's ``session.toml``
+    and ground-truth arrays, with the ``images`` options. An evaluation whose source equals the
+    current one is the evaluation :func:`evaluate_result` would give now. Not covered: mask or
+    keypoint files replaced in place while ``session.toml`` stays the same (``vimocap detect``
+    rewrites ``session.toml`` with each detection's provenance)."""
+    from vimocap.session.io import load_session
+
+    folder = Path(result_folder)
+    result = load_result(folder)
+    session = load_session(result.session_path())
+    files = [session.folder / "session.toml"]
+    if session.ground_truth is not None:
+        files.append(session.path(session.ground_truth.arrays))
+    return {"result_sha256": _sha256([folder / n for n in ("result.toml", "result.npz", "model.toml")]),
+            "session_sha256": _sha256(files), "images": bool(images),
+            "images_session": None if images_session is None else str(Path(images_session).resolve())}
+
+
+def write_evaluation(result_folder, evaluation: dict, *, images: bool = True, images_session=None) -> Path:
+    """Write ``evaluation`` (:func:`evaluate_result`'s dict, made with these ``images`` options) to
+    ``RESULT/evaluation.json`` atomically, with its :func:`evaluation_source`; returns the path."""
+    from vimocap.results.format import write_atomic_bytes
+
+    path = Path(result_folder) / EVALUATION_FILE
+    doc = {**evaluation, "source": evaluation_source(result_folder, images=images, images_session=images_session)}
+    write_atomic_bytes(path, json.dumps(doc, indent=1).encode("utf-8"))
+    return path
+
+
+def load_evaluation(result_folder, *, images: bool = True, images_session=None) -> dict | None:
+    """The evaluation kept in ``RESULT/evaluation.json`` if it was made from the result and the
+    session as they are now, with the same ``images`` options (:func:`evaluation_source`), else
+    None (absent, unreadable, older than the ``source`` record, or stale)."""
+    path = Path(result_folder) / EVALUATION_FILE
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(doc, dict) or "source" not in doc:
+        return None
+    try:
+        now = evaluation_source(result_folder, images=images, images_session=images_session)
+    except (OSError, ValueError) as exc:
+        log.debug("%s: not reused (%s)", path, exc)
+        return None
+    if doc.pop("source") != now:
+        log.info("%s: made from another result or session; evaluating again", path)
+        return None
+    return doc

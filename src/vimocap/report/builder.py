@@ -133,8 +133,14 @@ def _labels(results: Sequence[TrackingResult]) -> list[str]:
 
 
 def _evaluate(result: TrackingResult, label: str) -> _Entry:
-    from vimocap.evaluate.result_eval import evaluate_result
+    from vimocap.evaluate.result_eval import evaluate_result, load_evaluation
 
+    # the pipeline and `vimocap evaluate` keep the evaluation in the RESULT: reused where it was
+    # made from this result and session (the image agreement reads every mask of the session)
+    kept = None if result.folder is None else load_evaluation(result.folder)
+    if kept is not None:
+        log.info("%s: the evaluation in %s/evaluation.json", label, result.folder)
+        return _Entry(result, label, kept)
     try:
         with warnings.catch_warnings():  # frames no validation sensor covers: NaN there, as intended
             warnings.filterwarnings("ignore", "Mean of empty slice", RuntimeWarning)
