@@ -170,7 +170,7 @@ def evaluation_source(result_folder, *, images: bool = True, images_session=None
     folder = Path(result_folder)
     result = load_result(folder)
     session = load_session(result.session_path())
-    files = [session.folder / "session.toml"]
+    files = [result.session_path() / "session.toml"]
     if session.ground_truth is not None:
         files.append(session.path(session.ground_truth.arrays))
     return {"result_sha256": _sha256([folder / n for n in ("result.toml", "result.npz", "model.toml")]),
