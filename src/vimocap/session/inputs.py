@@ -19,6 +19,7 @@
 
 from __future__ import annotations
 
+import itertools
 import logging
 import re
 from collections.abc import Iterator
@@ -229,13 +230,25 @@ class SessionInputs:
     def observations(self, start: int = 0, stop: int | None = None) -> Iterator[FrameObservation]:
         """The observations of frames ``start..stop-1`` (default: to the last frame) at the working
         resolution, in order."""
+        return self._observations(range(start, self.frames if stop is None else min(stop, self.frames)))
+
+    def observations_at(self, frames) -> Iterator[FrameObservation]:
+        """The observations of the given frames (increasing indices), the same as
+        :meth:`observations` gives for them; the frames between are not prepared (their masks
+        not resized, their keypoints not mapped)."""
+        idx = [int(i) for i in frames]
+        if any(b <= a for a, b in itertools.pairwise(idx)) or (idx and not 0 <= idx[0] <= idx[-1] < self.frames):
+            raise ValueError(f"frames: expected increasing frame indices in [0, {self.frames}), got {idx}")
+        return self._observations(idx)
+
+    def _observations(self, frames) -> Iterator[FrameObservation]:
         from vimocap.vision.observations import _FrameCursor
 
         readers = [s.reader() for s in self.sources]
         videos = ([_FrameCursor(self.session.path(c.video)) for c in self.session.cameras]
                   if self.config.edges == "image" else None)
         W, H = self.cameras[0].size
-        for i in range(start, self.frames if stop is None else min(stop, self.frames)):
+        for i in frames:
             masks = np.empty((len(readers), H, W), dtype=np.uint8)
             dts = np.empty((len(readers), H, W), dtype=np.float32) if self.config.edges != "none" else None
             for c, rd in enumerate(readers):

@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
+from vimocap._validate import check_choice
 from vimocap.calibration.imu_world import estimate_R_BS, tilt_from_gravity
 from vimocap.geometry.euler import rot_z
 from vimocap.session.format import CalibrationResults
@@ -89,16 +90,34 @@ def _search_config(mode: str, particles: int, layers: int, orientation_sigma_deg
                          imu=ImuHandlingConfig(orientation_sigma_deg=orientation_sigma_deg, offset_rate=0.0))
 
 
-def _video_poses(inputs, obs_by_frame: dict, rng) -> dict:
-    """Per frame, a video-only first pose (:func:`vimocap.tracking.start.initial_pose`): the
-    DoFs the tracking sensors do not give (translation, knees, trunk, arms) for the search."""
-    from vimocap.tracking.start import initial_pose
+#: How the heading search finds each frame's video-only pose.
+VIDEO_STARTS = ("auto", "keypoints", "search")
+
+
+def _video_poses(inputs, obs_by_frame: dict, rng, method: str = "search") -> dict:
+    """Per frame, a video-only pose: the DoFs the tracking sensors do not give (translation,
+    knees, trunk, arms) for the search. method: search (:func:`vimocap.tracking.start.initial_pose`)
+    or keypoints (the least-squares fit to the frame's triangulated keypoints settled by 4
+    video-only steps, :func:`vimocap.tracking.start.settle`; a frame that cannot be fitted is
+    searched)."""
+    from vimocap.tracking.start import initial_pose, settle
+    from vimocap.tracking.subject import keypoint_pose
     from vimocap.tracking.tracker import FrameInput, Tracker
 
     tracker = Tracker(inputs.model, inputs.cameras, _search_config("video", 150, 6))
-    # without the arm grid, as the heading search was measured (docs/benchmarks.md); the grid moved the
-    # heading of a test session
-    return {i: initial_pose(tracker, FrameInput(o), rng, refine=4, arm_grid=False) for i, o in obs_by_frame.items()}
+    out = {}
+    for i, o in obs_by_frame.items():
+        frame = FrameInput(o)
+        if method == "keypoints" and o.keypoints is not None:
+            try:
+                out[i] = settle(tracker, frame, keypoint_pose(inputs, o.keypoints, rng=rng), rng, 4)[0]
+                continue
+            except ValueError as exc:
+                log.info("heading search, frame %d: %s; its video pose by the search instead", i, exc)
+        # without the arm grid, as the heading search was measured (docs/benchmarks.md); the grid moved
+        # the heading of a test session
+        out[i] = initial_pose(tracker, frame, rng, refine=4, arm_grid=False)
+    return out
 
 
 class _HeadingSearch(NamedTuple):
@@ -113,7 +132,7 @@ class _HeadingSearch(NamedTuple):
     split: ManifoldSplit
 
 
-def _heading_search(inputs, frames: int, rng, video_start: bool = False) -> _HeadingSearch:
+def _heading_search(inputs, frames: int, rng, video_start: str | None = None) -> _HeadingSearch:
     """The frames and the energy function of the heading search (see :class:`_HeadingSearch`)."""
     from vimocap.manifold.reconstruct import reconstruct
     from vimocap.manifold.split import split_for_sensors
@@ -125,17 +144,12 @@ def _heading_search(inputs, frames: int, rng, video_start: bool = False) -> _Hea
     split = split_for_sensors(model, inputs.tracking_sensors())
     T = inputs.frames
     pick = np.unique(np.linspace(0, T - 1, min(frames, T)).round().astype(int))
-    obs_all = {}
-    for i, o in enumerate(inputs.observations()):
-        if i in set(pick.tolist()):
-            obs_all[i] = o
-        if i >= pick.max():
-            break
+    obs_all = dict(zip(pick.tolist(), inputs.observations_at(pick)))
     weights = EnergyWeights(silhouette=1.0, chamfer=0.0)
 
     starts = {}
-    if video_start:
-        starts = _video_poses(inputs, obs_all, rng)
+    if video_start is not None:
+        starts = _video_poses(inputs, obs_all, rng, video_start)
 
     def energies(headings, tilt):
         E = np.zeros((len(pick), len(headings)))
@@ -147,12 +161,11 @@ def _heading_search(inputs, frames: int, rng, video_start: bool = False) -> _Hea
                 c = silhouette_centre(inputs.cameras, obs)
                 x0 = model.zero_pose()
                 x0[0], x0[1] = c[0], c[1]
-            poses = []
-            for h in headings:
-                R_WI = rot_z(h) @ tilt
-                x = reconstruct(split, x0[None], inputs.R_IS[i, inputs.tracking], R_WI=R_WI).poses[0]
-                poses.append(on_floor(model, x))
-            E[r] = image_energy(project_capsules(model, inputs.cameras, np.array(poses)), obs, weights)
+            # every heading in one call: R_WI R_IS = (Rz(h) tilt R_IS) with R_WI = I, one set per pose
+            R_WI = rot_z(np.asarray(headings, dtype=np.float64)) @ tilt  # (H, 3, 3)
+            R_IS = R_WI[:, None] @ inputs.R_IS[i, inputs.tracking][None]  # (H, S, 3, 3)
+            poses = reconstruct(split, np.repeat(x0[None], len(headings), axis=0), R_IS).poses
+            E[r] = image_energy(project_capsules(model, inputs.cameras, on_floor(model, poses)), obs, weights)
         return E
 
     return _HeadingSearch(pick, energies, starts, obs_all, split)
@@ -191,7 +204,7 @@ def _hybrid_energies(inputs, search: _HeadingSearch, tilt, headings, seed: int) 
 
 def calibrate_session(folder, *, result=None, frames: int = 30, include_validation: bool = False,
                       working_width: int = 160, video_frames: int = 8, refine: bool = True, seed: int = 0,
-                      write: bool = True) -> CalibrationResults:
+                      video_start: str = "auto", write: bool = True) -> CalibrationResults:
     """Estimate ``R_WI`` (and with ``result`` the ``R_BS``) of a synchronised session; with
     ``write`` store them in its ``[calibration]`` section (keeping a ``cameras`` entry).
 
@@ -200,7 +213,10 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
     0: on ``frames`` frames with those DoFs at the rest pose over the silhouettes' centre (cheaper,
     but biased where the knees are bent or the arms raised). refine (with video_frames > 0): the
     heading is then refined by hybrid annealing at each heading of a grid around it (the video
-    poses' own errors bias the first search; the re-fitted poses do not)."""
+    poses' own errors bias the first search; the re-fitted poses do not). video_start: how each
+    of those frames' video-only pose is found: keypoints (a fit to the triangulated keypoints,
+    settled by a few video-only steps), search (the coarse search of the silhouettes, seconds a
+    frame) or auto (keypoints where every camera has them, else search)."""
     from vimocap.session.inputs import InputConfig, load_inputs
 
     session = load_session(folder)
@@ -213,8 +229,11 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
         raise ValueError(f"{session.folder}: no tracking IMUs: R_WI needs at least one")
     tilt, tilt_fit = _tilt(session)
     rng = np.random.default_rng(seed)
+    check_choice(video_start, "video_start", VIDEO_STARTS)
+    if video_start == "auto":
+        video_start = "keypoints" if inputs.keypoint_mapping is not None and len(inputs.cameras) >= 2 else "search"
     if video_frames > 0:
-        search = _heading_search(inputs, video_frames, rng, video_start=True)
+        search = _heading_search(inputs, video_frames, rng, video_start=video_start)
     else:
         search = _heading_search(inputs, frames, rng)
     pick, energies = search.pick, search.energies
@@ -245,6 +264,7 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
     details: dict[str, object] = {
         "heading_deg": math.degrees(heading),
         "heading_frames": len(pick),
+        "heading_video_start": video_start if video_frames > 0 else "none",
         "heading_spread_deg": float(np.sqrt(np.mean((per_frame - math.degrees(heading)) ** 2))),
         "heading_energy": float(Ef.sum(axis=0).min() / len(pick)),
         "heading_margin": margin,

@@ -55,10 +55,11 @@ def silhouette_centre(cameras, obs: FrameObservation) -> np.ndarray:
 
 
 def on_floor(model: BodyModel, pose: np.ndarray, floor_z: float = 0.0) -> np.ndarray:
-    """The pose moved vertically so its lowest joint or site is at ``floor_z``."""
+    """The pose (D,) or poses (..., D) moved vertically so that the lowest joint or site of each
+    is at ``floor_z``."""
     x = np.array(pose, dtype=np.float64)
-    z = joint_positions(model, x)[:, 2].min()
-    x[2] += floor_z - z
+    z = joint_positions(model, x)[..., 2].min(axis=-1)
+    x[..., 2] += floor_z - z
     return x
 
 

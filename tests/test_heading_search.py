@@ -1,0 +1,102 @@
+"""The heading search's inputs and energies (issue #22's cheaper calibration): the observations of
+picked frames only (``SessionInputs.observations_at``), every heading of a frame reconstructed
+in one call, and ``on_floor`` on a batch of poses, each against the plain per-item reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _sessions import synced_synthetic_session
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vimocap.body.humanoid import default_humanoid
+from vimocap.geometry.euler import rot_z
+from vimocap.session.inputs import InputConfig, load_inputs
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    from vimocap.synth import SynthConfig
+
+    return synced_synthetic_session(SynthConfig(duration=2.0, cameras=4, width=160, height=96, fps=25.0, seed=5),
+                                    tmp_path_factory.mktemp("heading") / "s")
+
+
+def test_observations_at_gives_what_observations_gives_for_those_frames(session):
+    inputs = load_inputs(session, InputConfig(working_width=80))
+    every = list(inputs.observations())
+    assert inputs.keypoint_tracks is not None  # the swap fix across the 4 views runs on both paths
+    pick = [0, 3, 4, len(every) - 1]
+    some = list(inputs.observations_at(pick))
+    assert len(some) == len(pick)
+    for i, o in zip(pick, some):
+        assert np.array_equal(o.masks, every[i].masks)
+        assert np.array_equal(o.edge_dt, every[i].edge_dt)
+        assert np.array_equal(o.keypoints, every[i].keypoints, equal_nan=True)
+    assert not np.array_equal(some[0].masks, some[-1].masks)  # the frames differ: the check can fail
+
+
+@pytest.mark.parametrize("frames", [[3, 1], [2, 2], [-1, 0], [0, 10_000]])
+def test_observations_at_refuses_frames_not_increasing_or_outside(session, frames):
+    inputs = load_inputs(session, InputConfig(working_width=80))
+    with pytest.raises(ValueError, match="frames: expected increasing frame indices"):
+        inputs.observations_at(frames)
+
+
+def test_one_call_for_every_heading_equals_one_call_per_heading(session):
+    """R_WI R_IS with R_WI = Rz(h) tilt per heading equals R_IS pre-multiplied, R_WI = I."""
+    from vimocap.manifold.reconstruct import reconstruct
+    from vimocap.manifold.split import split_for_sensors
+
+    inputs = load_inputs(session, InputConfig(working_width=80))
+    split = split_for_sensors(inputs.model, inputs.tracking_sensors())
+    rng = np.random.default_rng(0)
+    x0 = inputs.model.zero_pose()
+    x0[:3] = (0.2, -0.1, 0.9)
+    x0[3:] = rng.normal(0.0, 0.2, x0.size - 3)
+    tilt = rot_z(0.0) @ np.array([[1.0, 0, 0], [0, np.cos(0.02), -np.sin(0.02)], [0, np.sin(0.02), np.cos(0.02)]])
+    headings = np.deg2rad(np.arange(-180.0, 180.0, 7.5))
+    R_IS = inputs.R_IS[5, inputs.tracking]
+    ref = np.array([reconstruct(split, x0[None], R_IS, R_WI=rot_z(h) @ tilt).poses[0] for h in headings])
+    batch = reconstruct(split, np.repeat(x0[None], headings.size, axis=0),
+                        (rot_z(headings) @ tilt)[:, None] @ R_IS[None]).poses
+    assert np.abs(batch - ref).max() < 1e-9
+    assert np.abs(ref[0] - ref[10]).max() > 1e-3  # the headings give different poses: the check can fail
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(1, 6), st.floats(-0.5, 0.5), st.integers(0, 2**31 - 1))
+def test_on_floor_of_a_batch_is_on_floor_of_each_pose(n, floor_z, seed):
+    from vimocap.body.fk import joint_positions
+    from vimocap.tracking.start import on_floor
+
+    model = default_humanoid()
+    rng = np.random.default_rng(seed)
+    X = np.tile(model.zero_pose(), (n, 1))
+    X[:, :3] = rng.uniform(-1.0, 1.0, (n, 3))
+    X[:, 3:] = rng.normal(0.0, 0.3, (n, X.shape[1] - 3))
+    batch = on_floor(model, X, floor_z)
+    for k in range(n):
+        one = on_floor(model, X[k], floor_z)
+        assert np.allclose(batch[k], one, atol=1e-12, rtol=0.0)
+        assert abs(joint_positions(model, one)[:, 2].min() - floor_z) < 1e-9
+        assert np.array_equal(one[3:], X[k, 3:]) and np.array_equal(one[:2], X[k, :2])  # only z moves
+
+
+def test_the_heading_search_starts_from_the_keypoints_where_every_camera_has_them(session):
+    import tomllib
+
+    from vimocap.geometry.rotations import geodesic_angle
+    from vimocap.stages.calibrate import calibrate_session
+
+    truth = tomllib.loads((session / "ground_truth" / "truth.toml").read_text(encoding="utf-8"))
+    errors = {}
+    for method, expected in (("auto", "keypoints"), ("search", "search")):
+        cal = calibrate_session(session, video_frames=3, refine=False, video_start=method, write=False)
+        assert cal.details["heading_video_start"] == expected
+        errors[method] = float(np.rad2deg(geodesic_angle(np.asarray(cal.R_WI), np.array(truth["R_WI"]))))
+    # a tiny session (2 s, 160 x 96, 3 frames, no refinement): both near the truth, neither a flipped heading
+    assert max(errors.values()) < 15.0, errors
+    with pytest.raises(ValueError, match="video_start: expected one of"):
+        calibrate_session(session, video_start="truth", write=False)
