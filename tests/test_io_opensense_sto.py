@@ -143,7 +143,7 @@ BODY = "time\ta\tb\n0\t1,0,0,0\t1,0,0,0\n0.01\t1,0,0,0\t1,0,0,0\n"
     ("DataRate=100\nDataType=Vec3\nendheader\n" + BODY, "DataType='Vec3'"),
     ("DataRate=1x0\nendheader\n" + BODY, r"line 1: header field DataRate='1x0' is not a number"),
     ("endheader\ntimes\ta\n0\t1,0,0,0\n", r"line 2: first column must be 'time'"),
-    ("endheader\ntime\ta\ta\n0\t1,0,0,0\t1,0,0,0\n", r"line 2: sensor column names must be .*unique"),
+    ("endheader\ntime\ta\ta\n0\t1,0,0,0\t1,0,0,0\n", r"line 2: sensor column names: expected unique names, 'a' is given twice"),
     ("endheader\n" + BODY + "0.02\t1,0,0,0\n", r"line 5: expected 3 TAB-separated fields"),
     ("endheader\n" + BODY + "0.02\t1,0,0\t1,0,0,0\n", r"line 5, column 'a': expected a quaternion 'w,x,y,z'"),
     ("endheader\n" + BODY + "0.02\t1,0,0,0\t1,0,x,0\n", r"line 5, column 'b': expected a number, got 'x'"),

@@ -129,7 +129,7 @@ def test_malformed_data_names_file_and_line(tmp_path, body, match):
 
 @pytest.mark.parametrize("columns, match", [
     ("Counter\tAcc_X\tAcc_Y\n", "incomplete column group"),
-    ("Counter\tAcc_X\tAcc_X\tAcc_Z\n", "duplicate column"),
+    ("Counter\tAcc_X\tAcc_X\tAcc_Z\n", "column names: expected unique names, 'Acc_X' is given twice"),
     ("Counter\tFoo\tBar\n", "not an Xsens export"),
 ])
 def test_bad_column_lines(tmp_path, columns, match):

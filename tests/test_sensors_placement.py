@@ -198,7 +198,7 @@ def test_spec_and_config_validation():
         place_sensor(HUMAN, SensorSpec("a", "r_shank", capsule=3))
     with pytest.raises(ValueError, match="unknown segment"):
         place_sensor(HUMAN, SensorSpec("a", "tail"))
-    with pytest.raises(ValueError, match="duplicates"):
+    with pytest.raises(ValueError, match=r"expected unique names, .* is given twice"):
         PlacementConfig(sensors=(DEFAULT_SENSOR_SPECS[0], DEFAULT_SENSOR_SPECS[0]))
     with pytest.raises(ValueError, match="mounting_jitter_rad"):
         PlacementConfig(mounting_jitter_rad=-0.1)
@@ -208,7 +208,7 @@ def test_spec_and_config_validation():
 
 def test_check_placements_errors():
     p = PLACED[0]
-    with pytest.raises(ValueError, match="duplicates"):
+    with pytest.raises(ValueError, match=r"expected unique names, .* is given twice"):
         check_placements(HUMAN, [p, p])
     with pytest.raises(ValueError, match=r"placements\[1\]"):
         check_placements(HUMAN, [p, "chest"])

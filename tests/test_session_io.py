@@ -114,7 +114,7 @@ def test_written_toml_is_readable(folder):
     ('format = "xsens_txt"', 'format = "csv"', "field 'format': expected one of"),
     ('video = "videos/cam0.mp4"', 'vidoe = "videos/cam0.mp4"', "unknown field(s) ['vidoe']"),
     ('name = "cam1"', 'name = "cam0"', "cameras: expected unique names, got duplicates ['cam0']"),
-    ('version = 1', 'version = 7', "field 'version': expected an integer 1..1, got 7"),
+    ('version = 1', 'version = 7', "field 'version': expected an integer in [1, 1], got 7"),
     ('format = "vimocap.session"', 'format = "other"', "field 'format': expected 'vimocap.session'"),
     ('imu_hz = 100.0', 'imu_hz = 0.0', "[rates]: rates.imu_hz: expected a positive finite number"),
     ('height = 1.7', 'height = 17.0', "subject.height: expected a body height"),

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import logging
 
+from vimocap._validate import check_int
+
 log = logging.getLogger(__name__)
 
 __all__ = ["THREAD_VARS", "worker_env", "local_cluster"]
@@ -18,9 +20,8 @@ THREAD_VARS = ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS", "OPENBLAS_NUM_THREADS", "
 
 
 def _positive_int(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{name}: expected a positive integer, got {value!r}")
-    return value
+    check_int(value, name, 1)
+    return int(value)
 
 
 def worker_env(threads: int = 1) -> dict[str, str]:
@@ -37,8 +38,7 @@ def local_cluster(workers: int = 2, *, threads: int = 1, allowed_failures: int =
     from dask.distributed import LocalCluster
 
     workers = _positive_int("workers", workers)
-    if isinstance(allowed_failures, bool) or not isinstance(allowed_failures, int) or allowed_failures < 0:
-        raise ValueError(f"allowed_failures: expected a non-negative integer, got {allowed_failures!r}")
+    check_int(allowed_failures, "allowed_failures", 0)
     options = dict(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
                    env=worker_env(threads), scheduler_kwargs={"allowed_failures": allowed_failures})
     options.update(kwargs)

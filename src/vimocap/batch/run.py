@@ -16,6 +16,7 @@ import time
 import uuid
 from pathlib import Path
 
+from vimocap._validate import check_int
 from vimocap.batch.task import key_numbers, process_one
 from vimocap.pipeline import SUMMARY_FILE, PipelineConfig, finished
 from vimocap.results.format import load_result, write_atomic_bytes
@@ -87,9 +88,8 @@ def _counts(records) -> dict:
 
 
 def _check_count(name: str, value, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise ValueError(f"{name}: expected an integer >= {low}, got {value!r}")
-    return value
+    check_int(value, name, low)
+    return int(value)
 
 
 def _connect(scheduler, workers: int, threads: int, allowed_failures: int):

@@ -30,6 +30,8 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from vimocap._validate import check_choice, check_int
+
 logger = logging.getLogger(__name__)
 
 __all__ = [
@@ -158,8 +160,7 @@ class MeshBody:
         """The surfaces to draw for ``garment`` (:data:`GARMENTS`), inner triangles hidden by a
         layer dropped (all three vertices marked hidden; with the skirt also the legs' triangles
         above its hem + 3 cm, which LBS pushes through the tube in a stride), eyes included."""
-        if garment not in GARMENTS:
-            raise ValueError(f"garment: expected one of {GARMENTS}, got {garment!r}")
+        check_choice(garment, "garment", GARMENTS)
         out = []
         body = self.body
         if garment in ("tights", "skirt"):
@@ -198,9 +199,7 @@ def human_data_dir() -> Path | None:
 
 
 def _check_person(person) -> int:
-    if isinstance(person, bool) or not isinstance(person, (int, np.integer)) or not 0 <= int(person) < len(PERSON_NAMES):
-        raise ValueError(f"person: expected an index 0..{len(PERSON_NAMES) - 1} ({', '.join(PERSON_NAMES)}), "
-                         f"got {person!r}")
+    check_int(person, f"person (an index of {', '.join(PERSON_NAMES)})", 0, len(PERSON_NAMES) - 1)
     return int(person)
 
 

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vimocap._validate import check_exact_shape
+from vimocap._validate import check_choice, check_exact_shape
 from vimocap._validate import readonly as _readonly
 
 logger = logging.getLogger(__name__)
@@ -117,8 +117,7 @@ class Joint:
 
     def __post_init__(self) -> None:
         _name(self.name, "name")
-        if self.type not in JOINT_TYPES:
-            raise ValueError(f"type: expected one of {JOINT_TYPES}, got {self.type!r}")
+        check_choice(self.type, "type", JOINT_TYPES)
         m = _N_ROT[self.type]
         axes = np.array(_float_array(self.axes, (m, 3), "axes"))
         norms = np.linalg.norm(axes, axis=1)

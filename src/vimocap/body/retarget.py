@@ -33,6 +33,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from vimocap._validate import check_choice
 from vimocap.body.bvh import BvhMotion, bvh_local_rotations
 from vimocap.body.joint_angles import poses_from_joint_rotations
 from vimocap.body.model import BodyModel
@@ -162,8 +163,7 @@ def _world(bvh: BvhMotion) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def bvh_facing_frame(bvh: BvhMotion, match: list[int], model: BodyModel, up: str = "auto") -> np.ndarray:
     """The rotation ``M`` (3, 3) from the file's axes to the model's (forward +x, left +y, up +z),
     from the rest skeleton (see the module docstring). up: ``"auto"``, ``"y"`` or ``"z"``."""
-    if up not in UP_AXES:
-        raise ValueError(f"up: expected one of {UP_AXES}, got {up!r}")
+    check_choice(up, "up", UP_AXES)
     _, _, rest = _world(bvh)
     seg = {s: match[k] for k, s in enumerate(model.segment_names)}
     up_raw = rest[seg["head"]] - rest[seg["pelvis"]]

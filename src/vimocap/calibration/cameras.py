@@ -31,7 +31,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from vimocap._validate import check_matrices, check_positive, check_vectors
+from vimocap._validate import check_int, check_matrices, check_positive, check_vectors
 from vimocap.geometry import is_rotation_matrix, rot_x
 from vimocap.vision.camera import Camera
 
@@ -85,8 +85,7 @@ class Checkerboard:
     def __post_init__(self) -> None:
         for key in ("columns", "rows"):
             v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 2:
-                raise ValueError(f"{key}: expected an integer >= 2 (inner corners), got {v!r}")
+            check_int(v, f"{key} (inner corners)", 2)
             object.__setattr__(self, key, int(v))
         object.__setattr__(self, "square", check_positive(self.square, "square"))
         if self.square > 1.0:
@@ -153,8 +152,7 @@ class IntrinsicsOptions:
         check_positive(self.outlier_factor, "outlier_factor")
         if self.outlier_floor_px < 0:
             raise ValueError(f"outlier_floor_px: expected >= 0, got {self.outlier_floor_px!r}")
-        if isinstance(self.min_images, bool) or not isinstance(self.min_images, int) or self.min_images < 2:
-            raise ValueError(f"min_images: expected an integer >= 2, got {self.min_images!r}")
+        check_int(self.min_images, "min_images", 2)
 
     @property
     def flags(self) -> int:

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vimocap._validate import as_float_array, check_finite, check_matrices, check_vectors
+from vimocap._validate import as_float_array, check_finite, check_int, check_matrices, check_vectors
 from vimocap.geometry import geodesic_angle, log_so3, rot_z
 
 __all__ = [
@@ -378,8 +378,7 @@ def estimate_R_WI_and_R_BS(R_WB, R_IS, *, weights=None, max_iter: int = 100,
     below which ``R_WI`` counts as undetermined (motion about a single axis) and ValueError is raised.
     Needs T >= 2 frames with rotations about at least two different axes across the sensors.
     """
-    if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 1):
-        raise ValueError(f"max_iter: expected a positive integer, got {max_iter!r}")
+    check_int(max_iter, "max_iter", 1)
     A = _rot(R_WB, "R_WB")
     B = _rot(R_IS, "R_IS")
     if A.ndim == 3:

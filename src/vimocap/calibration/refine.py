@@ -29,6 +29,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from vimocap._validate import check_int
 from vimocap.vision.camera import Camera, triangulate
 
 log = logging.getLogger(__name__)
@@ -177,8 +178,7 @@ def refine_camera_rotations(cameras: Sequence[Camera], keypoints, *, min_confide
     for i, cam in enumerate(cams):
         if not isinstance(cam, Camera):
             raise ValueError(f"cameras[{i}]: expected a Camera, got {type(cam).__name__}")
-    if not (isinstance(rounds, int) and rounds >= 1):
-        raise ValueError(f"rounds: expected an integer >= 1, got {rounds!r}")
+    check_int(rounds, "rounds", 1)
     if not (math.isfinite(max_correction_deg) and max_correction_deg > 0):
         raise ValueError(f"max_correction_deg: expected a positive angle, got {max_correction_deg!r}")
     uv = _observations(_check_keypoints(cams, keypoints), min_confidence)

@@ -18,6 +18,7 @@ import logging
 import os
 from pathlib import Path
 
+from vimocap._validate import check_choice
 from vimocap.body.bvh import format_bvh, poses_to_bvh
 from vimocap.export._common import as_result, check_output_path, uniform_timeline
 from vimocap.io._text import write_text_atomic
@@ -39,8 +40,7 @@ def export_bvh(result, path: str | os.PathLike, *, units: str = "cm", rotation_o
     so joint positions read back within 1e-7 m.
     Raises ValueError for an unknown unit or order, a missing output folder, an empty result.
     """
-    if units not in BVH_UNITS:
-        raise ValueError(f"units: expected one of {sorted(BVH_UNITS)}, got {units!r}")
+    check_choice(units, "units", sorted(BVH_UNITS))
     res = as_result(result)
     p = check_output_path(path)
     tl = uniform_timeline(res)

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vimocap._validate import check_choice
 from vimocap.export._common import as_result, check_output_path
 from vimocap.geometry.quaternions import matrix_to_quat, quat_to_matrix
 from vimocap.io.opensense_sto import write_opensense_sto
@@ -43,8 +44,7 @@ def export_sto(result, path: str | os.PathLike, *, frame: str = "I", roles: Sequ
     """
     if not isinstance(suffix, str):
         raise ValueError(f"suffix: expected a string, got {suffix!r}")
-    if frame not in STO_FRAMES:
-        raise ValueError(f"frame: expected one of {STO_FRAMES}, got {frame!r}")
+    check_choice(frame, "frame", STO_FRAMES)
     res = as_result(result)
     p = check_output_path(path)
     names = [str(n) for n in res.arrays["sensor_names"]]

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vimocap._validate import check_choice
 from vimocap.export._common import as_result, check_increasing_times, check_output_path
 from vimocap.io._text import write_text_atomic
 from vimocap.results.format import write_atomic_bytes
@@ -34,8 +35,7 @@ CSV_CONTENTS = ("joints", "poses")
 
 def export_csv(result, path: str | os.PathLike, *, content: str = "joints") -> Path:
     """Write joint positions (``content="joints"``) or poses (``"poses"``) as CSV; returns the path."""
-    if content not in CSV_CONTENTS:
-        raise ValueError(f"content: expected one of {CSV_CONTENTS}, got {content!r}")
+    check_choice(content, "content", CSV_CONTENTS)
     res = as_result(result)
     p = check_output_path(path)
     if content == "joints":

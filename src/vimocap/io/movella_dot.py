@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vimocap._validate import check_choice, check_unique_names
 from vimocap.geometry.euler import euler_to_matrix
 from vimocap.geometry.quaternions import matrix_to_quat
 from vimocap.io._text import as_integers, find_group, normalise_quaternions, parse_numeric_rows, read_lines
@@ -99,8 +100,7 @@ def read_movella_dot_csv(path: str | os.PathLike, *, gyr_unit: str = "deg/s", na
     Raises ValueError naming the file and line for malformed content, an OutputRate that the
     clock contradicts and an Xsens MT Manager export.
     """
-    if gyr_unit not in _GYR_UNITS:
-        raise ValueError(f"gyr_unit: expected one of {sorted(_GYR_UNITS)}, got {gyr_unit!r}")
+    check_choice(gyr_unit, "gyr_unit", sorted(_GYR_UNITS))
     lines = read_lines(path, require_final_newline=True)
     header: dict[str, str] = {}
     i = 0
@@ -119,8 +119,7 @@ def read_movella_dot_csv(path: str | os.PathLike, *, gyr_unit: str = "deg/s", na
     names = [n.strip() for n in lines[i].split(delim)]
     if names and names[-1] == "":
         names.pop()
-    if any(n == "" for n in names) or len(set(names)) != len(names):
-        raise ValueError(f"{path}: line {col_lineno}: column names must be non-empty and unique, got {names}")
+    check_unique_names(names, f"{path}: line {col_lineno}: column names")
     if "SampleTimeFine" not in names:
         raise ValueError(f"{path}: line {col_lineno}: no SampleTimeFine column (the DOT's clock, in microseconds)")
     if sample_time_fine_vendor(names, lines[:i]) == "xsens_txt":

@@ -31,6 +31,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from vimocap._validate import check_unique_names
 from vimocap.io._text import NUMBER, normalise_quaternions, numbers_to_array, read_lines, write_text_atomic
 from vimocap.io.imu_data import ImuRecording
 
@@ -106,9 +107,7 @@ def read_opensense_sto(path: str | os.PathLike) -> dict[str, ImuRecording]:
     sensors = names[1:]
     if not sensors:
         raise ValueError(f"{path}: line {col_lineno}: no sensor columns after 'time'")
-    if any(not s for s in sensors) or len(set(sensors)) != len(sensors):
-        raise ValueError(f"{path}: line {col_lineno}: sensor column names must be non-empty and unique, "
-                         f"got {sensors}")
+    check_unique_names(sensors, f"{path}: line {col_lineno}: sensor column names")
     last = len(lines)
     while last > i + 1 and not lines[last - 1].strip():
         last -= 1

@@ -50,6 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vimocap._validate import check_unique_names
 from vimocap.geometry.euler import euler_to_matrix
 from vimocap.geometry.quaternions import matrix_to_quat, quat_to_matrix
 from vimocap.geometry.rotations import geodesic_angle, project_to_so3
@@ -191,11 +192,7 @@ def read_xsens_txt(path: str | os.PathLike, rate_hz: float | None = None, name: 
     names = [n.strip(" \r") for n in split_fields(lines[i].strip(" "), delim)]
     if names and names[-1] == "":
         names.pop()
-    if any(n == "" for n in names):
-        raise ValueError(f"{path}: line {col_lineno}: empty column name in {names}")
-    if len(set(names)) != len(names):
-        dup = sorted({n for n in names if names.count(n) > 1})
-        raise ValueError(f"{path}: line {col_lineno}: duplicate column names {dup}")
+    check_unique_names(names, f"{path}: line {col_lineno}: column names")
     try:
         float(names[0])
     except ValueError:

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from vimocap._files import to_plain
+from vimocap._validate import check_int
 
 from vimocap.report import html as H
 from vimocap.results.format import TrackingResult, load_result, write_atomic_bytes
@@ -57,12 +58,8 @@ class ReportConfig:
     audio_max_s: float = 120.0
 
     def __post_init__(self) -> None:
-        if isinstance(self.overlay_frames, bool) or not isinstance(self.overlay_frames, int) \
-                or not 0 <= self.overlay_frames <= 20:
-            raise ValueError(f"overlay_frames: expected an integer 0..20, got {self.overlay_frames!r}")
-        if isinstance(self.overlay_width, bool) or not isinstance(self.overlay_width, int) \
-                or not 32 <= self.overlay_width <= 1920:
-            raise ValueError(f"overlay_width: expected an integer 32..1920 pixels, got {self.overlay_width!r}")
+        check_int(self.overlay_frames, "overlay_frames", 0, 20)
+        check_int(self.overlay_width, "overlay_width (pixels)", 32, 1920)
         if not (isinstance(self.audio_max_s, (int, float)) and math.isfinite(self.audio_max_s)
                 and self.audio_max_s > 0):
             raise ValueError(f"audio_max_s: expected a positive number of seconds, got {self.audio_max_s!r}")

@@ -48,6 +48,7 @@ import numpy as np
 import tomli_w
 
 from vimocap._files import to_plain, write_atomic_bytes
+from vimocap._validate import check_choice, check_int
 
 __all__ = ["RESULT_FORMAT", "RESULT_VERSION", "RESULT_FILE", "ARRAYS_FILE", "MODEL_FILE", "TrackingResult",
            "save_result", "load_result", "session_reference", "write_atomic_bytes", "check_result_folder"]
@@ -98,8 +99,7 @@ class TrackingResult:
     def __post_init__(self) -> None:
         from vimocap.tracking.tracker import MODES
 
-        if self.mode not in MODES:
-            raise ValueError(f"mode: expected one of {MODES}, got {self.mode!r}")
+        check_choice(self.mode, "mode", MODES)
         if not isinstance(self.session, str) or not self.session:
             raise ValueError(f"session: expected the session folder's path, got {self.session!r}")
         missing = sorted(set(_ARRAYS) - set(self.arrays))
@@ -274,8 +274,7 @@ def load_result(folder) -> TrackingResult:
     if doc.get("format") != RESULT_FORMAT:
         raise ValueError(f"{path}: field 'format': expected {RESULT_FORMAT!r}, got {doc.get('format')!r}")
     v = doc.get("version")
-    if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= RESULT_VERSION:
-        raise ValueError(f"{path}: field 'version': expected an integer 1..{RESULT_VERSION}, got {v!r}")
+    check_int(v, f"{path}: field 'version'", 1, RESULT_VERSION)
     for key, typ in (("session", str), ("mode", str), ("complete", bool)):
         if not isinstance(doc.get(key), typ):
             raise ValueError(f"{path}: field {key!r}: expected a {typ.__name__}, got {doc.get(key)!r}")

@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vimocap._validate import check_int
 from vimocap.body.model import BodyModel
 
 log = logging.getLogger(__name__)
@@ -58,8 +59,7 @@ class SmoothConfig:
         w = self.window_s
         if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w) or w <= 0:
             raise ValueError(f"window_s: expected a positive number of seconds, got {w!r}")
-        if isinstance(self.degree, bool) or not isinstance(self.degree, int) or not 0 <= self.degree <= 3:
-            raise ValueError(f"degree: expected an integer 0..3, got {self.degree!r}")
+        check_int(self.degree, "degree", 0, 3)
 
 
 def loess_weights(times, window_s: float, degree: int) -> tuple[np.ndarray, np.ndarray]:

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vimocap._validate import as_rng, check_exact_shape
+from vimocap._validate import as_rng, check_choice, check_exact_shape, check_int, check_unique_names
 from vimocap._validate import readonly as _readonly
 from vimocap.body.model import BodyModel
 from vimocap.geometry.euler import euler_to_matrix
@@ -118,8 +118,7 @@ class ImuPlacement:
         _check_name(self.segment, "segment")
         object.__setattr__(self, "R_BS", _readonly(_rotation(self.R_BS, "R_BS")))
         object.__setattr__(self, "position_B", _readonly(_float_array(self.position_B, (3,), "position_B")))
-        if self.role not in ROLES:
-            raise ValueError(f"role: expected one of {ROLES}, got {self.role!r}")
+        check_choice(self.role, "role", ROLES)
 
     def __eq__(self, other) -> bool:
         if not isinstance(other, ImuPlacement):
@@ -165,8 +164,7 @@ class SensorSpec:
     def __post_init__(self) -> None:
         _check_name(self.name, "name")
         _check_name(self.segment, "segment")
-        if self.role not in ROLES:
-            raise ValueError(f"role: expected one of {ROLES}, got {self.role!r}")
+        check_choice(self.role, "role", ROLES)
         for f in ("outward_B", "x_hint_B", "mounting_rad"):
             arr = _float_array(getattr(self, f), (3,), f)
             if f != "mounting_rad" and np.linalg.norm(arr) < 1e-9:
@@ -176,8 +174,7 @@ class SensorSpec:
         if not (0.0 <= a <= 1.0):
             raise ValueError(f"along: expected a fraction in [0, 1] of the capsule axis, got {self.along!r}")
         object.__setattr__(self, "along", a)
-        if not isinstance(self.capsule, (int, np.integer)) or isinstance(self.capsule, bool) or self.capsule < 0:
-            raise ValueError(f"capsule: expected a non-negative capsule index, got {self.capsule!r}")
+        check_int(self.capsule, "capsule", 0)
 
 
 def _deg3(a: float, b: float, c: float) -> tuple[float, float, float]:
@@ -228,10 +225,7 @@ class PlacementConfig:
         for i, s in enumerate(specs):
             if not isinstance(s, SensorSpec):
                 raise ValueError(f"sensors[{i}]: expected a SensorSpec, got {type(s).__name__}")
-        names = [s.name for s in specs]
-        dup = sorted({n for n in names if names.count(n) > 1})
-        if dup:
-            raise ValueError(f"sensors: expected unique sensor names, got duplicates {dup}")
+        check_unique_names([s.name for s in specs], "sensors")
         object.__setattr__(self, "sensors", specs)
         j = self.mounting_jitter_rad
         jf = float(j) if isinstance(j, (int, float, np.number)) and not isinstance(j, bool) else math.nan
@@ -331,10 +325,7 @@ def check_placements(model: BodyModel | None, placements) -> tuple[ImuPlacement,
     for i, p in enumerate(out):
         if not isinstance(p, ImuPlacement):
             raise ValueError(f"placements[{i}]: expected an ImuPlacement, got {type(p).__name__}")
-    names = [p.name for p in out]
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        raise ValueError(f"placements: expected unique sensor names, got duplicates {dup}")
+    check_unique_names([p.name for p in out], "placements")
     if model is not None:
         if not isinstance(model, BodyModel):
             raise ValueError(f"model: expected a BodyModel, got {type(model).__name__}")

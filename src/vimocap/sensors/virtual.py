@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from vimocap._validate import check_matrices
+from vimocap._validate import check_matrices, check_unique_names
 from vimocap._validate import readonly as _readonly
 from vimocap.body.fk import forward_kinematics
 from vimocap.body.model import BodyModel
@@ -122,8 +122,7 @@ class ImuSignals:
         names = tuple(self.names)
         if not names or not all(isinstance(n, str) and n for n in names):
             raise ValueError(f"names: expected one or more non-empty strings, got {list(names)}")
-        if len(set(names)) != len(names):
-            raise ValueError(f"names: expected unique sensor names, got {list(names)}")
+        check_unique_names(names, "names")
         T, n = t.shape[0], len(names)
         arrays: dict[str, np.ndarray | None] = {}
         for f, trailing in (("R_IS", (3, 3)), ("acc_S", (3,)), ("gyr_S", (3,)), ("p_W", (3,))):

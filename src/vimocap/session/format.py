@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from vimocap._validate import check_choice
 from vimocap.geometry.rotations import is_rotation_matrix, project_to_so3
 from vimocap.sensors.placement import ROLES, ImuPlacement
 
@@ -243,10 +244,8 @@ class ImuEntry:
         where = f"imu {self.name!r}"
         _name(self.segment, f"{where}: field 'segment'")
         _set(self, "data", _relpath(self.data, f"{where}: field 'data'"))
-        if self.role not in ROLES:
-            raise ValueError(f"{where}: field 'role': expected one of {list(ROLES)}, got {self.role!r}")
-        if self.format not in IMU_FORMATS:
-            raise ValueError(f"{where}: field 'format': expected one of {list(IMU_FORMATS)}, got {self.format!r}")
+        check_choice(self.role, f"{where}: field 'role'", ROLES)
+        check_choice(self.format, f"{where}: field 'format'", IMU_FORMATS)
         if self.R_BS is not None:
             _set(self, "R_BS", _rotation(self.R_BS, f"{where}: field 'R_BS'"))
         if self.position_B is not None:
@@ -480,8 +479,7 @@ class Session:
 
     def imus_with_role(self, role: str) -> tuple[ImuEntry, ...]:
         """The entries with ``role`` (``"tracking"`` or ``"validation"``), in session order."""
-        if role not in ROLES:
-            raise ValueError(f"role: expected one of {list(ROLES)}, got {role!r}")
+        check_choice(role, "role", ROLES)
         return tuple(i for i in self.imus if i.role == role)
 
     def path(self, relative: str) -> Path:

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from vimocap._validate import check_int
 from vimocap.body.model import BodyModel
 from vimocap.geometry.quaternions import quat_to_matrix, resample_quaternions
 from vimocap.session.format import Session
@@ -84,10 +85,8 @@ class InputConfig:
                                                                     "frame; 0: at the frame time)"})
 
     def __post_init__(self) -> None:
-        if isinstance(self.working_width, bool) or not isinstance(self.working_width, int) or not 16 <= self.working_width <= 4096:
-            raise ValueError(f"working_width: expected an integer number of pixels in [16, 4096], got {self.working_width!r}")
-        if isinstance(self.step, bool) or not isinstance(self.step, int) or self.step < 1:
-            raise ValueError(f"step: expected an integer >= 1, got {self.step!r}")
+        check_int(self.working_width, "working_width (pixels)", 16, 4096)
+        check_int(self.step, "step", 1)
         if self.masks not in ("auto", "files", "background"):
             raise ValueError(f"masks: expected 'auto', 'files' or 'background', got {self.masks!r}")
         if self.edges is None:  # the Python spelling of "none"

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from vimocap._files import write_atomic_text
+from vimocap._validate import check_choice, check_int
 
 from vimocap.session import _toml
 from vimocap.session.format import (
@@ -176,8 +177,7 @@ def _read_doc(path: Path) -> dict:
     if fmt != FORMAT_NAME:
         raise ValueError(f"{path}: field 'format': expected {FORMAT_NAME!r}, got {fmt!r}")
     version = doc.get("version")
-    if isinstance(version, bool) or not isinstance(version, int) or not 1 <= version <= FORMAT_VERSION:
-        raise ValueError(f"{path}: field 'version': expected an integer 1..{FORMAT_VERSION}, got {version!r}")
+    check_int(version, f"{path}: field 'version'", 1, FORMAT_VERSION)
     return doc
 
 
@@ -515,8 +515,7 @@ def update_section(folder, section: str, table: Mapping[str, Any] | None) -> Ses
     content is validated (field types, known cameras/sensors, files) before the file is
     replaced; on error the file is left as it was.
     """
-    if section not in RESULT_SECTIONS:
-        raise ValueError(f"section: expected one of {list(RESULT_SECTIONS)}, got {section!r}")
+    check_choice(section, "section", RESULT_SECTIONS)
     root = _folder(folder)
     path = root / SESSION_FILE
     doc = _read_doc(path)

@@ -8,7 +8,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from vimocap._validate import check_int
+from vimocap._validate import check_choice, check_int
 from vimocap.session.inputs import InputConfig
 from vimocap.tracking.config import TrackerConfig, documented, from_table, to_table
 
@@ -32,8 +32,7 @@ class FirstPoseConfig:
     restarts: int = documented(2, "the search made this many times (independent random numbers), the best kept")
 
     def __post_init__(self) -> None:
-        if self.method not in INIT_METHODS:
-            raise ValueError(f"first_pose.method: expected one of {INIT_METHODS}, got {self.method!r}")
+        check_choice(self.method, "first_pose.method", INIT_METHODS)
         check_int(self.refine, "first_pose.refine", 0)
         check_int(self.restarts, "first_pose.restarts", 1)
 
@@ -64,8 +63,7 @@ class TrackConfig:
         check_int(self.checkpoint_every, "checkpoint_every", 0)
         if isinstance(self.passes, bool) or self.passes not in (1, 2):
             raise ValueError(f"passes: expected 1 (forward) or 2 (forward and backward), got {self.passes!r}")
-        if self.subject not in SUBJECT_METHODS:
-            raise ValueError(f"subject: expected one of {SUBJECT_METHODS}, got {self.subject!r}")
+        check_choice(self.subject, "subject", SUBJECT_METHODS)
 
     @property
     def mode(self) -> str:

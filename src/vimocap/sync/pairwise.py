@@ -43,6 +43,7 @@ from scipy.ndimage import map_coordinates, spline_filter1d
 from scipy.signal import butter, firwin, kaiserord, resample_poly, sosfiltfilt
 from scipy.special import stdtrit
 
+from vimocap._validate import check_choice
 from vimocap.sync.audio_io import AudioTrack
 from vimocap.sync.emphasis import onset_weight
 from vimocap.sync.gcc import WEIGHTINGS, correlate, fade
@@ -326,8 +327,7 @@ def _check_options(opt: PairOptions) -> None:
     for name in ("weighting", "fine_weighting", "tie_weighting"):
         if name == "tie_weighting" and opt.tie_weighting is None:
             continue
-        if getattr(opt, name) not in WEIGHTINGS:
-            raise ValueError(f"{name}: expected one of {WEIGHTINGS}, got {getattr(opt, name)!r}")
+        check_choice(getattr(opt, name), name, WEIGHTINGS)
     for name in ("window", "coarse_rate", "chunk", "search"):
         v = getattr(opt, name)
         if not (np.isfinite(v) and v > 0):

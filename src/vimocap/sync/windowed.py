@@ -21,6 +21,7 @@ import numpy as np
 from scipy.fft import irfft, next_fast_len, rfft
 from scipy.ndimage import uniform_filter1d
 
+from vimocap._validate import check_choice
 from vimocap.sync.gcc import WEIGHTINGS, _ml_weight, band_mask, newton_refine_batch
 
 log = logging.getLogger(__name__)
@@ -66,8 +67,7 @@ class WindowedGCC:
     def __init__(self, a: np.ndarray, b_windows: np.ndarray, starts, pred, margin: int, rate: float, *,
                  weighting: str = "scot", beta: float = 1.0, band: tuple[float, float] = (100.0, 8000.0),
                  smooth_hz: float = 30.0, exclude: float = 0.001, fade_len: int = 0, single: bool = False):
-        if weighting not in WEIGHTINGS:
-            raise ValueError(f"weighting: expected one of {WEIGHTINGS}, got {weighting!r}")
+        check_choice(weighting, "weighting", WEIGHTINGS)
         wins = np.array(b_windows, dtype=np.float64, copy=True)
         if wins.ndim != 2 or wins.shape[0] == 0 or wins.shape[1] < 2:
             raise ValueError(f"b_windows: expected shape (K, n) with K >= 1 and n >= 2, got {wins.shape}")
@@ -140,8 +140,7 @@ class WindowedGCC:
         ``weighting``: another weighting of the same spectra (default: the one given).
         """
         if weighting is not None:
-            if weighting not in WEIGHTINGS:
-                raise ValueError(f"weighting: expected one of {WEIGHTINGS}, got {weighting!r}")
+            check_choice(weighting, "weighting", WEIGHTINGS)
             Rs, paa, pbb, mask, beta, smooth_hz = self._parts
             W = _weights(Rs, paa, pbb, self.nfft, self.rate, mask, weighting, beta, smooth_hz, self.margin)
             return irfft(W * Rs, self.nfft)[: 2 * self.margin + 1]

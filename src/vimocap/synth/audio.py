@@ -37,7 +37,7 @@ import soundfile as sf
 from scipy.fft import irfft, next_fast_len, rfft
 from scipy.signal import lfilter, oaconvolve, resample_poly
 
-from vimocap._validate import as_rng
+from vimocap._validate import as_rng, check_int
 
 logger = logging.getLogger(__name__)
 
@@ -83,8 +83,7 @@ class AudioConfig:
     speed_of_sound: float = SPEED_OF_SOUND
 
     def __post_init__(self) -> None:
-        if isinstance(self.rate, bool) or not isinstance(self.rate, int) or not 8000 <= self.rate <= 192000:
-            raise ValueError(f"AudioConfig.rate: expected an integer rate in 8000..192000 Hz, got {self.rate!r}")
+        check_int(self.rate, "AudioConfig.rate (Hz)", 8000, 192000)
         for f in ("speech_rms", "ambient_rms", "clap_peak", "clap_decay", "speed_of_sound"):
             v = getattr(self, f)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):

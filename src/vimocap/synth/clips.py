@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+from vimocap._validate import check_choice
 from vimocap.body import BodyModel, PoseTrajectory, default_humanoid, load_bvh, load_deepmimic
 from vimocap.body.bvh import read_bvh
 from vimocap.body.retarget import UP_AXES, retarget_bvh
@@ -93,8 +94,7 @@ def resolve_motion(name_or_path: str | os.PathLike, model: BodyModel | None = No
     if not path.is_file():
         hint = "" if path.suffix else f" (built-in clips: {', '.join(BUILTIN_CLIPS)})"
         raise ValueError(f"motion: {str(name_or_path)!r} is neither a built-in clip nor an existing file{hint}")
-    if bvh_up not in UP_AXES:
-        raise ValueError(f"bvh_up: expected one of {UP_AXES}, got {bvh_up!r}")
+    check_choice(bvh_up, "bvh_up", UP_AXES)
     if path.suffix.lower() == ".bvh":
         try:
             if _names_the_model(path, model):

@@ -49,6 +49,7 @@ import cv2
 import numpy as np
 
 from vimocap._files import to_plain
+from vimocap._validate import check_choice, check_int
 from tqdm import tqdm
 
 from vimocap import __version__
@@ -166,21 +167,16 @@ class SynthConfig:
     outdoor: OutdoorConfig = field(default_factory=OutdoorConfig)
 
     def __post_init__(self) -> None:
-        if self.setting not in SETTINGS:
-            raise ValueError(f"SynthConfig.setting: expected one of {SETTINGS}, got {self.setting!r}")
+        check_choice(self.setting, "SynthConfig.setting", SETTINGS)
         if self.setting == "outdoor" and self.body != "human":
             raise ValueError(f"SynthConfig.setting: 'outdoor' is for body='human' only, got body={self.body!r}")
         if not isinstance(self.outdoor, OutdoorConfig):
             raise ValueError(f"SynthConfig.outdoor: expected an OutdoorConfig, got {type(self.outdoor).__name__}")
-        if self.body not in BODIES:
-            raise ValueError(f"SynthConfig.body: expected one of {BODIES}, got {self.body!r}")
-        if isinstance(self.person, bool) or not isinstance(self.person, (int, np.integer)) or not 0 <= self.person < 6:
-            raise ValueError(f"SynthConfig.person: expected a MakeHuman person index 0..5, got {self.person!r}")
-        if self.garment not in GARMENTS:
-            raise ValueError(f"SynthConfig.garment: expected one of {GARMENTS}, got {self.garment!r}")
+        check_choice(self.body, "SynthConfig.body", BODIES)
+        check_int(self.person, "SynthConfig.person (a MakeHuman person index)", 0, 5)
+        check_choice(self.garment, "SynthConfig.garment", GARMENTS)
         mb = self.motion_blur
-        if isinstance(mb, bool) or not isinstance(mb, (int, np.integer)) or not 1 <= mb <= 16:
-            raise ValueError(f"SynthConfig.motion_blur: expected 1..16 renders per frame (1: none), got {mb!r}")
+        check_int(mb, "SynthConfig.motion_blur (renders per frame, 1: none)", 1, 16)
         if not (isinstance(self.shutter, (int, float)) and 0.0 <= self.shutter <= 1.0):
             raise ValueError(f"SynthConfig.shutter: expected a fraction of the frame period in [0, 1], "
                              f"got {self.shutter!r}")
@@ -191,10 +187,8 @@ class SynthConfig:
             raise ValueError(f"SynthConfig.skin_imu: expected a SkinImuConfig, got {type(self.skin_imu).__name__}")
         if not isinstance(self.motion, (str, os.PathLike)):
             raise ValueError(f"SynthConfig.motion: expected a clip name or path, got {self.motion!r}")
-        if self.bvh_up not in UP_AXES:
-            raise ValueError(f"SynthConfig.bvh_up: expected one of {UP_AXES}, got {self.bvh_up!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise ValueError(f"SynthConfig.seed: expected a non-negative integer, got {self.seed!r}")
+        check_choice(self.bvh_up, "SynthConfig.bvh_up", UP_AXES)
+        check_int(self.seed, "SynthConfig.seed", 0)
         d = self.duration
         if not (isinstance(d, (int, float)) and math.isfinite(d) and self.clap.lead + 0.2 <= d <= 3600):
             raise ValueError(f"SynthConfig.duration: expected seconds in [{self.clap.lead + 0.2:g}, 3600] (the clap "
@@ -203,8 +197,7 @@ class SynthConfig:
             v = getattr(self, f)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= 60):
                 raise ValueError(f"SynthConfig.{f}: expected seconds in [{lo}, 60], got {v!r}")
-        if not (isinstance(self.crf, int) and 0 <= self.crf <= 51):
-            raise ValueError(f"SynthConfig.crf: expected an integer 0..51, got {self.crf!r}")
+        check_int(self.crf, "SynthConfig.crf", 0, 51)
         self.rig_config()  # validates cameras, width, height, fps
         self.imu_config()
         self.audio_config()

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from vimocap._validate import as_rng
+from vimocap._validate import as_rng, check_int
 from vimocap.body.mesh import MeshBody, skin_vertices, vertex_normals
 from vimocap.synth.retarget import HumanRetarget
 from vimocap.synth.scene import (
@@ -187,8 +187,7 @@ class HumanFrameRenderer:
     def __init__(self, retarget: HumanRetarget, camera: Camera, background: Background, appearance: HumanAppearance,
                  config: SceneConfig, rng=None, *, garment: str = "none", blur_samples: int = 1,
                  shutter: float = 0.5, outdoor=None, passer_by: PasserBy | None = None) -> None:
-        if isinstance(blur_samples, bool) or not isinstance(blur_samples, (int, np.integer)) or not 1 <= blur_samples <= 16:
-            raise ValueError(f"blur_samples: expected an integer 1..16, got {blur_samples!r}")
+        check_int(blur_samples, "blur_samples", 1, 16)
         if not (isinstance(shutter, (int, float)) and 0.0 <= shutter <= 1.0):
             raise ValueError(f"shutter: expected a fraction of the frame period in [0, 1], got {shutter!r}")
         H, W = camera.height, camera.width

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vimocap._validate import as_rng
+from vimocap._validate import as_rng, check_int
 from vimocap.geometry import rot_z
 from vimocap.vision.camera import Camera, intrinsic_matrix
 
@@ -72,12 +72,10 @@ class RigConfig:
     heading_deg: tuple[float, float] = (20.0, 60.0)
 
     def __post_init__(self) -> None:
-        if isinstance(self.cameras, bool) or not isinstance(self.cameras, (int, np.integer)) or not 1 <= self.cameras <= 64:
-            raise ValueError(f"RigConfig.cameras: expected an integer number of cameras in 1..64, got {self.cameras!r}")
+        check_int(self.cameras, "RigConfig.cameras", 1, 64)
         for f in ("width", "height"):
             v = getattr(self, f)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 16 <= v <= 8192:
-                raise ValueError(f"RigConfig.{f}: expected an integer number of pixels in 16..8192, got {v!r}")
+            check_int(v, f"RigConfig.{f} (pixels)", 16, 8192)
             if v % 2:
                 raise ValueError(f"RigConfig.{f}: expected an even number of pixels (H.264 4:2:0 video), got {v}")
         if not (isinstance(self.fps, (int, float)) and math.isfinite(self.fps) and 1.0 <= self.fps <= 240.0):

@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 from numba import njit
 
-from vimocap._validate import as_rng
+from vimocap._validate import as_rng, check_int
 from vimocap.body import BodyModel, forward_kinematics
 from vimocap.vision.camera import Camera
 from vimocap.vision.render import project_capsules
@@ -80,8 +80,7 @@ class SceneConfig:
                 raise ValueError(f"SceneConfig.{f}: expected a fraction in [0, 1], got {v!r}")
         if not (math.isfinite(self.noise_sigma) and 0 <= self.noise_sigma <= 40):
             raise ValueError(f"SceneConfig.noise_sigma: expected 0..40 grey levels, got {self.noise_sigma!r}")
-        if isinstance(self.clutter, bool) or not isinstance(self.clutter, int) or self.clutter < 0:
-            raise ValueError(f"SceneConfig.clutter: expected a non-negative integer, got {self.clutter!r}")
+        check_int(self.clutter, "SceneConfig.clutter", 0)
 
 
 # ============================================================================ background

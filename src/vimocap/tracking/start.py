@@ -21,7 +21,7 @@ import logging
 
 import numpy as np
 
-from vimocap._validate import as_rng
+from vimocap._validate import as_rng, check_int
 from vimocap.body.fk import joint_positions
 from vimocap.body.model import BodyModel
 from vimocap.tracking.tracker import FrameInput, Tracker
@@ -116,8 +116,7 @@ def settle(tracker: Tracker, frame: FrameInput, x: np.ndarray, rng, steps: int =
     energy (a step's estimate is its particles' weighted mean, which may fit worse than the one
     before). The start itself is not a candidate: in the modes with IMUs it is not on their
     manifold until a step has projected it."""
-    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
-        raise ValueError(f"steps: expected a positive integer, got {steps!r}")
+    check_int(steps, "steps", 1)
     if frame.obs is None:
         raise ValueError("frame: settling the first pose needs image observations")
     rng = as_rng(rng)
@@ -139,8 +138,7 @@ def initial_pose(tracker: Tracker, frame: FrameInput, rng, *, refine: int = 4, h
     ``restarts=1`` is one search), the others with streams seeded from it; the lowest image
     energy is kept (the search is stochastic: two searches of the same frame can end in different
     minima, one of them with an arm behind the body)."""
-    if isinstance(restarts, bool) or not isinstance(restarts, (int, np.integer)) or restarts < 1:
-        raise ValueError(f"restarts: expected a positive integer, got {restarts!r}")
+    check_int(restarts, "restarts", 1)
     rng = as_rng(rng)
     # no previous frame: the motion priors would pull towards the search's own start poses
     with tracker.without_motion_prior():

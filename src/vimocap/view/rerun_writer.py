@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vimocap._validate import check_int
 from vimocap.session.timing import camera_frame_numbers
 
 log = logging.getLogger(__name__)
@@ -71,12 +72,9 @@ class ViewConfig:
     frustum_depth: float = 0.4
 
     def __post_init__(self) -> None:
-        for name in ("every", "image_width", "jpeg_quality"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ValueError(f"{name}: expected an integer >= 1, got {v!r}")
-        if self.jpeg_quality > 100:
-            raise ValueError(f"jpeg_quality: expected 1..100, got {self.jpeg_quality!r}")
+        for name in ("every", "image_width"):
+            check_int(getattr(self, name), name, 1)
+        check_int(self.jpeg_quality, "jpeg_quality", 1, 100)
         for name in ("axis_length", "frustum_depth"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):

@@ -45,6 +45,7 @@ import cv2
 import numpy as np
 import tomli_w
 
+from vimocap._validate import check_int
 from vimocap.vision.camera import Camera, intrinsic_matrix
 
 __all__ = [
@@ -280,8 +281,7 @@ def _load_vimocap_doc(path: Path) -> dict:
         hint = " (a Pose2Sim Calib.toml? use read_pose2sim_toml or read_calibration)" if fmt is None else ""
         raise ValueError(f"{path}: field 'format': expected {FORMAT_NAME!r}, got {fmt!r}{hint}")
     version = doc.get("version")
-    if isinstance(version, bool) or not isinstance(version, int) or not 1 <= version <= FORMAT_VERSION:
-        raise ValueError(f"{path}: field 'version': expected an integer 1..{FORMAT_VERSION}, got {version!r}")
+    check_int(version, f"{path}: field 'version'", 1, FORMAT_VERSION)
     return doc
 
 
@@ -302,8 +302,7 @@ def load_calibration(path) -> list[Camera]:
         size = {}
         for key in ("width", "height"):
             v = _get(t, key, where)
-            if isinstance(v, bool) or not isinstance(v, int):
-                raise ValueError(f"{where} field '{key}': expected an integer number of pixels, got {v!r}")
+            check_int(v, f"{where} field '{key}' (pixels)")
             size[key] = v
         fps = t.get("fps")
         cams.append(_camera(

@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vimocap._validate import check_choice, check_int
 from vimocap.body.model import BodyModel
 
 log = logging.getLogger(__name__)
@@ -101,8 +102,7 @@ class KeypointTrack:
     source: str = ""
 
     def __post_init__(self) -> None:
-        if self.format not in FORMATS:
-            raise ValueError(f"format: expected one of {sorted(FORMATS)}, got {self.format!r}")
+        check_choice(self.format, "format", sorted(FORMATS))
         k = np.asarray(self.keypoints, dtype=np.float64)
         f = np.asarray(self.frames, dtype=np.int64)
         if k.ndim != 3 or k.shape[1:] != (len(self.names), 3) or f.shape != (k.shape[0],):
@@ -207,8 +207,7 @@ def read_mediapipe_json(path, *, pixel_origin: str = "corner") -> KeypointTrack:
             raise ValueError(f"{path}: field 'frames[{i}]': expected an object with 'frame' and 'keypoints', got "
                              f"{str(fr)[:80]}")
         f = fr["frame"]
-        if isinstance(f, bool) or not isinstance(f, int) or f < 0:
-            raise ValueError(f"{path}: field 'frames[{i}].frame': expected a non-negative integer, got {f!r}")
+        check_int(f, f"{path}: field 'frames[{i}].frame'", 0)
         if fr["keypoints"] is None:
             k = np.full((33, 3), np.nan)
             k[:, 2] = 0.0
@@ -255,8 +254,7 @@ def read_coco_json(path, *, pixel_origin: str = "center") -> KeypointTrack:
             raise ValueError(f"{where('')}: expected an object, got {type(item).__name__}")
         if "instances" in item:  # MMPose
             f = item.get("frame_id", i)
-            if isinstance(f, bool) or not isinstance(f, int):
-                raise ValueError(f"{where('.frame_id')}: expected an integer, got {f!r}")
+            check_int(f, where(".frame_id"))
             inst = item["instances"]
             if not isinstance(inst, list):
                 raise ValueError(f"{where('.instances')}: expected a list, got {type(inst).__name__}")
@@ -271,8 +269,7 @@ def read_coco_json(path, *, pixel_origin: str = "center") -> KeypointTrack:
                 people.append(_finish(xy, s[:, 0], shift))
         elif "keypoints" in item:  # COCO results
             f = item.get("image_id")
-            if isinstance(f, bool) or not isinstance(f, int):
-                raise ValueError(f"{where('.image_id')}: expected an integer frame index, got {f!r}")
+            check_int(f, f"{where('.image_id')} (a frame index)")
             k = _points(item["keypoints"], 17, 3, where(".keypoints"))
             per_frame.setdefault(f, []).append(_finish(k, None, shift))
         else:
@@ -452,8 +449,7 @@ def keypoint_mapping(format: str, model: BodyModel, *, include: Sequence[str] | 
     ``head_top`` nearest the head sphere's centre) and, where the format has them and ``feet``,
     heels and toes (-> ``*_heel``, ``*_toe`` sole sites). ``include`` restricts to those names.
     """
-    if format not in FORMATS:
-        raise ValueError(f"format: expected one of {sorted(FORMATS)}, got {format!r}")
+    check_choice(format, "format", sorted(FORMATS))
     lm = FORMATS[format]
     model_names = tuple(model.joint_position_names)
     table: dict[str, tuple[str, ...]] = {k: (v,) for k, v in _LIMBS.items()}

@@ -39,6 +39,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from vimocap._validate import check_choice
 from vimocap.vision.camera import Camera, intrinsic_matrix, triangulate
 from vimocap.vision.energy import FrameObservation
 from vimocap.vision.keypoints import KeypointMapping, KeypointTrack, to_working_pixels
@@ -113,8 +114,7 @@ def fit_camera_to_image(camera: Camera, image_size: tuple[int, int], align: str 
     A resized image (the same aspect ratio): ``camera.resized(w, h)`` (``align`` does not apply).
     Any other size raises ValueError naming the camera and both sizes.
     """
-    if align not in ALIGNMENTS:
-        raise ValueError(f"align: expected one of {ALIGNMENTS}, got {align!r}")
+    check_choice(align, "align", ALIGNMENTS)
     w, h = int(image_size[0]), int(image_size[1])
     fit = image_fit(camera, (w, h))
     if fit == "same":

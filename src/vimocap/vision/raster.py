@@ -25,6 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from vimocap._validate import check_int
+
 __all__ = ["Raster", "project_vertices", "rasterize", "rasterize_reference", "NEAR"]
 
 #: Triangles with a vertex closer than this (metres, camera z) are not drawn.
@@ -77,8 +79,7 @@ def _check(uv, z, triangles, width, height):
     if F.size and (F.min() < 0 or F.max() >= uv.shape[0]):
         raise ValueError(f"triangles: expected vertex indices in [0, {uv.shape[0]}), got [{F.min()}, {F.max()}]")
     for name, v in (("width", width), ("height", height)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise ValueError(f"{name}: expected a positive number of pixels, got {v!r}")
+        check_int(v, f"{name} (pixels)", 1)
     return uv, z, F, int(width), int(height)
 
 
