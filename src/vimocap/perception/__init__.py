@@ -6,6 +6,8 @@
   cameras without a detector.
 - :mod:`vimocap.perception.masks`: masks over time (centred smoothing) and the subject's blobs.
 - :mod:`vimocap.perception.landmarks`: MediaPipe -> COCO-17, the names the swap fix pairs.
+- :mod:`vimocap.perception.imu_agreement`: whether a triangulated skeleton agrees with the
+  IMU-posed segments (heading-free limb inclinations), the subject check's IMU test.
 
 The session workflow (``vimocap detect``) is :mod:`vimocap.stages.detect`, a layer above.
 
@@ -20,6 +22,7 @@ from vimocap._lazy import lazy_attributes
 
 if TYPE_CHECKING:
     from vimocap.perception.background import OfflineBackgroundConfig, offline_background_masks
+    from vimocap.perception.imu_agreement import imu_agreement, limb_segments
     from vimocap.perception.landmarks import mediapipe_to_coco17, swap_names
     from vimocap.perception.masks import keypoint_box, skeleton_region, smooth_masks, subject_mask
     from vimocap.perception.mediapipe_pose import DetectorUnavailable, MediaPipeConfig, MediaPipePose, PoseDetection
@@ -29,12 +32,14 @@ _WHERE = {**dict.fromkeys(("DetectorUnavailable", "MediaPipeConfig", "MediaPipeP
           **dict.fromkeys(("OfflineBackgroundConfig", "offline_background_masks"), "vimocap.perception.background"),
           **dict.fromkeys(("keypoint_box", "smooth_masks", "subject_mask", "skeleton_region"),
                           "vimocap.perception.masks"),
-          **dict.fromkeys(("mediapipe_to_coco17", "swap_names"), "vimocap.perception.landmarks")}
+          **dict.fromkeys(("mediapipe_to_coco17", "swap_names"), "vimocap.perception.landmarks"),
+          **dict.fromkeys(("imu_agreement", "limb_segments"), "vimocap.perception.imu_agreement")}
 
 __all__ = [
     "DetectorUnavailable", "MediaPipeConfig", "MediaPipePose", "PoseDetection",
     "OfflineBackgroundConfig", "offline_background_masks",
     "keypoint_box", "smooth_masks", "subject_mask", "skeleton_region", "mediapipe_to_coco17", "swap_names",
+    "imu_agreement", "limb_segments",
 ]
 
 
