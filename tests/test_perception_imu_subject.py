@@ -145,6 +145,8 @@ def test_missing_landmarks_and_orientations_are_skipped():
     agree = imu_agreement(X, R_IS, *args)
     assert agree[0] == pytest.approx(np.nanmedian(e[0])) and agree[0] < 1e-6  # 2 of 6 seen segments off
     assert np.isnan(agree[1]) and agree[2] < 1e-6
+    fewer = imu_agreement(X, R_IS, *args, min_segments=4)  # frame 2 has 3 segments, frame 0 six
+    assert fewer[0] == agree[0] and np.isnan(fewer[1]) and np.isnan(fewer[2])
     with pytest.raises(ValueError, match="points_W"):
         imu_agreement(X[0], R_IS, *args)
     with pytest.raises(ValueError, match="R_IS"):
@@ -190,3 +192,242 @@ def test_the_agreement_matches_a_per_frame_reference(seed):
     ref_m = np.fmin(ref, _reference(X[:, MEDIAPIPE_MIRROR], R_IS, R_BS, LIMBS.axis_B, LIMBS.proximal, LIMBS.distal,
                                     R_WI))
     np.testing.assert_allclose(mirrored, ref_m, atol=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------- the stage
+@pytest.fixture(scope="module")
+def imu_session(tmp_path_factory):
+    """A small synthetic session (4 cameras, 160 x 120, synchronised, IMUs with a heading in R_WI)
+    without masks or keypoints: what ``vimocap detect`` starts from."""
+    import sys
+    from pathlib import Path
+
+    from vimocap.session.io import update_cameras
+    from vimocap.synth import SynthConfig
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from _sessions import synced_synthetic_session
+
+    folder = synced_synthetic_session(SynthConfig(duration=2.0, cameras=4, width=160, height=120, seed=1,
+                                                  keypoints=False), tmp_path_factory.mktemp("imusubj") / "s")
+    import shutil
+
+    shutil.rmtree(folder / "masks")
+    update_cameras(folder, {f"cam{k}": {"masks": None} for k in range(4)})
+    return folder
+
+
+class _Scene:
+    """Person A (the subject, the session's truth) in every frame; person B (A upside down, 1 m
+    aside: a pose the IMUs cannot have) where ``b_frames`` says, in every view. The fake detector
+    finds B there unless B's box is blanked out, and A elsewhere."""
+
+    def __init__(self, folder, b_rows: range, a_hidden: bool = False):
+        from vimocap.session.io import load_cameras, load_session
+        from vimocap.session.timing import camera_frame_numbers
+
+        self.session = load_session(folder)
+        truth = np.load(folder / "ground_truth" / "truth.npz")
+        assert tuple(truth["joint_names"]) == MODEL.joint_position_names
+        self.cams = {c.name: c for c in load_cameras(self.session)}
+        self.A, self.B = {}, {}
+        names = list(self.session.camera_names)
+        ref = self.session.sync.reference
+        n_ref = np.arange(len(truth[f"frame_times_{ref}"]))
+        t = n_ref / self.session.camera(ref).fps + self.session.sync.camera_offsets[ref]
+        rows = camera_frame_numbers(self.session, t, n_ref)
+        self.b_frames = {n: {int(f) for f in rows[n][list(b_rows)]} for n in names}
+        flip = exp_so3(np.array([np.pi, 0.0, 0.0]))
+        for n in names:
+            J = truth[f"joints_{n}"]  # (frames, 20, 3) in W
+            XA = self._landmarks(J)
+            centre = J[:, :1]  # the pelvis
+            XB = (XA - centre) @ flip.T + centre + np.array([0.0, 1.0, 0.0])
+            self.A[n], self.B[n] = self._project(n, XA), self._project(n, XB)
+        self.current: dict = {}
+        self.a_hidden = a_hidden  # with B blanked out, nobody is found (A hidden behind B)
+
+    @staticmethod
+    def _landmarks(J) -> np.ndarray:
+        names = MODEL.joint_position_names
+        out = np.full(J.shape[:-2] + (33, 3), np.nan)
+        for i, lm in enumerate(MEDIAPIPE_33):
+            if lm in _ON_MODEL:
+                out[..., i, :] = J[..., names.index(_ON_MODEL[lm]), :]
+        return out
+
+    def _project(self, n, X) -> np.ndarray:
+        uv = self.cams[n].project_numpy(X.reshape(-1, 3)).reshape(X.shape[:-1] + (2,))
+        conf = np.where(np.isfinite(uv[..., :1]), 0.9, 0.0)
+        # the landmarks the model lacks (face, fingers) where MediaPipe puts them unsure: on the body, confidence 0
+        uv = np.where(np.isfinite(uv), uv, np.nanmean(uv, axis=-2, keepdims=True))
+        return np.concatenate([uv, conf], axis=-1)
+
+    def reader(self, real):
+        def read(path, *args, **kwargs):
+            from pathlib import Path
+
+            cam = Path(path).stem
+            for f, img in enumerate(real(path, *args, **kwargs)):
+                self.current.update(cam=cam, frame=f, image=img)
+                yield img
+
+        return read
+
+    def detector(self):
+        scene = self
+        from vimocap.perception.mediapipe_pose import PoseDetection
+
+        class FakePose:
+            def __init__(self, config=None, *, static=False):
+                self.version = "fake"
+
+            def __enter__(self):
+                return self
+
+            def __exit__(self, *exc):
+                return False
+
+            def close(self):
+                pass
+
+            def detect(self, image):
+                cam, f, original = scene.current["cam"], scene.current["frame"], scene.current["image"]
+                H, W = original.shape[:2]
+                nobody = np.full((33, 3), np.nan)
+                nobody[:, 2] = 0
+                if image.shape != original.shape:  # a crop: nobody
+                    return PoseDetection(nobody, np.zeros(image.shape[:2], np.float32))
+                kp = scene.A[cam][f]
+                if f in scene.b_frames[cam]:
+                    b = scene.B[cam][f]
+                    uv = np.rint(b[b[:, 2] > 0, :2]).astype(int)
+                    uv = uv[(uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)]
+                    blanked = np.mean(np.any(image[uv[:, 1], uv[:, 0]] != original[uv[:, 1], uv[:, 0]], axis=-1))
+                    kp = kp if len(uv) and blanked > 0.5 else b
+                    if scene.a_hidden and kp is not b:
+                        return PoseDetection(nobody, np.zeros((H, W), np.float32))
+                kp = kp.copy()
+                prob = np.zeros((H, W), np.float32)
+                ok = np.isfinite(kp[:, 0])
+                lo = np.clip(np.floor(kp[ok, :2].min(axis=0)) - 4, 0, None).astype(int)
+                hi = np.ceil(kp[ok, :2].max(axis=0) + 5).astype(int)
+                prob[lo[1]:hi[1], lo[0]:hi[0]] = 1.0
+                return PoseDetection(kp, prob)
+
+        return FakePose
+
+
+def _detect(monkeypatch, folder, scene, config):
+    import vimocap.perception.video_detect as vd
+    import vimocap.stages.detect as det
+
+    fake = scene.detector()
+    monkeypatch.setattr(vd, "MediaPipePose", fake)
+    monkeypatch.setattr(det, "MediaPipePose", fake)
+    monkeypatch.setattr(vd, "read_video_frames", scene.reader(vd.read_video_frames))
+    monkeypatch.setattr(det, "read_video_frames", scene.reader(det.read_video_frames))
+    monkeypatch.setattr(det, "resolve_detector", lambda name: ("mediapipe", "fake"))
+    return det.detect_session(folder, config, progress=False, overwrite=True)
+
+
+def _close(got, want, atol=2e-3) -> bool:
+    """Keypoints (..., 33, 3) as written (rounded to 3 decimals) against the fake's, on its confident
+    landmarks (the file's reader gives the others NaN)."""
+    sure = want[..., 2] > 0
+    return bool(np.array_equal(sure, got[..., 2] > 0) and np.allclose(got[sure], want[sure], atol=atol))
+
+
+def _written(folder, name) -> np.ndarray:
+    from vimocap.vision.keypoints import read_mediapipe_json
+
+    track = read_mediapipe_json(folder / "keypoints" / f"{name}.json")
+    return np.stack([track.at(int(f)) for f in track.frames])
+
+
+B_ROWS = range(70, 90)  # reference frames 70-89 (1.4-1.8 s): B in every view
+
+
+@pytest.mark.parametrize("imu_check, a_hidden", [(True, False), (False, False), (True, True)])
+def test_a_person_every_view_agrees_on_but_the_imus_do_not_is_replaced_by_the_subject(imu_session, tmp_path,
+                                                                                    monkeypatch, caplog, imu_check,
+                                                                                    a_hidden):
+    import logging
+    import shutil
+
+    from vimocap.session.io import load_session
+    from vimocap.stages.detect import DetectConfig
+
+    folder = tmp_path / "s"
+    shutil.copytree(imu_session, folder)
+    scene = _Scene(folder, B_ROWS, a_hidden)
+    cfg = DetectConfig(detector="mediapipe", workers=1, imu_disagreement_deg=30.0 if imu_check else None)
+    with caplog.at_level(logging.INFO, logger="vimocap.stages.detect"):
+        rep = _detect(monkeypatch, folder, scene, cfg)
+    meta = load_session(folder).metadata["detection"]
+    for cam in rep.cameras:
+        got = _written(folder, cam.name)
+        b = sorted(scene.b_frames[cam.name])
+        assert len(b) == len(B_ROWS)
+        rest = np.setdiff1d(np.arange(len(got)), b)
+        assert _close(got[rest], scene.A[cam.name][rest])  # A where the detector had A
+        if not imu_check:  # without the IMUs, B is the subject in every view (what the check must catch)
+            B = scene.B[cam.name][b]
+            for g, kb in zip(got[b], B):  # (the swap fix may label B's left and right either way)
+                assert _close(g, kb) or _close(g, kb[MEDIAPIPE_MIRROR])
+            assert cam.imu_rejected_frames == [] and "imu_disagreement_deg" not in meta[cam.name]
+            continue
+        assert cam.redetected_frames == [] and cam.dropped_frames == [] and cam.swapped_frames == []
+        p = meta[cam.name]
+        assert cam.imu_rejected_frames == b and p["imu_disagreement_deg"] == 30.0
+        if a_hidden:  # nobody else found: B's keypoints dropped, B cut out of the masks
+            assert np.isnan(got[b, :, :2]).all() and cam.imu_redetected_frames == []
+            assert (p["imu_rejected_frames"], p["imu_redetected_frames"]) == (20, 0)
+            from vimocap.vision.observations import read_mask
+
+            assert all(read_mask(folder / "masks" / cam.name / f"{f:06d}.png").sum() == 0 for f in b)
+            continue
+        assert _close(got[b], scene.A[cam.name][b])  # A found with B blanked out
+        assert cam.imu_redetected_frames == b
+        assert (p["imu_rejected_frames"], p["imu_redetected_frames"]) == (20, 20)
+        # the masks of those frames are A's (the fake's probability: A's keypoint box), not B's
+        from vimocap.vision.observations import read_mask
+
+        f = b[len(b) // 2]
+        mask = read_mask(folder / "masks" / cam.name / f"{f:06d}.png") > 0
+        a = scene.A[cam.name][f]
+        inside = np.rint(a[np.isfinite(a[:, 0]), :2]).astype(int)
+        inside = inside[(inside >= 0).all(axis=1) & (inside[:, 0] < 160) & (inside[:, 1] < 120)]
+        assert mask[inside[:, 1], inside[:, 0]].mean() > 0.9
+    if imu_check:
+        again = 0 if a_hidden else 20
+        assert any(f"IMU subject check: someone else in every view in 20 frames, the subject detected again in {again}"
+                   in r.getMessage() for r in caplog.records)
+
+
+def test_where_the_imus_agree_nothing_changes_bit_for_bit(imu_session, tmp_path, monkeypatch):
+    import shutil
+
+    from vimocap.stages.detect import DetectConfig
+
+    out = {}
+    for check in (30.0, None):
+        folder = tmp_path / f"s{check}"
+        shutil.copytree(imu_session, folder)
+        scene = _Scene(folder, range(0))
+        rep = _detect(monkeypatch, folder, scene, DetectConfig(detector="mediapipe", workers=1,
+                                                               imu_disagreement_deg=check))
+        assert all(c.imu_rejected_frames == [] for c in rep.cameras)
+        out[check] = {p.relative_to(folder): p.read_bytes() for sub in ("keypoints", "masks")
+                      for p in sorted((folder / sub).rglob("*")) if p.is_file()}
+    assert out[30.0].keys() == out[None].keys() and len(out[30.0]) > 100
+    assert all(out[30.0][k] == out[None][k] for k in out[30.0])
+
+
+def test_detect_config_refuses_a_bad_imu_threshold():
+    from vimocap.stages.detect import DetectConfig
+
+    for bad in (0.0, 181.0, float("nan"), "30"):
+        with pytest.raises(ValueError, match="imu_disagreement_deg"):
+            DetectConfig(imu_disagreement_deg=bad)
+    assert DetectConfig(imu_disagreement_deg=None).imu_disagreement_deg is None

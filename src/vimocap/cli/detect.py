@@ -23,6 +23,11 @@ def add_parser(sub) -> None:
                         "cameras), or auto: mediapipe where installed, else background (default %(default)s)")
     p.add_argument("--mask-threshold", type=float, default=d.mask_threshold,
                    help="person probability above which a pixel is the person (default %(default)s)")
+    p.add_argument("--imu-disagreement-deg", type=float, default=d.imu_disagreement_deg, metavar="DEG",
+                   help="with synchronised IMUs: frames whose triangulated limbs' inclinations differ from the "
+                        "IMU-posed segments' by more than this (median, degrees) are someone else in every view and "
+                        "are detected again (default %(default)s)")
+    p.add_argument("--no-imu-check", action="store_true", help="do not check the subject against the IMUs")
     p.add_argument("--workers", type=int, default=None, help="processes (default: the machine's cores)")
     p.add_argument("--overwrite", action="store_true",
                    help="detect cameras again, replacing the masks / keypoints their entries name")
@@ -31,7 +36,8 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    cfg = DetectConfig(detector=args.detector, mask_threshold=args.mask_threshold, workers=args.workers)
+    cfg = DetectConfig(detector=args.detector, mask_threshold=args.mask_threshold, workers=args.workers,
+                       imu_disagreement_deg=None if args.no_imu_check else args.imu_disagreement_deg)
     rep = detect_session(args.session, cfg, cameras=args.cameras, overwrite=args.overwrite,
                          progress=not args.no_progress)
     for c in rep.cameras:
@@ -42,6 +48,9 @@ def run(args) -> int:
         if c.swapped_frames or c.redetected_frames or c.dropped_frames:
             extra = (f"; left/right swaps undone in {len(c.swapped_frames)}, re-detected {len(c.redetected_frames)}, "
                      f"keypoints dropped in {len(c.dropped_frames)} frames")
+        if c.imu_rejected_frames:
+            extra += (f"; someone else by the IMUs in {len(c.imu_rejected_frames)} frames, the subject found again in "
+                      f"{len(c.imu_redetected_frames)}")
         print(f"{c.name}: {c.detected}/{c.frames} frames with a person{extra} -> {c.masks}"
               f"{', ' + c.keypoints if c.keypoints else ''}")
     print(f"detected with {rep.detector} {rep.version} in {rep.seconds:.1f} s ({rep.fps:.1f} frames/s)")

@@ -146,19 +146,24 @@ def inclination_errors(points_W, R_IS, R_BS, axis_B, proximal, distal, R_WI=None
     return np.abs(_inclination(a_I) - _inclination(limb))
 
 
-def imu_agreement(points_W, R_IS, R_BS, axis_B, proximal, distal, *, R_WI=None, mirror=None) -> np.ndarray:
-    """Per frame, the median over segments of :func:`inclination_errors` (rad), NaN where no
-    segment has both. mirror: (L,) landmark permutation that exchanges left and right
-    (:data:`MEDIAPIPE_MIRROR`): then the smaller of the two labellings' medians (the same person
-    with the detector's left and right swapped in every view). Arguments as in
+def imu_agreement(points_W, R_IS, R_BS, axis_B, proximal, distal, *, R_WI=None, mirror=None,
+                  min_segments: int = 1) -> np.ndarray:
+    """Per frame, the median over segments of :func:`inclination_errors` (rad), NaN where fewer than
+    ``min_segments`` segments have both. mirror: (L,) landmark permutation that exchanges left and
+    right (:data:`MEDIAPIPE_MIRROR`): then the smaller of the two labellings' medians (the same
+    person with the detector's left and right swapped in every view). Arguments as in
     :func:`inclination_errors`; returns (F,)."""
-    err = inclination_errors(points_W, R_IS, R_BS, axis_B, proximal, distal, R_WI)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # frames without a segment: NaN
-        out = np.nanmedian(err, axis=1) if err.shape[1] else np.full(err.shape[0], np.nan)
-        if mirror is not None and err.shape[1]:
-            m = np.asarray(mirror, dtype=np.int64)
-            alt = np.nanmedian(inclination_errors(np.asarray(points_W, dtype=np.float64)[:, m], R_IS, R_BS, axis_B,
-                                                  proximal, distal, R_WI), axis=1)
-            out = np.fmin(out, alt)
+    def median(err: np.ndarray) -> np.ndarray:
+        if not err.shape[1]:
+            return np.full(err.shape[0], np.nan)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # frames without a segment: NaN
+            out = np.nanmedian(err, axis=1)
+        return np.where(np.isfinite(err).sum(axis=1) >= max(1, min_segments), out, np.nan)
+
+    out = median(inclination_errors(points_W, R_IS, R_BS, axis_B, proximal, distal, R_WI))
+    if mirror is not None:
+        m = np.asarray(mirror, dtype=np.int64)
+        X = np.asarray(points_W, dtype=np.float64)
+        out = np.fmin(out, median(inclination_errors(X[:, m], R_IS, R_BS, axis_B, proximal, distal, R_WI)))
     return out

@@ -25,11 +25,17 @@ every consumer of the keypoints:
   ``consistency`` times the person's size away) is detected again in a crop around where the
   others see the subject; if that fails its keypoints are dropped for the frame and its mask
   cut to the subject's projected region;
+- the subject against the IMUs (where the session has them, with ``[sync] imu_offset``): frames
+  whose views triangulate consistently but whose limbs' inclinations disagree with the IMU-posed
+  segments by more than ``imu_disagreement_deg`` (:mod:`vimocap.perception.imu_agreement`,
+  heading-free) show someone else in every view; each view is detected again with that person's
+  box blanked out, and the new detections are kept where three or more views triangulate
+  consistently and agree with the IMUs, else the frame's keypoints are dropped;
 - left/right swaps of the detector undone (:func:`vimocap.vision.keypoint_swaps.correct_left_right_swaps_frames`).
 
 Finally each camera's entry in ``session.toml`` names its ``masks`` and ``keypoints``, and
 ``[metadata.detection.<camera>]`` records the provenance (detector, version, thresholds, date,
-frames, detections, swaps and re-detections), in one atomic update.
+frames, detections, swaps, re-detections and the IMU check's), in one atomic update.
 """
 
 from __future__ import annotations
@@ -51,7 +57,9 @@ import numpy as np
 
 from vimocap._files import write_atomic_text
 from vimocap._validate import check_choice, check_int, check_number, check_unique_names
+from vimocap.geometry.quaternions import quat_to_matrix, resample_quaternions
 from vimocap.perception.background import OfflineBackgroundConfig
+from vimocap.perception.imu_agreement import MEDIAPIPE_MIRROR, LimbSegments, imu_agreement, limb_segments
 from vimocap.perception.landmarks import SWAP_ARMS, SWAP_LEGS, swap_names
 from vimocap.perception.masks import SubjectCut, subject_from_keypoints, subject_mask
 from vimocap.perception.mediapipe_pose import DetectorUnavailable, MediaPipeConfig, MediaPipePose, check_models
@@ -69,7 +77,7 @@ from vimocap.perception.video_detect import (
     write_mask,
 )
 from vimocap.session.format import Session
-from vimocap.session.io import load_cameras, load_session, update_cameras
+from vimocap.session.io import load_cameras, load_session, load_subject_model, update_cameras
 from vimocap.session.timing import camera_frame_numbers
 from vimocap.vision.camera import triangulate
 from vimocap.vision.keypoint_swaps import correct_left_right_swaps_frames
@@ -97,7 +105,10 @@ class DetectConfig:
     more than this fraction of the person's size (box diagonal) from the others' triangulation
     (median over landmarks). skeleton_radius: the mask is cut to the pixels within this fraction of
     the box diagonal from the keypoints' skeleton (a person touching the subject; 0: no cut).
-    workers: processes (None: the machine's cores, at most one per camera)."""
+    imu_disagreement_deg: where the session has synchronised IMUs, frames whose triangulated limbs'
+    inclinations differ from the IMU-posed segments' by more than this (median over segments,
+    degrees) are someone else in every view: detected again with that person blanked out (None: no
+    IMU check). workers: processes (None: the machine's cores, at most one per camera)."""
 
     detector: str = "auto"
     mask_threshold: float = 0.5
@@ -106,6 +117,7 @@ class DetectConfig:
     clip_margin: float = 0.35
     consistency: float = 0.15
     skeleton_radius: float = 0.08
+    imu_disagreement_deg: float | None = 30.0
     workers: int | None = None
     mediapipe: MediaPipeConfig = field(default_factory=MediaPipeConfig)
     background: OfflineBackgroundConfig = field(default_factory=OfflineBackgroundConfig)
@@ -116,6 +128,7 @@ class DetectConfig:
             check_number(getattr(self, name), name, 0.0, 1.0, high_open=True)
         for name in ("box_margin", "clip_margin", "consistency", "skeleton_radius"):
             check_number(getattr(self, name), name, 0.0, 5.0)
+        check_number(self.imu_disagreement_deg, "imu_disagreement_deg", 0.0, 180.0, low_open=True, optional=True)
         check_int(self.workers, "workers", 1, optional=True)
 
 
@@ -124,7 +137,8 @@ class CameraDetection:
     """One camera's outcome: frames decoded, frames with a person, the frames without one, seconds
     spent (0 where skipped), the files written (session-relative), and what the cross-camera step
     changed (frames with swapped labels, frames re-detected in a crop, frames whose keypoints were
-    dropped)."""
+    dropped; frames where every view was on someone else by the IMUs, and those of them detected
+    again on the subject)."""
 
     name: str
     frames: int
@@ -137,6 +151,8 @@ class CameraDetection:
     swapped_frames: list[int] = field(default_factory=list)
     redetected_frames: list[int] = field(default_factory=list)
     dropped_frames: list[int] = field(default_factory=list)
+    imu_rejected_frames: list[int] = field(default_factory=list)
+    imu_redetected_frames: list[int] = field(default_factory=list)
 
 
 @dataclass
@@ -288,7 +304,7 @@ def _across_cameras(session: Session, names: list[str], tracks: dict[str, np.nda
     by_cam = camera_frame_numbers(session, t, n_ref)
     frames = np.stack([by_cam[n] for n in names], axis=1)
     ok = np.all((frames >= 0) & (frames < np.array([len(tracks[n]) for n in names])), axis=1)
-    frames = frames[ok]
+    frames, t_rows = frames[ok], t[ok]
     if frames.shape[0] == 0:
         log.warning("no frame is seen by every camera with keypoints: no cross-camera step")
         return
@@ -322,7 +338,9 @@ def _across_cameras(session: Session, names: list[str], tracks: dict[str, np.nda
             if bad is not None:
                 off[names[c]][int(row[c])] = bad
     _redetect(session, names, tracks, results, off, fitted, config, folder)
-    again = [row for row in frames if any(int(row[c]) in off[n] for c, n in enumerate(names))]
+    imu_rows = _imu_subject(session, names, tracks, results, frames, t_rows, fitted, config, folder)
+    again = [row for i, row in enumerate(frames)
+             if i in imu_rows or any(int(row[c]) in off[n] for c, n in enumerate(names))]
     fix_swaps(again)
     for n in names:
         results[n]["swapped"] = sorted(set(results[n]["swapped"]))
@@ -365,6 +383,176 @@ def _redetect(session, names, tracks, results, off, fitted, config: DetectConfig
                     mask = subject_mask(read_mask(mask_path(mask_dir, f)), _box(lo, hi, size, 0.0, (W, H)), clip)
                     results[n]["dropped"].append(f)
                 write_mask(mask_dir, f, mask)
+
+
+def _imu_orientations(session: Session, t: np.ndarray):
+    """(limbs, R_IS (F, n, 3, 3), R_BS (n, 3, 3), R_WI or None) of the sensors on limbs the keypoints
+    show, at the reference times ``t`` (F,) (NaN outside a sensor's recording); None, logged, where
+    the session has no IMUs, no ``[sync] imu_offset`` or no sensor on such a limb."""
+    if not session.imus:
+        log.debug("no IMUs: the subject is not checked against them")
+        return None
+    if session.sync is None or session.sync.imu_offset is None:
+        log.debug("no [sync] imu_offset: the subject is not checked against the IMUs (run 'vimocap sync' first)")
+        return None
+    from vimocap.session.inputs import read_sensor_recordings  # (its imports are not the workers')
+
+    limbs = limb_segments(load_subject_model(session), [e.segment for e in session.imus])
+    R_BS_all = [session.R_BS(e.name) for e in session.imus]
+    keep = np.array([R_BS_all[i] is not None for i in limbs.sensors], dtype=bool)
+    if not keep.any():
+        log.debug("no IMU on a thigh, shank, foot, upper arm or forearm with an R_BS: no IMU subject check")
+        return None
+    limbs = LimbSegments(limbs.sensors[keep], tuple(np.array(limbs.segments)[keep]), limbs.axis_B[keep],
+                         limbs.proximal[keep], limbs.distal[keep])
+    try:
+        recs = read_sensor_recordings(session)
+    except (OSError, ValueError) as exc:
+        log.warning("the IMU files could not be read (%s): the subject is not checked against the IMUs", exc)
+        return None
+    ref = session.sync.reference
+    window = (1.0 + session.sync.camera_drifts.get(ref, 0.0)) / session.camera(ref).fps
+    R_IS = np.full((len(t), len(limbs), 3, 3), np.nan)
+    for j, i in enumerate(limbs.sensors):
+        t_imu = recs[i].t + session.sync.imu_offset
+        inside = (t >= t_imu[0]) & (t <= t_imu[-1])
+        if inside.any():
+            R_IS[inside, j] = quat_to_matrix(resample_quaternions(t_imu, recs[i].q_IS_wxyz, t[inside], window))
+    R_BS = np.stack([np.asarray(R_BS_all[i], dtype=np.float64) for i in limbs.sensors])
+    cal = session.calibration
+    R_WI = None if cal is None or cal.R_WI is None else np.asarray(cal.R_WI, dtype=np.float64)
+    return limbs, R_IS, R_BS, R_WI
+
+
+def _triangulated(fitted, kps: np.ndarray, min_conf: float) -> np.ndarray:
+    """The landmarks (F, L, 3) in W triangulated from kps (F, C, L, 3), each from the views that see it."""
+    good = np.isfinite(kps[..., :2]).all(axis=-1) & (kps[..., 2] >= min_conf)
+    uv = np.where(good[..., None], kps[..., :2], np.nan)
+    return triangulate(fitted, np.moveaxis(uv, 1, 2))
+
+
+def _imu_subject(session, names, tracks, results, frames: np.ndarray, t: np.ndarray, fitted, config: DetectConfig,
+                 folder: Path) -> set[int]:
+    """The subject against the IMUs: rows of ``frames`` (F, C) (camera frames at reference times
+    ``t``) whose views' triangulation disagrees with the IMU-posed limbs by more than
+    ``config.imu_disagreement_deg`` (:func:`~vimocap.perception.imu_agreement.imu_agreement`) are
+    someone else in every view. Each view of such a row is detected again with that person's box
+    blanked out; the new detections replace the row's keypoints and masks where at least three
+    views find a person who triangulates consistently and agrees with the IMUs (views that do not
+    are dropped, their masks cut to where the others see the subject); elsewhere the row's
+    keypoints are dropped and the other person's box cut out of its masks. Returns the rows changed."""
+    if config.imu_disagreement_deg is None:
+        return set()
+    imus = _imu_orientations(session, t)
+    if imus is None:
+        return set()
+    limbs, R_IS, R_BS, R_WI = imus
+    thr = float(np.radians(config.imu_disagreement_deg))
+
+    def agreement(kps: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        X = _triangulated(fitted, kps, config.min_confidence)
+        err = imu_agreement(X, R, R_BS, limbs.axis_B, limbs.proximal, limbs.distal, R_WI=R_WI,
+                            mirror=MEDIAPIPE_MIRROR, min_segments=2)
+        return X, err
+
+    kps = np.stack([np.stack([tracks[n][row[c]] for c, n in enumerate(names)]) for row in frames])
+    X, err = agreement(kps, R_IS)
+    judged = np.isfinite(err)
+    bad = np.flatnonzero(judged & (err > thr))
+    if judged.any():
+        log.info("IMU subject check: %d of %d frames judged by %d IMUs, %d disagree by more than %g deg (median "
+                 "%.1f deg)", int(judged.sum()), len(t), len(limbs), bad.size, config.imu_disagreement_deg,
+                 float(np.degrees(np.median(err[judged]))))
+    else:
+        log.info("IMU subject check: no frame with keypoints and IMU orientations of 2 or more limbs")
+    if bad.size == 0:
+        return set()
+    if bad.size > 0.5 * judged.sum():
+        log.warning("the IMUs disagree with the keypoints of every view in %d of %d frames: someone else is the "
+                    "detector's choice throughout, or the IMUs' segments or R_BS are wrong", bad.size, int(judged.sum()))
+    C = len(names)
+    sizes = {n: results[n]["size"] for n in names}  # (w, h)
+    # where the others' person is in each view: their triangulation projected, grown like the mask's clip box
+    other_box: dict[tuple[int, int], tuple[int, int, int, int]] = {}
+    for r in bad:
+        for c, n in enumerate(names):
+            proj = fitted[c].project_numpy(X[r])
+            proj = proj[np.isfinite(proj).all(axis=-1)]
+            if len(proj) >= 2:
+                lo, hi = proj.min(axis=0), proj.max(axis=0)
+                other_box[(int(r), c)] = _box(lo, hi, float(np.max(hi - lo)), config.clip_margin, sizes[n])
+    new = np.full((bad.size, C, 33, 3), np.nan)
+    new[..., 2] = 0.0
+    scratch = folder / _STATE_DIR / "imu"
+    for c, n in enumerate(names):
+        todo: dict[int, int] = {}  # camera frame -> the first bad row showing it
+        for i, r in enumerate(bad):
+            todo.setdefault(int(frames[r, c]), i)
+        (scratch / n).mkdir(parents=True, exist_ok=True)
+        with MediaPipePose(config.mediapipe, static=True) as det:
+            for f, frame in enumerate(read_video_frames(session.path(session.camera(n).video))):
+                if f not in todo:
+                    continue
+                i = todo[f]
+                box = other_box.get((int(bad[i]), c))
+                img = np.array(frame, copy=True)
+                if box is not None:
+                    x0, y0, x1, y1 = box
+                    img[y0:y1, x0:x1] = np.median(frame.reshape(-1, frame.shape[-1]), axis=0).astype(frame.dtype)
+                d = det.detect(img)
+                if not d.found:
+                    continue
+                for j, r in enumerate(bad):
+                    if int(frames[r, c]) == f:
+                        new[j, c] = d.keypoints
+                write_mask(scratch / n, f, subject_from_keypoints(d.probability > config.mask_threshold, d.keypoints,
+                                                                  _cut(config)))
+    good = np.isfinite(new[..., :2]).all(axis=-1) & (new[..., 2] >= config.min_confidence)
+    found = good.sum(axis=-1) >= 6  # (B, C)
+    flags = _consistent_views_frames(fitted, new, config.min_confidence, config.consistency)
+    use = found & ~np.array([[v is not None for v in views] for views in flags], dtype=bool).reshape(found.shape)
+    kept = np.where(use[..., None, None], new, np.nan)
+    kept[..., 2] = np.where(use[..., None], new[..., 2], 0.0)
+    X_new, err_new = agreement(kept, R_IS[bad])
+    accepted = (use.sum(axis=-1) >= 3) & np.isfinite(err_new) & (err_new <= thr)
+    done: dict[str, set[int]] = {n: set() for n in names}
+    for j, r in enumerate(bad):
+        for c, n in enumerate(names):
+            f = int(frames[r, c])
+            if f in done[n]:
+                continue
+            done[n].add(f)
+            results[n]["imu_rejected"].append(f)
+            # those keypoints are gone (the swap fix runs again on the new ones)
+            results[n]["swapped"] = [g for g in results[n]["swapped"] if g != f]
+            mask_dir = folder / "masks" / n
+            W, H = sizes[n]
+            if accepted[j] and use[j, c]:
+                tracks[n][f] = new[j, c]
+                os.replace(mask_path(scratch / n, f), mask_path(mask_dir, f))
+                results[n]["imu_redetected"].append(f)
+                continue
+            tracks[n][f] = keypoint_array(None)
+            if accepted[j]:  # the subject where the others see it
+                proj = fitted[c].project_numpy(X_new[j])
+                proj = proj[np.isfinite(proj).all(axis=-1)]
+                if len(proj) >= 2:
+                    lo, hi = proj.min(axis=0), proj.max(axis=0)
+                    size = float(np.hypot(*(hi - lo)))
+                    mask = subject_mask(read_mask(mask_path(mask_dir, f)), _box(lo, hi, size, 0.0, (W, H)),
+                                        _box(lo, hi, size, config.clip_margin, (W, H)))
+                    write_mask(mask_dir, f, mask)
+                    continue
+            box = other_box.get((int(r), c))
+            if box is not None:  # the other person cut out
+                mask = read_mask(mask_path(mask_dir, f)).astype(np.uint8)
+                mask[box[1]:box[3], box[0]:box[2]] = 0
+                write_mask(mask_dir, f, mask)
+    shutil.rmtree(scratch, ignore_errors=True)
+    log.info("IMU subject check: someone else in every view in %d frames, the subject detected again in %d (per "
+             "camera: %s)", bad.size, int(accepted.sum()),
+             ", ".join(f"{n} {len(results[n]['imu_redetected'])}/{len(results[n]['imu_rejected'])}" for n in names))
+    return {int(r) for r in bad}
 
 
 def _box_mask(box, image_size) -> np.ndarray:
@@ -453,7 +641,8 @@ def detect_session(folder, config: DetectConfig = DetectConfig(), *, cameras: Se
         if detector == "mediapipe":
             tracks[j.name] = np.stack([keypoint_array(r["keypoints"]) for r in records])
         results[j.name] = {"frames": len(records), "missed": missed, "seconds": done[j.name]["seconds"],
-                           "size": (first.shape[1], first.shape[0]), "swapped": [], "redetected": [], "dropped": []}
+                           "size": (first.shape[1], first.shape[0]), "swapped": [], "redetected": [], "dropped": [],
+                           "imu_rejected": [], "imu_redetected": []}
     t1 = time.perf_counter()
     if detector == "mediapipe" and tracks:
         _across_cameras(session, list(tracks), tracks, results, config, root)
@@ -472,7 +661,11 @@ def detect_session(folder, config: DetectConfig = DetectConfig(), *, cameras: Se
                         "detected": r["frames"] - len(r["missed"]), "mask_threshold": config.mask_threshold,
                         "min_confidence": config.min_confidence, "consistency": config.consistency,
                         "swapped_frames": len(r["swapped"]), "redetected_frames": len(r["redetected"]),
-                        "dropped_frames": len(r["dropped"])}
+                        "dropped_frames": len(r["dropped"]), "imu_disagreement_deg": config.imu_disagreement_deg,
+                        "imu_rejected_frames": len(r["imu_rejected"]),
+                        "imu_redetected_frames": len(r["imu_redetected"])}
+        if config.imu_disagreement_deg is None:
+            del meta[j.name]["imu_disagreement_deg"]
     if fields:
         update_cameras(root, fields, {"detection": meta})
     stages["files"] = time.perf_counter() - t1
@@ -483,7 +676,7 @@ def detect_session(folder, config: DetectConfig = DetectConfig(), *, cameras: Se
             r = results[n]
             out.append(CameraDetection(n, r["frames"], r["frames"] - len(r["missed"]), r["missed"], r["seconds"],
                                        f"masks/{n}", fields[n]["keypoints"], False, r["swapped"], r["redetected"],
-                                       r["dropped"]))
+                                       r["dropped"], r["imu_rejected"], r["imu_redetected"]))
         else:
             p = prov_all[n]
             e = session.camera(n)
