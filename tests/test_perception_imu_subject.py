@@ -431,3 +431,24 @@ def test_detect_config_refuses_a_bad_imu_threshold():
         with pytest.raises(ValueError, match="imu_disagreement_deg"):
             DetectConfig(imu_disagreement_deg=bad)
     assert DetectConfig(imu_disagreement_deg=None).imu_disagreement_deg is None
+
+
+def test_without_imus_or_their_sync_there_is_no_imu_check(imu_session, caplog):
+    import dataclasses
+    import logging
+
+    from vimocap.session.io import load_session
+    from vimocap.stages.detect import _imu_orientations
+
+    s = load_session(imu_session)
+    t = np.linspace(1.0, 2.0, 5)
+    limbs, R_IS, R_BS, R_WI = _imu_orientations(s, t)
+    assert sorted(limbs.segments) == sorted(LIMBS.segments) and R_IS.shape == (5, 8, 3, 3) and R_WI is None
+    assert all(type(g) is str for g in limbs.segments) and R_BS.shape == (8, 3, 3)
+    np.testing.assert_array_equal(R_BS[0], s.R_BS(s.imus[limbs.sensors[0]].name))
+    assert np.isfinite(R_IS).all() and np.isnan(_imu_orientations(s, np.array([-50.0]))[1]).all()
+    with caplog.at_level(logging.DEBUG, logger="vimocap.stages.detect"):
+        assert _imu_orientations(dataclasses.replace(s, imus=()), t) is None
+        assert _imu_orientations(s.with_sync(dataclasses.replace(s.sync, imu_offset=None)), t) is None
+    msgs = [r.getMessage() for r in caplog.records]
+    assert any(m.startswith("no IMUs") for m in msgs) and any(m.startswith("no [sync] imu_offset") for m in msgs)

@@ -403,7 +403,7 @@ def _imu_orientations(session: Session, t: np.ndarray):
     if not keep.any():
         log.debug("no IMU on a thigh, shank, foot, upper arm or forearm with an R_BS: no IMU subject check")
         return None
-    limbs = LimbSegments(limbs.sensors[keep], tuple(np.array(limbs.segments)[keep]), limbs.axis_B[keep],
+    limbs = LimbSegments(limbs.sensors[keep], tuple(g for g, k in zip(limbs.segments, keep) if k), limbs.axis_B[keep],
                          limbs.proximal[keep], limbs.distal[keep])
     try:
         recs = read_sensor_recordings(session)
