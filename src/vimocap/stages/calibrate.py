@@ -324,10 +324,8 @@ def estimate_heading_by_tracking(folder, track) -> HeadingEstimate:
     in memory: nothing is written. track: the :class:`~vimocap.stages.track.TrackConfig` to start
     from (its budget and inputs)."""
     import dataclasses
-    from contextlib import closing
 
-    from vimocap.session.prefetch import prefetched
-    from vimocap.stages.passes import READ_AHEAD, PassClock, prepare_tracking, track_pass
+    from vimocap.stages.passes import PassClock, prepare_tracking, track_pass
     from vimocap.stages.track import TrackConfig
 
     if not isinstance(track, TrackConfig):
@@ -338,8 +336,8 @@ def estimate_heading_by_tracking(folder, track) -> HeadingEstimate:
                               inputs=dataclasses.replace(track.inputs, step=2 * track.inputs.step))
     setup = prepare_tracking(folder, cfg)
     poses: list = []
-    with closing(prefetched(enumerate(setup.inputs.observations()), READ_AHEAD)) as frames:
-        track_pass(setup, frames, np.random.default_rng(cfg.seed), poses, [], PassClock())
+    track_pass(setup, enumerate(setup.inputs.observations()), np.random.default_rng(cfg.seed), poses, [],
+               PassClock())
     return HeadingEstimate(float(setup.tracker.heading_offset), len(poses))
 
 

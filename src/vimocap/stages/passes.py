@@ -218,10 +218,6 @@ def prepare_tracking(session_folder, config: TrackConfig, *, progress: bool = Fa
     return TrackingSetup(inputs, tracker_for(inputs, config), config, init_method, subject, fitted, seconds)
 
 
-#: Frames read ahead of the tracker, in a thread (:func:`vimocap.session.prefetch.prefetched`).
-READ_AHEAD = 2
-
-
 @dataclass
 class PassClock:
     """Time spent by passes: seconds (tracking, per frame), init_seconds (first poses and the

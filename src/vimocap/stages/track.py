@@ -26,7 +26,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-from contextlib import closing
 from pathlib import Path
 
 import numpy as np
@@ -40,8 +39,7 @@ from vimocap.results.format import (RESULT_FILE, TrackingResult, check_result_fo
 from vimocap.results.smooth import average_poses
 from vimocap.session.format import Session
 from vimocap.session.io import load_session
-from vimocap.session.prefetch import prefetched
-from vimocap.stages.passes import READ_AHEAD, PassClock, prepare_tracking, restore_rng, rng_state, track_pass
+from vimocap.stages.passes import PassClock, prepare_tracking, restore_rng, rng_state, track_pass
 from vimocap.stages.track_config import INIT_METHODS, SUBJECT_METHODS, FirstPoseConfig, TrackConfig, config_from_table
 from vimocap.tracking.tracker import TrackerState
 
@@ -221,9 +219,8 @@ def _track_locked(session_folder, out: Path, config: TrackConfig, *, progress: b
                 save_result(snapshot(False), out)
             return stop_after is not None and done_now >= stop_after and (len(poses) < T or config.passes == 2)
 
-        with closing(prefetched(enumerate(inputs.observations(start), start=start), READ_AHEAD)) as frames:
-            finished = track_pass(setup, frames, rng, poses, energies, clock, on_frame=forward_step)
-        if not finished:
+        if not track_pass(setup, enumerate(inputs.observations(start), start=start), rng, poses, energies, clock,
+                          on_frame=forward_step):
             save_result(snapshot(False), out)
             log.info("%s: stopped after %d frames (checkpoint written)", out, len(poses))
             return load_result(out)
@@ -263,10 +260,8 @@ def _track_locked(session_folder, out: Path, config: TrackConfig, *, progress: b
             before_init = clock.init_seconds
             # the backward pass starts from its own search of the last frame, so that it does not
             # inherit the forward pass's errors there
-            with closing(prefetched(backward_frames(), READ_AHEAD)) as frames:
-                finished = track_pass(setup, frames, rng, back, back_e, clock, first_x0=lambda i: forward[i],
-                                      on_frame=backward_step)
-            if not finished:
+            if not track_pass(setup, backward_frames(), rng, back, back_e, clock, first_x0=lambda i: forward[i],
+                              on_frame=backward_step):
                 log.info("%s: stopped in the backward pass (the forward pass is checkpointed)", out)
                 return load_result(out)
             backward = np.array(back[::-1])
