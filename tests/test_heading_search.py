@@ -84,7 +84,7 @@ def test_on_floor_of_a_batch_is_on_floor_of_each_pose(n, floor_z, seed):
         assert np.array_equal(one[3:], X[k, 3:]) and np.array_equal(one[:2], X[k, :2])  # only z moves
 
 
-def test_the_heading_search_starts_from_the_keypoints_where_every_camera_has_them(session):
+def test_the_heading_search_starts_from_the_keypoints_where_asked_and_every_camera_has_them(session):
     import tomllib
 
     from vimocap.geometry.rotations import geodesic_angle
@@ -92,8 +92,9 @@ def test_the_heading_search_starts_from_the_keypoints_where_every_camera_has_the
 
     truth = tomllib.loads((session / "ground_truth" / "truth.toml").read_text(encoding="utf-8"))
     errors = {}
-    for method, expected in (("auto", "keypoints"), ("search", "search")):
-        cal = calibrate_session(session, video_frames=3, refine=False, video_start=method, write=False)
+    for method, expected in (("auto", "keypoints"), (None, "search")):
+        kw = {} if method is None else {"video_start": method}  # None: the default
+        cal = calibrate_session(session, video_frames=3, refine=False, write=False, **kw)
         assert cal.details["heading_video_start"] == expected
         errors[method] = float(np.rad2deg(geodesic_angle(np.asarray(cal.R_WI), np.array(truth["R_WI"]))))
     # a tiny session (2 s, 160 x 96, 3 frames, no refinement): both near the truth, neither a flipped heading

@@ -24,10 +24,10 @@ def add_subparser(csub) -> None:
                    help="with --from-result, re-estimate the validation sensors' R_BS too (their error is then "
                         "fitted, not measured)")
     s.add_argument("--frames", type=int, default=30, help="frames for the heading search (default 30)")
-    s.add_argument("--video-start", choices=("auto", "keypoints", "search"), default="auto",
-                   help="how the heading search finds its frames' video-only poses: keypoints (a fit to the "
-                        "triangulated 2D keypoints), search (a coarse search of the silhouettes, slower) or auto "
-                        "(keypoints where every camera has them; default)")
+    s.add_argument("--video-start", choices=("auto", "keypoints", "search"), default="search",
+                   help="how the heading search finds its frames' video-only poses: search (a coarse search of the "
+                        "silhouettes; default), keypoints (a fit to the triangulated 2D keypoints, faster) or auto "
+                        "(keypoints where every camera has them)")
     s.add_argument("--heading-pass", action="store_true",
                    help="then refine the heading by one hybrid tracking pass at every second frame that learns a "
                         "heading correction shared by all tracking sensors (vimocap demo / batch do this)")

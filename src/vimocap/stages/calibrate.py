@@ -204,7 +204,7 @@ def _hybrid_energies(inputs, search: _HeadingSearch, tilt, headings, seed: int) 
 
 def calibrate_session(folder, *, result=None, frames: int = 30, include_validation: bool = False,
                       working_width: int = 160, video_frames: int = 8, refine: bool = True, seed: int = 0,
-                      video_start: str = "auto", write: bool = True) -> CalibrationResults:
+                      video_start: str = "search", write: bool = True) -> CalibrationResults:
     """Estimate ``R_WI`` (and with ``result`` the ``R_BS``) of a synchronised session; with
     ``write`` store them in its ``[calibration]`` section (keeping a ``cameras`` entry).
 
@@ -216,7 +216,9 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
     poses' own errors bias the first search; the re-fitted poses do not). video_start: how each
     of those frames' video-only pose is found: keypoints (a fit to the triangulated keypoints,
     settled by a few video-only steps), search (the coarse search of the silhouettes, seconds a
-    frame) or auto (keypoints where every camera has them, else search)."""
+    frame; the default: after the heading pass, over three seeds of the demo session, the keypoint
+    start gave no better R_WI, docs/benchmarks.md) or auto (keypoints where every camera has them,
+    else search)."""
     from vimocap.session.inputs import InputConfig, load_inputs
 
     session = load_session(folder)
