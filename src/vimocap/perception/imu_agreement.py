@@ -31,6 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from vimocap.body.model import BodyModel
+from vimocap.perception.landmarks import swap_names
+from vimocap.vision.keypoint_swaps import left_right_permutation
 from vimocap.vision.keypoints import MEDIAPIPE_33
 
 __all__ = ["LIMB_LANDMARKS", "LimbSegments", "limb_segments", "inclination_errors", "imu_agreement",
@@ -46,20 +48,8 @@ LIMB_LANDMARKS: dict[str, tuple[tuple[str, str], tuple[str, str]]] = {
                               ("forearm", "elbow", "hand", "elbow", "wrist"))
 }
 
-
-def _mirror(names: tuple[str, ...]) -> np.ndarray:
-    out = []
-    for n in names:
-        for a, b in (("left", "right"), ("right", "left")):
-            if a in n:
-                n = n.replace(a, b)
-                break
-        out.append(names.index(n))
-    return np.array(out, dtype=np.int64)
-
-
 #: MediaPipe-33 landmark index of each landmark's other side (left <-> right; the nose stays).
-MEDIAPIPE_MIRROR: np.ndarray = _mirror(MEDIAPIPE_33)
+MEDIAPIPE_MIRROR: np.ndarray = left_right_permutation(swap_names(MEDIAPIPE_33))
 
 
 @dataclass(frozen=True)

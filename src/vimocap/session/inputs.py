@@ -377,6 +377,20 @@ def read_sensor_recordings(session: Session) -> list:
     return recs
 
 
+def orientations_at(recordings, imu_offset: float, t: np.ndarray, window: float) -> np.ndarray:
+    """R_IS (T, n, 3, 3) of the recordings (n) at reference-clock times ``t`` (T,), s: each the
+    mean over ``window`` s around the time (:func:`vimocap.geometry.resample_quaternions`), the
+    IMU clock moved by ``imu_offset`` (``t_ref = t_imu + imu_offset``); NaN where ``t`` is outside
+    a recording."""
+    R_IS = np.full((len(t), len(recordings), 3, 3), np.nan)
+    for j, rec in enumerate(recordings):
+        t_imu = rec.t + imu_offset
+        inside = (t >= t_imu[0]) & (t <= t_imu[-1])
+        if inside.any():
+            R_IS[inside, j] = quat_to_matrix(resample_quaternions(t_imu, rec.q_IS_wxyz, t[inside], window))
+    return R_IS
+
+
 def load_inputs(folder_or_session, config: InputConfig = InputConfig()) -> SessionInputs:
     """Read a session (folder or :class:`Session`) into :class:`SessionInputs`; ValueError names what
     is missing (e.g. an unsynchronised session)."""
@@ -423,11 +437,11 @@ def load_inputs(folder_or_session, config: InputConfig = InputConfig()) -> Sessi
     t = t[sel]
     R_IS = None
     if use_imus:
+        assert imu_offset is not None  # refused above without one
         window = config.imu_window
         if window is None:
             window = config.step * (1.0 + drifts.get(ref, 0.0)) / session.camera(ref).fps
-        R_IS = np.stack([quat_to_matrix(resample_quaternions(r.t + imu_offset, r.q_IS_wxyz, t, window)) for r in recs],
-                        axis=1)
+        R_IS = orientations_at(recs, imu_offset, t, window)  # every t is inside every recording (above)
     cal = session.calibration
     R_WI = np.eye(3) if cal is None or cal.R_WI is None else np.array(cal.R_WI)
     R_BS = []

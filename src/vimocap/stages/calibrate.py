@@ -233,7 +233,9 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
     rng = np.random.default_rng(seed)
     check_choice(video_start, "video_start", VIDEO_STARTS)
     if video_start == "auto":
-        video_start = "keypoints" if inputs.keypoint_mapping is not None and len(inputs.cameras) >= 2 else "search"
+        from vimocap.stages.passes import has_keypoints
+
+        video_start = "keypoints" if has_keypoints(inputs) else "search"
     if video_frames > 0:
         search = _heading_search(inputs, video_frames, rng, video_start=video_start)
     else:

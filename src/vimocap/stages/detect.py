@@ -57,7 +57,6 @@ import numpy as np
 
 from vimocap._files import write_atomic_text
 from vimocap._validate import check_choice, check_int, check_number, check_unique_names
-from vimocap.geometry.quaternions import quat_to_matrix, resample_quaternions
 from vimocap.perception.background import OfflineBackgroundConfig
 from vimocap.perception.imu_agreement import MEDIAPIPE_MIRROR, LimbSegments, imu_agreement, limb_segments
 from vimocap.perception.landmarks import SWAP_ARMS, SWAP_LEGS, swap_names
@@ -395,7 +394,7 @@ def _imu_orientations(session: Session, t: np.ndarray):
     if session.sync is None or session.sync.imu_offset is None:
         log.debug("no [sync] imu_offset: the subject is not checked against the IMUs (run 'vimocap sync' first)")
         return None
-    from vimocap.session.inputs import read_sensor_recordings  # (its imports are not the workers')
+    from vimocap.session.inputs import orientations_at, read_sensor_recordings  # (its imports are not the workers')
 
     limbs = limb_segments(load_subject_model(session), [e.segment for e in session.imus])
     R_BS_all = [session.R_BS(e.name) for e in session.imus]
@@ -412,12 +411,7 @@ def _imu_orientations(session: Session, t: np.ndarray):
         return None
     ref = session.sync.reference
     window = (1.0 + session.sync.camera_drifts.get(ref, 0.0)) / session.camera(ref).fps
-    R_IS = np.full((len(t), len(limbs), 3, 3), np.nan)
-    for j, i in enumerate(limbs.sensors):
-        t_imu = recs[i].t + session.sync.imu_offset
-        inside = (t >= t_imu[0]) & (t <= t_imu[-1])
-        if inside.any():
-            R_IS[inside, j] = quat_to_matrix(resample_quaternions(t_imu, recs[i].q_IS_wxyz, t[inside], window))
+    R_IS = orientations_at([recs[i] for i in limbs.sensors], session.sync.imu_offset, t, window)
     R_BS = np.stack([np.asarray(R_BS_all[i], dtype=np.float64) for i in limbs.sensors])
     cal = session.calibration
     R_WI = None if cal is None or cal.R_WI is None else np.asarray(cal.R_WI, dtype=np.float64)

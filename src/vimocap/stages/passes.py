@@ -50,10 +50,10 @@ def tracker_for(inputs: SessionInputs, config: TrackConfig) -> Tracker:
 def _subject_method(inputs: SessionInputs, config: TrackConfig) -> str:
     if config.subject != "auto":
         return config.subject
-    return "keypoints" if _has_keypoints(inputs) and inputs.session.subject.model is None else "session"
+    return "keypoints" if has_keypoints(inputs) and inputs.session.subject.model is None else "session"
 
 
-def _has_keypoints(inputs: SessionInputs) -> bool:
+def has_keypoints(inputs: SessionInputs) -> bool:
     """Every camera of the session has 2D keypoints, and there are two cameras or more."""
     return inputs.keypoint_mapping is not None and len(inputs.cameras) >= 2
 
@@ -214,7 +214,7 @@ def prepare_tracking(session_folder, config: TrackConfig, *, progress: bool = Fa
     init = config.first_pose.method
     # auto: the keypoint fit wherever every camera has keypoints (a fraction of a second), the coarse
     # search of the silhouettes (seconds) only without them
-    init_method = init if init != "auto" else ("keypoints" if _has_keypoints(inputs) else "search")
+    init_method = init if init != "auto" else ("keypoints" if has_keypoints(inputs) else "search")
     return TrackingSetup(inputs, tracker_for(inputs, config), config, init_method, subject, fitted, seconds)
 
 
