@@ -271,7 +271,9 @@ def _ro_int(a) -> np.ndarray:
 class BodyModel:
     """A kinematic tree of segments; see the module docstring for the conventions.
 
-    Configuration: ``name``, ``segments`` (root first, parents before children), ``sites``.
+    Configuration: ``name``, ``segments`` (root first, parents before children), ``sites``,
+    ``surface_shape``: the coefficients of the subject's surface in the body shape space
+    (:mod:`vimocap.body.surface`), or None (the mean shape where a surface is asked for).
 
     Derived attributes (read-only):
 
@@ -291,6 +293,7 @@ class BodyModel:
     name: str
     segments: tuple[Segment, ...]
     sites: tuple[Site, ...] = ()
+    surface_shape: tuple[float, ...] | None = None
 
     n_segments: int = field(init=False, repr=False)
     n_dofs: int = field(init=False, repr=False)
@@ -329,6 +332,14 @@ class BodyModel:
         set_ = object.__setattr__
         set_(self, "segments", segs)
         set_(self, "sites", sites)
+        if self.surface_shape is not None:
+            try:
+                shape = tuple(float(v) for v in self.surface_shape)
+            except (TypeError, ValueError):
+                raise ValueError(f"surface_shape: expected a sequence of numbers, got {self.surface_shape!r}") from None
+            if not all(np.isfinite(shape)):
+                raise ValueError(f"surface_shape: expected finite numbers, got {list(shape)}")
+            set_(self, "surface_shape", shape)
         if segs[0].parent is not None:
             raise ValueError(f"segments[0] ({segs[0].name!r}): the first segment must be the root (parent None)")
         index: dict[str, int] = {}

@@ -6,6 +6,8 @@ Layout (units in the key names; all vectors in ``W`` at the zero pose unless sai
     version = 1
     name = "deepmimic_humanoid"
 
+    surface_shape = [0.4, -1.1, 0.2]  # optional: the body surface's shape (vimocap.body.surface)
+
     [[segments]]                      # root first, parents before children
     name = "pelvis"                   # the root has no 'parent' key
     offset_m = [0.0, 0.0, 0.0]        # joint centre minus the parent's joint centre
@@ -84,7 +86,10 @@ def model_to_dict(model: BodyModel) -> dict:
         sd["joint"] = jd
         segs.append(sd)
     sites = [{"name": st.name, "segment": st.segment, "position_m": _lst(st.position)} for st in model.sites]
-    return {"format": FORMAT, "version": VERSION, "name": model.name, "segments": segs, "sites": sites}
+    out = {"format": FORMAT, "version": VERSION, "name": model.name, "segments": segs, "sites": sites}
+    if model.surface_shape is not None:
+        out["surface_shape"] = list(model.surface_shape)
+    return out
 
 
 def _fmt(v) -> str:
@@ -113,7 +118,10 @@ def model_to_toml(model: BodyModel) -> str:
     lines = [f"# vimocap body model: {len(d['segments'])} segments, {model.n_dofs} DoF.",
              "# Metres and radians; vectors in the world frame W (Z up) at the zero pose, capsules and sites",
              "# in the segment frame.",
-             f"format = {_fmt(d['format'])}", f"version = {d['version']}", f"name = {_fmt(d['name'])}", ""]
+             f"format = {_fmt(d['format'])}", f"version = {d['version']}", f"name = {_fmt(d['name'])}"]
+    if "surface_shape" in d:
+        lines.append(f"surface_shape = {_fmt(d['surface_shape'])}   # body surface shape coefficients (vimocap.body.surface)")
+    lines.append("")
     for sd in d["segments"]:
         lines.append("[[segments]]")
         for k, v in sd.items():
@@ -178,7 +186,7 @@ def model_from_dict(d: dict, source: str = "<dict>") -> BodyModel:
 
 
 def _model_from_dict(d: dict) -> BodyModel:
-    _check_keys(d, {"format", "version", "name", "segments", "sites"}, "model")
+    _check_keys(d, {"format", "version", "name", "segments", "sites", "surface_shape"}, "model")
     if d.get("format") != FORMAT:
         raise ValueError(f"format: expected {FORMAT!r}, got {d.get('format')!r}")
     if d.get("version") != VERSION:
@@ -235,7 +243,11 @@ def _model_from_dict(d: dict) -> BodyModel:
                                 name=_str(_req(st, "name", path), f"{path}.name"),
                                 segment=_str(_req(st, "segment", path), f"{path}.segment"),
                                 position=_req(st, "position_m", path)))
-    return BodyModel(name, tuple(segments), tuple(sites))
+    shape = d.get("surface_shape")
+    if shape is not None and (not isinstance(shape, list) or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in shape)):
+        raise ValueError(f"surface_shape: expected an array of numbers, got {shape!r}")
+    return BodyModel(name, tuple(segments), tuple(sites), surface_shape=None if shape is None else tuple(shape))
 
 
 def model_from_toml(text: str, source: str = "<toml>") -> BodyModel:

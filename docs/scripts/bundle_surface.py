@@ -1,0 +1,119 @@
+"""Write ``src/vimocap/data/body_surface.npz``: the tracker's body surface (a coarse MakeHuman
+mesh skinned to the default humanoid's segments) in the six body shapes of ``../shared/data/human``
+(CC0), read by :mod:`vimocap.body.surface`.
+
+Per person, the full MakeHuman body is posed in the humanoid's zero pose (upright, arms hanging,
+faces +x) by the synthetic renderer's retargeting (:class:`vimocap.synth.retarget.HumanRetarget`,
+MakeHuman's own skin weights), and its joint centres are read off the rig
+(:data:`~vimocap.synth.retarget.MESH_TO_TRACKER_JOINTS`). The mean of the six bodies in
+MakeHuman's rest (the A-pose, arms clear of the trunk) is decimated once (quadric edge collapse, ``fast-simplification``) to about ``--triangles``
+triangles, and each decimated vertex is snapped to the nearest full-mesh vertex, so that every
+person's coarse mesh is the same vertex subset of its full mesh (one topology for all shapes).
+Each vertex's segment weights are its MakeHuman bone weights summed per humanoid segment (a
+blended bone of :data:`~vimocap.synth.retarget.BONE_MAP` splits its weight between its two
+segments by its fraction; bones the map leaves out count for their nearest mapped ancestor),
+the largest three kept and renormalised.
+
+Stored (float32 positions, metres, relative to the root joint centre in the zero pose; ``W``):
+``triangles`` (F, 3), ``vertex_index`` (V,) rows of the full mesh, ``segments`` (V, 3) segment
+indices and ``weights`` (V, 3), ``persons`` (6,) names, ``height_m`` (6,), ``vertices`` (6, V, 3)
+and ``joints`` (6, J, 3) in the order of ``joint_names`` (the humanoid's joint position names).
+
+Run from the repository root (needs ``fast-simplification``, in the ``docs`` extra):
+``python docs/scripts/bundle_surface.py [--data ../shared/data/human] [--triangles 3000]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from vimocap.body import default_humanoid
+from vimocap.body.mesh import PERSON_NAMES, load_human, skin_vertices
+from vimocap.synth.retarget import BONE_MAP, MESH_JOINTS, MESH_TO_TRACKER_JOINTS, HumanRetarget, standing_rest_pose
+
+KEEP = 3  # segment weights kept per vertex
+
+
+def posed_person(model, person: int, data: Path):
+    """(V_full, 3) body vertices and {tracker joint: (3,)} of one person in the zero pose, root at 0."""
+    human = load_human(person, data_dir=data)
+    rt = HumanRetarget(model, human)
+    rig = rt.pose(standing_rest_pose(model)[None])
+    b = human.body
+    V = skin_vertices(b.vertices, b.skin_indices, b.skin_weights, rig.transforms)[0]
+    mj = rt.mesh_joints(rig)[0]
+    names = list(MESH_JOINTS)
+    joints = {t: mj[names.index(m)] for m, t in MESH_TO_TRACKER_JOINTS.items()}
+    root = joints["root"].copy()
+    return human, V - root, {k: v - root for k, v in joints.items()}
+
+
+def segment_weights(model, human) -> np.ndarray:
+    """(V_full, S) each body vertex's weight per humanoid segment (see the module docstring)."""
+    B = len(human.bone_names)
+    S = len(model.segments)
+    share = np.zeros((B, S))
+    mapped = np.zeros(B, bool)
+    for bone, seg, frm, f, _al in BONE_MAP:
+        b = human.bone_index(bone)
+        share[b, model.segment_index(seg)] += f
+        if frm is not None:
+            share[b, model.segment_index(frm)] += 1.0 - f
+        mapped[b] = True
+    for b in range(B):  # parents come first: an unmapped bone takes its parent's (already final) share
+        if not mapped[b]:
+            share[b] = share[human.bone_parents[b]] if human.bone_parents[b] >= 0 else np.eye(S)[0]
+    body = human.body
+    return np.einsum("vk,vks->vs", body.skin_weights, share[body.skin_indices])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default="../shared/data/human")
+    ap.add_argument("--triangles", type=int, default=3000)
+    ap.add_argument("--out", default="src/vimocap/data/body_surface.npz")
+    a = ap.parse_args()
+    import fast_simplification
+
+    data = Path(a.data)
+    model = default_humanoid()
+    names = model.joint_position_names
+    posed = [posed_person(model, p, data) for p in range(len(PERSON_NAMES))]
+    humans = [h for h, _, _ in posed]
+    full = np.stack([v for _, v, _ in posed])  # (6, V_full, 3)
+    tri_full = humans[0].body.triangles
+    # decimated in MakeHuman's own rest (the A-pose): in the zero pose the arms touch the trunk,
+    # and edge collapses there would bridge the gap
+    mean = np.mean([h.body.vertices for h in humans], axis=0)
+    pts, tri = fast_simplification.simplify(np.array(mean, dtype=np.float64), np.array(tri_full, dtype=np.int64), target_reduction=1.0 - a.triangles / len(tri_full))
+    idx = cKDTree(mean).query(pts)[1]
+    uniq, inv = np.unique(idx, return_inverse=True)
+    tri = inv[tri]
+    keep = (tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])
+    tri = tri[keep]
+    # a snapped mesh can gain duplicate triangles (two collapsed onto the same three vertices)
+    _, first = np.unique(np.sort(tri, axis=1), axis=0, return_index=True)
+    tri = tri[np.sort(first)]
+    W = segment_weights(model, humans[0])[uniq]
+    top = np.argsort(-W, axis=1)[:, :KEEP]
+    w = np.take_along_axis(W, top, axis=1)
+    w /= w.sum(axis=1, keepdims=True)
+    out = {
+        "triangles": tri.astype(np.int32), "vertex_index": uniq.astype(np.int32),
+        "segments": top.astype(np.int8), "weights": w.astype(np.float32),
+        "segment_names": np.array([s.name for s in model.segments]),
+        "persons": np.array(PERSON_NAMES), "height_m": np.array([h.height_m for h in humans], dtype=np.float32),
+        "vertices": full[:, uniq].astype(np.float32), "joint_names": np.array(names),
+        "joints": np.stack([[j[n] for n in names] for _, _, j in posed]).astype(np.float32),
+    }
+    dst = Path(a.out)
+    np.savez_compressed(dst, **out)
+    print(f"wrote {dst}: {len(uniq)} vertices, {len(tri)} triangles, {dst.stat().st_size} bytes")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,180 @@
+"""The tracker's body surface (vimocap.body.surface): shape space, skeleton, skinning."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vimocap.body import default_humanoid, forward_kinematics
+from vimocap.body.humanoid import standing_height
+from vimocap.body.model_io import model_from_toml, model_to_toml
+from vimocap.body.surface import (
+    BodySurface,
+    body_surface,
+    load_shape_space,
+    pose_surface,
+    pose_surface_reference,
+    surface_model,
+)
+
+SPACE = load_shape_space()
+coeffs = st.lists(st.floats(-2.0, 2.0), min_size=0, max_size=SPACE.n_components)
+
+
+def _random_poses(model, n, rng):
+    x = rng.normal(0.0, 0.6, (n, model.n_dofs))
+    x[:, :3] = rng.normal(0.0, 1.0, (n, 3))
+    return x
+
+
+def test_shape_space_spans_the_persons():
+    # the persons' own shapes are the mean plus their coordinates in the full basis: with all
+    # five components the space reproduces each person exactly
+    full = load_shape_space(n_components=5)
+    V0, J0 = full.shape()
+    assert V0.shape == (full.person_vertices.shape[1], 3) and J0.shape == (len(full.joint_names), 3)
+    verts = full.person_vertices
+    # person i is the mean plus a combination of the components: solve for it in weight space
+    for i in range(6):
+        target = np.eye(6)[i] - full.mean_weights
+        c, *_ = np.linalg.lstsq(full.basis_weights.T, target, rcond=None)
+        V, _ = full.shape(c)
+        assert np.abs(V - verts[i]).max() < 1e-9
+    # the first component is the height: its one-sigma shapes differ by centimetres in height
+    hi = standing_height(surface_model(SPACE, [1.0]))
+    lo = standing_height(surface_model(SPACE, [-1.0]))
+    assert abs(hi - lo) > 0.1
+
+
+def test_load_shape_space_bad_input():
+    with pytest.raises(ValueError, match="unknown person"):
+        load_shape_space(exclude=("Nobody",))
+    with pytest.raises(ValueError, match="n_components"):
+        load_shape_space(exclude=("F1_short_slim",), n_components=5)
+    with pytest.raises(ValueError, match="at least two persons"):
+        load_shape_space(exclude=SPACE.persons[:5])
+    with pytest.raises(ValueError, match="coefficients"):
+        SPACE.shape([0.0] * (SPACE.n_components + 1))
+    with pytest.raises(ValueError, match="coefficients"):
+        SPACE.shape([np.nan])
+
+
+def test_leave_one_out_space_lacks_the_person():
+    loo = load_shape_space(exclude=("F2_average",))
+    assert "F2_average" not in loo.persons and len(loo.persons) == 5
+    k = loo.all_persons.index("F2_average")
+    for c in ([0.0], [1.0, -0.5, 0.3], [-2.0, 2.0]):
+        w = loo.person_weights(c)
+        assert w[k] == 0.0 and abs(w.sum() - 1.0) < 1e-12
+    assert not np.allclose(loo.shape()[0], SPACE.shape()[0])
+    # a model found in the leave-one-out space means the same surface in the full one
+    m = surface_model(loo, [0.7, -1.2, 0.4], 1.68)
+    a = pose_surface(body_surface(m, loo), forward_kinematics(m, m.zero_pose()[None]))
+    b = pose_surface(body_surface(m, SPACE), forward_kinematics(m, m.zero_pose()[None]))
+    assert np.abs(a - b).max() < 1e-12
+    with pytest.raises(ValueError, match="person weights"):
+        SPACE.shape_of([0.5, 0.1, 0.0, 0.0, 0.0, 0.0])
+
+
+@settings(max_examples=15, deadline=None)
+@given(c=coeffs, h=st.floats(1.4, 2.0))
+def test_surface_model_joints_are_the_shape_joints(c, h):
+    m = surface_model(SPACE, c, h)
+    assert abs(standing_height(m) - h) < 1e-9
+    assert m.surface_shape is not None and np.allclose(m.surface_shape, SPACE.person_weights(c))
+    assert abs(sum(m.surface_shape) - 1.0) < 1e-12
+    # zero-pose joint centres and sites = the shape's joints, scaled uniformly (root at 0)
+    from vimocap.body import joint_positions
+    jp = joint_positions(m, m.zero_pose()[None])[0]
+    _, J = SPACE.shape(c)
+    f = h / standing_height(surface_model(SPACE, c))
+    assert np.abs(jp - J * f).max() < 1e-6
+
+
+@settings(max_examples=15, deadline=None)
+@given(c=coeffs, h=st.floats(1.4, 2.0))
+def test_body_surface_zero_pose_round_trip(c, h):
+    m = surface_model(SPACE, c, h)
+    s = body_surface(m, SPACE)
+    V = pose_surface(s, forward_kinematics(m, m.zero_pose()[None]))[0]
+    V0, _ = SPACE.shape(c)
+    f = h / standing_height(surface_model(SPACE, c))
+    assert np.abs(V - V0 * f).max() < 1e-6  # a micron: the rounding of the scale through standing_height
+    assert np.allclose(s.weights.sum(axis=1), 1.0)
+
+
+@settings(max_examples=20, deadline=None)
+@given(c=coeffs, seed=st.integers(0, 2**31 - 1), n=st.integers(1, 6))
+def test_pose_surface_matches_reference(c, seed, n):
+    m = surface_model(SPACE, c, 1.7)
+    s = body_surface(m, SPACE)
+    x = _random_poses(m, n, np.random.default_rng(seed))
+    fk = forward_kinematics(m, x)
+    a, b = pose_surface(s, fk), pose_surface_reference(s, fk)
+    assert a.shape == (n, s.n_vertices, 3)
+    assert np.abs(a - b).max() < 1e-12
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_rigid_vertices_keep_their_distances(seed):
+    # a vertex with all its weight on one segment moves rigidly with it
+    m = surface_model(SPACE, None, 1.7)
+    s = body_surface(m, SPACE)
+    rigid = np.flatnonzero(s.weights[:, 0] > 1 - 1e-9)
+    seg = s.segments[rigid, 0]
+    pick = rigid[seg == m.segment_index("l_shank")][:20]
+    x = _random_poses(m, 2, np.random.default_rng(seed))
+    V = pose_surface(s, forward_kinematics(m, x))
+    d0 = np.linalg.norm(V[0, pick, None] - V[0, None, pick], axis=-1)
+    d1 = np.linalg.norm(V[1, pick, None] - V[1, None, pick], axis=-1)
+    assert pick.size >= 5 and np.abs(d0 - d1).max() < 1e-9
+
+
+def test_vertex_flags_follow_the_weights():
+    m = surface_model(SPACE)
+    s = body_surface(m, SPACE)
+    flags = np.zeros(m.n_segments, bool)
+    flags[m.segment_index("l_forearm")] = True
+    v = s.vertex_flags(flags)
+    on = ((s.segments == m.segment_index("l_forearm")) & (s.weights > 0)).any(axis=1)
+    assert np.array_equal(v, on) and 0 < v.sum() < s.n_vertices
+
+
+def test_surface_needs_the_humanoid_topology():
+    from vimocap.body.model import BodyModel
+    m = default_humanoid()
+    small = BodyModel("pelvis_only", m.segments[:1])
+    with pytest.raises(ValueError, match="default humanoid's segments"):
+        body_surface(small, SPACE)
+    with pytest.raises(ValueError, match="surface"):
+        pose_surface("not a surface", forward_kinematics(m, m.zero_pose()[None]))
+    s = body_surface(m, SPACE)
+    assert isinstance(s, BodySurface)
+    with pytest.raises(ValueError, match="fk"):
+        pose_surface(s, (np.zeros((1, 3, 3, 3)), np.zeros((1, 3, 3))))
+
+
+def test_surface_shape_round_trips_through_the_model_file():
+    m = surface_model(SPACE, [0.25, -1.5, 0.75], 1.73)
+    back = model_from_toml(model_to_toml(m))
+    assert back.surface_shape == m.surface_shape
+    assert model_from_toml(model_to_toml(default_humanoid())).surface_shape is None
+    text = model_to_toml(m).replace("surface_shape = [", 'surface_shape = ["a", ')
+    with pytest.raises(ValueError, match="surface_shape"):
+        model_from_toml(text, "subject.toml")
+    with pytest.raises(ValueError, match="surface_shape"):
+        BodyModel = type(m)
+        BodyModel(m.name, m.segments, m.sites, surface_shape=(np.inf,))
+
+
+def test_default_humanoid_gets_the_mean_surface_at_its_height():
+    m = default_humanoid()
+    s = body_surface(m, SPACE)
+    V = pose_surface(s, forward_kinematics(m, m.zero_pose()[None]))[0]
+    h = V[:, 2].max() - V[:, 2].min()
+    # the surface's height is within a few centimetres of the model's standing height (the
+    # capsules' top and bottom are not the skin's)
+    assert abs(h - standing_height(m)) < 0.08
