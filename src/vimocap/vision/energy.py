@@ -131,6 +131,35 @@ def _camera_terms(model_px, overlap, oc, cham, ncont, use_dt, w_sil, w_cham, out
     return w_sil * e_sil + (w_cham * e_cham if use_dt else 0.0)
 
 
+@njit(cache=True, inline="always")
+def _scan_clear(buf, masks, c, dt, use_dt, cham_scale, bv0, bv1, rlo, rhi):
+    """Pixels, mask overlap, contour chamfer sum and contour count of the silhouette in buf (H, W),
+    read only within each row's drawn span [rlo[v], rhi[v]] of rows bv0..bv1 (a body's bounding
+    box is mostly empty); clears those spans and resets rlo / rhi for the next drawing."""
+    W = buf.shape[1]
+    model_px = 0
+    overlap = 0
+    cham = 0.0
+    ncont = 0
+    for v in range(bv0, bv1 + 1):
+        for u in range(rlo[v], rhi[v] + 1):
+            if buf[v, u]:
+                model_px += 1
+                if masks[c, v, u]:
+                    overlap += 1
+                if use_dt:
+                    d = _contour_d(buf, dt, c, v, u, cham_scale)
+                    if d >= 0.0:
+                        cham += d
+                        ncont += 1
+    for v in range(bv0, bv1 + 1):
+        for u in range(rlo[v], rhi[v] + 1):
+            buf[v, u] = 0
+        rlo[v] = W
+        rhi[v] = -1
+    return model_px, overlap, cham, ncont
+
+
 @njit(cache=True, parallel=True)
 def _energy_kernel(ends, radius, valid, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale, out, terms):
     P, C, _K = valid.shape
@@ -143,29 +172,43 @@ def _energy_kernel(ends, radius, valid, masks, obs_count, dt, use_dt, w_sil, w_c
         total = 0.0
         for c in range(C):
             _bu0, _bu1, bv0, bv1 = _draw(buf, ends, radius, valid, p, c, _ALL, False, rlo, rhi)
-            model_px = 0
-            overlap = 0
-            cham = 0.0
-            ncont = 0
-            # only each row's drawn span: a limb's bounding box is mostly empty
-            for v in range(bv0, bv1 + 1):
-                for u in range(rlo[v], rhi[v] + 1):
-                    if buf[v, u]:
-                        model_px += 1
-                        if masks[c, v, u]:
-                            overlap += 1
-                        if use_dt:
-                            d = _contour_d(buf, dt, c, v, u, cham_scale)
-                            if d >= 0.0:
-                                cham += d
-                                ncont += 1
-            for v in range(bv0, bv1 + 1):
-                for u in range(rlo[v], rhi[v] + 1):
-                    buf[v, u] = 0
-                rlo[v] = W
-                rhi[v] = -1
+            model_px, overlap, cham, ncont = _scan_clear(buf, masks, c, dt, use_dt, cham_scale, bv0, bv1, rlo, rhi)
             total += _camera_terms(model_px, overlap, obs_count[c], cham, ncont, use_dt, w_sil, w_cham, terms[p, c])
         out[p] = total / C
+
+
+@njit(cache=True, inline="always")
+def _base_terms(buf, masks, c, dt, use_dt, cham_scale, cont_sat, stats):
+    """Camera c's held silhouette buf (H, W) (see :func:`_static_base`): summed-area tables
+    cont_sat[c] (2, H+1, W+1) of its contour's chamfer terms and counts, and stats[c] (4,):
+    pixels, overlap with the mask, contour sum, contour count."""
+    H = buf.shape[0]
+    W = buf.shape[1]
+    px = 0
+    ov = 0
+    csum = 0.0
+    ccnt = 0
+    for v in range(H):
+        rs = 0.0
+        rn = 0.0
+        for u in range(W):
+            if buf[v, u]:
+                px += 1
+                if masks[c, v, u]:
+                    ov += 1
+                if use_dt:
+                    d = _contour_d(buf, dt, c, v, u, cham_scale)
+                    if d >= 0.0:
+                        rs += d
+                        rn += 1.0
+                        csum += d
+                        ccnt += 1
+            cont_sat[c, 0, v + 1, u + 1] = cont_sat[c, 0, v, u + 1] + rs
+            cont_sat[c, 1, v + 1, u + 1] = cont_sat[c, 1, v, u + 1] + rn
+    stats[c, 0] = px
+    stats[c, 1] = ov
+    stats[c, 2] = csum
+    stats[c, 3] = ccnt
 
 
 @njit(cache=True)
@@ -179,33 +222,65 @@ def _static_base(ends, radius, valid, moving, masks, dt, use_dt, cham_scale, bas
     rlo = np.full(H, W, dtype=np.int64)
     rhi = np.full(H, -1, dtype=np.int64)
     for c in range(C):
-        buf = base[c]
-        _draw(buf, ends, radius, valid, 0, c, moving, False, rlo, rhi)
-        px = 0
-        ov = 0
-        csum = 0.0
-        ccnt = 0
-        for v in range(H):
-            rs = 0.0
-            rn = 0.0
-            for u in range(W):
-                if buf[v, u]:
-                    px += 1
+        _draw(base[c], ends, radius, valid, 0, c, moving, False, rlo, rhi)
+        _base_terms(base[c], masks, c, dt, use_dt, cham_scale, cont_sat, stats)
+
+
+@njit(cache=True, inline="always")
+def _moving_terms(buf, S, masks, c, dt, use_dt, cham_scale, cont_sat, stats, bu0, bu1, bv0, bv1, rlo, rhi):
+    """Camera c's pixels, mask overlap, contour chamfer sum and count of the union of the held
+    silhouette S (H, W) (its terms in cont_sat and stats, see :func:`_base_terms`) and the moving
+    parts drawn in buf within the box (bu0, bu1, bv0, bv1) and the row spans rlo / rhi; clears buf
+    there and resets rlo / rhi."""
+    H = buf.shape[0]
+    W = buf.shape[1]
+    model_px = int(stats[c, 0])
+    overlap = int(stats[c, 1])
+    cham = stats[c, 2]
+    ncont = int(stats[c, 3])
+    if bu1 >= bu0:
+        for v in range(bv0, bv1 + 1):
+            for u in range(rlo[v], rhi[v] + 1):
+                if buf[v, u] and not S[v, u]:
+                    model_px += 1
                     if masks[c, v, u]:
-                        ov += 1
-                    if use_dt:
-                        d = _contour_d(buf, dt, c, v, u, cham_scale)
-                        if d >= 0.0:
-                            rs += d
-                            rn += 1.0
-                            csum += d
-                            ccnt += 1
-                cont_sat[c, 0, v + 1, u + 1] = cont_sat[c, 0, v, u + 1] + rs
-                cont_sat[c, 1, v + 1, u + 1] = cont_sat[c, 1, v, u + 1] + rn
-        stats[c, 0] = px
-        stats[c, 1] = ov
-        stats[c, 2] = csum
-        stats[c, 3] = ccnt
+                        overlap += 1
+        if use_dt:
+            # contour status changes only at the moving pixels and their 4-neighbours: per
+            # row, swap the static contour's share of the span that covers them (this
+            # row's drawn span widened by one, and the rows above and below) for the union's
+            for v in range(max(bv0 - 1, 0), min(bv1 + 1, H - 1) + 1):
+                a = W
+                b = -1
+                for vv in range(max(v - 1, 0), min(v + 1, H - 1) + 1):
+                    if rlo[vv] <= rhi[vv]:
+                        a = min(a, rlo[vv])
+                        b = max(b, rhi[vv])
+                if a > b:
+                    continue
+                a = max(a - 1, 0)
+                b = min(b + 1, W - 1)
+                cham -= (cont_sat[c, 0, v + 1, b + 1] - cont_sat[c, 0, v, b + 1]
+                         - cont_sat[c, 0, v + 1, a] + cont_sat[c, 0, v, a])
+                ncont -= int(cont_sat[c, 1, v + 1, b + 1] - cont_sat[c, 1, v, b + 1]
+                             - cont_sat[c, 1, v + 1, a] + cont_sat[c, 1, v, a] + 0.5)
+                for u in range(a, b + 1):
+                    if buf[v, u] or S[v, u]:
+                        edge = (u == 0 or v == 0 or u == W - 1 or v == H - 1
+                                or (buf[v, u - 1] == 0 and S[v, u - 1] == 0)
+                                or (buf[v, u + 1] == 0 and S[v, u + 1] == 0)
+                                or (buf[v - 1, u] == 0 and S[v - 1, u] == 0)
+                                or (buf[v + 1, u] == 0 and S[v + 1, u] == 0))
+                        if edge:
+                            d = dt[c, v, u] / cham_scale
+                            cham += d if d < 1.0 else 1.0
+                            ncont += 1
+        for v in range(bv0, bv1 + 1):
+            for u in range(rlo[v], rhi[v] + 1):
+                buf[v, u] = 0
+            rlo[v] = W
+            rhi[v] = -1
+    return model_px, overlap, cham, ncont
 
 
 @njit(cache=True, parallel=True)
@@ -220,54 +295,9 @@ def _moving_energy_kernel(ends, radius, valid, moving, masks, obs_count, dt, use
         rhi = np.full(H, -1, dtype=np.int64)
         total = 0.0
         for c in range(C):
-            S = base[c]
             bu0, bu1, bv0, bv1 = _draw(buf, ends, radius, valid, p, c, moving, True, rlo, rhi)
-            model_px = int(stats[c, 0])
-            overlap = int(stats[c, 1])
-            cham = stats[c, 2]
-            ncont = int(stats[c, 3])
-            if bu1 >= bu0:
-                for v in range(bv0, bv1 + 1):
-                    for u in range(rlo[v], rhi[v] + 1):
-                        if buf[v, u] and not S[v, u]:
-                            model_px += 1
-                            if masks[c, v, u]:
-                                overlap += 1
-                if use_dt:
-                    # contour status changes only at the moving pixels and their 4-neighbours: per
-                    # row, swap the static contour's share of the span that covers them (this
-                    # row's drawn span widened by one, and the rows above and below) for the union's
-                    for v in range(max(bv0 - 1, 0), min(bv1 + 1, H - 1) + 1):
-                        a = W
-                        b = -1
-                        for vv in range(max(v - 1, 0), min(v + 1, H - 1) + 1):
-                            if rlo[vv] <= rhi[vv]:
-                                a = min(a, rlo[vv])
-                                b = max(b, rhi[vv])
-                        if a > b:
-                            continue
-                        a = max(a - 1, 0)
-                        b = min(b + 1, W - 1)
-                        cham -= (cont_sat[c, 0, v + 1, b + 1] - cont_sat[c, 0, v, b + 1]
-                                 - cont_sat[c, 0, v + 1, a] + cont_sat[c, 0, v, a])
-                        ncont -= int(cont_sat[c, 1, v + 1, b + 1] - cont_sat[c, 1, v, b + 1]
-                                     - cont_sat[c, 1, v + 1, a] + cont_sat[c, 1, v, a] + 0.5)
-                        for u in range(a, b + 1):
-                            if buf[v, u] or S[v, u]:
-                                edge = (u == 0 or v == 0 or u == W - 1 or v == H - 1
-                                        or (buf[v, u - 1] == 0 and S[v, u - 1] == 0)
-                                        or (buf[v, u + 1] == 0 and S[v, u + 1] == 0)
-                                        or (buf[v - 1, u] == 0 and S[v - 1, u] == 0)
-                                        or (buf[v + 1, u] == 0 and S[v + 1, u] == 0))
-                                if edge:
-                                    d = dt[c, v, u] / cham_scale
-                                    cham += d if d < 1.0 else 1.0
-                                    ncont += 1
-                for v in range(bv0, bv1 + 1):
-                    for u in range(rlo[v], rhi[v] + 1):
-                        buf[v, u] = 0
-                    rlo[v] = W
-                    rhi[v] = -1
+            model_px, overlap, cham, ncont = _moving_terms(buf, base[c], masks, c, dt, use_dt, cham_scale, cont_sat,
+                                                           stats, bu0, bu1, bv0, bv1, rlo, rhi)
             total += _camera_terms(model_px, overlap, obs_count[c], cham, ncont, use_dt, w_sil, w_cham, terms[p, c])
         out[p] = total / C
 
@@ -377,7 +407,12 @@ def image_energy_reference(proj: ProjectedCapsules, obs: FrameObservation, weigh
     from vimocap.vision.render import render_silhouettes_reference
 
     _check(proj, obs)
-    sil = render_silhouettes_reference(proj).astype(bool)  # (P, C, H, W)
+    return _silhouette_energy_reference(render_silhouettes_reference(proj).astype(bool), obs, weights)
+
+
+def _silhouette_energy_reference(sil: np.ndarray, obs: FrameObservation, weights: EnergyWeights) -> np.ndarray:
+    """The energy (P,) of model silhouettes ``sil`` (P, C, H, W) bool against ``obs`` (NumPy, the
+    module docstring's definitions); shared by the capsule and mesh references."""
     obs_mask = obs.masks.astype(bool)[None]  # O in the module docstring
     model_px = sil.sum(axis=(2, 3))
     overlap = (sil & obs_mask).sum(axis=(2, 3))
