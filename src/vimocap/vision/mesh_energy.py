@@ -1,0 +1,254 @@
+"""Image energy V(x) of a posed triangle mesh's particles against multi-view observations.
+
+The energy of :mod:`vimocap.vision.energy` with the model silhouette ``M`` drawn from a
+triangle mesh (:func:`vimocap.vision.mesh_render.render_mesh_silhouettes`'s coverage rule)
+instead of capsules. Per camera, with ``O`` the observed foreground mask:
+
+- ``e_sil = ( |M \\ O| / |M| + |O \\ M| / |O| ) / 2``, 1 when ``M`` is empty;
+- ``e_cham``: the mean over the contour pixels of ``M`` (a pixel of ``M`` with a 4-neighbour
+  outside ``M`` or on the image border) of ``min(edge_dt / chamfer_scale, 1)``, 1 when ``M`` has
+  no contour; only where the observation has ``edge_dt`` and the chamfer weight is positive;
+
+``V`` is ``w_sil e_sil + w_cham e_cham`` averaged over cameras. The per-camera terms are the
+capsule energy's own numba helpers (``_camera_terms``; the scans ``_scan_clear``, ``_base_terms`` and
+``_moving_terms`` with the contour rule ``_contour_d``, all of :mod:`vimocap.vision.energy`), so both
+body models share one definition.
+
+The kernels render each particle into a scratch image (numba, parallel over particles),
+keeping each row's drawn span so that only drawn pixels are read and cleared.
+:func:`mesh_image_energy_moving` draws only the triangles that move (one limb's refinement)
+over the others rendered once (:func:`mesh_moving_base`).
+
+Convention: as :mod:`vimocap.vision.mesh_render`: triangles counter-clockwise seen from
+outside, pixel ``(row v, column u)`` centred at OpenCV ``(u, v)``; ``chamfer_scale`` in
+working-resolution pixels.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, prange
+
+from vimocap.vision.energy import (EnergyWeights, FrameObservation, _base_terms, _camera_terms, _moving_terms,
+                                   _scan_clear, _silhouette_energy_reference)
+from vimocap.vision.mesh_render import (ProjectedMesh, _chunks, _draw_mesh, _edge_records, _edges_of, _snap,
+                                        render_mesh_silhouettes_reference)
+
+__all__ = ["MeshMovingBase", "mesh_image_energy", "mesh_image_energy_moving", "mesh_image_energy_reference",
+           "mesh_moving_base"]
+
+
+@njit(cache=True, parallel=True)
+def _mesh_energy_kernel(uv, valid, F, te, ev, cull, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale, chunks,
+                        out, terms):
+    P, _C, V = valid.shape
+    H = masks.shape[1]
+    W = masks.shape[2]
+    vidx = np.arange(V)
+    tidx = np.arange(F.shape[0])
+    eidx = np.arange(ev.shape[0])
+    for ch in prange(chunks):  # a chunk of particles per task: its scratch images allocated once
+        buf = np.zeros((H, W), dtype=np.uint8)
+        D = np.zeros((H, W), dtype=np.int32)
+        rlo = np.full(H, W, dtype=np.int64)
+        rhi = np.full(H, -1, dtype=np.int64)
+        XY = np.empty((V, 2), dtype=np.int64)
+        st = np.empty(V, dtype=np.int64)
+        wr = np.zeros(ev.shape[0], dtype=np.int64)
+        for p in range(ch * P // chunks, (ch + 1) * P // chunks):
+            _particle_energy(uv, valid, F, te, ev, cull, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale, vidx,
+                             tidx, eidx, p, buf, D, rlo, rhi, XY, st, wr, out, terms)
+
+
+@njit(cache=True, inline="always")
+def _particle_energy(uv, valid, F, te, ev, cull, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale, vidx, tidx,
+                     eidx, p, buf, D, rlo, rhi, XY, st, wr, out, terms):
+    C = valid.shape[1]
+    total = 0.0
+    for c in range(C):
+        all_ok = _snap(uv, valid, p, c, vidx, XY, st)
+        _bu0, _bu1, bv0, bv1 = _draw_mesh(buf, D, XY, st, all_ok, wr, uv, p, c, F, te, tidx, ev, eidx, cull, rlo, rhi)
+        model_px, overlap, cham, ncont = _scan_clear(buf, masks, c, dt, use_dt, cham_scale, bv0, bv1, rlo, rhi)
+        total += _camera_terms(model_px, overlap, obs_count[c], cham, ncont, use_dt, w_sil, w_cham, terms[p, c])
+    out[p] = total / C
+
+
+@njit(cache=True)
+def _mesh_static_base(uv, valid, F, te, ev, held, vheld, eheld, cull, masks, dt, use_dt, cham_scale, base, cont_sat,
+                      stats):
+    """Per camera, the held triangles ``held`` (their vertices ``vheld``, edge records ``eheld``) of
+    particle 0 rendered into ``base`` (C, H, W), with the summed-area tables and stats of
+    :func:`vimocap.vision.energy._base_terms`."""
+    C = base.shape[0]
+    H = base.shape[1]
+    W = base.shape[2]
+    V = valid.shape[2]
+    D = np.zeros((H, W), dtype=np.int32)
+    rlo = np.full(H, W, dtype=np.int64)
+    rhi = np.full(H, -1, dtype=np.int64)
+    XY = np.empty((V, 2), dtype=np.int64)
+    st = np.empty(V, dtype=np.int64)
+    wr = np.zeros(ev.shape[0], dtype=np.int64)
+    for c in range(C):
+        all_ok = _snap(uv, valid, 0, c, vheld, XY, st)
+        _bu0, _bu1, bv0, bv1 = _draw_mesh(base[c], D, XY, st, all_ok, wr, uv, 0, c, F, te, held, ev, eheld, cull, rlo,
+                                          rhi)
+        for v in range(bv0, bv1 + 1):
+            rlo[v] = W
+            rhi[v] = -1
+        _base_terms(base[c], masks, c, dt, use_dt, cham_scale, cont_sat, stats)
+
+
+@njit(cache=True, parallel=True)
+def _mesh_moving_kernel(uv, valid, F, te, ev, moving, vmoving, emoving, cull, masks, obs_count, dt, use_dt, w_sil,
+                        w_cham, cham_scale, base, cont_sat, stats, chunks, out, terms):
+    P, C, V = valid.shape
+    H = masks.shape[1]
+    W = masks.shape[2]
+    for ch in prange(chunks):
+        buf = np.zeros((H, W), dtype=np.uint8)
+        D = np.zeros((H, W), dtype=np.int32)
+        rlo = np.full(H, W, dtype=np.int64)
+        rhi = np.full(H, -1, dtype=np.int64)
+        XY = np.empty((V, 2), dtype=np.int64)
+        st = np.empty(V, dtype=np.int64)
+        wr = np.zeros(ev.shape[0], dtype=np.int64)
+        for p in range(ch * P // chunks, (ch + 1) * P // chunks):
+            total = 0.0
+            for c in range(C):
+                all_ok = _snap(uv, valid, p, c, vmoving, XY, st)
+                bu0, bu1, bv0, bv1 = _draw_mesh(buf, D, XY, st, all_ok, wr, uv, p, c, F, te, moving, ev, emoving, cull,
+                                                rlo, rhi)
+                model_px, overlap, cham, ncont = _moving_terms(buf, base[c], masks, c, dt, use_dt, cham_scale,
+                                                               cont_sat, stats, bu0, bu1, bv0, bv1, rlo, rhi)
+                total += _camera_terms(model_px, overlap, obs_count[c], cham, ncont, use_dt, w_sil, w_cham,
+                                       terms[p, c])
+            out[p] = total / C
+
+
+class MeshMovingBase(NamedTuple):
+    """The held triangles of :func:`mesh_image_energy_moving`, rendered once: ``tri_moving`` (F,)
+    flags, ``cull_back`` as rendered, base (C, H, W) uint8 silhouettes, cont_sat (C, 2, H+1, W+1)
+    summed-area tables of their contour's chamfer terms and counts, stats (C, 4): pixels, mask
+    overlap, contour sum, contour count."""
+
+    tri_moving: np.ndarray
+    cull_back: bool
+    base: np.ndarray
+    cont_sat: np.ndarray
+    stats: np.ndarray
+
+
+def _check(proj: ProjectedMesh, obs: FrameObservation) -> None:
+    if not isinstance(proj, ProjectedMesh):
+        raise ValueError(f"proj: expected ProjectedMesh, got {type(proj).__name__}")
+    if not isinstance(obs, FrameObservation):
+        raise ValueError(f"obs: expected a FrameObservation, got {type(obs).__name__}")
+    C, H, W = obs.masks.shape
+    if proj.valid.shape[1] != C:
+        raise ValueError(f"obs: {C} cameras of masks but the mesh was projected into {proj.valid.shape[1]}")
+    if not np.all(proj.sizes == [W, H]):
+        raise ValueError(f"obs: masks are {W}x{H} but the cameras are {proj.sizes.tolist()} (use the working cameras)")
+
+
+def _dt_args(obs: FrameObservation, weights: EnergyWeights):
+    use_dt = obs.edge_dt is not None and weights.chamfer > 0
+    dt = obs.edge_dt if obs.edge_dt is not None else np.zeros((1, 1, 1), dtype=np.float32)
+    return use_dt, dt
+
+
+def mesh_image_energy(proj: ProjectedMesh, obs: FrameObservation, weights: EnergyWeights = EnergyWeights(), *,
+                      cull_back: bool = True, return_terms: bool = False):
+    """Silhouette and chamfer energy (P,) of a projected mesh's particles against one frame (numba).
+
+    cull_back: draw only the front faces (the silhouette of a closed mesh; see
+    :mod:`vimocap.vision.mesh_render`). With ``return_terms`` also returns the per-camera terms
+    (P, C, 2): silhouette, chamfer (0 where the chamfer term is off).
+    """
+    _check(proj, obs)
+    P, C = proj.valid.shape[:2]
+    out = np.empty(P)
+    terms = np.empty((P, C, 2))
+    use_dt, dt = _dt_args(obs, weights)
+    ev, _ec, te = _edge_records(proj.triangles)
+    _mesh_energy_kernel(proj.uv, proj.valid, proj.triangles, te, ev, bool(cull_back), obs.masks, obs.mask_counts, dt,
+                        use_dt, float(weights.silhouette), float(weights.chamfer), float(weights.chamfer_scale),
+                        _chunks(P), out, terms)
+    return (out, terms) if return_terms else out
+
+
+def _moving_sets(proj: ProjectedMesh, obs: FrameObservation, tri_moving):
+    _check(proj, obs)
+    F = proj.triangles.shape[0]
+    flags = np.asarray(tri_moving, dtype=np.bool_)
+    if flags.shape != (F,):
+        raise ValueError(f"tri_moving: expected shape ({F},) (one flag per triangle), got {flags.shape}")
+    moving = np.flatnonzero(flags)
+    held = np.flatnonzero(~flags)
+    return flags, moving, held
+
+
+def _vertices_of(proj: ProjectedMesh, tris: np.ndarray) -> np.ndarray:
+    return np.unique(proj.triangles[tris])
+
+
+def _render_base(proj: ProjectedMesh, obs: FrameObservation, flags, held, weights: EnergyWeights,
+                 cull_back: bool) -> MeshMovingBase:
+    C, H, W = obs.masks.shape
+    use_dt, dt = _dt_args(obs, weights)
+    base = np.zeros((C, H, W), dtype=np.uint8)
+    cont_sat = np.zeros((C, 2, H + 1, W + 1))
+    stats = np.zeros((C, 4))
+    ev, ec, te = _edge_records(proj.triangles)
+    _mesh_static_base(proj.uv, proj.valid, proj.triangles, te, ev, held, _vertices_of(proj, held),
+                      _edges_of(ev, ec, ~flags), bool(cull_back), obs.masks, dt, use_dt, float(weights.chamfer_scale),
+                      base, cont_sat, stats)
+    return MeshMovingBase(flags.copy(), bool(cull_back), base, cont_sat, stats)
+
+
+def mesh_moving_base(proj: ProjectedMesh, obs: FrameObservation, tri_moving,
+                     weights: EnergyWeights = EnergyWeights(), *, cull_back: bool = True) -> MeshMovingBase:
+    """The triangles not flagged in ``tri_moving`` (F,) bool, of particle 0 of ``proj``, rendered
+    once against ``obs``: pass it as ``base`` to every :func:`mesh_image_energy_moving` call whose
+    particles hold those triangles where particle 0 has them (e.g. the layers of one limb's
+    annealing). See :func:`vimocap.vision.mesh_render.triangle_flags` for flags from vertices."""
+    flags, _moving, held = _moving_sets(proj, obs, tri_moving)
+    return _render_base(proj, obs, flags, held, weights, cull_back)
+
+
+def mesh_image_energy_moving(proj: ProjectedMesh, obs: FrameObservation, tri_moving,
+                             weights: EnergyWeights = EnergyWeights(), *, base: MeshMovingBase | None = None,
+                             cull_back: bool = True, return_terms: bool = False):
+    """:func:`mesh_image_energy` for particles that differ only in the ``tri_moving`` (F,) bool
+    triangles' vertices (one limb while the rest of the pose is held): the other triangles are
+    rendered once, from particle 0 (or taken from ``base``, see :func:`mesh_moving_base`), and each
+    particle draws only its moving ones over them (the contour terms swapped near them, as
+    :func:`vimocap.vision.energy.image_energy_moving` does). Equal to :func:`mesh_image_energy`
+    where that premise holds."""
+    flags, moving, held = _moving_sets(proj, obs, tri_moving)
+    if base is None:
+        base = _render_base(proj, obs, flags, held, weights, cull_back)
+    elif (not isinstance(base, MeshMovingBase) or base.base.shape != obs.masks.shape
+          or not np.array_equal(base.tri_moving, flags) or base.cull_back != bool(cull_back)):
+        raise ValueError("base: expected the MeshMovingBase of these moving triangles (tri_moving), cull_back="
+                         f"{bool(cull_back)} and this frame's mask shape {obs.masks.shape}")
+    P, C = proj.valid.shape[:2]
+    out = np.empty(P)
+    terms = np.empty((P, C, 2))
+    use_dt, dt = _dt_args(obs, weights)
+    ev, ec, te = _edge_records(proj.triangles)
+    _mesh_moving_kernel(proj.uv, proj.valid, proj.triangles, te, ev, moving, _vertices_of(proj, moving),
+                        _edges_of(ev, ec, flags), bool(cull_back), obs.masks, obs.mask_counts, dt, use_dt,
+                        float(weights.silhouette), float(weights.chamfer), float(weights.chamfer_scale), base.base,
+                        base.cont_sat, base.stats, _chunks(P), out, terms)
+    return (out, terms) if return_terms else out
+
+
+def mesh_image_energy_reference(proj: ProjectedMesh, obs: FrameObservation, weights: EnergyWeights = EnergyWeights(),
+                                *, cull_back: bool = True) -> np.ndarray:
+    """Plain NumPy reference of :func:`mesh_image_energy` (renders full images first)."""
+    _check(proj, obs)
+    sil = render_mesh_silhouettes_reference(proj, cull_back=cull_back).astype(bool)
+    return _silhouette_energy_reference(sil, obs, weights)
