@@ -94,15 +94,16 @@ class ProjectedMesh:
         P, C, V = uv.shape[:3]
         depth = np.ascontiguousarray(self.depth, dtype=np.float64)
         valid = np.ascontiguousarray(self.valid, dtype=np.bool_)
-        for name, a in (("depth", depth), ("valid", valid)):
-            if a.shape != (P, C, V):
-                raise ValueError(f"{name}: expected shape {(P, C, V)} like uv, got {a.shape}")
+        for name, shape in (("depth", depth.shape), ("valid", valid.shape)):
+            if shape != (P, C, V):
+                raise ValueError(f"{name}: expected shape {(P, C, V)} like uv, got {shape}")
         tri = _check_triangles(self.triangles, V)
         sizes = np.ascontiguousarray(self.sizes, dtype=np.int64)
         if sizes.shape != (C, 2) or np.any(sizes <= 0):
             raise ValueError(f"sizes: expected ({C}, 2) positive image (width, height), got {sizes.tolist()}")
-        for name, a in (("uv", uv), ("depth", depth), ("valid", valid), ("triangles", tri), ("sizes", sizes)):
-            object.__setattr__(self, name, a)
+        arrays: dict[str, np.ndarray] = {"uv": uv, "depth": depth, "valid": valid, "triangles": tri, "sizes": sizes}
+        for name, value in arrays.items():
+            object.__setattr__(self, name, value)
 
 
 def _check_triangles(triangles, n_vertices: int) -> np.ndarray:
