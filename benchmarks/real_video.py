@@ -27,7 +27,7 @@ For each left-out camera (default: all four, in turn), with only the other three
 
 Prints one JSON object (``calibrations.given`` / ``calibrations.refined``: the runs and their
 summary). ``python benchmarks/real_video.py [--left-out cam04] [--calibration both] [--frames 100]
-[--scale 0.125] [--particles 100] [--layers 5]``; the data folder defaults to
+[--scale 0.125] [--particles 100] [--layers 5] [--shape capsules|mesh]``; the data folder defaults to
 ``../shared/data/pose2sim_demo`` beside the repository (or ``$VIMOCAP_SHARED_DATA/pose2sim_demo``).
 """
 
@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from vimocap.body import default_humanoid, joint_positions
+from vimocap.body.humanoid import standing_height
 from vimocap.calibration.refine import refine_camera_rotations
 from vimocap.results.smooth import SmoothConfig, smooth_poses
 from vimocap.tracking import AnnealingConfig, FrameInput, Tracker, TrackerConfig
@@ -52,9 +53,11 @@ from vimocap.tracking.init import (
     correct_left_right_swaps,
     fill_torso,
     fit_capsule_radii,
+    fit_surface_shape,
     fit_pose_to_points,
     initialise_from_keypoints,
     silhouette_iou,
+    surface_silhouette_iou,
     triangulate_keypoints,
 )
 from vimocap.vision.calib_io import read_qualisys_qca
@@ -128,7 +131,12 @@ def prepare(left_out: int, names, cams_cal, sizes, tracks, obs, mapping, model0,
         poses.append(fit_pose_to_points(init.model, mapping, X, used.sum(axis=0) >= 2, fit_scale=False,
                                         scale=1.0, x0=poses[-1], headings=1, restarts=0, rng=rng).pose)
     factors = {}
-    if not args.no_radii:
+    if args.shape == "mesh":
+        # the body surface's shape and height from the tracking cameras' masks (issue #24)
+        model, iou_fit = fit_surface_shape(standing_height(init.model), tcams, np.array(poses),
+                                           [tobs[k] for k in shape_frames])
+        factors = {"surface_iou_fit": iou_fit, "height_m": standing_height(model), "offset_m": model.surface_offset}
+    elif not args.no_radii:
         model, factors, _iou_fit = fit_capsule_radii(model, tcams, np.array(poses), [tobs[k] for k in shape_frames])
     return dict(refinement=refinement, n_swapped=n_swapped, idx=idx, align=align, scores=scores, wcams=wcams, tcams=tcams, tobs=tobs,
                 init=init, model=model, factors=factors, seconds=time.perf_counter() - t_start)
@@ -142,7 +150,7 @@ def run_left_out(left_out: int, names, cams_cal, sizes, tracks, obs, mapping, mo
     C, px = len(names), args.scale
     # 5. tracking
     # as measured before the configuration tree: no pose or twist-motion prior (the bare tracker)
-    cfg = TrackerConfig(mode="video", annealing=AnnealingConfig(particles=args.particles, layers=args.layers),
+    cfg = TrackerConfig(mode="video", shape=args.shape, annealing=AnnealingConfig(particles=args.particles, layers=args.layers),
                         energy=EnergyWeights(silhouette=1.0, chamfer=args.chamfer, keypoints=args.keypoints,
                                              chamfer_scale=10.0, keypoint_tau=args.keypoint_tau),
                         motion=MotionPriorConfig(std_translation=args.std_translation, std_root=args.std_root,
@@ -156,14 +164,15 @@ def run_left_out(left_out: int, names, cams_cal, sizes, tracks, obs, mapping, mo
     res = tracker.track(frames, init.pose, rng=rng)
     # 6. evaluation
     masks = np.stack([o.masks for o in obs.observations])  # (T, C, H, W)
-    iou_out = silhouette_iou(model, [wcams[left_out]], res.poses, masks[:, [left_out]])[:, 0]
-    iou_trk = silhouette_iou(model, tcams, res.poses, masks[:, idx])
+    iou_fn = surface_silhouette_iou if args.shape == "mesh" else silhouette_iou
+    iou_out = iou_fn(model, [wcams[left_out]], res.poses, masks[:, [left_out]])[:, 0]
+    iou_trk = iou_fn(model, tcams, res.poses, masks[:, idx])
     # the same trajectory smoothed offline (vimocap smooth), at the video's frame times
     smoothed = {}
     if args.smooth_window > 0 and res.poses.shape[0] > 2:
         sm = smooth_poses(model, res.poses, np.arange(res.poses.shape[0]) * args.step / (tracks[0].fps or 60.0),
                           SmoothConfig(window_s=args.smooth_window))
-        smoothed = {"iou_left_out_smoothed": _stats(silhouette_iou(model, [wcams[left_out]], sm,
+        smoothed = {"iou_left_out_smoothed": _stats(iou_fn(model, [wcams[left_out]], sm,
                                                                    masks[:, [left_out]])[:, 0]),
                     "smooth_window_s": args.smooth_window}
     jp = joint_positions(model, res.poses)
@@ -182,8 +191,10 @@ def run_left_out(left_out: int, names, cams_cal, sizes, tracks, obs, mapping, mo
         "tracking_cameras": [names[c] for c in idx],
         "alignment": {names[c]: align[c] for c in range(C) if sizes[c] != cams_cal[c].size},
         "alignment_scores_px": {k: round(v, 3) for k, v in scores.items()},
+        "shape": args.shape,
         "subject": {"scale": round(init.scale, 4), "height_m": round(init.height_m, 3),
-                    "radius_factors": {g: round(f, 3) for g, f in factors.items()}},
+                    "radius_factors": {g: round(f, 3) for g, f in factors.items()},
+                    **({"surface_shape": [round(v, 3) for v in model.surface_shape]} if model.surface_shape else {})},
         "frames_with_left_right_swaps_corrected": prep["n_swapped"],
         "init_reprojection_px_median_working": round(float(np.nanmedian(init.reprojection_px)), 3),
         "iou_left_out": _stats(iou_out),
@@ -232,6 +243,9 @@ def main() -> None:
     ap.add_argument("--calibration", choices=("given", "refined", "both"), default="both",
                     help="the cameras as calibrated, or their orientations first refined from every view's keypoints "
                          "(vimocap calibrate refine; the left-out camera's masks are never used); default both")
+    ap.add_argument("--shape", choices=("capsules", "mesh"), default="capsules",
+                    help="the body the tracker draws: capsules (radii fitted) or mesh (the body surface, its shape "
+                         "and height fitted; issue #24)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args()

@@ -15,7 +15,15 @@ seconds; the fps stays the tracker's).
 [--refine-particles 60] [--refine-layers 4] [--keypoints 0] [--twist-motion 0.02] [--offset-rate 0.1]
 [--imu-window S] [--step 2] [--working-width 200]
 [--smooth-window 0.4] [--passes 1] [--out DIR]
-[--body capsules|human] [--person 1] [--garment none|tights|skirt] [--scene room|outdoor] [--cameras 4] [--resume]``
+[--body capsules|human] [--person 1] [--garment none|tights|skirt] [--scene room|outdoor] [--cameras 4] [--resume]
+[--shapes capsules mesh]``
+
+``--shapes`` (issue #24): track each session once per body shape the tracker draws
+(``tracker.shape``; results under ``DIR/<clip>/<shape>/`` when more than one), in one run. With
+``mesh`` on a ``--body human`` session the rendered person is left out of the body shape space
+the subject's surface is fitted in (``shape_space_exclude``), so the tracker cannot pick the
+rendered body's own shape; each row then also gives the tracked silhouette's IoU against the
+detector's masks (``silhouette_iou``, :func:`vimocap.evaluate.image_eval.image_agreement`).
 
 ``--body human`` (issue #20): the session is a rendered MakeHuman person (``docs/synth-human.md``)
 and names only videos, calibration, IMU files and ``[subject] height``; before anything else the
@@ -33,6 +41,7 @@ The peers on the same sessions: ``benchmarks/peers.py --from DIR``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -40,6 +49,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from vimocap.body.mesh import PERSON_NAMES
+from vimocap.evaluate.image_eval import image_agreement
 from vimocap.evaluate.mesh_eval import LIMB_JOINTS, score_result_against_mesh
 from vimocap.evaluate.result_eval import evaluate_result
 from vimocap.pipeline import PipelineConfig, process_session
@@ -121,6 +132,40 @@ def prepare_session(clip, sdir, args) -> dict:
     return info
 
 
+def _track_and_score(sdir, out_dir, track, args, info) -> dict:
+    """Track the session in every mode with ``track`` into ``out_dir`` and score the results."""
+    s = process_session(sdir, out_dir, PipelineConfig(modes=tuple(args.modes), track=track,
+                                                      resync=args.body == "human" and not info.get("resumed")))
+    keys = ("frames", "fps", "init_seconds", "mpjpe_mm", "pa_mpjpe_mm", "mpjpe_mm_max", "frames_over_100mm",
+            "validation_deg_mean", "validation_deg_median", "timings")
+    row: dict = {}
+    for mode, r in s["results"].items():
+        row[mode] = {k: r.get(k) for k in keys}
+        if args.body == "human":
+            row[mode]["validation_per_sensor_deg_mean"] = {k: v["mean"] for k, v in
+                                                           (r.get("validation_per_sensor") or {}).items()}
+            row[mode]["mesh"] = score_result_against_mesh(out_dir / f"result-{mode}")
+            row[mode]["mesh_limbs"] = score_result_against_mesh(out_dir / f"result-{mode}", subset=LIMB_JOINTS)
+            agree = image_agreement(out_dir / f"result-{mode}")
+            row[mode]["silhouette_iou"] = None if agree is None else agree["silhouette_iou"]["mean"]
+    if args.smooth_window > 0:
+        for mode in list(s["results"]):
+            out = smooth_result_folder(out_dir / f"result-{mode}", out_dir / f"result-{mode}-smoothed",
+                                       SmoothConfig(window_s=args.smooth_window), overwrite=True)
+            ev = evaluate_result(out.folder)
+            row[f"{mode}_smoothed"] = {k: ev.get(k) for k in keys}
+            if args.body == "human":
+                row[f"{mode}_smoothed"]["mesh"] = score_result_against_mesh(out.folder)
+    for suffix in ("", "_smoothed"):
+        if f"hybrid{suffix}" in row and f"video{suffix}" in row:
+            h, v = row[f"hybrid{suffix}"], row[f"video{suffix}"]
+            row[f"video_over_hybrid{suffix}"] = {"mpjpe": v["mpjpe_mm"] / h["mpjpe_mm"],
+                                                 "validation": v["validation_deg_mean"] / h["validation_deg_mean"]}
+            if "mesh" in h and "mesh" in v:
+                row[f"video_over_hybrid{suffix}"]["mpjpe_mesh"] = v["mesh"]["mpjpe_mm"] / h["mesh"]["mpjpe_mm"]
+    return row
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--clips", nargs="*", help="clip names or DeepMimic files (default: every real clip)")
@@ -161,6 +206,8 @@ def main() -> None:
     ap.add_argument("--cameras", type=int, default=4)
     ap.add_argument("--resume", action="store_true",
                     help="keep a session already under --out (and its detection, sync, calibration, RESULTs)")
+    ap.add_argument("--shapes", nargs="+", choices=("capsules", "mesh"), default=["capsules"],
+                    help="body shapes the tracker draws, each tracked in the same run (default capsules)")
     ap.add_argument("--out", default=None, help="keep the sessions and results here (default: a temporary folder)")
     args = ap.parse_args()
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="vimocap-bench-tracking-"))
@@ -178,6 +225,7 @@ def main() -> None:
     report = {
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load_avg_start": os.getloadavg()},
         "body": args.body,
+        "shapes": args.shapes,
         "person": args.person,
         "garment": args.garment,
         "scene": args.scene,
@@ -202,34 +250,23 @@ def main() -> None:
         sdir = root / name / "session"
         sdir.parent.mkdir(parents=True, exist_ok=True)
         info = prepare_session(clip, sdir, args)
-        s = process_session(sdir, root / name, PipelineConfig(modes=tuple(args.modes), track=track,
-                                                              resync=args.body == "human" and not info.get("resumed")))
-        keys = ("frames", "fps", "init_seconds", "mpjpe_mm", "pa_mpjpe_mm", "mpjpe_mm_max", "frames_over_100mm",
-                "validation_deg_mean", "validation_deg_median", "timings")
-        row = {}
-        row["session"] = info
-        for mode, r in s["results"].items():
-            row[mode] = {k: r.get(k) for k in keys}
-            if args.body == "human":
-                row[mode]["validation_per_sensor_deg_mean"] = {k: v["mean"] for k, v in
-                                                               (r.get("validation_per_sensor") or {}).items()}
-                row[mode]["mesh"] = score_result_against_mesh(root / name / f"result-{mode}")
-                row[mode]["mesh_limbs"] = score_result_against_mesh(root / name / f"result-{mode}", subset=LIMB_JOINTS)
-        if args.smooth_window > 0:
-            for mode in list(s["results"]):
-                out = smooth_result_folder(root / name / f"result-{mode}", root / name / f"result-{mode}-smoothed",
-                                           SmoothConfig(window_s=args.smooth_window), overwrite=True)
-                ev = evaluate_result(out.folder)
-                row[f"{mode}_smoothed"] = {k: ev.get(k) for k in keys}
-                if args.body == "human":
-                    row[f"{mode}_smoothed"]["mesh"] = score_result_against_mesh(out.folder)
-        for suffix in ("", "_smoothed"):
-            if f"hybrid{suffix}" in row and f"video{suffix}" in row:
-                h, v = row[f"hybrid{suffix}"], row[f"video{suffix}"]
-                row[f"video_over_hybrid{suffix}"] = {"mpjpe": v["mpjpe_mm"] / h["mpjpe_mm"],
-                                                     "validation": v["validation_deg_mean"] / h["validation_deg_mean"]}
-                if "mesh" in h and "mesh" in v:
-                    row[f"video_over_hybrid{suffix}"]["mpjpe_mesh"] = v["mesh"]["mpjpe_mm"] / h["mesh"]["mpjpe_mm"]
+        row = {"session": info}
+        for shape in args.shapes:
+            out_dir = root / name if len(args.shapes) == 1 else root / name / shape
+            exclude = (PERSON_NAMES[args.person],) if shape == "mesh" and args.body == "human" else ()
+            cfg = dataclasses.replace(track, tracker=dataclasses.replace(track.tracker, shape=shape),
+                                      shape_space_exclude=exclude)
+            srow = _track_and_score(sdir, out_dir, cfg, args, info)
+            if len(args.shapes) == 1:
+                row.update(srow)
+            else:
+                row[shape] = srow
+        if len(args.shapes) > 1 and "capsules" in args.shapes and "mesh" in args.shapes:
+            for mode in args.modes:
+                c, m = row["capsules"].get(mode), row["mesh"].get(mode)
+                if c and m and c.get("mesh") and m.get("mesh"):
+                    row[f"mesh_over_capsules_{mode}"] = {"mpjpe_mesh": m["mesh"]["mpjpe_mm"] / c["mesh"]["mpjpe_mm"],
+                                                         "seconds_per_frame": c["fps"] / m["fps"]}
         report["clips"][name] = row
         print(json.dumps({name: row}), flush=True)
     report["machine"]["load_avg_end"] = os.getloadavg()

@@ -178,3 +178,51 @@ def test_default_humanoid_gets_the_mean_surface_at_its_height():
     # the surface's height is within a few centimetres of the model's standing height (the
     # capsules' top and bottom are not the skin's)
     assert abs(h - standing_height(m)) < 0.08
+
+
+def _ring_cameras(n=4, width=200, height=112):
+    from vimocap.vision.camera import Camera, intrinsic_matrix
+    return [Camera.look_at(f"c{i}", width, height, intrinsic_matrix(160, 160, width / 2, height / 2),
+                           [4 * np.cos(a), 4 * np.sin(a), 1.2], [0, 0, 0.9])
+            for i, a in enumerate(np.linspace(0, 2 * np.pi, n, endpoint=False) + 0.3)]
+
+
+@pytest.mark.parametrize("coeffs, height", [([-1.0, 0.5, 0.5], 1.60), ([1.0, -0.75, 0.25], 1.82)])
+def test_fit_surface_shape_recovers_a_known_shape(coeffs, height):
+    """The subject fit from masks alone (the poses known): a shape of the space rendered into four
+    cameras at the working resolution is found again from the mean shape at a height 5-10 cm off:
+    silhouette IoU >= 0.98, the height within 1.5 cm, the zero-pose surface within 1.5 cm RMS."""
+    from vimocap.tracking.init import fit_surface_shape, surface_silhouette_iou
+    from vimocap.vision.energy import FrameObservation
+    from vimocap.vision.mesh_render import project_mesh, render_mesh_silhouettes
+
+    truth = surface_model(SPACE, coeffs, height)
+    cams = _ring_cameras()
+    rng = np.random.default_rng(0)
+    X = np.zeros((4, truth.n_dofs))
+    X[:, 2] = 0.92
+    X[:, 6:] = rng.normal(0.0, 0.3, (4, truth.n_dofs - 6))
+    X[:, 3] = rng.uniform(-3, 3, 4)
+    s = body_surface(truth, SPACE)
+    masks = render_mesh_silhouettes(project_mesh(pose_surface(s, forward_kinematics(truth, X)), s.triangles, cams))
+    assert surface_silhouette_iou(truth, cams, X, masks, SPACE).min() == 1.0
+    start = 1.70
+    fit, iou = fit_surface_shape(start, cams, X, [FrameObservation(m) for m in masks], space=SPACE)
+    before = float(surface_silhouette_iou(surface_model(SPACE, None, start), cams, X, masks, SPACE).mean())
+    assert iou >= 0.98 and iou > before
+    assert abs(standing_height(fit) - height) < 0.015
+    z = [pose_surface(body_surface(m, SPACE), forward_kinematics(m, m.zero_pose()[None]))[0] for m in (fit, truth)]
+    assert np.sqrt(np.mean(np.sum((z[0] - z[1]) ** 2, axis=1))) < 0.015
+
+
+def test_surface_offset_pushes_the_skin_out():
+    m = surface_model(SPACE, [0.3], 1.7)
+    thick = surface_model(SPACE, [0.3], 1.7, offset_m=0.03)
+    assert thick.surface_offset == 0.03 and standing_height(thick) == standing_height(m)
+    a = pose_surface(body_surface(m, SPACE), forward_kinematics(m, m.zero_pose()[None]))[0]
+    b = pose_surface(body_surface(thick, SPACE), forward_kinematics(m, m.zero_pose()[None]))[0]
+    d = np.linalg.norm(b - a, axis=1)
+    assert np.allclose(d, 0.03, atol=1e-9)
+    assert model_from_toml(model_to_toml(thick)).surface_offset == 0.03
+    with pytest.raises(ValueError, match="surface_offset"):
+        type(m)(m.name, m.segments, m.sites, surface_offset=0.5)

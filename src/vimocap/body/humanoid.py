@@ -273,7 +273,7 @@ def scale_model(model: BodyModel, factor: float, name: str | None = None) -> Bod
                       j.translation_lower * f, j.translation_upper * f)
         segs.append(Segment(s.name, s.parent, j, s.offset * f, s.rest_R_WB, tuple(c.scaled(f) for c in s.capsules)))
     sites = tuple(Site(st.name, st.segment, st.position * f) for st in model.sites)
-    return BodyModel(model.name if name is None else name, tuple(segs), sites, model.surface_shape)
+    return BodyModel(model.name if name is None else name, tuple(segs), sites, model.surface_shape, model.surface_offset)
 
 
 def scale_to_height(model: BodyModel, height_m: float) -> BodyModel:

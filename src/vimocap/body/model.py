@@ -272,8 +272,10 @@ class BodyModel:
     """A kinematic tree of segments; see the module docstring for the conventions.
 
     Configuration: ``name``, ``segments`` (root first, parents before children), ``sites``,
-    ``surface_shape``: the coefficients of the subject's surface in the body shape space
-    (:mod:`vimocap.body.surface`), or None (the mean shape where a surface is asked for).
+    ``surface_shape``: the subject's surface as weights of the bundled body shapes
+    (:mod:`vimocap.body.surface`), or None (the mean shape where a surface is asked for);
+    ``surface_offset``: metres the surface is pushed out along its normals (loose clothing).
+
 
     Derived attributes (read-only):
 
@@ -294,6 +296,7 @@ class BodyModel:
     segments: tuple[Segment, ...]
     sites: tuple[Site, ...] = ()
     surface_shape: tuple[float, ...] | None = None
+    surface_offset: float = 0.0
 
     n_segments: int = field(init=False, repr=False)
     n_dofs: int = field(init=False, repr=False)
@@ -340,6 +343,10 @@ class BodyModel:
             if not all(np.isfinite(shape)):
                 raise ValueError(f"surface_shape: expected finite numbers, got {list(shape)}")
             set_(self, "surface_shape", shape)
+        off = self.surface_offset
+        if isinstance(off, bool) or not isinstance(off, (int, float, np.floating)) or not -0.05 <= float(off) <= 0.2:
+            raise ValueError(f"surface_offset: expected metres in [-0.05, 0.2], got {off!r}")
+        set_(self, "surface_offset", float(off))
         if segs[0].parent is not None:
             raise ValueError(f"segments[0] ({segs[0].name!r}): the first segment must be the root (parent None)")
         index: dict[str, int] = {}

@@ -6,7 +6,8 @@ Layout (units in the key names; all vectors in ``W`` at the zero pose unless sai
     version = 1
     name = "deepmimic_humanoid"
 
-    surface_shape = [0.4, -1.1, 0.2]  # optional: the body surface's shape (vimocap.body.surface)
+    surface_shape = [0.2, 0.1, 0.3, 0.1, 0.2, 0.1]  # optional: the body surface's shape (vimocap.body.surface)
+    surface_offset_m = 0.02           # optional: the surface pushed out along its normals
 
     [[segments]]                      # root first, parents before children
     name = "pelvis"                   # the root has no 'parent' key
@@ -89,6 +90,8 @@ def model_to_dict(model: BodyModel) -> dict:
     out = {"format": FORMAT, "version": VERSION, "name": model.name, "segments": segs, "sites": sites}
     if model.surface_shape is not None:
         out["surface_shape"] = list(model.surface_shape)
+    if model.surface_offset != 0.0:
+        out["surface_offset_m"] = model.surface_offset
     return out
 
 
@@ -120,7 +123,9 @@ def model_to_toml(model: BodyModel) -> str:
              "# in the segment frame.",
              f"format = {_fmt(d['format'])}", f"version = {d['version']}", f"name = {_fmt(d['name'])}"]
     if "surface_shape" in d:
-        lines.append(f"surface_shape = {_fmt(d['surface_shape'])}   # body surface shape coefficients (vimocap.body.surface)")
+        lines.append(f"surface_shape = {_fmt(d['surface_shape'])}   # body surface: person weights (vimocap.body.surface)")
+    if "surface_offset_m" in d:
+        lines.append(f"surface_offset_m = {_fmt(d['surface_offset_m'])}")
     lines.append("")
     for sd in d["segments"]:
         lines.append("[[segments]]")
@@ -186,7 +191,7 @@ def model_from_dict(d: dict, source: str = "<dict>") -> BodyModel:
 
 
 def _model_from_dict(d: dict) -> BodyModel:
-    _check_keys(d, {"format", "version", "name", "segments", "sites", "surface_shape"}, "model")
+    _check_keys(d, {"format", "version", "name", "segments", "sites", "surface_shape", "surface_offset_m"}, "model")
     if d.get("format") != FORMAT:
         raise ValueError(f"format: expected {FORMAT!r}, got {d.get('format')!r}")
     if d.get("version") != VERSION:
@@ -247,7 +252,11 @@ def _model_from_dict(d: dict) -> BodyModel:
     if shape is not None and (not isinstance(shape, list) or not all(
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in shape)):
         raise ValueError(f"surface_shape: expected an array of numbers, got {shape!r}")
-    return BodyModel(name, tuple(segments), tuple(sites), surface_shape=None if shape is None else tuple(shape))
+    off = d.get("surface_offset_m", 0.0)
+    if isinstance(off, bool) or not isinstance(off, (int, float)):
+        raise ValueError(f"surface_offset_m: expected metres, got {off!r}")
+    return BodyModel(name, tuple(segments), tuple(sites), surface_shape=None if shape is None else tuple(shape),
+                     surface_offset=float(off))
 
 
 def model_from_toml(text: str, source: str = "<toml>") -> BodyModel:

@@ -30,6 +30,7 @@ Triangles are counter-clockwise seen from outside (outward normals).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 from dataclasses import dataclass
@@ -40,6 +41,7 @@ from numba import njit, prange
 
 from vimocap._validate import check_number
 from vimocap.body.fk import forward_kinematics
+from vimocap.body.mesh import vertex_normals
 from vimocap.body.humanoid import default_humanoid, scale_to_height, standing_height
 from vimocap.body.model import BodyModel, Capsule, Segment, Site
 
@@ -175,7 +177,7 @@ def load_shape_space(exclude=(), n_components: int = N_COMPONENTS) -> ShapeSpace
     V = d["vertices"].astype(np.float64)
     J = d["joints"].astype(np.float64)
     X = np.concatenate([V.reshape(len(persons), -1), J.reshape(len(persons), -1)], axis=1)[keep]
-    U, s, _ = np.linalg.svd(X - X.mean(axis=0), full_matrices=False)
+    U, _, _ = np.linalg.svd(X - X.mean(axis=0), full_matrices=False)
     # X - mean = U diag(s) Vt: one standard deviation (s / sqrt(m)) along component k is the
     # combination U[:, k] / sqrt(m) of the spanning persons
     m = len(keep)
@@ -197,10 +199,12 @@ def _check_space(space: ShapeSpace, model: BodyModel) -> None:
 
 
 def surface_model(space: ShapeSpace, coefficients=None, height_m: float | None = None,
-                  template: BodyModel | None = None) -> BodyModel:
-    """The skeleton of the shape of ``coefficients`` (n,) of ``space`` (see :func:`_shape_model`)."""
+                  template: BodyModel | None = None, offset_m: float = 0.0) -> BodyModel:
+    """The skeleton of the shape of ``coefficients`` (n,) of ``space`` (see :func:`_shape_model`),
+    its surface pushed out by ``offset_m`` metres along the normals (``surface_offset``)."""
     _check_space(space, default_humanoid() if template is None else template)
-    return _shape_model(space, space.person_weights(coefficients), height_m, template)
+    m = _shape_model(space, space.person_weights(coefficients), height_m, template)
+    return m if offset_m == 0.0 else dataclasses.replace(m, surface_offset=offset_m)
 
 
 def _shape_model(space: ShapeSpace, person_weights, height_m: float | None = None,
@@ -228,8 +232,8 @@ def _shape_model(space: ShapeSpace, person_weights, height_m: float | None = Non
         offset = here - par if s.parent is not None else np.zeros(3)
         # capsule ends along the segment scale with its mean length to its children
         kids = [j for j, t in enumerate(template.segments) if t.parent == s.name]
-        ratio = float(np.mean([np.linalg.norm(pos[seg_joint[template.segments[j].name]] - here)
-                               / max(np.linalg.norm(zc[j] - zc[k]), 1e-9) for j in kids])) if kids else 1.0
+        ratio = float(np.mean([float(np.linalg.norm(pos[seg_joint[template.segments[j].name]] - here))
+                               / max(float(np.linalg.norm(zc[j] - zc[k])), 1e-9) for j in kids])) if kids else 1.0
         caps = tuple(Capsule(c_.p0 * ratio, c_.p1 * ratio, c_.radius) for c_ in s.capsules)
         segs.append(Segment(s.name, s.parent, s.joint, offset, s.rest_R_WB, caps))
     sites = []
@@ -244,13 +248,16 @@ def _shape_model(space: ShapeSpace, person_weights, height_m: float | None = Non
 def body_surface(model: BodyModel, space: ShapeSpace | None = None) -> BodySurface:
     """The mesh of ``model``'s ``surface_shape`` (the mean where it has none) bound to its segments:
     the shape scaled to the model's standing height, each vertex expressed in its segments' zero-pose
-    frames (the model's own joint centres). Exact for a model made by :func:`surface_model`; for
+    frames (the model's own joint centres), pushed out along the zero-pose vertex normals by the
+    model's ``surface_offset``. Exact for a model made by :func:`surface_model`; for
     another skeleton of the humanoid's topology the mesh stretches near the joints that differ."""
     space = load_shape_space() if space is None else space
     _check_space(space, model)
     w = space.mean_weights if model.surface_shape is None else model.surface_shape
     Vz, _ = space.shape_of(w)
     Vz = Vz * (standing_height(model) / standing_height(_shape_model(space, w)))
+    if model.surface_offset != 0.0:
+        Vz = Vz + model.surface_offset * vertex_normals(Vz, space.triangles)
     R0, p0 = forward_kinematics(model, model.zero_pose())
     seg = space.segments
     local = np.einsum("vkji,vkj->vki", R0[seg], Vz[:, None, :] - p0[seg])

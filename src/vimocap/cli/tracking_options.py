@@ -17,6 +17,7 @@ import tomllib
 import typing
 from pathlib import Path
 
+from vimocap.body.surface import SHAPES
 from vimocap.stages.track import INIT_METHODS, SUBJECT_METHODS, TrackConfig, config_from_table
 from vimocap.tracking.config import MODES
 
@@ -24,6 +25,7 @@ __all__ = ["OPTIONS", "add_tracking_options", "tracking_config", "read_config_fi
 
 #: (flag, path in the tree, extra argparse arguments): the options of every tracking command
 OPTIONS: tuple[tuple[str, str, dict], ...] = (
+    ("--shape", "tracker.shape", {"choices": SHAPES}),
     ("--particles", "tracker.annealing.particles", {}),
     ("--layers", "tracker.annealing.layers", {}),
     ("--refine-particles", "tracker.refine.particles", {}),

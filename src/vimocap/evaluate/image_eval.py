@@ -1,8 +1,10 @@
 """How well a tracked RESULT agrees with the session's images: the measure left on a real recording
 without ground truth or validation sensors.
 
-- Silhouette IoU per camera and frame: the tracked model's silhouette
-  (:func:`vimocap.vision.render.render_silhouettes`) against the camera's person mask, both at the
+- Silhouette IoU per camera and frame: the tracked model's silhouette in the shape it was tracked
+  with (``tracker.shape`` of the result's configuration: its capsules,
+  :func:`vimocap.vision.render.render_silhouettes`, or its body surface,
+  :func:`vimocap.vision.mesh_render.render_mesh_silhouettes`) against the camera's person mask, both at the
   result's working resolution (``|M and O| / |M or O|``; 1 = identical).
 - Keypoint error per camera: the distance of each detected 2D keypoint (confidence at least the
   inputs' ``keypoint_min_confidence``) to the tracked model's matching point projected into the
@@ -46,6 +48,9 @@ def image_agreement(result, session=None) -> dict | None:
     series (the mean over cameras of each frame; NaN-free frames only)."""
     from vimocap.session.io import load_session
     from vimocap.session.inputs import InputConfig, load_inputs
+    from vimocap.body.fk import forward_kinematics
+    from vimocap.body.surface import body_surface, pose_surface
+    from vimocap.vision.mesh_render import project_mesh, render_mesh_silhouettes
     from vimocap.vision.render import project_capsules, render_silhouettes
 
     if not isinstance(result, TrackingResult):
@@ -72,6 +77,14 @@ def image_agreement(result, session=None) -> dict | None:
         log.info("%s: %d of %d frames are not on the session's timeline: not measured", result.folder,
                  int((~on).sum()), len(times))
     model = result.model
+    surface = body_surface(model) if result.config.get("tracker", {}).get("shape") == "mesh" else None
+
+    def silhouettes(x):  # (C, H, W) bool
+        if surface is None:
+            return render_silhouettes(project_capsules(model, inputs.cameras, x[None]))[0] > 0
+        verts = pose_surface(surface, forward_kinematics(model, x[None]))
+        return render_mesh_silhouettes(project_mesh(verts, surface.triangles, inputs.cameras))[0] > 0
+
     names = list(session.camera_names)
     C, T = len(names), len(times)
     iou = np.full((T, C), np.nan)
@@ -90,7 +103,7 @@ def image_agreement(result, session=None) -> dict | None:
         obs = next(iter(inputs.observations(frame, frame + 1)))  # mask files: read only the frames wanted
         for i in wanted[frame]:
             x = result.poses[i]
-            sil = render_silhouettes(project_capsules(model, inputs.cameras, x[None]))[0] > 0  # (C, H, W)
+            sil = silhouettes(x)
             m = obs.masks > 0
             union = (sil | m).sum(axis=(1, 2))
             iou[i] = np.where(union > 0, (sil & m).sum(axis=(1, 2)) / np.maximum(union, 1), np.nan)

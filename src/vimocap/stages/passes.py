@@ -200,7 +200,8 @@ def prepare_tracking(session_folder, config: TrackConfig, *, progress: bool = Fa
         else:
             try:
                 # its own random stream: the tracking's is the same with or without it
-                fit = fit_subject(inputs, rng=np.random.default_rng([config.seed, 1]))
+                fit = fit_subject(inputs, shape=config.tracker.shape, rng=np.random.default_rng([config.seed, 1]),
+                                  shape_space_exclude=config.shape_space_exclude)
             except ValueError as exc:
                 if config.subject != "auto":
                     raise

@@ -50,6 +50,9 @@ class TrackConfig:
                                       "[subject] height), keypoints (size, trunk and capsule radii fitted to the "
                                       "first frames) or auto (keypoints where the session names no model file and "
                                       "every camera has keypoints)")
+    shape_space_exclude: tuple[str, ...] = documented((), "persons of the body shape space left out of the subject's "
+                                                          "surface fit (shape mesh; e.g. a benchmark's rendered "
+                                                          "person, so that its own shape is not on offer)")
     seed: int = documented(0, "random seed")
     checkpoint_every: int = documented(25, "frames between checkpoints (0: none)")
     passes: int = documented(1, "1: forward in time (the paper's filter); 2: offline, also backward from a search "
@@ -64,6 +67,10 @@ class TrackConfig:
         if isinstance(self.passes, bool) or self.passes not in (1, 2):
             raise ValueError(f"passes: expected 1 (forward) or 2 (forward and backward), got {self.passes!r}")
         check_choice(self.subject, "subject", SUBJECT_METHODS)
+        ex = tuple(self.shape_space_exclude)
+        if not all(isinstance(n, str) for n in ex):
+            raise ValueError(f"shape_space_exclude: expected person names, got {self.shape_space_exclude!r}")
+        object.__setattr__(self, "shape_space_exclude", ex)
 
     @property
     def mode(self) -> str:

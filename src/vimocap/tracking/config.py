@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from vimocap._validate import check_bool, check_choice, check_int, check_number
+from vimocap.body.surface import SHAPES
 from vimocap.tracking.annealing import AnnealingConfig
 from vimocap.vision.energy import EnergyWeights
 
@@ -168,6 +169,8 @@ class TrackerConfig:
     """Per-frame tracking (:class:`vimocap.tracking.tracker.Tracker`); each branch documents its fields."""
 
     mode: str = documented("hybrid", "hybrid (IMUs + video, the paper), video (every DoF sampled) or imu")
+    shape: str = documented("capsules", "the body surface the image energy draws: capsules, or mesh (the skinned "
+                                        "MakeHuman surface of the model's surface_shape, vimocap.body.surface)")
     annealing: AnnealingConfig = documented(doc="the annealing budget per frame", factory=AnnealingConfig)
     energy: EnergyWeights = documented(doc="the image energy terms' weights", factory=EnergyWeights)
     motion: MotionPriorConfig = documented(doc="the motion model", factory=MotionPriorConfig)
@@ -183,6 +186,7 @@ class TrackerConfig:
 
     def __post_init__(self) -> None:
         check_choice(self.mode, "mode", MODES)
+        check_choice(self.shape, "shape", SHAPES)
         check_choice(self.estimate, "estimate", ("mean", "best"))
         for name, cls in (("annealing", AnnealingConfig), ("energy", EnergyWeights), ("motion", MotionPriorConfig),
                           ("pose_prior", PosePriorConfig), ("twist_motion", TwistMotionConfig),

@@ -23,7 +23,10 @@ import numpy as np
 
 from vimocap.tracking.twist_moves import twist_from_quaternions, twist_steps, wrap_angle
 from vimocap.vision.camera import project_to_cameras
-from vimocap.vision.energy import FrameObservation, MovingBase, image_energy, image_energy_moving, keypoint_energy
+from vimocap.body.surface import body_surface, pose_surface
+from vimocap.vision.energy import FrameObservation, image_energy, image_energy_moving, keypoint_energy, moving_base
+from vimocap.vision.mesh_energy import mesh_image_energy, mesh_image_energy_moving, mesh_moving_base
+from vimocap.vision.mesh_render import project_mesh, triangle_flags
 from vimocap.vision.render import project_capsules
 
 __all__ = ["EnergyContext", "EnergyTerm", "ImageTerm", "KeypointTerm", "PosePriorTerm", "MotionPriorTerm",
@@ -33,15 +36,16 @@ __all__ = ["EnergyContext", "EnergyTerm", "ImageTerm", "KeypointTerm", "PosePrio
 @dataclass
 class EnergyContext:
     """One energy call: ``poses`` (P, D); ``obs`` the frame's observation; ``fk`` their forward
-    kinematics ((P, S, 3, 3), (P, S, 3)); ``moving`` (K,) capsule flags and ``base`` the held
-    capsules' render where the poses differ only in those capsules (a limb's refinement)."""
+    kinematics ((P, S, 3, 3), (P, S, 3)); ``moving`` (S,) segment flags and ``base`` the render
+    of the rest of the body where the poses differ only in those segments (a limb's refinement;
+    :meth:`ImageTerm.moving_base`)."""
 
     tracker: Any
     obs: FrameObservation | None  # None only for a term that reads no images (Tracker.term_energy)
     poses: np.ndarray
     fk: tuple
     moving: np.ndarray | None = None
-    base: MovingBase | None = None
+    base: Any = None  # the image term's MovingBase or MeshMovingBase
     _quats: np.ndarray | None = field(default=None, repr=False)
 
     @property
@@ -83,7 +87,10 @@ class EnergyTerm:
 
 class ImageTerm(EnergyTerm):
     """Silhouette and chamfer against the frame's masks and edges (their weights inside the
-    kernel, ``TrackerConfig.energy``; :func:`vimocap.vision.energy.image_energy`)."""
+    kernel, ``TrackerConfig.energy``) of the body drawn as ``TrackerConfig.shape``: its capsules
+    (:func:`vimocap.vision.energy.image_energy`) or its skinned surface
+    (:func:`vimocap.vision.mesh_energy.mesh_image_energy`, the mesh of the model's
+    ``surface_shape``, :func:`vimocap.body.surface.body_surface`)."""
 
     name = "image"
     config_attr = "energy"
@@ -91,15 +98,43 @@ class ImageTerm(EnergyTerm):
     def __init__(self, tracker, config) -> None:
         super().__init__(tracker, config)
         self.weight = 1.0
+        model = tracker.model
+        self.shape = tracker.config.shape
+        self.surface = body_surface(model) if self.shape == "mesh" else None
+        self._cap_seg = model.capsule_arrays()[0] if self.shape == "capsules" else None
+
+    def _flags(self, moving: np.ndarray) -> np.ndarray:
+        """The drawn primitives (capsules or triangles) that the (S,) moving segments move."""
+        if self.surface is None:
+            return moving[self._cap_seg]
+        return triangle_flags(self.surface.vertex_flags(moving), self.surface.triangles)
+
+    def _project(self, ctx: EnergyContext):
+        t = ctx.tracker
+        if self.surface is None:
+            return project_capsules(t.model, t.cameras, fk=ctx.fk)
+        return project_mesh(pose_surface(self.surface, ctx.fk), self.surface.triangles, t.cameras)
+
+    def moving_base(self, ctx: EnergyContext, moving: np.ndarray):
+        """The body of ``ctx.poses[0]`` outside the (S,) ``moving`` segments, drawn once against
+        ``ctx.obs`` (the ``base`` of the calls whose poses differ only in those segments)."""
+        assert ctx.obs is not None
+        proj = self._project(ctx)
+        if self.surface is None:
+            return moving_base(proj, ctx.obs, self._flags(moving), self.config)
+        return mesh_moving_base(proj, ctx.obs, self._flags(moving), self.config)
 
     def __call__(self, ctx: EnergyContext) -> np.ndarray:
-        t = ctx.tracker
         if ctx.obs is None:
             raise ValueError("the image term needs the frame's observation")
-        proj = project_capsules(t.model, t.cameras, fk=ctx.fk)
+        proj = self._project(ctx)
+        if self.surface is None:
+            if ctx.moving is None:
+                return image_energy(proj, ctx.obs, self.config)
+            return image_energy_moving(proj, ctx.obs, self._flags(ctx.moving), self.config, base=ctx.base)
         if ctx.moving is None:
-            return image_energy(proj, ctx.obs, self.config)
-        return image_energy_moving(proj, ctx.obs, ctx.moving, self.config, base=ctx.base)
+            return mesh_image_energy(proj, ctx.obs, self.config)
+        return mesh_image_energy_moving(proj, ctx.obs, self._flags(ctx.moving), self.config, base=ctx.base)
 
 
 class KeypointTerm(EnergyTerm):

@@ -37,13 +37,15 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from vimocap._validate import as_rng
-from vimocap.body.fk import joint_positions
+from vimocap.body.fk import forward_kinematics, joint_positions
 from vimocap.body.humanoid import scale_model, standing_height
 from vimocap.body.model import BodyModel, Capsule
+from vimocap.body.surface import ShapeSpace, body_surface, load_shape_space, pose_surface, surface_model
 from vimocap.vision.camera import Camera, triangulate
 from vimocap.vision.energy import FrameObservation
 from vimocap.vision.keypoint_swaps import correct_left_right_swaps, left_right_permutation
 from vimocap.vision.keypoints import KeypointMapping
+from vimocap.vision.mesh_render import project_mesh, render_mesh_silhouettes
 from vimocap.vision.render import project_capsules, render_silhouettes
 
 log = logging.getLogger(__name__)
@@ -62,6 +64,8 @@ __all__ = [
     "scale_capsule_radii",
     "silhouette_iou",
     "fit_capsule_radii",
+    "surface_silhouette_iou",
+    "fit_surface_shape",
 ]
 
 
@@ -353,7 +357,7 @@ def fill_torso(model: BodyModel) -> BodyModel:
     segs = list(model.segments)
     segs[k_p] = dataclasses.replace(segs[k_p], capsules=pelvis)
     segs[k_c] = dataclasses.replace(segs[k_c], capsules=chest + (bar,))
-    return BodyModel(model.name, tuple(segs), model.sites)
+    return BodyModel(model.name, tuple(segs), model.sites, model.surface_shape, model.surface_offset)
 
 
 def scale_capsule_radii(model: BodyModel, factors: Mapping[str, float],
@@ -373,7 +377,7 @@ def scale_capsule_radii(model: BodyModel, factors: Mapping[str, float],
         f = seg_factor.get(s.name, 1.0)
         caps = tuple(Capsule(c.p0, c.p1, c.radius * f) for c in s.capsules)
         segs.append(dataclasses.replace(s, capsules=caps) if f != 1.0 else s)
-    return BodyModel(model.name, tuple(segs), model.sites)
+    return BodyModel(model.name, tuple(segs), model.sites, model.surface_shape, model.surface_offset)
 
 
 def silhouette_iou(model: BodyModel, cameras: Sequence[Camera], poses, masks) -> np.ndarray:
@@ -424,3 +428,69 @@ def fit_capsule_radii(model: BodyModel, cameras: Sequence[Camera], poses, observ
             break
     log.info("capsule radii factors %s: mean IoU %.3f", {g: round(f, 3) for g, f in factors.items()}, best)
     return scale_capsule_radii(model, factors, groups), factors, best
+
+
+def surface_silhouette_iou(model: BodyModel, cameras: Sequence[Camera], poses, masks,
+                           space: ShapeSpace | None = None) -> np.ndarray:
+    """(P, C) silhouette IoU of the model's body surface (:func:`vimocap.body.surface.body_surface`)
+    for poses (P, D) against masks (P, C, H, W)."""
+    poses = np.atleast_2d(np.asarray(poses, dtype=np.float64))
+    m = np.asarray(masks).astype(bool)
+    if m.shape[:2] != (poses.shape[0], len(cameras)):
+        raise ValueError(f"masks: expected ({poses.shape[0]}, {len(cameras)}, H, W), got {m.shape}")
+    surf = body_surface(model, space)
+    verts = pose_surface(surf, forward_kinematics(model, poses))
+    sil = render_mesh_silhouettes(project_mesh(verts, surf.triangles, cameras)).astype(bool)
+    inter = (sil & m).sum(axis=(2, 3))
+    union = (sil | m).sum(axis=(2, 3))
+    return np.where(union > 0, inter / np.maximum(union, 1), 1.0)
+
+
+def fit_surface_shape(height_m: float, cameras: Sequence[Camera], poses, observations: Sequence[FrameObservation], *,
+                      space: ShapeSpace | None = None, template: BodyModel | None = None, fit_height: bool = True,
+                      fit_offset: bool = True, step: float = 1.0, height_step: float = 0.04,
+                      offset_step: float = 0.02, max_offset: float = 0.1, sweeps: int = 5) -> tuple[BodyModel, float]:
+    """The body surface's shape (:mod:`vimocap.body.surface`) maximising the mean silhouette IoU
+    over frames and cameras: a pattern search from the mean shape at ``height_m`` (metres), per
+    sweep the height (times ``1 -+ height_step``, where ``fit_height``), the surface's offset along
+    its normals (``-+ offset_step`` metres within ``[0, max_offset]``, where ``fit_offset``: loose
+    clothing) and then each shape coefficient in turn (``-+ step`` standard deviations of the
+    persons' spread) moved where that raises the IoU, the steps halved after each sweep. poses: (T, D) the frames' poses (joint
+    angles carry over between skeletons of the humanoid's topology). Returns (the skeleton and
+    surface of the shape, :func:`~vimocap.body.surface.surface_model`, with its
+    ``surface_shape``; its mean IoU)."""
+    poses = np.atleast_2d(np.asarray(poses, dtype=np.float64))
+    if len(observations) != poses.shape[0]:
+        raise ValueError(f"observations: expected {poses.shape[0]} (one per pose), got {len(observations)}")
+    space = load_shape_space() if space is None else space
+    masks = np.stack([o.masks for o in observations])
+    cache: dict = {}
+
+    def score(c_, h_, o_) -> float:
+        key = (tuple(np.round(c_, 9)), round(h_, 9), round(o_, 9))
+        if key not in cache:
+            m = surface_model(space, c_, h_, template, offset_m=o_)
+            cache[key] = float(surface_silhouette_iou(m, cameras, poses, masks, space).mean())
+        return cache[key]
+
+    c = np.zeros(space.n_components)
+    h = float(height_m)
+    o = 0.0
+    best = score(c, h, o)
+    for _ in range(int(sweeps)):
+        if fit_height:
+            for f in (1.0 - height_step, 1.0 + height_step):
+                if score(c, h * f, o) > best:
+                    h, best = h * f, score(c, h * f, o)
+        if fit_offset:
+            for d in (-offset_step, offset_step):
+                if 0.0 <= o + d <= max_offset and score(c, h, o + d) > best:
+                    o, best = o + d, score(c, h, o + d)
+        for k in range(space.n_components):
+            for d in (-step, step):
+                t = c.copy()
+                t[k] += d
+                if score(t, h, o) > best:
+                    c, best = t, score(t, h, o)
+        step, height_step, offset_step = step / 2, height_step / 2, offset_step / 2
+    return surface_model(space, c, h, template, offset_m=o), best

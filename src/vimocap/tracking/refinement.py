@@ -83,8 +83,8 @@ def limb_groups(model: BodyModel, sampled: np.ndarray) -> list[np.ndarray]:
 
 @dataclass(frozen=True)
 class LimbGroup:
-    """One refinement group: dofs (its sampled DoFs); moving: (K,) flags of the capsules it moves,
-    or None for all (the rest is drawn once per group); on_chain: it runs through the hybrid
+    """One refinement group: dofs (its sampled DoFs); moving: (S,) flags of the segments it moves,
+    or None for all (the rest of the body is drawn once per group); on_chain: it runs through the hybrid
     projection (a leg under shank and foot sensors holds passive DoFs; arms and head are on no IMU
     chain); twists: the ball joints a twist jump turns (none on a chain: the passive joints would
     undo it); holds: (parent, children) for a chest-like group (its children keep their world
@@ -110,12 +110,11 @@ class LimbRefinement:
         if split is not None and tracker.mode.needs_imus:  # hybrid: the imu mode does not refine
             chains = {int(d) for g in split.groups for a in (g.dofs, g.before, g.between1, g.between2, g.after)
                       for d in a}
-        cap_seg = model.capsule_arrays()[0]
         for dofs, segs in _limb_subtrees(model):
             g = np.intersect1d(dofs, tracker.active)
             if not g.size:
                 continue
-            mv = np.isin(cap_seg, sorted(segs))
+            mv = np.isin(np.arange(model.n_segments), sorted(segs))
             on_chain = bool(set(dofs.tolist()) & chains)
             # a twist move is made on the group's own DoFs; through the hybrid projection it
             # would be undone by the passive joints

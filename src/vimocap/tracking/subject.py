@@ -12,6 +12,12 @@ thin limbs cover a clothed person's silhouette poorly. :func:`fit_subject` does 
    (:func:`~vimocap.tracking.init.fit_capsule_radii`), once for a trunk shaped like one
    (:func:`~vimocap.tracking.init.fill_torso`) and once for the model's own trunk; the better
    fit is kept (which one that is depends on the subject's build and clothing).
+
+2'. With the mesh shape (``TrackerConfig.shape = "mesh"``), instead: the body surface's shape
+   coefficients and height (:func:`~vimocap.tracking.init.fit_surface_shape`; the height only
+   where the session gives none) maximising the silhouette IoU on the same frames, which gives
+   the segment lengths and joint centres too (:func:`vimocap.body.surface.surface_model`); the
+   first pose is fitted again to the keypoints with that skeleton.
 """
 
 from __future__ import annotations
@@ -25,9 +31,11 @@ import numpy as np
 from vimocap._validate import as_rng
 from vimocap.body.humanoid import standing_height
 from vimocap.body.model import BodyModel
+from vimocap.body.surface import load_shape_space
 from vimocap.tracking.init import (
     fill_torso,
     fit_capsule_radii,
+    fit_surface_shape,
     fit_pose_to_points,
     initialise_from_keypoints,
     triangulate_keypoints,
@@ -62,10 +70,13 @@ def keypoint_pose(inputs, keypoints, model: BodyModel | None = None, *, x0=None,
                               fit_scale=False, scale=1.0, x0=x0, headings=headings, restarts=restarts, rng=rng).pose
 
 
-def fit_subject(inputs, *, init_frames=(0, 3, 6, 9), shape_frames: int = 4, shape_span: int = 100,
-                max_error_px: float = 25.0, rng=None) -> SubjectFit:
+def fit_subject(inputs, *, shape: str = "capsules", init_frames=(0, 3, 6, 9), shape_frames: int = 4,
+                shape_span: int = 100, max_error_px: float = 25.0, rng=None,
+                shape_space_exclude=()) -> SubjectFit:
     """Fit the subject of ``inputs`` (:class:`~vimocap.session.inputs.SessionInputs` with
-    keypoints in every camera) as in the module docstring. ``max_error_px``: the triangulation's
+    keypoints in every camera) as in the module docstring, its shape as ``shape`` (capsules: the
+    radii; mesh: the body surface's shape and height, step 2', in the shape space without the persons
+    named in ``shape_space_exclude``). ``max_error_px``: the triangulation's
     outlier limit in the videos' full-resolution pixels (converted to working pixels here).
     Raises ValueError where the session has no keypoints or too few cameras see the subject."""
     t0 = time.perf_counter()
@@ -106,6 +117,9 @@ def fit_subject(inputs, *, init_frames=(0, 3, 6, 9), shape_frames: int = 4, shap
             continue
         frames_used.append(k)
     frames_obs = [obs[k] for k in frames_used]
+    if shape == "mesh":
+        return _fit_surface(inputs, init, np.array(poses), frames_obs, frames_used, px, t0, max_error_px, rng,
+                            load_shape_space(exclude=shape_space_exclude))
     # the filled trunk against the model's own: a clothed person needs the first, a body made of
     # the model's capsules (a synthetic session) the second; the silhouettes decide
     trials = {"filled": fit_capsule_radii(model, inputs.cameras, np.array(poses), frames_obs),
@@ -122,3 +136,29 @@ def fit_subject(inputs, *, init_frames=(0, 3, 6, 9), shape_frames: int = 4, shap
     log.info("subject from keypoints: scale %.3f, height %.2f m, radii %s (IoU %.3f on %d frames)", init.scale,
              details["height_m"], details["radius_factors"], iou, len(frames_used))
     return SubjectFit(model, init.pose, details)
+
+
+def _fit_surface(inputs, init, poses, frames_obs, frames_used, px, t0, max_error_px, rng, space) -> SubjectFit:
+    """Step 2' of the module docstring: the body surface's shape and height from the silhouettes
+    (:func:`~vimocap.tracking.init.fit_surface_shape`), the first pose fitted again to the keypoints
+    with the new skeleton."""
+    height = inputs.session.subject.height
+    h0 = float(height) if height is not None else float(standing_height(init.model))
+    model, iou = fit_surface_shape(h0, inputs.cameras, poses, frames_obs, space=space, fit_height=height is None)
+    obs0 = next(iter(inputs.observations(0, 1)))
+    try:
+        pose = keypoint_pose(inputs, obs0.keypoints, model, x0=init.pose, headings=1, restarts=0,
+                             max_error_px=max_error_px, rng=rng)
+    except ValueError:
+        pose = init.pose
+    details = {"method": "keypoints", "shape": "mesh", "scale": round(float(init.scale), 4),
+               "height_m": round(float(standing_height(model)), 3),
+               "surface_shape": [round(float(v), 3) for v in (model.surface_shape or ())],
+               "surface_offset_m": round(model.surface_offset, 4),
+               "shape_space": list(space.persons),
+               "iou_fit": round(float(iou), 4), "frames": list(frames_used),
+               "first_pose_reprojection_px": round(float(np.nanmedian(init.reprojection_px)) / px, 2),
+               "seconds": round(time.perf_counter() - t0, 2)}
+    log.info("subject surface from keypoints and masks: height %.2f m, shape %s, offset %.0f mm (IoU %.3f on %d "
+             "frames)", details["height_m"], details["surface_shape"], 1e3 * model.surface_offset, iou, len(frames_used))
+    return SubjectFit(model, pose, details)

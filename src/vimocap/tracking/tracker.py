@@ -82,14 +82,12 @@ from vimocap.manifold.reconstruct import reconstruct
 from vimocap.manifold.split import ManifoldSplit
 from vimocap.tracking.annealing import anneal
 from vimocap.tracking.config import MODES, TrackerConfig
-from vimocap.tracking.energy_terms import EnergyContext, EnergyTerm, build_terms, weighted_sum
+from vimocap.tracking.energy_terms import EnergyContext, EnergyTerm, ImageTerm, build_terms, weighted_sum
 from vimocap.tracking.modes import MODE_CLASSES, TrackingMode
 from vimocap.tracking.refinement import LimbRefinement, limb_groups
 from vimocap.tracking.twist_moves import bone_axes, joint_quaternions, pack_twist_joints, twist_joints
-from vimocap.vision.energy import FrameObservation, MovingBase
-from vimocap.vision.energy import moving_base as render_held_capsules
+from vimocap.vision.energy import FrameObservation
 from vimocap.vision.keypoints import KeypointMapping
-from vimocap.vision.render import project_capsules
 
 log = logging.getLogger(__name__)
 
@@ -231,11 +229,11 @@ class Tracker:
 
     # ------------------------------------------------------------------ energy
     def energy(self, obs: FrameObservation, poses: np.ndarray, moving: np.ndarray | None = None,
-                base: MovingBase | None = None) -> np.ndarray:
-        """Energies (P,) of poses (P, D): the weighted sum of :attr:`terms`. ``moving``: (K,)
-        capsule flags when the poses differ only in those capsules
-        (:func:`vimocap.vision.energy.image_energy_moving`), with ``base`` the held capsules
-        already rendered (:meth:`moving_base`)."""
+                base=None) -> np.ndarray:
+        """Energies (P,) of poses (P, D): the weighted sum of :attr:`terms`. ``moving``: (S,)
+        segment flags when the poses differ only in those segments' subtree (a limb's refinement;
+        :func:`vimocap.vision.energy.image_energy_moving`), with ``base`` the held rest of the
+        body already rendered (:meth:`moving_base`)."""
         t0 = time.perf_counter()
         fk = forward_kinematics(self.model, poses)
         t1 = time.perf_counter()
@@ -285,11 +283,14 @@ class Tracker:
         """(P, n, 4) rotations (w, x, y, z) of the sampled ball joints, :attr:`sampled_twists`."""
         return joint_quaternions(poses, self.sampled_twists, self.twist_pack)
 
-    def moving_base(self, obs: FrameObservation, pose: np.ndarray, moving: np.ndarray) -> MovingBase:
-        """The capsules of ``pose`` (D,) outside ``moving``, rendered once for a limb's annealing."""
+    def moving_base(self, obs: FrameObservation, pose: np.ndarray, moving: np.ndarray):
+        """The body of ``pose`` (D,) outside the ``moving`` (S,) segments, rendered once for a
+        limb's annealing (by the image term, in its shape)."""
         t0 = time.perf_counter()
-        proj = project_capsules(self.model, self.cameras, np.asarray(pose)[None])
-        out = render_held_capsules(proj, obs, moving, self.config.energy)
+        pose = np.atleast_2d(np.asarray(pose, dtype=np.float64))
+        image = self.term("image")
+        assert isinstance(image, ImageTerm)  # the built-in term's name
+        out = image.moving_base(EnergyContext(self, obs, pose, forward_kinematics(self.model, pose)), moving)
         self.timings["render_energy"] += time.perf_counter() - t0
         return out
 

@@ -1,0 +1,96 @@
+"""The tracker drawing the body surface (``TrackerConfig.shape = "mesh"``): its image term is the
+mesh energy of the model's skinned surface, and a limb's refinement (the rest of the body drawn
+once) gives the same energies as drawing everything."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from vimocap.body.fk import forward_kinematics
+from vimocap.body.surface import body_surface, load_shape_space, pose_surface, surface_model
+from vimocap.tracking.config import TrackerConfig
+from vimocap.tracking.tracker import Tracker
+from vimocap.tracking.start import on_floor
+from vimocap.vision.camera import Camera
+from vimocap.vision.energy import FrameObservation, image_energy
+from vimocap.vision.mesh_energy import mesh_image_energy_reference
+from vimocap.vision.mesh_render import project_mesh, project_mesh_reference, render_mesh_silhouettes
+from vimocap.vision.render import project_capsules
+
+SPACE = load_shape_space()
+MODEL = surface_model(SPACE, [0.5, -0.5], 1.7)
+
+
+def _cameras():
+    K = np.array([[90.0, 0.0, 60.0], [0.0, 90.0, 45.0], [0.0, 0.0, 1.0]])
+    return [Camera.look_at(f"c{k}", 120, 90, K, [3.5 * np.cos(a), 3.5 * np.sin(a), 1.2], [0.0, 0.0, 0.9])
+            for k, a in enumerate(2 * np.pi * np.arange(3) / 3)]
+
+
+def _observation(cams, x):
+    s = body_surface(MODEL, SPACE)
+    verts = pose_surface(s, forward_kinematics(MODEL, x[None]))
+    masks = render_mesh_silhouettes(project_mesh(verts, s.triangles, cams))[0]
+    edges = np.zeros(masks.shape, np.float32) + 3.0
+    return FrameObservation(masks, edge_dt=edges)
+
+
+def _tracker(shape, cams):
+    return Tracker(MODEL, cams, dataclasses.replace(TrackerConfig(), mode="video", shape=shape))
+
+
+def _poses(rng, n):
+    x0 = on_floor(MODEL, MODEL.zero_pose())
+    X = np.tile(x0, (n, 1))
+    X[:, 6:] += rng.normal(0.0, 0.25, (n, MODEL.n_dofs - 6))
+    return x0, X
+
+
+def test_mesh_image_term_is_the_mesh_energy():
+    cams = _cameras()
+    rng = np.random.default_rng(3)
+    x0, X = _poses(rng, 12)
+    obs = _observation(cams, x0)
+    trk = _tracker("mesh", cams)
+    got = trk.term_energy("image", X, obs)
+    s = body_surface(MODEL, SPACE)
+    verts = pose_surface(s, forward_kinematics(MODEL, X))
+    ref = mesh_image_energy_reference(project_mesh_reference(verts, s.triangles, cams), obs, trk.config.energy)
+    # the same pixels; the float32 edge distances are summed in another order (a pixel more or
+    # less would differ by 1e-4 or more)
+    assert np.abs(got - ref).max() < 1e-7
+    # the true pose explains its own rendered masks best, and differs from the capsules' energy
+    assert trk.term_energy("image", x0[None], obs)[0] < got.min()
+    cap = image_energy(project_capsules(MODEL, cams, X), obs, trk.config.energy)
+    assert not np.allclose(cap, got)
+    assert np.allclose(_tracker("capsules", cams).term_energy("image", X, obs), cap)
+
+
+@pytest.mark.parametrize("limb", ["l_forearm", "r_thigh", "chest"])
+def test_mesh_limb_refinement_draws_the_rest_once(limb):
+    cams = _cameras()
+    rng = np.random.default_rng(7)
+    x0, _ = _poses(rng, 1)
+    obs = _observation(cams, x0)
+    trk = _tracker("mesh", cams)
+    k = MODEL.segment_index(limb)
+    moving = np.zeros(MODEL.n_segments, bool)
+    sub = [k] + [j for j in range(MODEL.n_segments) if k in MODEL.segment_chain(j)]
+    moving[sub] = True
+    dofs = MODEL.chain_dofs(limb, rotations_only=True)
+    own = dofs[MODEL.dof_segment[dofs] == k]
+    X = np.tile(x0 + np.r_[np.zeros(6), rng.normal(0, 0.2, MODEL.n_dofs - 6)], (10, 1))
+    X[:, own] += rng.normal(0.0, 0.4, (10, own.size))  # the particles differ only in the limb's joint
+    base = trk.moving_base(obs, X[0], moving)
+    full = trk.energy(obs, X)
+    part = trk.energy(obs, X, moving, base)
+    assert np.abs(full - part).max() < 1e-12
+    assert np.ptp(full) > 0  # the limb's moves change the energy
+
+
+def test_unknown_shape_is_refused():
+    with pytest.raises(ValueError, match="shape"):
+        dataclasses.replace(TrackerConfig(), shape="voxels")
