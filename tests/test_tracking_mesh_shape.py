@@ -94,3 +94,31 @@ def test_mesh_limb_refinement_draws_the_rest_once(limb):
 def test_unknown_shape_is_refused():
     with pytest.raises(ValueError, match="shape"):
         dataclasses.replace(TrackerConfig(), shape="voxels")
+
+
+@pytest.mark.parametrize("limb", ["l_forearm", "r_thigh", "chest", "head"])
+def test_limb_projection_of_the_moving_vertices_only_is_exact(limb):
+    """A limb's particles project only the vertices of its moving triangles (the moving kernel
+    reads no other vertex): bit for bit the energies of projecting the whole surface."""
+    from vimocap.tracking.energy_terms import EnergyContext
+    from vimocap.vision.mesh_energy import mesh_image_energy_moving
+
+    cams = _cameras()
+    rng = np.random.default_rng(11)
+    x0, _ = _poses(rng, 1)
+    obs = _observation(cams, x0)
+    trk = _tracker("mesh", cams)
+    term = trk.term("image")
+    k = MODEL.segment_index(limb)
+    moving = np.zeros(MODEL.n_segments, bool)
+    moving[[k] + [j for j in range(MODEL.n_segments) if k in MODEL.segment_chain(j)]] = True
+    own = MODEL.chain_dofs(limb, rotations_only=True)
+    own = own[MODEL.dof_segment[own] == k]
+    X = np.tile(x0, (16, 1))
+    X[:, own] += rng.normal(0.0, 0.4, (16, own.size))
+    ctx = EnergyContext(trk, obs, X, forward_kinematics(MODEL, X))
+    flags = term._flags(moving)
+    base = trk.moving_base(obs, X[0], moving)
+    whole = mesh_image_energy_moving(term._project(ctx), obs, flags, term.config, base=base)
+    part = mesh_image_energy_moving(term._project_moving(ctx, flags), obs, flags, term.config, base=base)
+    assert np.array_equal(whole, part) and 0 < flags.sum() < flags.size
