@@ -27,31 +27,17 @@ import numpy as np
 
 from vimocap.body import default_humanoid
 from vimocap.body.fk import forward_kinematics
-from vimocap.vision.camera import Camera, intrinsic_matrix
 from vimocap.vision.energy import EnergyWeights, FrameObservation, image_energy, image_energy_moving, moving_base
 from vimocap.vision.mesh_energy import mesh_image_energy, mesh_image_energy_moving, mesh_moving_base
 from vimocap.vision.mesh_render import project_mesh, render_mesh_silhouettes, triangle_flags
 from vimocap.vision.render import project_capsules, render_silhouettes
 
-W, H = 200, 112
+# the same cameras and pose as the capsule energy's benchmark (run as a script: benchmarks/ is on sys.path)
+from energy import H, W, _cameras, _pose  # noqa: E402
 #: (longitudes, latitude bands) per capsule mesh: 2 n_lon (n_lat - 1) triangles each, 15 capsules
 RESOLUTIONS = ((10, 6), (20, 6), (20, 11))
 
 
-def _cameras():
-    K = intrinsic_matrix(160.0, 160.0, W / 2 - 0.5, H / 2 - 0.5)
-    return [Camera.look_at(f"cam{i}", W, H, K, [4.0 * np.cos(a), 4.0 * np.sin(a), 1.3], [0.0, 0.0, 0.9])
-            for i, a in enumerate(np.linspace(0.3, 0.3 + 2 * np.pi, 4, endpoint=False))]
-
-
-def _pose(model, rng):
-    x = model.zero_pose()
-    x[2] = 0.95
-    names = list(model.dof_names)
-    for name, val in (("r_hip_y", -0.4), ("l_hip_y", 0.3), ("r_knee_y", 0.3), ("l_knee_y", 0.6),
-                      ("r_shoulder_y", 0.3), ("l_shoulder_y", -0.3), ("r_elbow_y", 0.5), ("l_elbow_y", 0.4)):
-        x[names.index(name)] = val
-    return x + np.r_[np.zeros(3), rng.normal(0.0, 0.03, model.n_dofs - 3)]
 
 
 def capsule_mesh(p0, p1, r, n_lon, n_lat):

@@ -8,7 +8,7 @@ observations (masks and keypoints read from disk) are read before the clock star
 figures are the tracker's alone; their reading is timed apart. ``first_pose_s`` includes the
 kernels' compilation where the numba cache is cold. Prints one JSON object.
 
-    python benchmarks/profile_frame.py SESSION --mode hybrid --frames 40
+    python benchmarks/profile_frame.py SESSION --mode hybrid --frames 40 [--shape capsules|mesh]
 """
 
 from __future__ import annotations
@@ -57,9 +57,11 @@ def main() -> None:
     ap.add_argument("--step", type=int, default=2)
     ap.add_argument("--top", type=int, default=25)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--shape", default="capsules", choices=("capsules", "mesh"), help="the body the tracker draws")
     args = ap.parse_args()
 
     cfg = dataclasses.replace(TrackConfig(inputs=InputConfig(step=args.step)), seed=args.seed).with_mode(args.mode)
+    cfg = dataclasses.replace(cfg, tracker=dataclasses.replace(cfg.tracker, shape=args.shape))
     setup = prepare_tracking(args.session, cfg)
     t0 = time.perf_counter()
     observations = list(setup.inputs.observations(0, args.frames + 1))
