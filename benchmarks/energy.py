@@ -46,10 +46,9 @@ def _pose(model, rng):
     return x + np.r_[np.zeros(3), rng.normal(0.0, 0.03, model.n_dofs - 3)]
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=30, help="timed calls per case (default 30)")
-    args = ap.parse_args()
+def scene():
+    """The default humanoid (model), rng, the four cameras, its pose (truth), its own silhouettes
+    with Canny edge distances (obs) and the default weights: the scene both energy benchmarks time."""
     model = default_humanoid()
     rng = np.random.default_rng(0)
     cams = _cameras()
@@ -57,13 +56,19 @@ def main() -> None:
     masks = render_silhouettes(project_capsules(model, cams, truth[None]))[0]
     edges = [cv2.Canny(m * 255, 50, 150) for m in masks]
     dt = np.stack([cv2.distanceTransform((e == 0).astype(np.uint8), cv2.DIST_L2, 3) for e in edges])
-    obs = FrameObservation(masks, dt)
-    weights = EnergyWeights()
+    return model, rng, cams, truth, FrameObservation(masks, dt), EnergyWeights()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=30, help="timed calls per case (default 30)")
+    args = ap.parse_args()
+    model, rng, cams, truth, obs, weights = scene()
     arm_dofs = [i for i, n in enumerate(model.dof_names) if n.startswith(("l_shoulder", "l_elbow"))]
     arm_segs = [model.segment_index(s) for s in ("l_upper_arm", "l_forearm")]
     moving = np.isin(model.capsule_arrays()[0], arm_segs)
     out = {"model": model.name, "cameras": len(cams), "size": [W, H], "capsules": int(moving.size),
-           "silhouette_px_per_camera": float(masks.reshape(len(cams), -1).sum(axis=1).mean()),
+           "silhouette_px_per_camera": float(obs.masks.reshape(len(cams), -1).sum(axis=1).mean()),
            "machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
            "numba_threads": os.environ.get("NUMBA_NUM_THREADS"), "results": []}
     for n in (60, 150):

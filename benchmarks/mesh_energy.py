@@ -21,19 +21,17 @@ import os
 import platform
 import time
 
-import cv2
 import numba
 import numpy as np
 
-from vimocap.body import default_humanoid
 from vimocap.body.fk import forward_kinematics
-from vimocap.vision.energy import EnergyWeights, FrameObservation, image_energy, image_energy_moving, moving_base
+from vimocap.vision.energy import image_energy, image_energy_moving, moving_base
 from vimocap.vision.mesh_energy import mesh_image_energy, mesh_image_energy_moving, mesh_moving_base
 from vimocap.vision.mesh_render import project_mesh, render_mesh_silhouettes, triangle_flags
 from vimocap.vision.render import project_capsules, render_silhouettes
 
 # the same cameras and pose as the capsule energy's benchmark (run as a script: benchmarks/ is on sys.path)
-from energy import H, W, _cameras, _pose  # noqa: E402
+from energy import H, W, scene  # noqa: E402
 #: (longitudes, latitude bands) per capsule mesh: 2 n_lon (n_lat - 1) triangles each, 15 capsules
 RESOLUTIONS = ((10, 6), (20, 6), (20, 11))
 
@@ -93,15 +91,7 @@ def main() -> None:
     ap.add_argument("--particles", type=int, default=200, help="particles per energy call (default 200)")
     ap.add_argument("--repeats", type=int, default=20, help="timed rounds of every case after a warm-up (default 20)")
     args = ap.parse_args()
-    model = default_humanoid()
-    rng = np.random.default_rng(0)
-    cams = _cameras()
-    truth = _pose(model, rng)
-    masks = render_silhouettes(project_capsules(model, cams, truth[None]))[0]
-    edges = [cv2.Canny(m * 255, 50, 150) for m in masks]
-    dt = np.stack([cv2.distanceTransform((e == 0).astype(np.uint8), cv2.DIST_L2, 3) for e in edges])
-    obs = FrameObservation(masks, dt)
-    weights = EnergyWeights()
+    model, rng, cams, truth, obs, weights = scene()
     n = args.particles
     x = np.repeat(truth[None], n, axis=0)
     x[:, 3:] += rng.normal(0.0, 0.05, (n, model.n_dofs - 3))
