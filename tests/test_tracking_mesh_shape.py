@@ -97,18 +97,29 @@ def test_unknown_shape_is_refused():
 
 
 @pytest.mark.parametrize("limb", ["l_forearm", "r_thigh", "chest", "head"])
-def test_limb_projection_of_the_moving_vertices_only_is_exact(limb):
-    """A limb's particles project only the vertices of its moving triangles (the moving kernel
-    reads no other vertex): bit for bit the energies of projecting the whole surface."""
-    from vimocap.tracking.energy_terms import EnergyContext
-    from vimocap.vision.mesh_energy import mesh_image_energy_moving
+def test_fused_kernels_equal_the_unfused_chain_bit_for_bit(limb):
+    """The tracker's fused kernels (skin, project, draw and score per particle) give the energies
+    of posing every vertex, projecting it and scoring the projection, to the last bit; a limb's
+    kernel skins only its moving triangles' vertices and agrees with drawing the whole surface."""
+    from vimocap.vision.mesh_energy import mesh_image_energy, mesh_image_energy_moving, mesh_moving_base
+    from vimocap.vision.skinned_energy import (skinned_mesh_energy, skinned_mesh_energy_moving,
+                                               skinned_mesh_moving_base)
 
     cams = _cameras()
     rng = np.random.default_rng(11)
-    x0, _ = _poses(rng, 1)
+    x0, Xfree = _poses(rng, 16)
     obs = _observation(cams, x0)
     trk = _tracker("mesh", cams)
     term = trk.term("image")
+    s = body_surface(MODEL, SPACE)
+    w = trk.config.energy
+    fk = forward_kinematics(MODEL, Xfree)
+    unfused, uterms = mesh_image_energy(project_mesh(pose_surface(s, fk), s.triangles, cams), obs, w,
+                                        return_terms=True)
+    fused, fterms = skinned_mesh_energy(s, fk, cams, obs, w, return_terms=True)
+    assert np.array_equal(unfused, fused) and np.array_equal(uterms, fterms) and np.ptp(fused) > 0
+    assert np.array_equal(trk.term_energy("image", Xfree, obs), fused)
+
     k = MODEL.segment_index(limb)
     moving = np.zeros(MODEL.n_segments, bool)
     moving[[k] + [j for j in range(MODEL.n_segments) if k in MODEL.segment_chain(j)]] = True
@@ -116,9 +127,34 @@ def test_limb_projection_of_the_moving_vertices_only_is_exact(limb):
     own = own[MODEL.dof_segment[own] == k]
     X = np.tile(x0, (16, 1))
     X[:, own] += rng.normal(0.0, 0.4, (16, own.size))
-    ctx = EnergyContext(trk, obs, X, forward_kinematics(MODEL, X))
+    fk = forward_kinematics(MODEL, X)
     flags = term._flags(moving)
-    base = trk.moving_base(obs, X[0], moving)
-    whole = mesh_image_energy_moving(term._project(ctx), obs, flags, term.config, base=base)
-    part = mesh_image_energy_moving(term._project_moving(ctx, flags), obs, flags, term.config, base=base)
-    assert np.array_equal(whole, part) and 0 < flags.sum() < flags.size
+    assert 0 < flags.sum() < flags.size
+    base = mesh_moving_base(project_mesh(pose_surface(s, fk), s.triangles, cams), obs, flags, w)
+    fbase = skinned_mesh_moving_base(s, fk, cams, obs, flags, w)
+    assert all(np.array_equal(getattr(base, f), getattr(fbase, f)) for f in ("base", "cont_sat", "stats"))
+    whole = mesh_image_energy_moving(project_mesh(pose_surface(s, fk), s.triangles, cams), obs, flags, w, base=base)
+    part = skinned_mesh_energy_moving(s, fk, cams, obs, flags, fbase, w)
+    assert np.array_equal(whole, part)
+    # and the moving kernel's premise holds: the whole surface drawn gives the same energies (its
+    # contour sums run in another order: equal to rounding)
+    full = mesh_image_energy(project_mesh(pose_surface(s, fk), s.triangles, cams), obs, w)
+    assert np.abs(whole - full).max() < 1e-12 and np.ptp(full) > 0
+
+
+def test_fused_kernels_refuse_bad_input():
+    from vimocap.vision.skinned_energy import skinned_mesh_energy, skinned_mesh_energy_moving
+
+    cams = _cameras()
+    x0, X = _poses(np.random.default_rng(0), 3)
+    obs = _observation(cams, x0)
+    s = body_surface(MODEL, SPACE)
+    fk = forward_kinematics(MODEL, X)
+    with pytest.raises(ValueError, match="3 cameras of masks but 2"):
+        skinned_mesh_energy(s, fk, cams[:2], obs)
+    with pytest.raises(ValueError, match="fk"):
+        skinned_mesh_energy(s, (fk[0][:, :3], fk[1][:, :3]), cams, obs)
+    with pytest.raises(ValueError, match="tri_moving"):
+        skinned_mesh_energy_moving(s, fk, cams, obs, np.ones(3, bool), None)
+    with pytest.raises(ValueError, match="base"):
+        skinned_mesh_energy_moving(s, fk, cams, obs, np.ones(s.triangles.shape[0], bool), None)

@@ -285,25 +285,33 @@ def pose_surface_reference(surface: BodySurface, fk) -> np.ndarray:
     return np.einsum("vk,pvki->pvi", surface.weights, moved)
 
 
+@njit(cache=True, inline="always")
+def _skin_vertex(R, p, q, seg, w, local, i):  # pragma: no cover - numba
+    """Vertex i of pose q by linear-blend skinning (the module docstring): (x, y, z) in ``W``;
+    shared with the fused kernels of :mod:`vimocap.vision.skinned_energy` (the same bits)."""
+    x = 0.0
+    y = 0.0
+    z = 0.0
+    for k in range(seg.shape[1]):
+        wk = w[i, k]
+        if wk == 0.0:
+            continue
+        s = seg[i, k]
+        b = local[i, k]
+        Rs = R[q, s]
+        x += wk * (Rs[0, 0] * b[0] + Rs[0, 1] * b[1] + Rs[0, 2] * b[2] + p[q, s, 0])
+        y += wk * (Rs[1, 0] * b[0] + Rs[1, 1] * b[1] + Rs[1, 2] * b[2] + p[q, s, 1])
+        z += wk * (Rs[2, 0] * b[0] + Rs[2, 1] * b[1] + Rs[2, 2] * b[2] + p[q, s, 2])
+    return x, y, z
+
+
 @njit(cache=True, parallel=True)
 def _pose_kernel(R, p, seg, w, local, out):  # pragma: no cover - numba
     P = R.shape[0]
-    V, K = seg.shape
+    V = seg.shape[0]
     for q in prange(P):
         for i in range(V):
-            x = 0.0
-            y = 0.0
-            z = 0.0
-            for k in range(K):
-                wk = w[i, k]
-                if wk == 0.0:
-                    continue
-                s = seg[i, k]
-                b = local[i, k]
-                Rs = R[q, s]
-                x += wk * (Rs[0, 0] * b[0] + Rs[0, 1] * b[1] + Rs[0, 2] * b[2] + p[q, s, 0])
-                y += wk * (Rs[1, 0] * b[0] + Rs[1, 1] * b[1] + Rs[1, 2] * b[2] + p[q, s, 1])
-                z += wk * (Rs[2, 0] * b[0] + Rs[2, 1] * b[1] + Rs[2, 2] * b[2] + p[q, s, 2])
+            x, y, z = _skin_vertex(R, p, q, seg, w, local, i)
             out[q, i, 0] = x
             out[q, i, 1] = y
             out[q, i, 2] = z

@@ -23,10 +23,10 @@ import numpy as np
 
 from vimocap.tracking.twist_moves import twist_from_quaternions, twist_steps, wrap_angle
 from vimocap.vision.camera import project_to_cameras
-from vimocap.body.surface import BodySurface, body_surface, pose_surface
+from vimocap.body.surface import body_surface
 from vimocap.vision.energy import FrameObservation, image_energy, image_energy_moving, keypoint_energy, moving_base
-from vimocap.vision.mesh_energy import mesh_image_energy, mesh_image_energy_moving, mesh_moving_base
-from vimocap.vision.mesh_render import ProjectedMesh, project_mesh, triangle_flags
+from vimocap.vision.mesh_render import triangle_flags
+from vimocap.vision.skinned_energy import skinned_mesh_energy, skinned_mesh_energy_moving, skinned_mesh_moving_base
 from vimocap.vision.render import project_capsules
 
 __all__ = ["EnergyContext", "EnergyTerm", "ImageTerm", "KeypointTerm", "PosePriorTerm", "MotionPriorTerm",
@@ -102,7 +102,6 @@ class ImageTerm(EnergyTerm):
         self.shape = tracker.config.shape
         self.surface = body_surface(model) if self.shape == "mesh" else None
         self._cap_seg = model.capsule_arrays()[0] if self.shape == "capsules" else None
-        self._moving_vertices: dict = {}  # moving triangle flags -> (their vertices, that part of the surface)
         self._triangle_flags: dict = {}  # moving segment flags -> moving triangle flags
 
     def _flags(self, moving: np.ndarray) -> np.ndarray:
@@ -116,40 +115,16 @@ class ImageTerm(EnergyTerm):
 
     def _project(self, ctx: EnergyContext):
         t = ctx.tracker
-        if self.surface is None:
-            return project_capsules(t.model, t.cameras, fk=ctx.fk)
-        return project_mesh(pose_surface(self.surface, ctx.fk), self.surface.triangles, t.cameras)
-
-    def _project_moving(self, ctx: EnergyContext, tri_moving: np.ndarray) -> ProjectedMesh:
-        """The mesh projected for a limb's particles where only the moving triangles' vertices
-        differ between them: those vertices alone are skinned and projected (the moving kernel
-        reads no other vertex of a particle; the rest is drawn from ``ctx.base``)."""
-        assert self.surface is not None
-        s = self.surface
-        key = tri_moving.tobytes()
-        hit = self._moving_vertices.get(key)
-        if hit is None:
-            vm = np.unique(s.triangles[tri_moving])
-            hit = (vm, BodySurface(s.triangles[:0], s.segments[vm], s.weights[vm], s.local[vm]))
-            self._moving_vertices[key] = hit
-        vm, part = hit
-        cams = ctx.tracker.cameras
-        sub = project_mesh(pose_surface(part, ctx.fk), part.triangles, cams)  # the same kernel: the same bits
-        P, C, V = sub.uv.shape[0], sub.uv.shape[1], s.n_vertices
-        uv = np.zeros((P, C, V, 2))
-        uv[:, :, vm] = sub.uv
-        valid = np.zeros((P, C, V), dtype=bool)
-        valid[:, :, vm] = sub.valid
-        return ProjectedMesh(uv, np.zeros((P, C, V)), valid, s.triangles, sub.sizes)
+        return project_capsules(t.model, t.cameras, fk=ctx.fk)
 
     def moving_base(self, ctx: EnergyContext, moving: np.ndarray):
         """The body of ``ctx.poses[0]`` outside the (S,) ``moving`` segments, drawn once against
         ``ctx.obs`` (the ``base`` of the calls whose poses differ only in those segments)."""
         assert ctx.obs is not None
-        proj = self._project(ctx)
         if self.surface is None:
-            return moving_base(proj, ctx.obs, self._flags(moving), self.config)
-        return mesh_moving_base(proj, ctx.obs, self._flags(moving), self.config)
+            return moving_base(self._project(ctx), ctx.obs, self._flags(moving), self.config)
+        return skinned_mesh_moving_base(self.surface, ctx.fk, ctx.tracker.cameras, ctx.obs, self._flags(moving),
+                                        self.config)
 
     def __call__(self, ctx: EnergyContext) -> np.ndarray:
         if ctx.obs is None:
@@ -159,11 +134,14 @@ class ImageTerm(EnergyTerm):
             if ctx.moving is None:
                 return image_energy(proj, ctx.obs, self.config)
             return image_energy_moving(proj, ctx.obs, self._flags(ctx.moving), self.config, base=ctx.base)
+        cams = ctx.tracker.cameras
         if ctx.moving is None:
-            return mesh_image_energy(self._project(ctx), ctx.obs, self.config)
+            return skinned_mesh_energy(self.surface, ctx.fk, cams, ctx.obs, self.config)
         flags = self._flags(ctx.moving)
-        proj = self._project(ctx) if ctx.base is None else self._project_moving(ctx, flags)
-        return mesh_image_energy_moving(proj, ctx.obs, flags, self.config, base=ctx.base)
+        base = ctx.base
+        if base is None:  # a limb's particles without a base drawn for them: draw it from the first
+            base = skinned_mesh_moving_base(self.surface, ctx.fk, cams, ctx.obs, flags, self.config)
+        return skinned_mesh_energy_moving(self.surface, ctx.fk, cams, ctx.obs, flags, base, self.config)
 
 
 class KeypointTerm(EnergyTerm):

@@ -35,6 +35,8 @@ if TYPE_CHECKING:
     from vimocap.vision.mesh_render import (ProjectedMesh, project_mesh, project_mesh_reference,
                                             render_mesh_silhouettes, render_mesh_silhouettes_reference,
                                             triangle_flags)
+    from vimocap.vision.skinned_energy import (skinned_mesh_energy, skinned_mesh_energy_moving,
+                                               skinned_mesh_moving_base)
 
 _WHERE = {**dict.fromkeys(("Camera", "MIN_DEPTH", "intrinsic_matrix", "triangulate"), "vimocap.vision.camera"),
           **dict.fromkeys(("load_calibration", "save_calibration", "load_calibration_metadata", "read_calibration",
@@ -43,7 +45,9 @@ _WHERE = {**dict.fromkeys(("Camera", "MIN_DEPTH", "intrinsic_matrix", "triangula
           **dict.fromkeys(("ProjectedMesh", "project_mesh", "project_mesh_reference", "render_mesh_silhouettes",
                            "render_mesh_silhouettes_reference", "triangle_flags"), "vimocap.vision.mesh_render"),
           **dict.fromkeys(("MeshMovingBase", "mesh_image_energy", "mesh_image_energy_moving",
-                           "mesh_image_energy_reference", "mesh_moving_base"), "vimocap.vision.mesh_energy")}
+                           "mesh_image_energy_reference", "mesh_moving_base"), "vimocap.vision.mesh_energy"),
+          **dict.fromkeys(("skinned_mesh_energy", "skinned_mesh_energy_moving", "skinned_mesh_moving_base"),
+                          "vimocap.vision.skinned_energy")}
 
 __all__ = [
     "Camera",
@@ -70,6 +74,9 @@ __all__ = [
     "mesh_image_energy_moving",
     "mesh_image_energy_reference",
     "mesh_moving_base",
+    "skinned_mesh_energy",
+    "skinned_mesh_energy_moving",
+    "skinned_mesh_moving_base",
 ]
 
 

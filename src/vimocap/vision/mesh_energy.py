@@ -41,7 +41,7 @@ __all__ = ["MeshMovingBase", "mesh_image_energy", "mesh_image_energy_moving", "m
 
 
 @njit(cache=True, parallel=True)
-def _mesh_energy_kernel(uv, valid, F, te, ev, cull, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale, chunks,
+def _mesh_energy_kernel(uv, valid, F, ec, ev, cull, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale, chunks,
                         out, terms):
     P, _C, V = valid.shape
     H = masks.shape[1]
@@ -56,27 +56,28 @@ def _mesh_energy_kernel(uv, valid, F, te, ev, cull, masks, obs_count, dt, use_dt
         rhi = np.full(H, -1, dtype=np.int64)
         XY = np.empty((V, 2), dtype=np.int64)
         st = np.empty(V, dtype=np.int64)
-        wr = np.zeros(ev.shape[0], dtype=np.int64)
+        o = np.zeros(F.shape[0] + 1, dtype=np.int64)
         for p in range(ch * P // chunks, (ch + 1) * P // chunks):
-            _particle_energy(uv, valid, F, te, ev, cull, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale, vidx,
-                             tidx, eidx, p, buf, D, rlo, rhi, XY, st, wr, out, terms)
+            _particle_energy(uv, valid, F, ec, ev, cull, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale, vidx,
+                             tidx, eidx, p, p, buf, D, rlo, rhi, XY, st, o, out, terms)
 
 
 @njit(cache=True, inline="always")
-def _particle_energy(uv, valid, F, te, ev, cull, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale, vidx, tidx,
-                     eidx, p, buf, D, rlo, rhi, XY, st, wr, out, terms):
+def _particle_energy(uv, valid, F, ec, ev, cull, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale, vidx, tidx,
+                     eidx, p, q, buf, D, rlo, rhi, XY, st, o, out, terms):
+    """out[q] and terms[q] of the particle whose projection is uv[p], valid[p]."""
     C = valid.shape[1]
     total = 0.0
     for c in range(C):
         all_ok = _snap(uv, valid, p, c, vidx, XY, st)
-        _bu0, _bu1, bv0, bv1 = _draw_mesh(buf, D, XY, st, all_ok, wr, uv, p, c, F, te, tidx, ev, eidx, cull, rlo, rhi)
+        _bu0, _bu1, bv0, bv1 = _draw_mesh(buf, D, XY, st, all_ok, o, uv, p, c, F, ec, tidx, ev, eidx, cull, rlo, rhi)
         model_px, overlap, cham, ncont = _scan_clear(buf, masks, c, dt, use_dt, cham_scale, bv0, bv1, rlo, rhi)
-        total += _camera_terms(model_px, overlap, obs_count[c], cham, ncont, use_dt, w_sil, w_cham, terms[p, c])
-    out[p] = total / C
+        total += _camera_terms(model_px, overlap, obs_count[c], cham, ncont, use_dt, w_sil, w_cham, terms[q, c])
+    out[q] = total / C
 
 
 @njit(cache=True)
-def _mesh_static_base(uv, valid, F, te, ev, held, vheld, eheld, cull, masks, dt, use_dt, cham_scale, base, cont_sat,
+def _mesh_static_base(uv, valid, F, ec, ev, held, vheld, eheld, cull, masks, dt, use_dt, cham_scale, base, cont_sat,
                       stats):
     """Per camera, the held triangles ``held`` (their vertices ``vheld``, edge records ``eheld``) of
     particle 0 rendered into ``base`` (C, H, W), with the summed-area tables and stats of
@@ -90,10 +91,10 @@ def _mesh_static_base(uv, valid, F, te, ev, held, vheld, eheld, cull, masks, dt,
     rhi = np.full(H, -1, dtype=np.int64)
     XY = np.empty((V, 2), dtype=np.int64)
     st = np.empty(V, dtype=np.int64)
-    wr = np.zeros(ev.shape[0], dtype=np.int64)
+    o = np.zeros(F.shape[0] + 1, dtype=np.int64)
     for c in range(C):
         all_ok = _snap(uv, valid, 0, c, vheld, XY, st)
-        _bu0, _bu1, bv0, bv1 = _draw_mesh(base[c], D, XY, st, all_ok, wr, uv, 0, c, F, te, held, ev, eheld, cull, rlo,
+        _bu0, _bu1, bv0, bv1 = _draw_mesh(base[c], D, XY, st, all_ok, o, uv, 0, c, F, ec, held, ev, eheld, cull, rlo,
                                           rhi)
         for v in range(bv0, bv1 + 1):
             rlo[v] = W
@@ -102,9 +103,9 @@ def _mesh_static_base(uv, valid, F, te, ev, held, vheld, eheld, cull, masks, dt,
 
 
 @njit(cache=True, parallel=True)
-def _mesh_moving_kernel(uv, valid, F, te, ev, moving, vmoving, emoving, cull, masks, obs_count, dt, use_dt, w_sil,
+def _mesh_moving_kernel(uv, valid, F, ec, ev, moving, vmoving, emoving, cull, masks, obs_count, dt, use_dt, w_sil,
                         w_cham, cham_scale, base, cont_sat, stats, chunks, out, terms):
-    P, C, V = valid.shape
+    P, _C, V = valid.shape
     H = masks.shape[1]
     W = masks.shape[2]
     for ch in prange(chunks):
@@ -114,18 +115,28 @@ def _mesh_moving_kernel(uv, valid, F, te, ev, moving, vmoving, emoving, cull, ma
         rhi = np.full(H, -1, dtype=np.int64)
         XY = np.empty((V, 2), dtype=np.int64)
         st = np.empty(V, dtype=np.int64)
-        wr = np.zeros(ev.shape[0], dtype=np.int64)
+        o = np.zeros(F.shape[0] + 1, dtype=np.int64)
         for p in range(ch * P // chunks, (ch + 1) * P // chunks):
-            total = 0.0
-            for c in range(C):
-                all_ok = _snap(uv, valid, p, c, vmoving, XY, st)
-                bu0, bu1, bv0, bv1 = _draw_mesh(buf, D, XY, st, all_ok, wr, uv, p, c, F, te, moving, ev, emoving, cull,
-                                                rlo, rhi)
-                model_px, overlap, cham, ncont = _moving_terms(buf, base[c], masks, c, dt, use_dt, cham_scale,
-                                                               cont_sat, stats, bu0, bu1, bv0, bv1, rlo, rhi)
-                total += _camera_terms(model_px, overlap, obs_count[c], cham, ncont, use_dt, w_sil, w_cham,
-                                       terms[p, c])
-            out[p] = total / C
+            _moving_particle_energy(uv, valid, F, ec, ev, moving, vmoving, emoving, cull, masks, obs_count, dt, use_dt,
+                                    w_sil, w_cham, cham_scale, base, cont_sat, stats, p, p, buf, D, rlo, rhi, XY, st,
+                                    o, out, terms)
+
+
+@njit(cache=True, inline="always")
+def _moving_particle_energy(uv, valid, F, ec, ev, moving, vmoving, emoving, cull, masks, obs_count, dt, use_dt, w_sil,
+                            w_cham, cham_scale, base, cont_sat, stats, p, q, buf, D, rlo, rhi, XY, st, o, out, terms):
+    """out[q] and terms[q] of the particle whose moving vertices' projection is uv[p], valid[p],
+    its moving triangles drawn over ``base``."""
+    C = valid.shape[1]
+    total = 0.0
+    for c in range(C):
+        all_ok = _snap(uv, valid, p, c, vmoving, XY, st)
+        bu0, bu1, bv0, bv1 = _draw_mesh(buf, D, XY, st, all_ok, o, uv, p, c, F, ec, moving, ev, emoving, cull, rlo,
+                                        rhi)
+        model_px, overlap, cham, ncont = _moving_terms(buf, base[c], masks, c, dt, use_dt, cham_scale, cont_sat, stats,
+                                                       bu0, bu1, bv0, bv1, rlo, rhi)
+        total += _camera_terms(model_px, overlap, obs_count[c], cham, ncont, use_dt, w_sil, w_cham, terms[q, c])
+    out[q] = total / C
 
 
 class MeshMovingBase(NamedTuple):
@@ -172,8 +183,8 @@ def mesh_image_energy(proj: ProjectedMesh, obs: FrameObservation, weights: Energ
     out = np.empty(P)
     terms = np.empty((P, C, 2))
     use_dt, dt = _dt_args(obs, weights)
-    ev, _ec, te = _edge_records(proj.triangles)
-    _mesh_energy_kernel(proj.uv, proj.valid, proj.triangles, te, ev, bool(cull_back), obs.masks, obs.mask_counts, dt,
+    ev, ec = _edge_records(proj.triangles)
+    _mesh_energy_kernel(proj.uv, proj.valid, proj.triangles, ec, ev, bool(cull_back), obs.masks, obs.mask_counts, dt,
                         use_dt, float(weights.silhouette), float(weights.chamfer), float(weights.chamfer_scale),
                         _chunks(P), out, terms)
     return (out, terms) if return_terms else out
@@ -201,8 +212,8 @@ def _render_base(proj: ProjectedMesh, obs: FrameObservation, flags, held, weight
     base = np.zeros((C, H, W), dtype=np.uint8)
     cont_sat = np.zeros((C, 2, H + 1, W + 1))
     stats = np.zeros((C, 4))
-    ev, ec, te = _edge_records(proj.triangles)
-    _mesh_static_base(proj.uv, proj.valid, proj.triangles, te, ev, held, _vertices_of(proj, held),
+    ev, ec = _edge_records(proj.triangles)
+    _mesh_static_base(proj.uv, proj.valid, proj.triangles, ec, ev, held, _vertices_of(proj, held),
                       _edges_of(ev, ec, ~flags), bool(cull_back), obs.masks, dt, use_dt, float(weights.chamfer_scale),
                       base, cont_sat, stats)
     return MeshMovingBase(flags.copy(), bool(cull_back), base, cont_sat, stats)
@@ -238,8 +249,8 @@ def mesh_image_energy_moving(proj: ProjectedMesh, obs: FrameObservation, tri_mov
     out = np.empty(P)
     terms = np.empty((P, C, 2))
     use_dt, dt = _dt_args(obs, weights)
-    ev, ec, te = _edge_records(proj.triangles)
-    _mesh_moving_kernel(proj.uv, proj.valid, proj.triangles, te, ev, moving, _vertices_of(proj, moving),
+    ev, ec = _edge_records(proj.triangles)
+    _mesh_moving_kernel(proj.uv, proj.valid, proj.triangles, ec, ev, moving, _vertices_of(proj, moving),
                         _edges_of(ev, ec, flags), bool(cull_back), obs.masks, obs.mask_counts, dt, use_dt,
                         float(weights.silhouette), float(weights.chamfer), float(weights.chamfer_scale), base.base,
                         base.cont_sat, base.stats, _chunks(P), out, terms)

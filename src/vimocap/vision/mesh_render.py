@@ -178,12 +178,11 @@ def project_mesh_reference(vertices_W, triangles, cameras) -> ProjectedMesh:
 _EDGES: dict = {}
 
 
-def _edge_records(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _edge_records(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The mesh's edges for the kernels, built once per triangle list: ``ev`` (R, 2) int64 vertex
     pairs (lo < hi), ``ec`` (R, 2) int64 the triangles using them, coded ``t << 1 | b`` with b = 1
-    where t runs the edge hi -> lo (``F << 1`` fills a missing second), and ``te`` (F, 3) int64
-    each triangle's edges ``(a, b), (b, c), (c, a)`` as their records, coded ``r << 1 | b``. An edge
-    of more than two triangles spans several records (their crossings add)."""
+    where t runs the edge hi -> lo (``F << 1`` fills a missing second). An edge of more than two
+    triangles spans several records (their crossings add)."""
     key = triangles.tobytes()
     hit = _EDGES.get(key)
     if hit is not None:
@@ -207,15 +206,12 @@ def _edge_records(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     code = (order // 3 << 1) | back[order]
     ec[rec_s[first], 0] = code[first]
     ec[rec_s[~first], 1] = code[~first]
-    rec = np.empty(n, dtype=np.int64)
-    rec[order] = rec_s
-    te = ((rec << 1) | back).reshape(nF, 3)
-    for a in (ev, ec, te):
+    for a in (ev, ec):
         a.setflags(write=False)
     if len(_EDGES) >= 16:
         _EDGES.clear()
-    _EDGES[key] = (ev, ec, te)
-    return ev, ec, te
+    _EDGES[key] = (ev, ec)
+    return ev, ec
 
 
 def _edges_of(ev: np.ndarray, ec: np.ndarray, tri_flags: np.ndarray) -> np.ndarray:
@@ -289,59 +285,64 @@ def _direct(uv, p, c, a, b, d, cull, D, rlo, rhi):
 
 
 @njit(cache=True, inline="always")
-def _classify(XY, st, all_ok, uv, p, c, F, te, tidx, cull, wr, D, rlo, rhi):
-    """Add each drawn triangle of ``tidx``, in its order of positive area, to the weights wr (R,)
-    of its edge records: +1 where it runs the record's edge lo -> hi, -1 where hi -> lo. Drawn:
-    all three vertices snapped, nonzero area, and not a culled back face; a triangle with a vertex
-    beyond ``_LIMIT`` is drawn here instead (:func:`_direct`). Returns the rows (v0, v1) those touched."""
+def _classify(XY, st, all_ok, uv, p, c, F, tidx, cull, o, D, rlo, rhi):
+    """o[t] for each triangle t of ``tidx``: its order of positive area, +1 as given, -1 reversed,
+    0 where it is not drawn (a vertex not valid, zero area, a culled back face, or a vertex beyond
+    ``_LIMIT``: such a triangle is drawn here instead, :func:`_direct`). Returns the rows (v0, v1)
+    the direct ones touched."""
     bv0 = D.shape[0]
     bv1 = -1
+    if all_ok:  # every vertex snapped: one branch-free pass
+        for k in range(tidx.shape[0]):
+            t = np.uint64(tidx[k])
+            a = np.uint64(F[t, 0])
+            b = np.uint64(F[t, 1])
+            d = np.uint64(F[t, 2])
+            x0 = XY[a, 0]
+            y0 = XY[a, 1]
+            A = (XY[b, 0] - x0) * (XY[d, 1] - y0) - (XY[b, 1] - y0) * (XY[d, 0] - x0)
+            o[t] = (1 if A > 0 and not cull else 0) - (1 if A < 0 else 0)
+        return bv0, bv1
     for k in range(tidx.shape[0]):
         t = np.uint64(tidx[k])
         a = np.uint64(F[t, 0])
         b = np.uint64(F[t, 1])
         d = np.uint64(F[t, 2])
-        s = 1
-        if not all_ok:
-            s = st[a] * st[b] * st[d]  # 0: a vertex not valid, 1: all snapped, more: one beyond _LIMIT
-            if s == 0:
-                continue
-            if s > 1:
-                v0, v1 = _direct(uv, p, c, a, b, d, cull, D, rlo, rhi)
-                bv0 = min(bv0, v0)
-                bv1 = max(bv1, v1)
-                continue
+        s = st[a] * st[b] * st[d]  # 0: a vertex not valid, 1: all snapped, more: one beyond _LIMIT
+        o[t] = 0
+        if s == 0:
+            continue
+        if s > 1:
+            v0, v1 = _direct(uv, p, c, a, b, d, cull, D, rlo, rhi)
+            bv0 = min(bv0, v0)
+            bv1 = max(bv1, v1)
+            continue
         x0 = XY[a, 0]
         y0 = XY[a, 1]
         A = (XY[b, 0] - x0) * (XY[d, 1] - y0) - (XY[b, 1] - y0) * (XY[d, 0] - x0)
-        if A == 0 or (cull and A > 0):
-            continue
-        o = 1 if A > 0 else -1  # the triangle's order of positive area: as given (1) or reversed
-        r0 = te[t, 0]
-        r1 = te[t, 1]
-        r2 = te[t, 2]
-        wr[np.uint64(r0 >> 1)] += o - 2 * o * (r0 & 1)
-        wr[np.uint64(r1 >> 1)] += o - 2 * o * (r1 & 1)
-        wr[np.uint64(r2 >> 1)] += o - 2 * o * (r2 & 1)
+        o[t] = (1 if A > 0 and not cull else 0) - (1 if A < 0 else 0)
     return bv0, bv1
 
 
 @njit(cache=True, inline="always")
-def _crossings(XY, wr, ev, eidx, D, rlo, rhi, bv0, bv1):
-    """Add the crossings of the pixel rows by the edge records ``eidx`` of weight wr != 0 to D
-    (H, W), and reset wr: a drawn triangle, taken in its positive order, counts +1 right of its
-    upward edges and -1 right of its downward ones; summed over the triangles that share an edge,
-    most edges of a closed mesh cancel and only its outline is walked. Row ``v`` is crossed where
-    ``y_top <= 256 v < y_bottom``; pixel ``u`` is right of the crossing where
-    ``(256 u - x_a) dy - (256 v - y_a) dx > 0`` (exact). Widens the rows (bv0, bv1) and returns them."""
+def _crossings(XY, o, ec, ev, eidx, D, rlo, rhi, bv0, bv1):
+    """Add the crossings of the pixel rows by the edge records ``eidx`` to D (H, W): a record's
+    weight is the sum over its triangles t (``ec``) of ``o[t]``, negated where t runs the edge
+    hi -> lo (``o`` (F + 1,), ``o[F] = 0`` for a record's missing second triangle): a drawn
+    triangle, taken in its positive order, counts +1 right of its upward edges and -1 right of its
+    downward ones; summed over the triangles that share an edge, most edges of a closed mesh
+    cancel and only its outline is walked. Row ``v`` is crossed where ``y_top <= 256 v <
+    y_bottom``; pixel ``u`` is right of the crossing where ``(256 u - x_a) dy - (256 v - y_a) dx >
+    0`` (exact). Widens the rows (bv0, bv1) and returns them."""
     H = D.shape[0]
     W = D.shape[1]
     for k in range(eidx.shape[0]):
         e = np.uint64(eidx[k])
-        w = wr[e]
+        c0 = ec[e, 0]
+        c1 = ec[e, 1]
+        w = o[np.uint64(c0 >> 1)] * (1 - 2 * (c0 & 1)) + o[np.uint64(c1 >> 1)] * (1 - 2 * (c1 & 1))
         if w == 0:
             continue
-        wr[e] = 0
         i = np.uint64(ev[e, 0])
         j = np.uint64(ev[e, 1])
         xa = XY[i, 0]
@@ -419,20 +420,22 @@ def _resolve(buf, D, rlo, rhi, bv0, bv1):
 
 
 @njit(cache=True, inline="always")
-def _draw_mesh(buf, D, XY, st, all_ok, wr, uv, p, c, F, te, tidx, ev, eidx, cull, rlo, rhi):
+def _draw_mesh(buf, D, XY, st, all_ok, o, uv, p, c, F, ec, tidx, ev, eidx, cull, rlo, rhi):
     """Draw triangles ``tidx`` of F (their vertices snapped by :func:`_snap`, ``all_ok`` its result;
-    their edge records ``eidx``) into buf (H, W), zero where not drawn: returns the box (u0, u1, v0,
-    v1) of the row spans, empty (u1 < u0) when none. rlo / rhi (H,): each row's drawn columns lie
-    within [rlo, rhi] (widened here; start them at W / -1). D (H, W) int32, wr (R,) int64: zero
-    scratch, left so."""
-    bv0, bv1 = _classify(XY, st, all_ok, uv, p, c, F, te, tidx, cull, wr, D, rlo, rhi)
-    bv0, bv1 = _crossings(XY, wr, ev, eidx, D, rlo, rhi, bv0, bv1)
+    their edge records ``eidx``, with ``ec`` of :func:`_edge_records`) into buf (H, W), zero where
+    not drawn: returns the box (u0, u1, v0, v1) of the row spans, empty (u1 < u0) when none. rlo /
+    rhi (H,): each row's drawn columns lie within [rlo, rhi] (widened here; start them at W / -1).
+    D (H, W) int32, o (F + 1,) int64: zero scratch, left so."""
+    bv0, bv1 = _classify(XY, st, all_ok, uv, p, c, F, tidx, cull, o, D, rlo, rhi)
+    bv0, bv1 = _crossings(XY, o, ec, ev, eidx, D, rlo, rhi, bv0, bv1)
+    for k in range(tidx.shape[0]):  # the facing of triangles outside tidx must read 0 next time
+        o[np.uint64(tidx[k])] = 0
     bu0, bu1 = _resolve(buf, D, rlo, rhi, bv0, bv1)
     return bu0, bu1, bv0, bv1
 
 
 @njit(cache=True, parallel=True)
-def _render_kernel(uv, valid, F, te, ev, cull, chunks, out):
+def _render_kernel(uv, valid, F, ec, ev, cull, chunks, out):
     P, C, H, W = out.shape
     V = valid.shape[2]
     vidx = np.arange(V)
@@ -441,14 +444,14 @@ def _render_kernel(uv, valid, F, te, ev, cull, chunks, out):
     for ch in prange(chunks):  # a chunk of particles per task: its scratch allocated once
         XY = np.empty((V, 2), dtype=np.int64)
         st = np.empty(V, dtype=np.int64)
-        wr = np.zeros(ev.shape[0], dtype=np.int64)
+        o = np.zeros(F.shape[0] + 1, dtype=np.int64)
         D = np.zeros((H, W), dtype=np.int32)
         rlo = np.full(H, W, dtype=np.int64)
         rhi = np.full(H, -1, dtype=np.int64)
         for p in range(ch * P // chunks, (ch + 1) * P // chunks):
             for c in range(C):
                 all_ok = _snap(uv, valid, p, c, vidx, XY, st)
-                _bu0, _bu1, bv0, bv1 = _draw_mesh(out[p, c], D, XY, st, all_ok, wr, uv, p, c, F, te, tidx, ev, eidx,
+                _bu0, _bu1, bv0, bv1 = _draw_mesh(out[p, c], D, XY, st, all_ok, o, uv, p, c, F, ec, tidx, ev, eidx,
                                                   cull, rlo, rhi)
                 for v in range(bv0, bv1 + 1):
                     rlo[v] = W
@@ -476,8 +479,8 @@ def render_mesh_silhouettes(proj: ProjectedMesh, *, cull_back: bool = True) -> n
     W, H = _common_size(proj, "render_mesh_silhouettes")
     P, C = proj.valid.shape[:2]
     out = np.zeros((P, C, H, W), dtype=np.uint8)
-    ev, _ec, te = _edge_records(proj.triangles)
-    _render_kernel(proj.uv, proj.valid, proj.triangles, te, ev, bool(cull_back), _chunks(P), out)
+    ev, ec = _edge_records(proj.triangles)
+    _render_kernel(proj.uv, proj.valid, proj.triangles, ec, ev, bool(cull_back), _chunks(P), out)
     return out
 
 
