@@ -20,7 +20,7 @@ indices and ``weights`` (V, 3), ``persons`` (6,) names, ``height_m`` (6,), ``ver
 and ``joints`` (6, J, 3) in the order of ``joint_names`` (the humanoid's joint position names).
 
 Run from the repository root (needs ``fast-simplification``, in the ``docs`` extra):
-``python docs/scripts/bundle_surface.py [--data ../shared/data/human] [--triangles 3000]``.
+``python docs/scripts/bundle_surface.py [--data ../shared/data/human] [--triangles 1500]``.
 """
 
 from __future__ import annotations
@@ -74,7 +74,7 @@ def segment_weights(model, human) -> np.ndarray:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default="../shared/data/human")
-    ap.add_argument("--triangles", type=int, default=3000)
+    ap.add_argument("--triangles", type=int, default=1500)
     ap.add_argument("--out", default="src/vimocap/data/body_surface.npz")
     a = ap.parse_args()
     import fast_simplification

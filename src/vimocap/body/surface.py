@@ -2,8 +2,9 @@
 
 The bundled shape space (``vimocap/data/body_surface.npz``, CC0, made by
 ``docs/scripts/bundle_surface.py`` from the six MakeHuman bodies of ``../shared/data/human``) holds
-one coarse closed mesh (about 1,500 vertices, 3,000 triangles) in each of the six body shapes,
-posed in the default humanoid's zero pose (upright, arms hanging, faces +x), with each shape's
+one coarse closed mesh (750 vertices, about 1,500 triangles: a triangle a few pixels wide at the
+tracker's working resolution) in each of the six body shapes, posed in the default humanoid's
+zero pose (upright, arms hanging, faces +x), with each shape's
 joint centres read off its rig, and per vertex up to three segment weights. A *shape* is the
 mean of the persons plus a combination of their principal components (:class:`ShapeSpace`):
 coefficients in units of each component's standard deviation over the persons, so that 0 is the
