@@ -166,25 +166,48 @@ def project_points_reference(points_C, K, dist, r2_max: float = math.inf) -> tup
 
 
 @njit(cache=True, inline="always", fastmath={"contract"})
-def project_point(X, Y, Z, R, t, fx, fy, cx, cy, d, r2_max):  # pragma: no cover - numba
-    """One world point through the OpenCV model: returns (u, v, z_C, valid); shared by kernels."""
-    xc = R[0, 0] * X + R[0, 1] * Y + R[0, 2] * Z + t[0]
-    yc = R[1, 0] * X + R[1, 1] * Y + R[1, 2] * Z + t[1]
-    zc = R[2, 0] * X + R[2, 1] * Y + R[2, 2] * Z + t[2]
-    ok = zc > MIN_DEPTH and np.isfinite(xc) and np.isfinite(yc)
-    if not ok:
-        return np.nan, np.nan, zc, False
-    x = xc / zc
-    y = yc / zc
+def camera_tuple(R, t, intr, d, r2_max, c):  # pragma: no cover - numba
+    """Camera c of the stacked :func:`kernel_params` (R (C,3,3), t (C,3), intr (C,4), d (C,8),
+    r2_max (C,)) as 25 scalars for :func:`project_xyz`: read once before a loop over points, so the
+    loop holds them in registers and vectorises."""
+    return (R[c, 0, 0], R[c, 0, 1], R[c, 0, 2], R[c, 1, 0], R[c, 1, 1], R[c, 1, 2], R[c, 2, 0], R[c, 2, 1],
+            R[c, 2, 2], t[c, 0], t[c, 1], t[c, 2], intr[c, 0], intr[c, 1], intr[c, 2], intr[c, 3], d[c, 0], d[c, 1],
+            d[c, 2], d[c, 3], d[c, 4], d[c, 5], d[c, 6], d[c, 7], r2_max[c])
+
+
+@njit(cache=True, inline="always", fastmath={"contract"})
+def project_xyz(X, Y, Z, cam):  # pragma: no cover - numba
+    """One world point through the OpenCV model of ``cam`` (:func:`camera_tuple`): returns (u, v,
+    z_C, valid), u and v NaN where not valid. Branch-free: an invalid point computes on stand-ins
+    (depth 1, the centre) that cannot divide by zero, so that a loop over points vectorises; a
+    valid point's arithmetic is the model's, operation for operation."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22, t0, t1, t2, fx, fy, cx, cy, k1, k2, p1, p2, k3, k4, k5, k6, r2m = cam
+    xc = r00 * X + r01 * Y + r02 * Z + t0
+    yc = r10 * X + r11 * Y + r12 * Z + t1
+    zc = r20 * X + r21 * Y + r22 * Z + t2
+    ok = (zc > MIN_DEPTH) & (abs(xc) < np.inf) & (abs(yc) < np.inf)
+    zs = zc if ok else 1.0
+    x = xc / zs
+    y = yc / zs
     r2 = x * x + y * y
-    if not r2 <= r2_max:
-        return np.nan, np.nan, zc, False
-    k1, k2, p1, p2, k3, k4, k5, k6 = d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7]
+    ok = ok & (r2 <= r2m)  # False for a NaN r2 too
+    x = x if ok else 0.0
+    y = y if ok else 0.0
+    r2 = r2 if ok else 0.0
     radial = (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)))
     xy = x * y
     xd = x * radial + 2.0 * p1 * xy + p2 * (r2 + 2.0 * x * x)
     yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * xy
-    return fx * xd + cx, fy * yd + cy, zc, True
+    return (fx * xd + cx if ok else np.nan), (fy * yd + cy if ok else np.nan), zc, ok
+
+
+@njit(cache=True, inline="always", fastmath={"contract"})
+def project_point(X, Y, Z, R, t, fx, fy, cx, cy, d, r2_max):  # pragma: no cover - numba
+    """One world point through the OpenCV model: returns (u, v, z_C, valid); shared by kernels
+    (:func:`project_xyz` with camera arrays R (3, 3), t (3,), d (8,))."""
+    cam = (R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1], R[2, 2], t[0], t[1], t[2], fx, fy,
+           cx, cy, d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7], r2_max)
+    return project_xyz(X, Y, Z, cam)
 
 
 @njit(cache=True, fastmath={"contract"})

@@ -6,7 +6,7 @@
 of particles those two arrays are megabytes written and read again on every energy call. The
 kernels here take the segments' poses instead and, per particle, skin its vertices, project them
 into each camera and score them from a scratch buffer of that particle alone, with the same
-helpers (:func:`vimocap.body.surface._skin_vertex`, :func:`vimocap.vision.camera.project_point`,
+helpers (:func:`vimocap.body.surface._skin_vertex`, :func:`vimocap.vision.camera.project_xyz`,
 the snap, rasteriser and scans of :mod:`vimocap.vision.mesh_render` and
 :mod:`vimocap.vision.mesh_energy`): the energies are those of the unfused chain bit for bit.
 :func:`skinned_mesh_energy_moving` skins and projects only the vertices of the moving triangles
@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit, prange
 
 from vimocap.body.surface import BodySurface, _check_pose_inputs, _skin_vertex, pose_surface
-from vimocap.vision.camera import kernel_params, project_point
+from vimocap.vision.camera import camera_tuple, kernel_params, project_xyz
 from vimocap.vision.energy import EnergyWeights, FrameObservation
 from vimocap.vision.mesh_energy import (MeshMovingBase, _dt_args, _moving_particle_energy, _particle_energy,
                                         mesh_moving_base)
@@ -35,19 +35,30 @@ __all__ = ["skinned_mesh_energy", "skinned_mesh_energy_moving", "skinned_mesh_mo
 
 
 @njit(cache=True, inline="always")
-def _skin_project(R, p, q, seg, w, local, vidx, Rc, tc, intr, dist, r2max, uv, valid):
+def _skin_project(R, p, q, seg, w, local, vidx, Rc, tc, intr, dist, r2max, X, UVk, OKk, uv, valid):
     """Vertices ``vidx`` of pose q skinned and projected into every camera: uv (1, C, V, 2) and
-    valid (1, C, V) at those vertices (the arithmetic of ``pose_surface`` then ``project_mesh``)."""
+    valid (1, C, V) at those vertices (the arithmetic of ``pose_surface`` then ``project_mesh``).
+    X (n, 3), UVk (C, n, 2), OKk (C, n): scratch in the order of ``vidx``, so that the projection
+    loop reads and writes consecutive points (it vectorises) before they are spread to ``vidx``."""
     C = Rc.shape[0]
-    for k in range(vidx.shape[0]):
-        i = vidx[k]
-        x, y, z = _skin_vertex(R, p, q, seg, w, local, i)
-        for c in range(C):
-            u, v, _zc, ok = project_point(x, y, z, Rc[c], tc[c], intr[c, 0], intr[c, 1], intr[c, 2], intr[c, 3],
-                                          dist[c], r2max[c])
-            uv[0, c, i, 0] = u
-            uv[0, c, i, 1] = v
-            valid[0, c, i] = ok
+    n = vidx.shape[0]
+    for k in range(n):
+        x, y, z = _skin_vertex(R, p, q, seg, w, local, vidx[k])
+        X[k, 0] = x
+        X[k, 1] = y
+        X[k, 2] = z
+    for c in range(C):
+        cam = camera_tuple(Rc, tc, intr, dist, r2max, c)
+        for k in range(n):
+            u, v, _zc, ok = project_xyz(X[k, 0], X[k, 1], X[k, 2], cam)
+            UVk[c, k, 0] = u
+            UVk[c, k, 1] = v
+            OKk[c, k] = ok
+        for k in range(n):
+            i = vidx[k]
+            uv[0, c, i, 0] = UVk[c, k, 0]
+            uv[0, c, i, 1] = UVk[c, k, 1]
+            valid[0, c, i] = OKk[c, k]
 
 
 @njit(cache=True, parallel=True)
@@ -64,6 +75,9 @@ def _skinned_energy_kernel(R, p, seg, w, local, Rc, tc, intr, dist, r2max, F, ec
     for ch in prange(chunks):  # a chunk of particles per task: its scratch allocated once
         uv = np.empty((1, C, V, 2))
         valid = np.empty((1, C, V), dtype=np.bool_)
+        X = np.empty((V, 3))
+        UVk = np.empty((C, V, 2))
+        OKk = np.empty((C, V), dtype=np.bool_)
         buf = np.zeros((H, W), dtype=np.uint8)
         D = np.zeros((H, W), dtype=np.int32)
         rlo = np.full(H, W, dtype=np.int64)
@@ -72,7 +86,7 @@ def _skinned_energy_kernel(R, p, seg, w, local, Rc, tc, intr, dist, r2max, F, ec
         st = np.empty(V, dtype=np.int64)
         o = np.zeros(F.shape[0] + 1, dtype=np.int64)
         for q in range(ch * P // chunks, (ch + 1) * P // chunks):
-            _skin_project(R, p, q, seg, w, local, vidx, Rc, tc, intr, dist, r2max, uv, valid)
+            _skin_project(R, p, q, seg, w, local, vidx, Rc, tc, intr, dist, r2max, X, UVk, OKk, uv, valid)
             _particle_energy(uv, valid, F, ec, ev, cull, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale, vidx,
                              tidx, eidx, 0, q, buf, D, rlo, rhi, XY, st, o, out, terms)
 
@@ -89,6 +103,9 @@ def _skinned_moving_kernel(R, p, seg, w, local, Rc, tc, intr, dist, r2max, F, ec
     for ch in prange(chunks):
         uv = np.empty((1, C, V, 2))
         valid = np.empty((1, C, V), dtype=np.bool_)
+        X = np.empty((V, 3))
+        UVk = np.empty((C, V, 2))
+        OKk = np.empty((C, V), dtype=np.bool_)
         buf = np.zeros((H, W), dtype=np.uint8)
         D = np.zeros((H, W), dtype=np.int32)
         rlo = np.full(H, W, dtype=np.int64)
@@ -97,7 +114,7 @@ def _skinned_moving_kernel(R, p, seg, w, local, Rc, tc, intr, dist, r2max, F, ec
         st = np.empty(V, dtype=np.int64)
         o = np.zeros(F.shape[0] + 1, dtype=np.int64)
         for q in range(ch * P // chunks, (ch + 1) * P // chunks):
-            _skin_project(R, p, q, seg, w, local, vmoving, Rc, tc, intr, dist, r2max, uv, valid)
+            _skin_project(R, p, q, seg, w, local, vmoving, Rc, tc, intr, dist, r2max, X, UVk, OKk, uv, valid)
             _moving_particle_energy(uv, valid, F, ec, ev, moving, vmoving, emoving, cull, masks, obs_count, dt, use_dt,
                                     w_sil, w_cham, cham_scale, base, cont_sat, stats, 0, q, buf, D, rlo, rhi, XY, st,
                                     o, out, terms)
