@@ -105,6 +105,35 @@ def test_a_run_with_a_fitted_subject_resumes_exactly(synced, tmp_path):
     np.testing.assert_array_equal(done.poses, whole.poses)
 
 
+def test_the_mesh_subject_is_fitted_saved_and_resumed(synced, tmp_path):
+    """With the mesh shape the subject fit finds the body surface's shape, height and offset from
+    the first frames' keypoints and masks; the RESULT's model file keeps it and a resumed run
+    goes on with it to the same poses."""
+    from vimocap.body import load_model
+
+    session = _without_subject(synced, tmp_path / "s")
+    truth = load_subject_model(load_session(synced))
+    cfg = dataclasses.replace(TINY_VIDEO, tracker=dataclasses.replace(TINY_VIDEO.tracker, shape="mesh"),
+                              checkpoint_every=2)
+    whole = track_session(session, tmp_path / "whole", cfg)
+    sub = whole.details["subject"]
+    assert sub["method"] == "keypoints" and sub["shape"] == "mesh"
+    w = np.asarray(whole.model.surface_shape)
+    assert w.shape == (6,) and w.sum() == pytest.approx(1.0, abs=1e-9) and sub["surface_shape"] == pytest.approx(w, abs=1e-3)
+    assert abs(standing_height(whole.model) - standing_height(truth)) < 0.06 * standing_height(truth)
+    # the session's person is made of capsules, seen at 120 px: the surface fits it only so far
+    # (a MakeHuman body rendered and fitted reaches 0.98, tests/test_body_surface.py)
+    assert sub["iou_fit"] > 0.5 and -0.05 <= whole.model.surface_offset <= 0.2
+    saved = load_model(tmp_path / "whole" / "model.toml")
+    assert saved.surface_shape == pytest.approx(whole.model.surface_shape, abs=1e-12)
+    assert saved.surface_offset == pytest.approx(whole.model.surface_offset, abs=1e-12)
+    part = track_session(session, tmp_path / "part", cfg, stop_after=3)
+    assert not part.complete
+    done = track_session(session, tmp_path / "part", cfg)
+    assert done.complete
+    np.testing.assert_array_equal(done.poses, whole.poses)
+
+
 def test_subject_keypoints_without_keypoints_is_an_error(synced, tmp_path):
     session = _without_subject(synced, tmp_path / "s")
     text = (session / "session.toml").read_text()

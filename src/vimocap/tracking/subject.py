@@ -118,7 +118,7 @@ def fit_subject(inputs, *, shape: str = "capsules", init_frames=(0, 3, 6, 9), sh
         frames_used.append(k)
     frames_obs = [obs[k] for k in frames_used]
     if shape == "mesh":
-        return _fit_surface(inputs, init, np.array(poses), frames_obs, frames_used, px, t0, max_error_px, rng,
+        return _fit_surface(inputs, init, np.array(poses), frames_obs, frames_used, obs[0], px, t0, max_error_px, rng,
                             load_shape_space(exclude=shape_space_exclude))
     # the filled trunk against the model's own: a clothed person needs the first, a body made of
     # the model's capsules (a synthetic session) the second; the silhouettes decide
@@ -138,14 +138,14 @@ def fit_subject(inputs, *, shape: str = "capsules", init_frames=(0, 3, 6, 9), sh
     return SubjectFit(model, init.pose, details)
 
 
-def _fit_surface(inputs, init, poses, frames_obs, frames_used, px, t0, max_error_px, rng, space) -> SubjectFit:
+def _fit_surface(inputs, init, poses, frames_obs, frames_used, obs0, px, t0, max_error_px, rng,
+                 space) -> SubjectFit:
     """Step 2' of the module docstring: the body surface's shape and height from the silhouettes
     (:func:`~vimocap.tracking.init.fit_surface_shape`), the first pose fitted again to the keypoints
-    with the new skeleton."""
+    of the first frame (its observation ``obs0``) with the new skeleton."""
     height = inputs.session.subject.height
     h0 = float(height) if height is not None else float(standing_height(init.model))
     model, iou = fit_surface_shape(h0, inputs.cameras, poses, frames_obs, space=space, fit_height=height is None)
-    obs0 = next(iter(inputs.observations(0, 1)))
     try:
         pose = keypoint_pose(inputs, obs0.keypoints, model, x0=init.pose, headings=1, restarts=0,
                              max_error_px=max_error_px, rng=rng)
