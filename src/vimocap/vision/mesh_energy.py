@@ -40,6 +40,16 @@ __all__ = ["MeshMovingBase", "mesh_image_energy", "mesh_image_energy_moving", "m
            "mesh_moving_base"]
 
 
+@njit(cache=True, inline="always")
+def _scratch(H, W, V, F):
+    """One task's scratch of the mesh kernels: buf (H, W) uint8 and D (H, W) int32 zero, the row
+    spans rlo / rhi (H,) empty (W / -1), XY (V, 2) and st (V,) for the snapped vertices, o (F + 1,)
+    zero triangle facings."""
+    return (np.zeros((H, W), dtype=np.uint8), np.zeros((H, W), dtype=np.int32), np.full(H, W, dtype=np.int64),
+            np.full(H, -1, dtype=np.int64), np.empty((V, 2), dtype=np.int64), np.empty(V, dtype=np.int64),
+            np.zeros(F + 1, dtype=np.int64))
+
+
 @njit(cache=True, parallel=True)
 def _mesh_energy_kernel(uv, valid, F, ec, ev, cull, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale, chunks,
                         out, terms):
@@ -50,13 +60,7 @@ def _mesh_energy_kernel(uv, valid, F, ec, ev, cull, masks, obs_count, dt, use_dt
     tidx = np.arange(F.shape[0])
     eidx = np.arange(ev.shape[0])
     for ch in prange(chunks):  # a chunk of particles per task: its scratch images allocated once
-        buf = np.zeros((H, W), dtype=np.uint8)
-        D = np.zeros((H, W), dtype=np.int32)
-        rlo = np.full(H, W, dtype=np.int64)
-        rhi = np.full(H, -1, dtype=np.int64)
-        XY = np.empty((V, 2), dtype=np.int64)
-        st = np.empty(V, dtype=np.int64)
-        o = np.zeros(F.shape[0] + 1, dtype=np.int64)
+        buf, D, rlo, rhi, XY, st, o = _scratch(H, W, V, F.shape[0])
         for p in range(ch * P // chunks, (ch + 1) * P // chunks):
             _particle_energy(uv, valid, F, ec, ev, cull, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale, vidx,
                              tidx, eidx, p, p, buf, D, rlo, rhi, XY, st, o, out, terms)
@@ -109,13 +113,7 @@ def _mesh_moving_kernel(uv, valid, F, ec, ev, moving, vmoving, emoving, cull, ma
     H = masks.shape[1]
     W = masks.shape[2]
     for ch in prange(chunks):
-        buf = np.zeros((H, W), dtype=np.uint8)
-        D = np.zeros((H, W), dtype=np.int32)
-        rlo = np.full(H, W, dtype=np.int64)
-        rhi = np.full(H, -1, dtype=np.int64)
-        XY = np.empty((V, 2), dtype=np.int64)
-        st = np.empty(V, dtype=np.int64)
-        o = np.zeros(F.shape[0] + 1, dtype=np.int64)
+        buf, D, rlo, rhi, XY, st, o = _scratch(H, W, V, F.shape[0])
         for p in range(ch * P // chunks, (ch + 1) * P // chunks):
             _moving_particle_energy(uv, valid, F, ec, ev, moving, vmoving, emoving, cull, masks, obs_count, dt, use_dt,
                                     w_sil, w_cham, cham_scale, base, cont_sat, stats, p, p, buf, D, rlo, rhi, XY, st,

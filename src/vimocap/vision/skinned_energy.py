@@ -27,7 +27,7 @@ from vimocap.body.surface import BodySurface, _check_pose_inputs, _skin_vertex, 
 from vimocap.vision.camera import camera_tuple, kernel_params, project_xyz
 from vimocap.vision.energy import EnergyWeights, FrameObservation
 from vimocap.vision.mesh_energy import (MeshMovingBase, _dt_args, _moving_particle_energy, _particle_energy,
-                                        mesh_moving_base)
+                                        _scratch, mesh_moving_base)
 from vimocap.vision.mesh_render import _chunks, _edge_records, _edges_of, project_mesh
 from vimocap.vision.render import _check_cameras
 
@@ -61,6 +61,14 @@ def _skin_project(R, p, q, seg, w, local, vidx, Rc, tc, intr, dist, r2max, X, UV
             valid[0, c, i] = OKk[c, k]
 
 
+@njit(cache=True, inline="always")
+def _projection_scratch(C, V):
+    """One task's scratch of :func:`_skin_project`: uv (1, C, V, 2), valid (1, C, V), X (V, 3),
+    UVk (C, V, 2), OKk (C, V)."""
+    return (np.empty((1, C, V, 2)), np.empty((1, C, V), dtype=np.bool_), np.empty((V, 3)), np.empty((C, V, 2)),
+            np.empty((C, V), dtype=np.bool_))
+
+
 @njit(cache=True, parallel=True)
 def _skinned_energy_kernel(R, p, seg, w, local, Rc, tc, intr, dist, r2max, F, ec, ev, cull, masks, obs_count, dt,
                            use_dt, w_sil, w_cham, cham_scale, chunks, out, terms):
@@ -73,18 +81,8 @@ def _skinned_energy_kernel(R, p, seg, w, local, Rc, tc, intr, dist, r2max, F, ec
     tidx = np.arange(F.shape[0])
     eidx = np.arange(ev.shape[0])
     for ch in prange(chunks):  # a chunk of particles per task: its scratch allocated once
-        uv = np.empty((1, C, V, 2))
-        valid = np.empty((1, C, V), dtype=np.bool_)
-        X = np.empty((V, 3))
-        UVk = np.empty((C, V, 2))
-        OKk = np.empty((C, V), dtype=np.bool_)
-        buf = np.zeros((H, W), dtype=np.uint8)
-        D = np.zeros((H, W), dtype=np.int32)
-        rlo = np.full(H, W, dtype=np.int64)
-        rhi = np.full(H, -1, dtype=np.int64)
-        XY = np.empty((V, 2), dtype=np.int64)
-        st = np.empty(V, dtype=np.int64)
-        o = np.zeros(F.shape[0] + 1, dtype=np.int64)
+        uv, valid, X, UVk, OKk = _projection_scratch(C, V)
+        buf, D, rlo, rhi, XY, st, o = _scratch(H, W, V, F.shape[0])
         for q in range(ch * P // chunks, (ch + 1) * P // chunks):
             _skin_project(R, p, q, seg, w, local, vidx, Rc, tc, intr, dist, r2max, X, UVk, OKk, uv, valid)
             _particle_energy(uv, valid, F, ec, ev, cull, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale, vidx,
@@ -101,18 +99,8 @@ def _skinned_moving_kernel(R, p, seg, w, local, Rc, tc, intr, dist, r2max, F, ec
     H = masks.shape[1]
     W = masks.shape[2]
     for ch in prange(chunks):
-        uv = np.empty((1, C, V, 2))
-        valid = np.empty((1, C, V), dtype=np.bool_)
-        X = np.empty((V, 3))
-        UVk = np.empty((C, V, 2))
-        OKk = np.empty((C, V), dtype=np.bool_)
-        buf = np.zeros((H, W), dtype=np.uint8)
-        D = np.zeros((H, W), dtype=np.int32)
-        rlo = np.full(H, W, dtype=np.int64)
-        rhi = np.full(H, -1, dtype=np.int64)
-        XY = np.empty((V, 2), dtype=np.int64)
-        st = np.empty(V, dtype=np.int64)
-        o = np.zeros(F.shape[0] + 1, dtype=np.int64)
+        uv, valid, X, UVk, OKk = _projection_scratch(C, V)
+        buf, D, rlo, rhi, XY, st, o = _scratch(H, W, V, F.shape[0])
         for q in range(ch * P // chunks, (ch + 1) * P // chunks):
             _skin_project(R, p, q, seg, w, local, vmoving, Rc, tc, intr, dist, r2max, X, UVk, OKk, uv, valid)
             _moving_particle_energy(uv, valid, F, ec, ev, moving, vmoving, emoving, cull, masks, obs_count, dt, use_dt,
