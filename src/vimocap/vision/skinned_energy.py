@@ -35,11 +35,12 @@ __all__ = ["skinned_mesh_energy", "skinned_mesh_energy_moving", "skinned_mesh_mo
 
 
 @njit(cache=True, inline="always")
-def _skin_project(R, p, q, seg, w, local, vidx, Rc, tc, intr, dist, r2max, X, UVk, OKk, uv, valid):
-    """Vertices ``vidx`` of pose q skinned and projected into every camera: uv (1, C, V, 2) and
-    valid (1, C, V) at those vertices (the arithmetic of ``pose_surface`` then ``project_mesh``).
-    X (n, 3), UVk (C, n, 2), OKk (C, n): scratch in the order of ``vidx``, so that the projection
-    loop reads and writes consecutive points (it vectorises) before they are spread to ``vidx``."""
+def _skin_project(R, p, q, seg, w, local, vidx, Rc, tc, intr, dist, r2max, X, UVk, OKk):
+    """Vertices ``vidx`` (n,) of pose q skinned and projected into every camera, in the order of
+    ``vidx``: UVk (C, n, 2) pixels and OKk (C, n) valid (the arithmetic of ``pose_surface`` then
+    ``project_mesh``); X (n, 3) scratch. Consecutive points, so that the projection loop
+    vectorises; where ``vidx`` is every vertex, UVk and OKk can be the (1, C, V, ...) arrays'
+    first rows themselves."""
     C = Rc.shape[0]
     n = vidx.shape[0]
     for k in range(n):
@@ -54,7 +55,14 @@ def _skin_project(R, p, q, seg, w, local, vidx, Rc, tc, intr, dist, r2max, X, UV
             UVk[c, k, 0] = u
             UVk[c, k, 1] = v
             OKk[c, k] = ok
-        for k in range(n):
+
+
+@njit(cache=True, inline="always")
+def _spread(vidx, UVk, OKk, uv, valid):
+    """The projections of :func:`_skin_project` put at their vertices ``vidx``: uv (1, C, V, 2),
+    valid (1, C, V)."""
+    for c in range(UVk.shape[0]):
+        for k in range(vidx.shape[0]):
             i = vidx[k]
             uv[0, c, i, 0] = UVk[c, k, 0]
             uv[0, c, i, 1] = UVk[c, k, 1]
@@ -63,10 +71,8 @@ def _skin_project(R, p, q, seg, w, local, vidx, Rc, tc, intr, dist, r2max, X, UV
 
 @njit(cache=True, inline="always")
 def _projection_scratch(C, V):
-    """One task's scratch of :func:`_skin_project`: uv (1, C, V, 2), valid (1, C, V), X (V, 3),
-    UVk (C, V, 2), OKk (C, V)."""
-    return (np.empty((1, C, V, 2)), np.empty((1, C, V), dtype=np.bool_), np.empty((V, 3)), np.empty((C, V, 2)),
-            np.empty((C, V), dtype=np.bool_))
+    """One task's scratch of the projection: uv (1, C, V, 2), valid (1, C, V), X (V, 3)."""
+    return np.empty((1, C, V, 2)), np.empty((1, C, V), dtype=np.bool_), np.empty((V, 3))
 
 
 @njit(cache=True, parallel=True)
@@ -81,10 +87,10 @@ def _skinned_energy_kernel(R, p, seg, w, local, Rc, tc, intr, dist, r2max, F, ec
     tidx = np.arange(F.shape[0])
     eidx = np.arange(ev.shape[0])
     for ch in prange(chunks):  # a chunk of particles per task: its scratch allocated once
-        uv, valid, X, UVk, OKk = _projection_scratch(C, V)
+        uv, valid, X = _projection_scratch(C, V)
         buf, D, rlo, rhi, XY, st, o = _scratch(H, W, V, F.shape[0])
         for q in range(ch * P // chunks, (ch + 1) * P // chunks):
-            _skin_project(R, p, q, seg, w, local, vidx, Rc, tc, intr, dist, r2max, X, UVk, OKk, uv, valid)
+            _skin_project(R, p, q, seg, w, local, vidx, Rc, tc, intr, dist, r2max, X, uv[0], valid[0])
             _particle_energy(uv, valid, F, ec, ev, cull, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale, vidx,
                              tidx, eidx, 0, q, buf, D, rlo, rhi, XY, st, o, out, terms)
 
@@ -99,10 +105,13 @@ def _skinned_moving_kernel(R, p, seg, w, local, Rc, tc, intr, dist, r2max, F, ec
     H = masks.shape[1]
     W = masks.shape[2]
     for ch in prange(chunks):
-        uv, valid, X, UVk, OKk = _projection_scratch(C, V)
+        uv, valid, X = _projection_scratch(C, V)
+        UVk = np.empty((C, vmoving.shape[0], 2))  # the moving vertices' projections, in their order
+        OKk = np.empty((C, vmoving.shape[0]), dtype=np.bool_)
         buf, D, rlo, rhi, XY, st, o = _scratch(H, W, V, F.shape[0])
         for q in range(ch * P // chunks, (ch + 1) * P // chunks):
-            _skin_project(R, p, q, seg, w, local, vmoving, Rc, tc, intr, dist, r2max, X, UVk, OKk, uv, valid)
+            _skin_project(R, p, q, seg, w, local, vmoving, Rc, tc, intr, dist, r2max, X, UVk, OKk)
+            _spread(vmoving, UVk, OKk, uv, valid)
             _moving_particle_energy(uv, valid, F, ec, ev, moving, vmoving, emoving, cull, masks, obs_count, dt, use_dt,
                                     w_sil, w_cham, cham_scale, base, cont_sat, stats, 0, q, buf, D, rlo, rhi, XY, st,
                                     o, out, terms)
