@@ -61,6 +61,7 @@ from vimocap.tracking.annealing import AnnealingConfig
 from vimocap.tracking.config import ImuHandlingConfig, RefinementConfig, TrackerConfig, TwistMotionConfig
 from vimocap.vision.energy import EnergyWeights
 from vimocap.session.inputs import InputConfig
+from vimocap.session.truth_inputs import check_no_truth_inputs
 
 REPO = Path(__file__).resolve().parents[1]
 #: the configuration tree's defaults, shown by the options
@@ -73,32 +74,6 @@ def _clips(names) -> list[str]:
     shared = Path(os.environ.get("VIMOCAP_SHARED_DATA", REPO.parent / "shared" / "data")) / "motions"
     found = sorted(str(p) for p in shared.glob("humanoid3d_*.txt")) if shared.is_dir() else []
     return found or list(builtin_clip_names())
-
-
-def check_no_truth_inputs(session_folder, *, detected: bool = False) -> dict:
-    """What of the ground truth the session names for the tracker (raises if any): a ``--body
-    human`` session must name no subject model and, before detection, no masks or keypoints
-    (``detected``: masks/keypoints may be named but none under ground_truth/); only the
-    ``[ground_truth]`` section (read by the evaluation alone) may point into ground_truth/."""
-    from vimocap.session.io import load_session
-
-    s = load_session(session_folder)
-    bad = []
-    named = {}
-    for c in s.cameras:
-        for f in ("masks", "keypoints"):
-            x = getattr(c, f)
-            named[f"{c.name}.{f}"] = x
-            if x is not None and (not detected or "ground_truth" in str(x)):
-                bad.append(f"{c.name}.{f} = {x}")
-    if s.subject is not None and getattr(s.subject, "model", None) is not None:
-        bad.append(f"subject.model = {s.subject.model}")
-    text = (Path(session_folder) / "session.toml").read_text()
-    bad += [ln for ln in text.splitlines()
-            if "ground_truth/" in ln and not ln.strip().startswith(("summary", "arrays"))]
-    if bad:
-        raise RuntimeError(f"{session_folder}: ground truth reaches the tracker: {bad}")
-    return {"named": named, "subject_model": None, "checked_after_detect": detected}
 
 
 def prepare_session(clip, sdir, args) -> dict:

@@ -194,7 +194,8 @@ def test_failing_sessions_are_reported_and_do_not_stop_the_others(killed_batch):
         assert rec["status"] == "ok" and rec["error"] is None and rec["seconds"] > 0
         hybrid = rec["results"]["hybrid"]
         assert hybrid["complete"] is True and hybrid["frames"] > 20 and hybrid["mpjpe_mm"] > 0
-        assert set(rec["stages"]) == {"sync", "calibrate", "track-hybrid"}
+        assert set(rec["stages"]) == {"sync", "detect", "calibrate", "track-hybrid"}
+        assert rec["stages"]["detect"] == 0.0  # the sessions name their masks: nothing detected
         assert finished(out / name, CONFIG.modes)
 
 

@@ -223,22 +223,36 @@ def test_outdoor_scene_sways_shades_and_keeps_the_passer_by_out_of_the_mask():
         OutdoorConfig(shadow_strength=2.0)
 
 
-def test_benchmark_refuses_a_session_that_names_ground_truth(made, tmp_path):
-    """benchmarks/tracking.py --body human checks that no truth reaches the tracker."""
+def test_a_session_that_names_ground_truth_is_refused(made, tmp_path):
+    """vimocap.session.truth_inputs (the demo's and benchmarks/tracking.py's check): the made
+    session is clean; masks under ground_truth/, a body model, or (before detection) masks anywhere
+    are named as truth reaching the tracker."""
     import shutil
-    import sys
-    from pathlib import Path
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    import tracking as bench
+    from vimocap.session.truth_inputs import TruthInputError, check_no_truth_inputs, truth_inputs
 
-    info = bench.check_no_truth_inputs(made.folder)
+    info = check_no_truth_inputs(made.folder)
     assert info["subject_model"] is None and all(v is None for v in info["named"].values())
-    copy = tmp_path / "s"
-    shutil.copytree(made.folder, copy)
-    toml = copy / "session.toml"
-    text = toml.read_text()
-    cam = text.index('name = "cam0"')
-    toml.write_text(text[:cam] + 'masks = "ground_truth/masks/cam0"\n' + text[cam:])
-    with pytest.raises(RuntimeError, match="ground truth reaches the tracker"):
-        bench.check_no_truth_inputs(copy, detected=True)
+    assert truth_inputs(made.folder) == [] and truth_inputs(made.folder, detected=True) == []
+
+    def variant(name, insert_after, line, folder=None):
+        copy = tmp_path / name
+        shutil.copytree(made.folder, copy)
+        if folder:
+            (copy / folder).mkdir(parents=True)
+        toml = copy / "session.toml"
+        text = toml.read_text()
+        k = text.index(insert_after) + len(insert_after)
+        toml.write_text(text[:k] + line + text[k:])
+        return copy
+
+    under_truth = variant("gt", 'name = "cam0"\n', 'masks = "ground_truth/masks/cam0"\n')
+    assert truth_inputs(under_truth, detected=True) == ["cameras.cam0.masks = ground_truth/masks/cam0"]
+    with pytest.raises(TruthInputError, match=r"ground truth reaches the tracker through cameras\.cam0\.masks"):
+        check_no_truth_inputs(under_truth, detected=True)
+    own = variant("own", 'name = "cam0"\n', 'masks = "masks/cam0"\n', folder="masks/cam0")
+    assert truth_inputs(own, detected=True) == []  # what vimocap detect writes
+    assert truth_inputs(own) == ["cameras.cam0.masks = masks/cam0"]  # named before any detection
+    model = variant("model", "[subject]\n", 'model = "ground_truth/subject_model.toml"\n')
+    assert truth_inputs(model, detected=True) == ["subject.model = ground_truth/subject_model.toml"]
+

@@ -1,11 +1,25 @@
 """The end-to-end demo (``vimocap demo``): a built-in synthetic session through the whole pipeline.
 
-1. ``synth``: a walking subject from a real motion clip, 4 unsynchronised cameras with audio, 10
-   IMUs (5 tracking, 5 validation), the camera calibration and the ground truth;
+1. ``synth``: a MakeHuman person walking (a real motion-capture clip), 4 unsynchronised cameras
+   with audio, 10 IMUs on the skin (5 tracking, 5 validation), the camera calibration; the ground
+   truth under ``ground_truth/``, which the session names for the evaluation only;
 2. ``sync``: camera offsets from the audio, the IMU clock from the clap;
-3. ``calibrate``: ``R_WI`` (tilt from gravity, heading from the images);
-4. ``track``: hybrid (the paper) and video-only, the same particle budget;
-5. ``evaluate`` and ``report``.
+3. ``detect``: person masks and 2D keypoints from the rendered videos (MediaPipe, ``vimocap detect``);
+4. ``calibrate``: ``R_WI`` (tilt from gravity, heading from the images);
+5. ``track``: hybrid (the paper) and video-only, the same particle budget, each fitting the
+   subject's body surface to the detected keypoints and masks (the rendered person left out of the
+   shape space it is fitted in);
+6. ``evaluate`` (against the rendered body's own joints) and ``report``.
+
+The tracker sees what a user would have -- videos, calibration, IMU files and the subject's
+height -- and the pipeline refuses the session if it names any ground truth
+(:mod:`vimocap.session.truth_inputs`). Two things are still a synthetic session's: the cameras'
+calibration is the renderer's, exact, and the tracker's surface comes from the same MakeHuman
+family as the rendered person (another person's shapes).
+
+``body="capsules"`` runs the old self-rendered session instead: the tracker's own capsule body,
+whose true masks, keypoints and body model the session hands to the tracker. Its figures rest on
+ground truth reaching the tracker and say so in the summary; it needs no detector.
 
 The summary compares each stage with the ground truth: sync errors (ms), the ``R_WI`` error
 (degrees), validation errors (degrees), MPJPE (mm) and the tracking speed (frames/s).
@@ -13,6 +27,7 @@ The summary compares each stage with the ground truth: sync errors (ms), the ``R
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import time
@@ -21,27 +36,60 @@ from pathlib import Path
 
 import numpy as np
 
+from vimocap._validate import check_choice
 from vimocap.pipeline import PipelineConfig, process_session
 from vimocap.results.format import write_atomic_bytes
-from vimocap.stages.track import TrackConfig
 from vimocap.session.inputs import InputConfig
+from vimocap.stages.detect import DetectConfig
+from vimocap.stages.track import TrackConfig
+from vimocap.tracking.annealing import AnnealingConfig
+from vimocap.tracking.config import RefinementConfig, TrackerConfig
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DemoConfig", "run_demo", "default_out_dir", "format_summary"]
+__all__ = ["DemoConfig", "DEMO_BODIES", "run_demo", "default_out_dir", "format_summary"]
+
+#: The demo's bodies: ``human`` (the honest path) and ``capsules`` (the tracker's own body, truth inputs).
+DEMO_BODIES = ("human", "capsules")
+
+
+def _demo_track() -> TrackConfig:
+    # the honest benchmark's budget (docs/benchmarks.md): 100 particles x 4 layers, limbs 40 x 3,
+    # every second frame of the 50 fps cameras, the subject's skinned surface
+    return TrackConfig(tracker=TrackerConfig(shape="mesh", annealing=AnnealingConfig(particles=100, layers=4),
+                                             refine=RefinementConfig(particles=40, layers=3)),
+                       inputs=InputConfig(step=2))
 
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """The demo's session and tracking settings (sized to finish in a few minutes on 2 cores)."""
+    """The demo's session and tracking settings (sized to finish in a few minutes on 2 cores).
+
+    motion, duration (s), cameras, width, height (pixels), fps (frames/s), seed, max_offset (s,
+    how long before the scene a camera may start recording): the synthetic session. body: ``"human"`` (a MakeHuman person,
+    the tracker given its pixels only) or ``"capsules"`` (the tracker's own body, its true masks,
+    keypoints and model given to the tracker). person: the rendered MakeHuman person
+    (:data:`vimocap.body.mesh.PERSON_NAMES`; always left out of the subject's shape space).
+    modes: tracking modes, the first also the report's. track: the tracking configuration
+    (``body="capsules"`` tracks with capsules whatever its shape). detect: the detector
+    (``body="human"`` only)."""
 
     motion: str = "walk"
-    duration: float = 6.0
+    duration: float = 4.0
+    cameras: int = 4
     width: int = 640
     height: int = 360
+    fps: float = 50.0
     seed: int = 0
+    max_offset: float = 1.0
+    body: str = "human"
+    person: int = 1
     modes: tuple[str, ...] = ("hybrid", "video")
-    track: TrackConfig = field(default_factory=lambda: TrackConfig(inputs=InputConfig(step=2)))
+    track: TrackConfig = field(default_factory=_demo_track)
+    detect: DetectConfig = field(default_factory=lambda: DetectConfig(detector="mediapipe"))
+
+    def __post_init__(self) -> None:
+        check_choice(self.body, "body", DEMO_BODIES)
 
 
 def default_out_dir(base=".") -> Path:
@@ -74,24 +122,70 @@ def _truth_checks(session_dir: Path, summary: dict) -> dict:
     return out
 
 
+def _demo_pipeline(config: DemoConfig) -> PipelineConfig:
+    """The pipeline of ``config``: on the human body, the detector and the truth-inputs check,
+    the rendered person left out of the subject's shape space; on capsules, the capsule shape."""
+    from vimocap.body.mesh import PERSON_NAMES
+
+    track = config.track
+    if config.body == "human":
+        exclude = tuple(dict.fromkeys((*track.shape_space_exclude, PERSON_NAMES[config.person])))
+        track = dataclasses.replace(track, shape_space_exclude=exclude)
+        return PipelineConfig(modes=config.modes, track=track, detect=config.detect, no_truth_inputs=True)
+    track = dataclasses.replace(track, tracker=dataclasses.replace(track.tracker, shape="capsules"))
+    return PipelineConfig(modes=config.modes, track=track, detect=None)
+
+
+def _inputs_note(config: DemoConfig, pipeline: PipelineConfig) -> dict:
+    """What reached the tracker, for the summary."""
+    if config.body == "capsules":
+        return {"honest": False, "text": "the tracker's own capsule body rendered; its true masks, keypoints and "
+                                         "body model given to the tracker: figures on ground truth, not a result"}
+    return {"honest": True, "excluded_from_shape_space": list(pipeline.track.shape_space_exclude),
+            "text": "videos, calibration (the renderer's, exact), IMU files and the subject's height; masks and "
+                    f"keypoints detected ({config.detect.detector}); the subject fitted with the rendered person "
+                    "left out of the shape space; ground truth read by the evaluation only"}
+
+
 def run_demo(out=None, config: DemoConfig = DemoConfig(), *, progress: bool = True) -> dict:
     """Run the demo into ``out`` (default: a new folder in the current one); returns the summary
-    (also written to ``<out>/demo.json``)."""
+    (also written to ``<out>/demo.json``). On the human body, DetectorUnavailable (naming the
+    extra to install) before anything is written where MediaPipe is not installed."""
     from vimocap.synth import SynthConfig, synthesize
 
+    pipeline = _demo_pipeline(config)
+    if pipeline.detect is not None and pipeline.detect.detector != "background":
+        from vimocap.stages.detect import resolve_detector
+
+        resolve_detector(pipeline.detect.detector)  # a missing detector is said before any work
     out = default_out_dir() if out is None else Path(out)
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"--out: {out} exists and is not empty; give a new folder")
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     session_dir = out / "session"
-    synthesize(SynthConfig(motion=config.motion, duration=config.duration, width=config.width,
-                           height=config.height, seed=config.seed), session_dir, progress=progress)
+    synthesize(SynthConfig(motion=config.motion, duration=config.duration, cameras=config.cameras,
+                           width=config.width, height=config.height, fps=config.fps, seed=config.seed,
+                           max_offset=config.max_offset,
+                           body=config.body, person=config.person), session_dir, progress=progress)
+    if pipeline.no_truth_inputs:
+        from vimocap.session.truth_inputs import check_no_truth_inputs
+
+        check_no_truth_inputs(session_dir)  # before detection: no masks or keypoints named at all
     t_synth = time.perf_counter() - t0
-    summary = process_session(session_dir, out, PipelineConfig(modes=config.modes, track=config.track),
-                              progress=progress)
+    summary = process_session(session_dir, out, pipeline, progress=progress)
     summary["stages"] = {"synth": {"seconds": t_synth, "ran": True}, **summary["stages"]}
+    summary["body"] = config.body
+    summary["inputs"] = _inputs_note(config, pipeline)
     summary["truth_checks"] = _truth_checks(session_dir, summary)
+    if config.body == "human":
+        from vimocap.evaluate.image_eval import image_agreement
+        from vimocap.evaluate.mesh_eval import score_result_against_mesh
+
+        for r in summary["results"].values():
+            r["mesh"] = {k: v for k, v in score_result_against_mesh(r["folder"]).items() if k != "joint_error_mm"}
+            agree = image_agreement(r["folder"])
+            r["silhouette_iou"] = None if agree is None else agree["silhouette_iou"]["mean"]
     try:
         from vimocap.report import write_report
 
@@ -110,10 +204,18 @@ def _f(v, spec=".1f") -> str:
     return "n/a" if v is None else format(v, spec)
 
 
+def _scores(r: dict) -> tuple:
+    """(MPJPE, PA-MPJPE) of a mode: against the rendered body's rig on the human body."""
+    m = r.get("mesh")
+    return (m["mpjpe_mm"], m["pa_mpjpe_mm"]) if m else (r["mpjpe_mm"], r["pa_mpjpe_mm"])
+
+
 def format_summary(summary: dict) -> str:
     """The demo's summary table as text."""
     tc = summary["truth_checks"]
+    inputs = summary.get("inputs", {})
     lines = [f"vimocap demo: {summary['name']} in {summary['seconds_total']:.0f} s",
+             f"  inputs:      {inputs.get('text', 'n/a')}",
              f"  sync:        camera offsets within {_f(tc['camera_offset_error_ms_max'], '.3f')} ms of the truth, "
              f"IMU clock within {_f(tc['imu_offset_error_ms'], '.2f')} ms",
              f"  calibration: R_WI within {_f(tc.get('R_WI_error_deg'), '.2f')} deg of the truth"]
@@ -123,8 +225,19 @@ def format_summary(summary: dict) -> str:
     lines.append(f"  {'mode':<8} {'frames':>6} {'fps':>6} {'valid. mean':>12} {'valid. median':>14} "
                  f"{'MPJPE':>9} {'PA-MPJPE':>9}")
     for mode, r in summary["results"].items():
+        m, pa = _scores(r)
         lines.append(f"  {mode:<8} {r['frames']:>6} {_f(r['fps'], '.2f'):>6} {_f(r['validation_deg_mean']):>8} deg "
-                     f"{_f(r['validation_deg_median']):>10} deg {_f(r['mpjpe_mm']):>6} mm {_f(r['pa_mpjpe_mm']):>6} mm")
+                     f"{_f(r['validation_deg_median']):>10} deg {_f(m):>6} mm {_f(pa):>6} mm")
+    meshes = {mode: r["mesh"] for mode, r in summary["results"].items() if r.get("mesh")}
+    if meshes:
+        any_m = next(iter(meshes.values()))
+        lines.append(f"  MPJPE over the {len(any_m['joints'])} joints shared with the rendered body's rig; the joint "
+                     f"definitions alone set {_f(any_m.get('scaled_floor_mpjpe_mm'))} mm (the clip's skeleton, "
+                     f"scaled to the person); with each joint's constant offset removed: "
+                     + ", ".join(f"{mode} {_f(m['offset_free_mpjpe_mm'])} mm" for mode, m in meshes.items()))
+        ious = {mode: r.get("silhouette_iou") for mode, r in summary["results"].items()}
+        lines.append("  silhouette IoU against the detector's masks: "
+                     + ", ".join(f"{mode} {_f(v, '.3f')}" for mode, v in ious.items()))
     if "report" in summary:
         lines.append(f"  report: {summary['report']}")
     lines.append("  stages: " + ", ".join(f"{k} {v['seconds']:.0f} s" for k, v in summary["stages"].items() if v["ran"]))

@@ -1,9 +1,13 @@
-"""One session end to end: sync, calibrate, track (one or more modes), evaluate.
+"""One session end to end: sync, detect, calibrate, track (one or more modes), evaluate.
 
 :func:`process_session` is what ``vimocap demo`` and ``vimocap batch`` run per session. Each
-stage is skipped when its output is already there (a ``[sync]`` / ``[calibration]`` section, a
-complete RESULT), so a re-run resumes where an interrupted one stopped; a RESULT left
-unfinished is resumed from its checkpoint.
+stage is skipped when its output is already there (a ``[sync]`` / ``[calibration]`` section, the
+cameras' masks, a complete RESULT), so a re-run resumes where an interrupted one stopped; a
+RESULT left unfinished is resumed from its checkpoint.
+
+Order: the audio sync first (the detector's cross-camera checks need the cameras' offsets), then
+the detection of the cameras that name neither masks nor keypoints (``vimocap detect``), then the clap placed at the
+subject's silhouettes and the cameras re-synchronised without the sound's propagation delay.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from vimocap.results.format import RESULT_FILE, load_result, write_atomic_bytes
+from vimocap.stages.detect import DetectConfig, cameras_to_detect, detect_session
 from vimocap.stages.track import TrackConfig, track_session
 
 log = logging.getLogger(__name__)
@@ -33,7 +38,13 @@ class PipelineConfig:
     sound's propagation delay (:mod:`vimocap.stages.source`). heading_pass: after the
     heading search, refine ``R_WI``'s heading by one hybrid tracking pass at every second frame
     (:func:`vimocap.stages.calibrate.refine_heading_by_tracking`; only when the
-    calibration stage runs and the session has tracking IMUs)."""
+    calibration stage runs and the session has tracking IMUs). detect: how person masks and
+    keypoints are detected in the cameras that name neither
+    (:func:`vimocap.stages.detect.detect_session`; the default detector is MediaPipe where
+    installed, else background subtraction; None: no detection stage, the tracking stage then
+    detects such cameras itself, after the calibration). no_truth_inputs: refuse, before tracking, a session that names any of
+    its ground truth as an input (:func:`vimocap.session.truth_inputs.truth_inputs`; a benchmark's
+    or the demo's guarantee that the tracker sees only what a user would have)."""
 
     modes: tuple[str, ...] = ("hybrid",)
     track: TrackConfig = field(default_factory=TrackConfig)
@@ -42,6 +53,8 @@ class PipelineConfig:
     calibrate: bool = True
     source_from_video: bool = True
     heading_pass: bool = True
+    detect: DetectConfig | None = field(default_factory=DetectConfig)
+    no_truth_inputs: bool = False
 
     def __post_init__(self) -> None:
         from vimocap.tracking.tracker import MODES
@@ -50,6 +63,8 @@ class PipelineConfig:
         if not modes or any(m not in MODES for m in modes):
             raise ValueError(f"modes: expected one or more of {MODES}, got {self.modes!r}")
         object.__setattr__(self, "modes", modes)
+        if self.detect is not None and not isinstance(self.detect, DetectConfig):
+            raise ValueError(f"detect: expected a DetectConfig or None, got {type(self.detect).__name__}")
 
 
 def process_session(session_folder, out, config: PipelineConfig = PipelineConfig(), *,
@@ -66,21 +81,35 @@ def process_session(session_folder, out, config: PipelineConfig = PipelineConfig
     session = load_session(session_folder)
     summary: dict = {"session": str(Path(session_folder).resolve()), "name": session.name, "stages": {}}
     t0 = time.perf_counter()
+    undetected = cameras_to_detect(session) if config.detect is not None else []
     if session.sync is None or config.resync:
         sync = sync_session(session_folder)
-        if config.source_from_video:
-            from vimocap.stages.source import sound_source_from_video
-
-            # the first pass pairs the frames; the second removes the propagation delay
-            source = sound_source_from_video(session_folder)
-            sync = sync_session(session_folder, source_position=source)
-            summary["sound_source_W"] = source.tolist()
-        summary["stages"]["sync"] = {"seconds": time.perf_counter() - t0, "ran": True}
     else:
         sync = session.sync
-        summary["stages"]["sync"] = {"seconds": 0.0, "ran": False}
+    summary["stages"]["sync"] = {"seconds": time.perf_counter() - t0, "ran": session.sync is None or config.resync}
+    if undetected and config.detect is not None:
+        log.info("detecting %s (no masks or keypoints)", ", ".join(undetected))
+        td = time.perf_counter()
+        rep = detect_session(session_folder, config.detect, cameras=undetected, progress=progress)
+        summary["stages"]["detect"] = {"seconds": time.perf_counter() - td, "ran": True}
+        summary["detection"] = {"detector": rep.detector, "version": rep.version, "cameras": undetected}
+    elif config.detect is not None:
+        summary["stages"]["detect"] = {"seconds": 0.0, "ran": False}
+    if summary["stages"]["sync"]["ran"] and config.source_from_video:
+        from vimocap.stages.source import sound_source_from_video
+
+        ts = time.perf_counter()
+        # the first pass paired the frames; the second removes the propagation delay
+        source = sound_source_from_video(session_folder)
+        sync = sync_session(session_folder, source_position=source)
+        summary["sound_source_W"] = source.tolist()
+        summary["stages"]["sync"]["seconds"] += time.perf_counter() - ts
     summary["sync"] = {"reference": sync.reference, "camera_offsets": dict(sync.camera_offsets),
                        "imu_offset": sync.imu_offset}
+    if config.no_truth_inputs:
+        from vimocap.session.truth_inputs import check_no_truth_inputs
+
+        check_no_truth_inputs(session_folder, detected=True)
     t1 = time.perf_counter()
     session = load_session(session_folder)
     cal = session.calibration
