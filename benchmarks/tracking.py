@@ -16,7 +16,13 @@ seconds; the fps stays the tracker's).
 [--imu-window S] [--step 2] [--working-width 200]
 [--smooth-window 0.4] [--passes 1] [--out DIR]
 [--body capsules|human] [--person 1] [--garment none|tights|skirt] [--scene room|outdoor] [--cameras 4] [--resume]
-[--shapes capsules mesh]``
+[--shapes capsules mesh] [--calibration exact|user]``
+
+``--calibration user`` (issue #20's calibrated variant): before anything else the session's exact
+calibration is replaced by one a user would make (:func:`calibrate_like_a_user`: intrinsics by
+``vimocap calibrate cameras`` from rendered hand-held checkerboard views, extrinsics from a clicked
+survey of measured marks); its errors against the exact one are reported under
+``session.calibration``.
 
 ``--shapes`` (issue #24): track each session once per body shape the tracker draws
 (``tracker.shape``; results under ``DIR/<clip>/<shape>/`` when more than one), in one run. With
@@ -76,6 +82,64 @@ def _clips(names) -> list[str]:
     return found or list(builtin_clip_names())
 
 
+def calibrate_like_a_user(sdir, seed: int = 0) -> dict:
+    """Replace the session's exact calibration by one made as a user makes it (issue #20's
+    calibrated variant): the intrinsics by ``vimocap calibrate cameras`` from 12 rendered views of
+    a hand-held 7 x 10 board per camera, the extrinsics from a clicked survey of 12 marks of
+    measured position (1 px clicks, 5 mm tape error; :func:`vimocap.synth.checkerboard.scene_point_survey`).
+    The renderer's calibration moves to ``ground_truth/cameras_exact.toml``, which the session does
+    not name. Returns the calibration's errors against it, per camera."""
+    import contextlib
+    import io
+    import shutil
+
+    import numpy as np
+
+    from vimocap.calibration import extrinsics_from_points
+    from vimocap.cli.main import main as vimocap_main
+    from vimocap.geometry.rotations import geodesic_angle
+    from vimocap.session.io import load_session
+    from vimocap.synth.checkerboard import scene_point_survey, write_calibration_views
+    from vimocap.vision import load_calibration, save_calibration
+
+    sdir = Path(sdir)
+    session = load_session(sdir)
+    files = {c.calibration for c in session.cameras}
+    if len(files) != 1:
+        raise ValueError(f"{sdir}: expected one calibration file for every camera, got {sorted(files)}")
+    calib = session.path(files.pop())
+    exact_path = sdir / "ground_truth" / "cameras_exact.toml"
+    shutil.move(calib, exact_path)
+    exact = load_calibration(exact_path)
+    rng = np.random.default_rng(seed)
+    views = sdir / "calibration" / "views"
+    write_calibration_views(exact, views, rng=rng)
+    out = io.StringIO()
+    intr_path = sdir / "calibration" / "intrinsics.toml"
+    with contextlib.redirect_stdout(out):
+        rc = vimocap_main(["calibrate", "cameras", "--images", *(str(views / c.name) for c in exact),
+                           "--board", "7x10", "--square", "0.05", "--out", str(intr_path), "--json"])
+    if rc != 0:
+        raise RuntimeError(f"vimocap calibrate cameras failed ({rc}): {out.getvalue()[-2000:]}")
+    report = json.loads(out.getvalue())
+    intr = {c.name: c for c in load_calibration(intr_path)}
+    points_W, clicks = scene_point_survey(exact, rng=rng)
+    cams, errors = [], {}
+    for true in exact:
+        ok = np.isfinite(clicks[true.name]).all(axis=1)
+        res = extrinsics_from_points(points_W[ok], clicks[true.name][ok], intr[true.name])
+        cam = dataclasses.replace(res.apply(intr[true.name]), fps=true.fps)
+        cams.append(cam)
+        errors[true.name] = {"rotation_deg": float(np.rad2deg(geodesic_angle(cam.R_CW, true.R_CW))),
+                             "centre_mm": float(1e3 * np.linalg.norm(cam.center_W - true.center_W)),
+                             "fx_rel": float(cam.fx / true.fx - 1.0), "k1": [float(cam.dist[0]), float(true.dist[0])],
+                             "survey_points": int(ok.sum()), "survey_rms_px": float(res.rms_px),
+                             "board_rms_px": next(c["rms_px"] for c in report["cameras"] if c["name"] == true.name)}
+    save_calibration(calib, cams, metadata={"source": "vimocap calibrate cameras (rendered hand-held board) + "
+                                                      "extrinsics from a clicked scene survey"})
+    return {"method": "user", "cameras": errors}
+
+
 def prepare_session(clip, sdir, args) -> dict:
     """Synthesize ``clip`` into ``sdir`` with the body options of ``args``; in the human case check
     that no truth is named and run the detection. Returns facts for the report."""
@@ -90,6 +154,8 @@ def prepare_session(clip, sdir, args) -> dict:
                            seed=0, cameras=args.cameras, body=args.body, person=args.person,
                            garment=args.garment, setting=args.scene), sdir, progress=False, overwrite=True)
     info = {"synth_seconds": time.perf_counter() - t0, "body": args.body}
+    if args.calibration == "user":
+        info["calibration"] = calibrate_like_a_user(sdir)
     if human:
         from vimocap.stages.detect import detect_session
         from vimocap.stages.sync import sync_session
@@ -178,6 +244,9 @@ def main() -> None:
     ap.add_argument("--person", type=int, default=1, help="--body human: MakeHuman person 0-5 (default 1, F2_average)")
     ap.add_argument("--garment", choices=("none", "tights", "skirt"), default="none")
     ap.add_argument("--scene", choices=("room", "outdoor"), default="room")
+    ap.add_argument("--calibration", choices=("exact", "user"), default="exact",
+                    help="exact: the renderer's calibration; user: intrinsics by vimocap calibrate cameras from rendered "
+                         "checkerboard views, extrinsics from a clicked survey of measured marks (default exact)")
     ap.add_argument("--cameras", type=int, default=4)
     ap.add_argument("--resume", action="store_true",
                     help="keep a session already under --out (and its detection, sync, calibration, RESULTs)")
@@ -204,6 +273,7 @@ def main() -> None:
         "person": args.person,
         "garment": args.garment,
         "scene": args.scene,
+        "calibration": args.calibration,
         "cameras": args.cameras,
         "duration_s": args.duration,
         "date": time.strftime("%Y-%m-%d"),

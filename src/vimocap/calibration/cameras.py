@@ -47,6 +47,7 @@ __all__ = [
     "is_video",
     "read_video_frames",
     "detect_checkerboard",
+    "canonical_corner_order",
     "calibrate_intrinsics",
     "calibrate_intrinsics_from_corners",
     "extrinsics_from_points",
@@ -125,11 +126,15 @@ class DetectionOptions:
         pixels (faster on large frames), then at full resolution if that fails; ``None``: full
         resolution only. Corners are always refined at full resolution.
     subpix_half_window: ``cv2.cornerSubPix`` half window (pixels); ``None``: 0.3 x the smallest
-        spacing between neighbouring corners, clamped to 3..11 (a window must not reach the next corner).
+        spacing between neighbouring corners, clamped to 2..11 (a window must not reach the next corner).
+    thorough: where the fast search finds nothing, search again without OpenCV's fast check and
+        then on a copy upscaled 2x (boards whose squares are a few pixels; slower on images without
+        a board). :func:`extrinsics_from_board` searches thoroughly by default.
     """
 
     max_detect_side: int | None = 1000
     subpix_half_window: int | None = None
+    thorough: bool = False
 
 
 @dataclass(frozen=True)
@@ -301,7 +306,7 @@ def _grey(image, name: str) -> np.ndarray:
 def _subpix_half_window(corners: np.ndarray, board: Checkerboard) -> int:
     g = corners.reshape(board.rows, board.columns, 2)
     d = min(np.linalg.norm(np.diff(g, axis=1), axis=-1).min(), np.linalg.norm(np.diff(g, axis=0), axis=-1).min())
-    return int(np.clip(round(0.3 * d), 3, 11))
+    return int(np.clip(round(0.3 * d), 2, 11))
 
 
 def detect_checkerboard(image, board: Checkerboard, options: DetectionOptions | None = None) -> np.ndarray | None:
@@ -326,12 +331,67 @@ def detect_checkerboard(image, board: Checkerboard, options: DetectionOptions | 
             corners = ((c.reshape(-1, 2) + 0.5) / [sx, sy] - 0.5).astype(np.float32)
     if corners is None:
         ok, c = cv2.findChessboardCorners(grey, board.pattern_size, flags=flags)
-        if not ok:
-            return None
-        corners = c.reshape(-1, 2).astype(np.float32)
+        if ok:
+            corners = c.reshape(-1, 2).astype(np.float32)
+    if corners is None and opts.thorough:
+        # small or oblique boards (a floor board a few metres away): the fast check rejects some,
+        # and squares of a few pixels are found on a copy upscaled 2x
+        slow = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+        ok, c = cv2.findChessboardCorners(grey, board.pattern_size, flags=slow)
+        if ok:
+            corners = c.reshape(-1, 2).astype(np.float32)
+        elif long_side <= 2000:
+            big = cv2.resize(grey, None, fx=2.0, fy=2.0, interpolation=cv2.INTER_CUBIC)
+            ok, c = cv2.findChessboardCorners(big, board.pattern_size, flags=slow)
+            if ok:
+                corners = ((c.reshape(-1, 2) + 0.5) / 2.0 - 0.5).astype(np.float32)
+    if corners is None:
+        return None
     half = opts.subpix_half_window or _subpix_half_window(corners, board)
     refined = cv2.cornerSubPix(grey, corners.reshape(-1, 1, 2), (half, half), (-1, -1), _SUBPIX_CRITERIA)
     return refined.reshape(-1, 2).astype(np.float64)
+
+
+def canonical_corner_order(image, corners, board: Checkerboard) -> np.ndarray:
+    """``corners`` (n_corners, 2) of ``board`` detected in ``image``, listed in one order whatever
+    the detector chose: as seen from the board's front (the side its ``z = x cross y`` points to)
+    and starting at the corner next to the dark end square, so that :meth:`Checkerboard.object_points`
+    describes them.
+
+    Why: ``cv2.findChessboardCorners`` lists a board's corners from any of its four corners, in
+    either handedness. Intrinsics do not care, but cameras that see one floor board from different
+    sides would each put the world frame elsewhere. Two fixes, in this order: the rows are reversed
+    where the listed x and y directions turn the wrong way for a view from the front (a half turn
+    about x); then the whole list is reversed (a half turn about z) where the square diagonally
+    outside the first corner is the light one. The second needs a board whose inner corner counts
+    have an odd sum (4 x 7, 5 x 6, ...: its two end squares have opposite colours); a symmetric
+    board (even sum) gets the first fix only and cannot set a world frame shared by several cameras.
+
+    Convention: the dark end square sits at board coordinates ``(-square / 2, -square / 2)``; image
+    y points down, so from the front the listed x direction turns clockwise onto y (negative 2D
+    cross product)."""
+    c = check_vectors(corners, "corners", dim=2)
+    if c.shape != (board.n_corners, 2):
+        raise ValueError(f"corners: expected ({board.n_corners}, 2) corners of a {board.columns}x{board.rows} board, "
+                         f"got {c.shape}")
+    g = c.reshape(board.rows, board.columns, 2)
+    a, b = g[0, -1] - g[0, 0], g[-1, 0] - g[0, 0]
+    if a[0] * b[1] - a[1] * b[0] > 0:  # seen as from the back: a half turn about x
+        g = g[::-1]
+    if (board.columns + board.rows) % 2 == 0:
+        return g.reshape(-1, 2).copy()
+    grey = _grey(image, "image").astype(np.float32)
+
+    def end_square(k0, along_row, along_col) -> float:
+        p = k0 + 0.5 * (k0 - along_row) + 0.5 * (k0 - along_col)  # the end square's centre
+        half = max(1, int(0.15 * min(float(np.linalg.norm(k0 - along_row)), float(np.linalg.norm(k0 - along_col)))))
+        patch = cv2.getRectSubPix(grey, (2 * half + 1, 2 * half + 1), (float(p[0]), float(p[1])))
+        return float(patch.mean())
+
+    first = end_square(g[0, 0], g[0, 1], g[1, 0])
+    last = end_square(g[-1, -1], g[-1, -2], g[-2, -1])
+    out = g.reshape(-1, 2)
+    return (out if first <= last else out[::-1]).copy()
 
 
 # ============================================================================ intrinsics
@@ -520,7 +580,8 @@ def extrinsics_from_board(image_or_corners, board: Checkerboard, camera: Camera,
 
     image_or_corners: an image (array or path) or its detected corners (n_corners, 2).
     T_WB: (4, 4) board pose in the world. Default: the world is the board frame (origin at the first
-    corner, x along the rows), turned half a turn about its x axis if needed so that the camera is on
+    corner, x along the rows; from an image, the corner next to the dark end square,
+    :func:`canonical_corner_order`), turned half a turn about its x axis if needed so that the camera is on
     the +z side; for a board lying on the floor this makes ``W`` Z-up with the cameras above it.
     For a board standing upright, give ``T_WB`` (the board's axes are then not the world's).
     """
@@ -529,9 +590,11 @@ def extrinsics_from_board(image_or_corners, board: Checkerboard, camera: Camera,
     if arr is not None and arr.ndim == 2 and arr.shape == (board.n_corners, 2) and arr.dtype.kind == "f":
         corners = check_vectors(arr, "corners", dim=2)
     else:
-        corners = detect_checkerboard(image_or_corners, board, detection)
+        corners = detect_checkerboard(image_or_corners, board, detection or DetectionOptions(thorough=True))
         if corners is None:
             raise ValueError(f"extrinsics_from_board: no {board.columns}x{board.rows} board found in the image")
+        # the same board corner is the origin in every camera that sees it
+        corners = canonical_corner_order(image_or_corners, corners, board)
     obj_B = board.object_points()
     if T_WB is None:
         res = extrinsics_from_points(obj_B, corners, camera)
