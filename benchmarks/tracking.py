@@ -84,29 +84,31 @@ def _clips(names) -> list[str]:
 
 def calibrate_like_a_user(sdir, seed: int = 0) -> dict:
     """Replace the session's exact calibration by one made as a user makes it (issue #20's
-    calibrated variant): the intrinsics by ``vimocap calibrate cameras`` from 12 rendered views of
-    a hand-held 7 x 10 board per camera, the extrinsics from a clicked survey of 12 marks of
-    measured position (1 px clicks, 5 mm tape error; :func:`vimocap.synth.checkerboard.scene_point_survey`).
-    The renderer's calibration moves to ``ground_truth/cameras_exact.toml``, which the session does
-    not name. Returns the calibration's errors against it, per camera."""
+    calibrated variant), with ``vimocap calibrate cameras``: the intrinsics from 12 rendered views
+    of a hand-held 7 x 10 board per camera, the extrinsics from a scene survey of 12 marks of
+    measured position clicked in each camera (``--survey``; 1 px clicks, 5 mm tape error,
+    :func:`vimocap.synth.checkerboard.scene_point_survey`). The renderer's calibration moves to
+    ``ground_truth/cameras_exact.toml``, which the session does not name. Returns the
+    calibration's errors against it, per camera."""
     import contextlib
     import io
     import shutil
 
     import numpy as np
 
-    from vimocap.calibration import extrinsics_from_points
+    from vimocap.calibration import write_survey
     from vimocap.cli.main import main as vimocap_main
     from vimocap.geometry.rotations import geodesic_angle
     from vimocap.session.io import load_session
     from vimocap.synth.checkerboard import scene_point_survey, write_calibration_views
-    from vimocap.vision import load_calibration, save_calibration
+    from vimocap.vision import load_calibration
 
     sdir = Path(sdir)
     session = load_session(sdir)
     files = {c.calibration for c in session.cameras}
-    if len(files) != 1:
-        raise ValueError(f"{sdir}: expected one calibration file for every camera, got {sorted(files)}")
+    fps = {c.fps for c in session.cameras}
+    if len(files) != 1 or len(fps) != 1:
+        raise ValueError(f"{sdir}: expected one calibration file and one frame rate for every camera")
     calib = session.path(files.pop())
     exact_path = sdir / "ground_truth" / "cameras_exact.toml"
     shutil.move(calib, exact_path)
@@ -114,29 +116,24 @@ def calibrate_like_a_user(sdir, seed: int = 0) -> dict:
     rng = np.random.default_rng(seed)
     views = sdir / "calibration" / "views"
     write_calibration_views(exact, views, rng=rng)
+    survey = scene_point_survey(exact, rng=rng)
+    survey_path = write_survey(sdir / "calibration" / "survey.toml", survey)
     out = io.StringIO()
-    intr_path = sdir / "calibration" / "intrinsics.toml"
     with contextlib.redirect_stdout(out):
         rc = vimocap_main(["calibrate", "cameras", "--images", *(str(views / c.name) for c in exact),
-                           "--board", "7x10", "--square", "0.05", "--out", str(intr_path), "--json"])
+                           "--board", "7x10", "--square", "0.05", "--survey", str(survey_path),
+                           "--fps", str(fps.pop()), "--out", str(calib), "--json"])
     if rc != 0:
         raise RuntimeError(f"vimocap calibrate cameras failed ({rc}): {out.getvalue()[-2000:]}")
-    report = json.loads(out.getvalue())
-    intr = {c.name: c for c in load_calibration(intr_path)}
-    points_W, clicks = scene_point_survey(exact, rng=rng)
-    cams, errors = [], {}
-    for true in exact:
-        ok = np.isfinite(clicks[true.name]).all(axis=1)
-        res = extrinsics_from_points(points_W[ok], clicks[true.name][ok], intr[true.name])
-        cam = dataclasses.replace(res.apply(intr[true.name]), fps=true.fps)
-        cams.append(cam)
+    report = {c["name"]: c for c in json.loads(out.getvalue())["cameras"]}
+    errors = {}
+    for true, cam in zip(exact, load_calibration(calib)):
         errors[true.name] = {"rotation_deg": float(np.rad2deg(geodesic_angle(cam.R_CW, true.R_CW))),
                              "centre_mm": float(1e3 * np.linalg.norm(cam.center_W - true.center_W)),
                              "fx_rel": float(cam.fx / true.fx - 1.0), "k1": [float(cam.dist[0]), float(true.dist[0])],
-                             "survey_points": int(ok.sum()), "survey_rms_px": float(res.rms_px),
-                             "board_rms_px": next(c["rms_px"] for c in report["cameras"] if c["name"] == true.name)}
-    save_calibration(calib, cams, metadata={"source": "vimocap calibrate cameras (rendered hand-held board) + "
-                                                      "extrinsics from a clicked scene survey"})
+                             "board_rms_px": report[true.name]["rms_px"],
+                             "survey_marks": report[true.name]["extrinsics"]["marks"],
+                             "survey_rms_px": report[true.name]["extrinsics"]["rms_px"]}
     return {"method": "user", "cameras": errors}
 
 

@@ -5,6 +5,7 @@ rendered views, and the scene-point survey that sets the extrinsics."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -15,7 +16,7 @@ from vimocap.calibration import (
     calibrate_intrinsics,
     canonical_corner_order,
     detect_checkerboard,
-    extrinsics_from_points,
+    extrinsics_from_survey,
 )
 from vimocap.geometry.rotations import geodesic_angle
 from vimocap.synth.checkerboard import (
@@ -96,19 +97,19 @@ def test_intrinsics_from_the_rendered_views(tmp_path):
 def test_the_scene_survey_sets_the_extrinsics_within_its_stated_errors():
     c = rig_centre(CAMS)
     assert np.linalg.norm(c[:2] - [0.1, -0.2]) < 1e-6 and abs(c[2] - 1.0) < 1e-6  # every axis meets there
-    exact, clicks = scene_point_survey(CAMS, rng=np.random.default_rng(5), click_px=0.0, measure_m=0.0)
-    assert exact.shape == (12, 3) and np.ptp(exact[:, 2]) > 0.5  # not coplanar
+    exact = scene_point_survey(CAMS, rng=np.random.default_rng(5), click_px=0.0, measure_m=0.0)
+    assert exact.points_W.shape == (12, 3) and np.ptp(exact.points_W[:, 2]) > 0.5  # not coplanar
     for cam in CAMS:
-        ok = np.isfinite(clicks[cam.name]).all(axis=1)
+        ok = np.isfinite(exact.clicks[cam.name]).all(axis=1)
         assert ok.sum() >= 6
-        res = extrinsics_from_points(exact[ok], clicks[cam.name][ok], cam)
+    for name, res in extrinsics_from_survey(CAMS, exact).items():
+        cam = next(c for c in CAMS if c.name == name)
         assert geodesic_angle(res.R_CW, cam.R_CW) < 1e-6 and np.linalg.norm(res.t_CW - cam.t_CW) < 1e-6
     errs = []
     for seed in range(6):
-        noisy, clicks = scene_point_survey(CAMS, rng=np.random.default_rng(10 + seed), click_px=1.0, measure_m=0.005)
+        noisy = scene_point_survey(CAMS, rng=np.random.default_rng(10 + seed), click_px=1.0, measure_m=0.005)
         for cam in CAMS:
-            ok = np.isfinite(clicks[cam.name]).all(axis=1)
-            res = extrinsics_from_points(noisy[ok], clicks[cam.name][ok], cam)
+            res = extrinsics_from_survey([cam], noisy)[cam.name]
             errs.append(np.rad2deg(geodesic_angle(res.R_CW, cam.R_CW)))
             assert 0.4 < res.rms_px < 3.0  # the 1 px clicks and 5 mm marks show in the residual
     # a user's scene calibration: a fraction of a degree, never several
@@ -126,3 +127,66 @@ def test_bad_inputs_are_named():
         render_board(CAMS[0], BOARD, np.eye(3), [0, 0, 1.0], noise=1.0)
     with pytest.raises(ValueError, match="rays"):
         render_board(CAMS[0], BOARD, np.eye(3), [0, 0, 1.0], rays=np.zeros((4, 10, 10, 3)))
+
+
+def test_survey_file_round_trip_and_named_errors(tmp_path):
+    from vimocap.calibration import read_survey, write_survey
+
+    s = scene_point_survey(CAMS, rng=np.random.default_rng(6))
+    p = write_survey(tmp_path / "survey.toml", s)
+    back = read_survey(p)
+    assert back.names == s.names
+    np.testing.assert_array_equal(back.points_W, s.points_W)
+    for cam in CAMS:  # exact, NaN (out of view) included
+        np.testing.assert_array_equal(back.clicks[cam.name], s.clicks[cam.name])
+    text = p.read_text()
+    bad = {"format": text.replace('format = "vimocap.survey"', 'format = "other"'),
+           "(floor_0).xyz": text.replace("xyz = [", "xyz = [1.0, ", 1),
+           "cameras.cam0.nowhere": text.replace("[cameras.cam0]", "[cameras.cam0]\nnowhere = [1.0, 2.0]"),
+           "not valid TOML": text + "\n[[[",
+           "unique": text.replace('name = "floor_1"', 'name = "floor_0"')}
+    for word, content in bad.items():
+        (tmp_path / "bad.toml").write_text(content)
+        with pytest.raises(ValueError, match=r"bad\.toml") as err:
+            read_survey(tmp_path / "bad.toml")
+        assert word in str(err.value), (word, str(err.value))
+    with pytest.raises(ValueError, match="no clicks for camera 'cam9'"):
+        extrinsics_from_survey([dataclasses.replace(CAMS[0], name="cam9")], s)
+    few = dataclasses.replace(s, clicks={"cam0": np.where(np.arange(12)[:, None] < 3, s.clicks["cam0"], np.nan)})
+    with pytest.raises(ValueError, match=r"camera 'cam0' \(3 marks clicked\)"):
+        extrinsics_from_survey([CAMS[0]], few)
+
+
+def test_calibrate_cameras_cli_places_the_cameras_by_the_survey(tmp_path, capsys):
+    import argparse
+    import json
+
+    from vimocap.calibration import write_survey
+    from vimocap.cli import calibrate as cli
+    from vimocap.vision import load_calibration
+    from vimocap.vision.calib_io import load_calibration_metadata
+
+    rng = np.random.default_rng(7)
+    cams = CAMS[:2]
+    write_calibration_views(cams, tmp_path / "views", BoardViewsConfig(views=6), rng=rng)
+    survey = write_survey(tmp_path / "survey.toml", scene_point_survey(cams, rng=rng))
+    parser = argparse.ArgumentParser(prog="vimocap")
+    cli.add_parser(parser.add_subparsers(dest="command"))
+    out = tmp_path / "rig.toml"
+    args = parser.parse_args(["calibrate", "cameras", "--images", *(str(tmp_path / "views" / c.name) for c in cams),
+                              "--board", "7x10", "--square", "0.05", "--survey", str(survey), "--out", str(out), "--json"])
+    assert args.func(args) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert [c["extrinsics"]["marks"] for c in report["cameras"]] == [int(np.isfinite(
+        scene_point_survey(cams, rng=np.random.default_rng(0)).clicks[c.name]).all(axis=1).sum()) for c in cams]
+    placed = load_calibration(out)
+    for got, true in zip(placed, cams):
+        assert np.rad2deg(geodesic_angle(got.R_CW, true.R_CW)) < 1.5
+        assert np.linalg.norm(got.center_W - true.center_W) < 0.15
+    assert load_calibration_metadata(out)["extrinsics"].startswith("scene survey")
+    (tmp_path / "broken.toml").write_text("format = 'vimocap.survey'\nversion = 1\n")
+    args = parser.parse_args(["calibrate", "cameras", "--images", str(tmp_path / "views" / "cam0"), "--board", "7x10",
+                              "--square", "0.05", "--survey", str(tmp_path / "broken.toml"), "--out", str(tmp_path / "x.toml")])
+    with pytest.raises(ValueError, match=r"broken\.toml: points"):
+        args.func(args)
+    assert not (tmp_path / "x.toml").exists()

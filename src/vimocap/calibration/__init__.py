@@ -4,6 +4,8 @@
   from a board or from scene points of known coordinates.
 - :mod:`vimocap.calibration.imu_world`: ``R_WI`` (tilt from gravity, heading / full rotation from
   frames of known pose, or jointly with ``R_BS``) and ``R_BS`` from a calibration pose.
+- :mod:`vimocap.calibration.survey`: a scene survey (marks of measured position clicked in each
+  camera), the extrinsics from it.
 - :mod:`vimocap.calibration.refine`: a calibrated rig's camera orientations refined from 2D
   keypoints of the subject.
 """
@@ -37,9 +39,14 @@ from vimocap.calibration.imu_world import (
     tilt_from_gravity,
     wahba,
 )
+from vimocap.calibration.survey import Survey, extrinsics_from_survey, read_survey, write_survey
 from vimocap.calibration.refine import RotationRefinement, leave_one_out_errors, refine_camera_rotations
 
 __all__ = [
+    "Survey",
+    "read_survey",
+    "write_survey",
+    "extrinsics_from_survey",
     "Checkerboard",
     "DetectionOptions",
     "DroppedImage",

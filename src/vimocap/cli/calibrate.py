@@ -3,7 +3,8 @@
 ``vimocap calibrate cameras --images DIR_OR_GLOB [...] --board 4x7 --square 0.06 --out calib.toml``
 calibrates the intrinsics of one camera per ``--images`` value (a folder, a quoted glob pattern or a
 video file; several image files given by the shell form one camera), writes them in vimocap's
-calibration TOML (each camera at the world origin: no extrinsics yet) and prints the RMS, the
+calibration TOML (each camera at the world origin, or placed by a scene survey with ``--survey
+FILE``, :mod:`vimocap.calibration.survey`) and prints the RMS, the
 per-image errors and the focal lengths and principal point. ``--reference FILE`` compares them with
 another calibration (any format :func:`vimocap.vision.calib_io.read_calibration` reads).
 ``vimocap calibrate refine`` corrects a calibrated rig's orientations from keypoints
@@ -64,6 +65,10 @@ def add_parser(sub) -> None:
     c.add_argument("--reference", metavar="FILE",
                    help="compare with this calibration (Qualisys .qca.txt, Pose2Sim/vimocap .toml, OpenCV .yml/.xml)")
     c.add_argument("--max-rms", type=float, default=None, metavar="PX", help="exit 1 if a camera's RMS exceeds this")
+    c.add_argument("--survey", metavar="FILE", default=None,
+                   help="place the cameras in the world: a scene survey (vimocap.survey TOML: marks of measured "
+                        "position and their clicked pixels per camera; docs/calibration.md). Default: every camera at "
+                        "the world origin (intrinsics only)")
     c.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     c.set_defaults(func=run)
     from vimocap.cli import calibrate_refine, calibrate_session
@@ -142,6 +147,11 @@ def run(args) -> int:
     opts = IntrinsicsOptions(fix_k3=not args.free_k3, rational_model=args.rational,
                              outlier_factor=args.outlier_factor, outlier_floor_px=args.outlier_floor)
     refs = read_calibration(args.reference) if args.reference else []
+    survey = None
+    if args.survey:
+        from vimocap.calibration.survey import read_survey
+
+        survey = read_survey(args.survey)  # read before the long part, so a bad file fails at once
 
     cameras: list[Camera] = []
     results: list[tuple[str, IntrinsicsResult, dict | None]] = []
@@ -154,12 +164,20 @@ def run(args) -> int:
         cameras.append(cam)
         ref = _match(name, refs) if refs else None
         results.append((name, res, compare_with_reference(cam, ref, res, board) if ref is not None else None))
+    placed: dict = {}
+    if survey is not None:
+        from vimocap.calibration.survey import extrinsics_from_survey
+
+        poses = extrinsics_from_survey(cameras, survey)
+        cameras = [poses[c.name].apply(c) for c in cameras]
+        placed = {n: {"rms_px": float(e.rms_px), "marks": int(e.residuals_px.size)} for n, e in poses.items()}
 
     meta = {
         "source": "vimocap calibrate cameras",
         "board": f"{board.columns}x{board.rows}",
         "square_m": board.square,
-        "extrinsics": "none: every camera is at the world origin",
+        "extrinsics": (f"scene survey {args.survey}" if survey is not None
+                       else "none: every camera is at the world origin"),
         "rms_px": {n: r.rms_px for n, r, _ in results},
         "images_used": {n: list(r.used) for n, r, _ in results},
         "images_dropped": {n: [d.name for d in r.dropped] for n, r, _ in results},
@@ -170,7 +188,7 @@ def run(args) -> int:
     if args.json:
         print(json.dumps({
             "ok": ok, "out": str(out), "board": meta["board"], "square_m": board.square,
-            "cameras": [dict(name=n, **r.summary(), reference=c) for n, r, c in results],
+            "cameras": [dict(name=n, **r.summary(), reference=c, extrinsics=placed.get(n)) for n, r, c in results],
         }, indent=2))
         return 0 if ok else 1
     for n, r, c in results:
@@ -184,6 +202,8 @@ def run(args) -> int:
             print(f"  dropped {d.name}: RMS {d.rms_px:.3f} px > {d.limit_px:.3f} px (round {d.round})")
         if r.undetected:
             print(f"  board not found in: {', '.join(r.undetected)}")
+        if n in placed:
+            print(f"  placed by the survey: {placed[n]['marks']} marks, RMS {placed[n]['rms_px']:.2f} px")
         if c is not None:
             print(f"  vs reference {c['reference_name']}" + (f" ({c['note']})" if c["note"] else "") + ":")
             for key, row in c["params"].items():

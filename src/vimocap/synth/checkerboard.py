@@ -29,6 +29,7 @@ import numpy as np
 from vimocap._files import write_atomic_bytes
 from vimocap._validate import check_number
 from vimocap.calibration.cameras import Checkerboard
+from vimocap.calibration.survey import Survey
 from vimocap.geometry import rot_x, rot_y, rot_z
 from vimocap.vision.camera import Camera
 
@@ -161,19 +162,21 @@ def rig_centre(cameras: Sequence[Camera]) -> np.ndarray:
 
 
 def scene_point_survey(cameras: Sequence[Camera], *, rng: np.random.Generator, click_px: float = 1.0,
-                       measure_m: float = 0.005, half_size: float = 1.0, box_height: float = 0.9) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+                       measure_m: float = 0.005, half_size: float = 1.0, box_height: float = 0.9) -> Survey:
     """A user's survey for the extrinsics (Pose2Sim's "scene" method): marks of measured position
     around the capture space's middle (:func:`rig_centre`) -- the corners and edge midpoints of a
     ``2 half_size`` square taped on the floor and the four top corners of a ``box_height`` box at
     its centre, 12 points, not coplanar -- and their pixels as clicked in each camera.
 
-    Returns ``(points_W, clicks)``: (12, 3) the *measured* coordinates (the true ones plus
+    Returns the :class:`~vimocap.calibration.survey.Survey` (``vimocap calibrate cameras --survey``
+    reads it from its file): ``points_W`` (12, 3) the *measured* coordinates (the true ones plus
     ``measure_m`` RMS tape-measure error per axis, metres) and per camera (12, 2) the *clicked*
     pixels (the true projections plus ``click_px`` RMS per axis; NaN where a mark is out of view)."""
     c = rig_centre(cameras)
     s = float(half_size)
     floor = [[x, y, 0.0] for x, y in ((-s, -s), (0, -s), (s, -s), (s, 0), (s, s), (0, s), (-s, s), (-s, 0))]
     box = [[x, y, box_height] for x, y in ((-0.25, -0.2), (0.25, -0.2), (0.25, 0.2), (-0.25, 0.2))]
+    names = tuple(f"floor_{k}" for k in range(len(floor))) + tuple(f"box_{k}" for k in range(len(box)))
     true_W = np.array(floor + box) + [c[0], c[1], 0.0]
     measured = true_W + rng.normal(0.0, measure_m, true_W.shape)
     clicks = {}
@@ -181,7 +184,7 @@ def scene_point_survey(cameras: Sequence[Camera], *, rng: np.random.Generator, c
         uv = cam.project(true_W) + rng.normal(0.0, click_px, (len(true_W), 2))
         seen = np.asarray(np.isfinite(uv).all(axis=1) & (uv >= 0).all(axis=1) & (uv < np.array(cam.size)).all(axis=1))
         clicks[cam.name] = np.where(seen[:, None], uv, np.nan)
-    return measured, clicks
+    return Survey(names, measured, clicks)
 
 
 def write_calibration_views(cameras: Sequence[Camera], folder, config: BoardViewsConfig = BoardViewsConfig(), *,
