@@ -60,9 +60,17 @@ def test_the_demo_tracks_a_rendered_person_from_its_pixels(honest):
     m = summary["results"]["hybrid"]["mesh"]
     assert m["frames_scored"] == summary["results"]["hybrid"]["frames"] > 10
     assert {"l_knee", "r_elbow", "pelvis"} <= set(m["joints"])
+    from vimocap.evaluate.mesh_eval import score_result_against_mesh
+
+    direct = score_result_against_mesh(out / "result-hybrid")  # the evaluation's figure is the mesh scoring's
+    assert m["mpjpe_mm"] == direct["mpjpe_mm"] and m["scaled_floor_mpjpe_mm"] == direct["scaled_floor_mpjpe_mm"]
     # a tracker that follows the person at all: well inside a body's size, even at this budget
     assert np.isfinite(m["mpjpe_mm"]) and m["mpjpe_mm"] < 150.0 and m["frames_over_150mm"] < m["frames_scored"] / 4
-    assert 0.5 < summary["results"]["hybrid"]["silhouette_iou"] <= 1.0
+    assert 0.5 < summary["results"]["hybrid"]["silhouette_iou_mean"] <= 1.0
+    # the report shows the same rig-scored figure as the summary
+    html = (out / "result-hybrid" / "report.html").read_text(encoding="utf-8")
+    assert "MPJPE, rendered body&#x27;s joints, mm" in html or "MPJPE, rendered body's joints, mm" in html
+    assert f"{m['mpjpe_mm']:.1f}" in html
     text = format_summary(summary)
     assert "masks and keypoints detected (mediapipe)" in text and "joints shared with the rendered body's rig" in text
     row = next(ln for ln in text.splitlines() if ln.startswith("  hybrid "))

@@ -178,14 +178,6 @@ def run_demo(out=None, config: DemoConfig = DemoConfig(), *, progress: bool = Tr
     summary["body"] = config.body
     summary["inputs"] = _inputs_note(config, pipeline)
     summary["truth_checks"] = _truth_checks(session_dir, summary)
-    if config.body == "human":
-        from vimocap.evaluate.image_eval import image_agreement
-        from vimocap.evaluate.mesh_eval import score_result_against_mesh
-
-        for r in summary["results"].values():
-            r["mesh"] = {k: v for k, v in score_result_against_mesh(r["folder"]).items() if k != "joint_error_mm"}
-            agree = image_agreement(r["folder"])
-            r["silhouette_iou"] = None if agree is None else agree["silhouette_iou"]["mean"]
     try:
         from vimocap.report import write_report
 
@@ -235,7 +227,7 @@ def format_summary(summary: dict) -> str:
                      f"definitions alone set {_f(any_m.get('scaled_floor_mpjpe_mm'))} mm (the clip's skeleton, "
                      f"scaled to the person); with each joint's constant offset removed: "
                      + ", ".join(f"{mode} {_f(m['offset_free_mpjpe_mm'])} mm" for mode, m in meshes.items()))
-        ious = {mode: r.get("silhouette_iou") for mode, r in summary["results"].items()}
+        ious = {mode: r.get("silhouette_iou_mean") for mode, r in summary["results"].items()}
         lines.append("  silhouette IoU against the detector's masks: "
                      + ", ".join(f"{mode} {_f(v, '.3f')}" for mode, v in ious.items()))
     if "report" in summary:

@@ -5,7 +5,11 @@
   frame times, against the result's virtual sensors (same ``R_WI`` and ``R_BS`` as the tracker
   used): geodesic angle in degrees per sensor and frame (the paper's measure).
 - Ground truth (synthetic sessions): the true joint positions of the reference camera's frames:
-  MPJPE and PA-MPJPE (mm), and the joint-angle error (degrees) per joint.
+  MPJPE and PA-MPJPE (mm), and the joint-angle error (degrees) per joint. On a rendered person
+  (``vimocap synth --body human``) that truth is the clip's skeleton that posed the body, whose
+  joints are defined otherwise than the body's own; ``mesh`` then also scores the joints against
+  the rendered body's rig (:mod:`vimocap.evaluate.mesh_eval`: MPJPE over the common joints, the
+  floor the joint definitions set, the offset-free MPJPE), the figure to quote.
 - The images (where every camera has a masks folder; :mod:`vimocap.evaluate.image_eval`): the
   tracked model's silhouette IoU per camera and, with keypoints, their reprojection error (px):
   the measure left on a real recording without ground truth or validation sensors.
@@ -63,6 +67,25 @@ def measured_orientations(session, names, times) -> tuple[np.ndarray, np.ndarray
     return out, ok
 
 
+#: What the evaluation keeps of :func:`vimocap.evaluate.mesh_eval.score_tracker_joints`.
+_MESH_KEYS = ("joints", "frames_scored", "mpjpe_mm", "pa_mpjpe_mm", "offset_free_mpjpe_mm", "mpjpe_mm_max",
+              "frames_over_150mm", "flexion_rmse_deg_mean", "scaled_floor_mpjpe_mm", "scaled_floor_offset_free_mpjpe_mm",
+              "floor_mpjpe_mm")
+
+
+def _mesh_scores(result: TrackingResult, session) -> dict | None:
+    """The joints scored against a rendered person's rig, or None (no mesh-rig truth)."""
+    from vimocap.evaluate.mesh_eval import load_mesh_truth, score_tracker_joints
+
+    with np.load(session.path(session.ground_truth.arrays), allow_pickle=False) as z:
+        if "mesh_joints_ref" not in z:
+            return None
+    a = result.arrays
+    sc = score_tracker_joints(a["joints"], [str(n) for n in a["joint_names"]], load_mesh_truth(session.folder),
+                              a["frame_index"])
+    return {k: sc[k] for k in _MESH_KEYS if k in sc}
+
+
 def _stats(e) -> dict:
     s = summarize(e)
     return {"mean": _num(s.mean), "median": _num(s.median), "rms": _num(s.rms), "max": _num(s.max), "count": s.count}
@@ -106,7 +129,7 @@ def evaluate_result(result, *, images: bool = True, images_session=None) -> dict
     else:
         out.update(validation_deg_mean=None, validation_deg_median=None, validation_deg_rms=None,
                    validation_deg_max=None)
-    out.update(mpjpe_mm=None, pa_mpjpe_mm=None, mpjpe_mm_max=None, joint_angle_deg_mean=None)
+    out.update(mpjpe_mm=None, pa_mpjpe_mm=None, mpjpe_mm_max=None, joint_angle_deg_mean=None, mesh=None)
     if session.ground_truth is not None and result.frames:
         with np.load(session.path(session.ground_truth.arrays), allow_pickle=False) as z:
             truth_j = z["joints_ref"]
@@ -125,6 +148,7 @@ def evaluate_result(result, *, images: bool = True, images_session=None) -> dict
         out["joint_angle_deg"] = {s.name: _num(ja[:, k].mean()) for k, s in enumerate(result.model.segments)}
         per_frame["mpjpe_mm"] = [_num(v) for v in m]
         per_frame["pa_mpjpe_mm"] = [_num(v) for v in pa]
+        out["mesh"] = _mesh_scores(result, session)
     out.update(silhouette_iou_mean=None, keypoint_error_px_median=None)
     agree = None
     if images and result.frames:

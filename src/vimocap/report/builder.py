@@ -182,6 +182,14 @@ def _summary(entries: Sequence[_Entry]) -> str:
     row("MPJPE, mm", "mpjpe_mm", 1)
     row("PA-MPJPE, mm", "pa_mpjpe_mm", 1)
     row("MPJPE max, mm", "mpjpe_mm_max", 1)
+    if any(e.evaluation.get("mesh") for e in entries):
+        def mesh(key):
+            return lambda e: (e.evaluation.get("mesh") or {}).get(key)
+
+        row("MPJPE, rendered body's joints, mm", None, 1, fn=mesh("mpjpe_mm"))
+        row("PA-MPJPE, rendered body's joints, mm", None, 1, fn=mesh("pa_mpjpe_mm"))
+        row("offset-free MPJPE, rendered body's joints, mm", None, 1, fn=mesh("offset_free_mpjpe_mm"))
+        row("joint-definition floor, mm", None, 1, fn=mesh("scaled_floor_mpjpe_mm"))
     row("joint-angle error mean, deg", "joint_angle_deg_mean")
     row("frames over 100 mm", "frames_over_100mm")
     row("silhouette IoU mean", "silhouette_iou_mean", 3)
@@ -193,6 +201,11 @@ def _summary(entries: Sequence[_Entry]) -> str:
             body.append(H.note(f"{e.label}: not evaluated: {e.error}"))
     if all(e.evaluation.get("mpjpe_mm") is None for e in entries):
         body.append(H.note("MPJPE and joint-angle errors need a session with ground truth (synthetic sessions)."))
+    elif any(e.evaluation.get("mesh") for e in entries):
+        body.append(H.note("A rendered person: MPJPE and PA-MPJPE are against the clip's skeleton that posed the body, "
+                           "whose joints are defined otherwise than the body's own; the rows on the rendered body's "
+                           "joints score the common joints of its rig, beside the floor that the joint definitions "
+                           "alone set there (the clip's skeleton scaled to the person, scored the same way)."))
     timings = sorted({k for e in entries for k in e.result.timings})
     if timings:
         trows = []
