@@ -97,7 +97,7 @@ def test_the_demo_says_what_to_install_before_writing_anything(tmp_path, monkeyp
         raise DetectorUnavailable(f"the MediaPipe detector is not installed: {INSTALL_HINT}")
 
     monkeypatch.setattr(detect, "resolve_detector", missing)
-    with pytest.raises(DetectorUnavailable, match=r"\.\[detect\]"):
+    with pytest.raises(DetectorUnavailable, match=r"\.\[detect\].*vimocap demo --body capsules"):
         run_demo(tmp_path / "never", TINY, progress=False)
     assert not (tmp_path / "never").exists()
 

@@ -157,7 +157,13 @@ def run_demo(out=None, config: DemoConfig = DemoConfig(), *, progress: bool = Tr
     if pipeline.detect is not None and pipeline.detect.detector != "background":
         from vimocap.stages.detect import resolve_detector
 
-        resolve_detector(pipeline.detect.detector)  # a missing detector is said before any work
+        from vimocap.perception.mediapipe_pose import DetectorUnavailable
+
+        try:
+            resolve_detector(pipeline.detect.detector)  # a missing detector is said before any work
+        except DetectorUnavailable as exc:
+            raise DetectorUnavailable(f"{exc}; or run the self-rendered demo without a detector: vimocap demo "
+                                      f"--body capsules (its figures rest on ground truth)") from None
     out = default_out_dir() if out is None else Path(out)
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"--out: {out} exists and is not empty; give a new folder")
