@@ -81,21 +81,19 @@ def process_session(session_folder, out, config: PipelineConfig = PipelineConfig
     session = load_session(session_folder)
     summary: dict = {"session": str(Path(session_folder).resolve()), "name": session.name, "stages": {}}
     t0 = time.perf_counter()
-    undetected = cameras_to_detect(session) if config.detect is not None else []
-    if session.sync is None or config.resync:
-        sync = sync_session(session_folder)
-    else:
-        sync = session.sync
-    summary["stages"]["sync"] = {"seconds": time.perf_counter() - t0, "ran": session.sync is None or config.resync}
-    if undetected and config.detect is not None:
-        log.info("detecting %s (no masks or keypoints)", ", ".join(undetected))
+    run_sync = session.sync is None or config.resync
+    sync = session.sync if session.sync is not None and not config.resync else sync_session(session_folder)
+    summary["stages"]["sync"] = {"seconds": time.perf_counter() - t0, "ran": run_sync}
+    if config.detect is not None:
+        undetected = cameras_to_detect(session)
         td = time.perf_counter()
-        rep = detect_session(session_folder, config.detect, cameras=undetected, progress=progress)
-        summary["stages"]["detect"] = {"seconds": time.perf_counter() - td, "ran": True}
-        summary["detection"] = {"detector": rep.detector, "version": rep.version, "cameras": undetected}
-    elif config.detect is not None:
-        summary["stages"]["detect"] = {"seconds": 0.0, "ran": False}
-    if summary["stages"]["sync"]["ran"] and config.source_from_video:
+        summary["stages"]["detect"] = {"seconds": 0.0, "ran": bool(undetected)}
+        if undetected:
+            log.info("detecting %s (no masks or keypoints)", ", ".join(undetected))
+            rep = detect_session(session_folder, config.detect, cameras=undetected, progress=progress)
+            summary["detection"] = {"detector": rep.detector, "version": rep.version, "cameras": undetected}
+            summary["stages"]["detect"]["seconds"] = time.perf_counter() - td
+    if run_sync and config.source_from_video:
         from vimocap.stages.source import sound_source_from_video
 
         ts = time.perf_counter()
