@@ -58,10 +58,19 @@ def main() -> None:
     ap.add_argument("--top", type=int, default=25)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--shape", default="capsules", choices=("capsules", "mesh"), help="the body the tracker draws")
+    ap.add_argument("--particles", type=int, help="particles per layer (default: the tracker's)")
+    ap.add_argument("--layers", type=int, help="annealing layers (default: the tracker's)")
+    ap.add_argument("--refine-particles", type=int, help="particles of each limb's refinement (default: the tracker's)")
+    ap.add_argument("--refine-layers", type=int, help="layers of each limb's refinement (default: the tracker's)")
     args = ap.parse_args()
 
     cfg = dataclasses.replace(TrackConfig(inputs=InputConfig(step=args.step)), seed=args.seed).with_mode(args.mode)
-    cfg = dataclasses.replace(cfg, tracker=dataclasses.replace(cfg.tracker, shape=args.shape))
+    tr = cfg.tracker
+    ann = dataclasses.replace(tr.annealing, **{k: v for k, v in (("particles", args.particles),
+                                                                 ("layers", args.layers)) if v is not None})
+    ref = dataclasses.replace(tr.refine, **{k: v for k, v in (("particles", args.refine_particles),
+                                                              ("layers", args.refine_layers)) if v is not None})
+    cfg = dataclasses.replace(cfg, tracker=dataclasses.replace(tr, shape=args.shape, annealing=ann, refine=ref))
     setup = prepare_tracking(args.session, cfg)
     t0 = time.perf_counter()
     observations = list(setup.inputs.observations(0, args.frames + 1))
@@ -89,6 +98,7 @@ def main() -> None:
     print(json.dumps({
         "session": str(args.session), "mode": args.mode, "frames": n, "step": args.step,
         "particles": cfg.tracker.annealing.particles, "layers": cfg.tracker.annealing.layers,
+        "refine_particles": cfg.tracker.refine.particles, "refine_layers": cfg.tracker.refine.layers,
         "cameras": len(setup.inputs.cameras), "load_avg_start": round(load, 2),
         "first_pose_s": round(first_s, 2), "observations_ms_per_frame": round(1000 * read_s / (n + 1), 1),
         "ms_per_frame": round(1000 * plain_s / n, 1), "fps": round(n / plain_s, 2),

@@ -68,6 +68,15 @@ def readonly(a, dtype=np.float64) -> np.ndarray:
     return arr
 
 
+def readonly_view(a: np.ndarray) -> np.ndarray:
+    """A read-only view of ``a`` (no copy). Why: numba compiles a kernel once per argument type and
+    a read-only array is another type, so inputs that arrive read-only from one caller (a frozen
+    dataclass's arrays) and writeable from another are passed through this, one compile each."""
+    view = a.view()
+    view.setflags(write=False)
+    return view
+
+
 def check_exact_shape(value, shape: tuple[int, ...], name: str, *, allow_inf: bool = False) -> np.ndarray:
     """``value`` as float64 of exactly ``shape`` (no batch), finite (inf allowed if asked)."""
     try:

@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from vimocap._validate import broadcast_batch, check_matrices, check_unit_axes, check_vectors
+from vimocap._validate import broadcast_batch, check_matrices, check_unit_axes, check_vectors, readonly_view
 from vimocap.geometry.rotations import project_to_so3
 from vimocap.ik import _three_axis_kernel as _k
 from vimocap.ik.subproblems import LOCK_TOL, PARALLEL_TOL, TANGENT_TOL, _sp1, _sp2_disc
@@ -96,6 +96,7 @@ def _run(ang_kernel, yx_kernel, inputs: tuple, Rf, extra: tuple = ()):
     ``(angles (N, 2, 3), count, is_ls, status)``. inputs: the axes arguments before Rf; extra:
     the kernel's arguments after its outputs."""
     n = Rf.shape[0]
+    inputs, Rf = tuple(readonly_view(a) for a in inputs), readonly_view(Rf)  # one compile, whoever calls
     count = np.empty(n, dtype=np.int64)
     is_ls = np.empty(n, dtype=np.bool_)
     status = np.empty(n, dtype=np.int8)

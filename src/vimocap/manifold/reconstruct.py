@@ -15,7 +15,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from vimocap._validate import check_matrices, check_trailing_shape
+from vimocap._validate import check_matrices, check_trailing_shape, readonly_view
 from vimocap.ik.three_axis import solve_unchecked, three_axis_ik
 from vimocap.manifold import _kernels as _k
 from vimocap.manifold.split import ManifoldSplit
@@ -174,8 +174,11 @@ def reconstruct(split: ManifoldSplit, x, R_IS, R_WI=None, reference=None, *, lim
     model = split.model
     n, G = xf.shape[0], len(split.groups)
     is_ls = np.zeros((n, G), dtype=bool)
-    within = np.zeros((n, G), dtype=bool)
-    branch = np.zeros((n, G), dtype=np.int64)
+    # one contiguous row per group, the kernels' inputs read-only: one compile of each kernel
+    # whatever the number of groups and sensors and wherever the arrays come from
+    within = np.zeros((G, n), dtype=bool)
+    branch = np.zeros((G, n), dtype=np.int64)
+    reff = readonly_view(reff)
     Rj = np.empty((n, 3, 3))
     W = np.empty((n, 3, 3))
     # sines and cosines of just the DoFs the chains read, once, refreshed for a group's
@@ -187,15 +190,16 @@ def reconstruct(split: ManifoldSplit, x, R_IS, R_WI=None, reference=None, *, lim
     S[:, needed], C[:, needed] = np.sin(th), np.cos(th)
     for gi, (g, plan) in enumerate(zip(split.groups, plans)):
         cols, bounds, axes, R0T, Wshared, refresh = plan
-        _k.group_targets(S, C, cols, axes, bounds, g.axes, R0T, R_WI, Rf[:, g.sensor_index], g.R_BS, Rj, W)
+        R_IS_g = readonly_view(np.ascontiguousarray(Rf[:, g.sensor_index]))
+        _k.group_targets(S, C, cols, axes, bounds, g.axes, R0T, R_WI, R_IS_g, g.R_BS, Rj, W)
         ang, count, ls, bad = solve_unchecked(Wshared if g.standard else W, Rj)
         if bad is not None:
             raise ValueError(f"R_IS: an orientation of sensor {g.sensor!r} has det <= 0 (a reflection), not a rotation")
-        _k.select_branch(ang, count, reff, g.dofs, model.lower, model.upper, limit_tol, xf, branch[:, gi],
-                         within[:, gi])
+        _k.select_branch(ang, count, reff, g.dofs, model.lower, model.upper, limit_tol, xf, branch[gi], within[gi])
         is_ls[:, gi] = ls
         if refresh.size:
             th = xf[:, refresh]
             S[:, refresh], C[:, refresh] = np.sin(th), np.cos(th)
+    within, branch = within.T, branch.T
     feasible = np.all(within & ~is_ls, axis=1)
     return _result(xf, feasible, is_ls, within, branch, batch, model.n_dofs, G)
