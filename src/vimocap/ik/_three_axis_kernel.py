@@ -257,24 +257,9 @@ def three_axis_kernel_yx(W, R, Y, X, count, is_ls, status):
 
 
 @njit(cache=True)
-def _atan2_into(Y, X):
-    """Y = atan2(Y, X) elementwise, scalar ``math.atan2`` (N, 2, 3)."""
-    for i in range(Y.shape[0]):
-        for j in range(2):
-            for k in range(3):
-                Y[i, j, k] = math.atan2(Y[i, j, k], X[i, j, k])
-
-
-@njit(cache=True)
 def three_axis_kernel_ang(W, R, ang, count, is_ls, status):
-    """As :func:`three_axis_kernel_yx` but writes the angles ang (N, 2, 3) with scalar atan2.
-
-    It calls that kernel and then takes the arctangents, rather than compiling the solve loop a
-    second time with ``do_atan2``: the loop dominates the compile time (a fresh install compiles
-    it once), and for the small batches this kernel serves the extra pass costs next to nothing."""
-    X = np.empty_like(ang)
-    three_axis_kernel_yx(W, R, ang, X, count, is_ls, status)
-    _atan2_into(ang, X)
+    """As :func:`three_axis_kernel_yx` but writes the angles ang (N, 2, 3) with scalar atan2."""
+    _batch_loop(W, R, ang, ang, ang, count, is_ls, status, True)
 
 
 #: Targets whose axis quantities are computed ahead of their solves, in one SIMD loop; small
@@ -406,11 +391,8 @@ def three_axis_axes_kernel_yx(w1, w2, w3, R, Y, X, count, is_ls, status, zero_to
 
 @njit(cache=True)
 def three_axis_axes_kernel_ang(w1, w2, w3, R, ang, count, is_ls, status, zero_tol2, parallel_tol2):
-    """As :func:`three_axis_axes_kernel_yx` but writes the angles ang (N, 2, 3) with scalar atan2
-    (that kernel, then the arctangents, as :func:`three_axis_kernel_ang`)."""
-    X = np.empty_like(ang)
-    three_axis_axes_kernel_yx(w1, w2, w3, R, ang, X, count, is_ls, status, zero_tol2, parallel_tol2)
-    _atan2_into(ang, X)
+    """As :func:`three_axis_axes_kernel_yx` but writes the angles ang (N, 2, 3) with scalar atan2."""
+    _per_target_loop(w1, w2, w3, R, ang, ang, ang, count, is_ls, status, zero_tol2, parallel_tol2, True)
 
 
 # --- least-squares refinement (rare path: non-orthogonal axes, unreachable target) ---------
