@@ -229,30 +229,32 @@ def test_reconstruct_rejects_bad_shapes():
 
 
 def test_kernels_compile_once_whatever_the_callers_arrays():
-    """Read-only or writeable inputs, one sensor or several, a few particles or many (the angle
-    kernel below VECTOR_ATAN2_MIN, the atan2-argument kernel above): each manifold and IK kernel
-    gets one signature, so a fresh install compiles each once (a read-only array is another
-    numba type; a column of a multi-sensor array another layout)."""
+    """Read-only or writeable inputs, one sensor or several: each manifold and IK kernel gets one
+    signature, so a fresh install compiles each once (a read-only array is another numba type; a
+    column of a multi-sensor array another layout)."""
     from vimocap.ik import _three_axis_kernel as ik_k
     from vimocap.manifold import _kernels as man_k
 
     kernels = (ik_k.three_axis_kernel_yx, ik_k.three_axis_kernel_ang, man_k.group_targets, man_k.select_branch)
     rng = np.random.default_rng(5)
-    counts = None
-    for segments in (TRACKING, ("r_forearm",)):
+
+    def run(segments, n, frozen):
         sens = sensors(rng, segments)
-        sp = split_for_sensors(MODEL, sens)
+        x = random_poses(rng, n)
+        R_IS = virtual(x, sens)
+        ref = x.copy()
+        if frozen:
+            for a in (x, R_IS, ref):
+                a.setflags(write=False)
+        assert reconstruct(split_for_sensors(MODEL, sens), x, R_IS, reference=ref).feasible.all()
+
+    # writeable inputs, a few particles (the angle kernel) and many (the atan2-argument kernel):
+    # every kernel compiled (or loaded) once, whichever tests ran before
+    for n in (10, 100):
+        run(TRACKING, n, False)
+    counts = [len(k.signatures) for k in kernels]
+    for segments in (TRACKING, ("r_forearm",)):
         for n in (10, 100):
             for frozen in (False, True):
-                x = random_poses(rng, n)
-                R_IS = virtual(x, sens)
-                ref = x.copy()
-                if frozen:
-                    for a in (x, R_IS, ref):
-                        a.setflags(write=False)
-                got = reconstruct(sp, x, R_IS, reference=ref)
-                assert got.feasible.all()
-                if counts is None:  # the first call compiled (or loaded) what it needs
-                    counts = [len(k.signatures) for k in kernels]
-    # the first call used the angle kernel (10 particles) and so the atan2-argument kernel too
+                run(segments, n, frozen)
     assert [len(k.signatures) for k in kernels] == counts, [k.signatures for k in kernels]
