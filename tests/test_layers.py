@@ -22,7 +22,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("session",),
     ("results",),
     ("evaluate", "export", "synth"),
-    ("stages",),
+    ("stages", "precompile"),
     ("pipeline", "demo", "batch", "report", "view"),
     ("cli",),
 )

@@ -38,6 +38,7 @@ import numpy as np
 
 from vimocap._validate import check_choice
 from vimocap.pipeline import PipelineConfig, process_session
+from vimocap.precompile import start_precompile
 from vimocap.results.format import write_atomic_bytes
 from vimocap.session.inputs import InputConfig
 from vimocap.stages.detect import DetectConfig
@@ -169,6 +170,7 @@ def run_demo(out=None, config: DemoConfig = DemoConfig(), *, progress: bool = Tr
         raise ValueError(f"--out: {out} exists and is not empty; give a new folder")
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    start_precompile((pipeline.track.tracker.shape,))  # beside synthesis and detection, on a fresh install
     session_dir = out / "session"
     synthesize(SynthConfig(motion=config.motion, duration=config.duration, cameras=config.cameras,
                            width=config.width, height=config.height, fps=config.fps, seed=config.seed,

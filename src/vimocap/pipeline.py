@@ -18,6 +18,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from vimocap.precompile import start_precompile, wait_precompiled
 from vimocap.results.format import RESULT_FILE, load_result, write_atomic_bytes
 from vimocap.stages.detect import DetectConfig, cameras_to_detect, detect_session
 from vimocap.stages.track import TrackConfig, track_session
@@ -79,6 +80,8 @@ def process_session(session_folder, out, config: PipelineConfig = PipelineConfig
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     session = load_session(session_folder)
+    shapes = (config.track.tracker.shape,)
+    start_precompile(shapes)  # compiles beside sync and detection on a fresh install; else nothing
     summary: dict = {"session": str(Path(session_folder).resolve()), "name": session.name, "stages": {}}
     t0 = time.perf_counter()
     run_sync = session.sync is None or config.resync
@@ -109,6 +112,7 @@ def process_session(session_folder, out, config: PipelineConfig = PipelineConfig
 
         check_no_truth_inputs(session_folder, detected=True)
     t1 = time.perf_counter()
+    wait_precompiled(shapes, progress=progress)  # counted in the calibration stage, whose first calls they are
     session = load_session(session_folder)
     cal = session.calibration
     if config.calibrate and (cal is None or cal.R_WI is None or config.recalibrate):

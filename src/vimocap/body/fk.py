@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from vimocap._validate import readonly_view
 from vimocap.body.model import BodyModel
 from vimocap.geometry.rotations import exp_so3
 from vimocap.geometry.twists import exp_twist
@@ -236,6 +237,10 @@ class _FKPlan:
             self.offset[k] = seg.offset
         self.rest = np.ascontiguousarray(model.rest_R_WB)
         self.rest_is_eye = np.array([np.array_equal(R, np.eye(3)) for R in model.rest_R_WB], dtype=np.bool_)
+        # read-only views whatever the model's arrays are (one that came read-only from a file or
+        # a frozen dataclass is another numba type): one compile of the kernel for every model
+        for name in ("parent", "dof_start", "dof_count", "kind", "sign", "axis", "offset", "rest", "rest_is_eye"):
+            setattr(self, name, readonly_view(getattr(self, name)))
 
 
 def _plan(model: BodyModel) -> _FKPlan:
@@ -288,8 +293,8 @@ def forward_kinematics(model: BodyModel, poses, *, out=None) -> tuple[np.ndarray
         R, p = _check_out(out, batch + (S, 3, 3), batch + (S, 3))
     if N:
         pl = _plan(model)
-        _fk_kernel(X, pl.parent, pl.dof_start, pl.dof_count, pl.kind, pl.sign, pl.axis, pl.offset, pl.rest,
-                   pl.rest_is_eye, R.reshape(N, S, 3, 3), p.reshape(N, S, 3))
+        _fk_kernel(readonly_view(X), pl.parent, pl.dof_start, pl.dof_count, pl.kind, pl.sign, pl.axis, pl.offset,
+                   pl.rest, pl.rest_is_eye, R.reshape(N, S, 3, 3), p.reshape(N, S, 3))
     return R, p
 
 

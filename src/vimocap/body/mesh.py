@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from vimocap._validate import check_choice, check_int
+from vimocap._validate import check_choice, check_int, readonly_view
 
 logger = logging.getLogger(__name__)
 
@@ -486,6 +486,7 @@ def _normals_kernel(V, F, n):  # pragma: no cover - numba
 def vertex_normals(vertices, triangles) -> np.ndarray:
     """:func:`vertex_normals_reference` as a numba kernel."""
     V, F = _check_normals(vertices, triangles)
-    n = np.empty_like(V)
-    _normals_kernel(np.ascontiguousarray(V), np.ascontiguousarray(F), n)
+    n = np.empty(V.shape)
+    # read-only C views whatever the caller's arrays: one compile of the kernel
+    _normals_kernel(readonly_view(np.ascontiguousarray(V)), readonly_view(np.ascontiguousarray(F)), n)
     return n

@@ -45,8 +45,12 @@ def rewrite_argv(argv: list[str]) -> list[str]:
 
 
 def run(args) -> int:
+    from vimocap.precompile import wait_precompiled
+    from vimocap.session.io import load_session
     from vimocap.stages.calibrate import calibrate_session
 
+    load_session(args.session)  # a bad session is said before minutes of compiling
+    wait_precompiled((tracking_config(args).tracker.shape,))
     cal = calibrate_session(args.session, result=args.from_result, frames=args.frames,
                             include_validation=args.include_validation, video_start=args.video_start)
     if args.heading_pass:

@@ -13,10 +13,11 @@ import logging
 import sys
 
 from vimocap import __version__
-from vimocap.cli import (batch, calibrate, calibrate_session, demo, detect, evaluate, export, importer, report,
-                         selfcheck, smooth, sync, synth, track, view)
+from vimocap.cli import (batch, calibrate, calibrate_session, demo, detect, evaluate, export, importer, precompile,
+                         report, selfcheck, smooth, sync, synth, track, view)
 
-_COMMANDS = (demo, selfcheck, synth, sync, detect, calibrate, track, smooth, evaluate, report, view, export, importer, batch)
+_COMMANDS = (demo, selfcheck, synth, sync, detect, calibrate, track, smooth, evaluate, report, view, export, importer, batch,
+             precompile)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -26,7 +26,13 @@ def config_from_args(args) -> TrackConfig:
 
 
 def run(args) -> int:
-    result = track_session(args.session, args.out, config_from_args(args), progress=not args.no_progress,
+    from vimocap.precompile import wait_precompiled
+    from vimocap.session.io import load_session
+
+    config = config_from_args(args)
+    load_session(args.session)  # a bad session is said before minutes of compiling
+    wait_precompiled((config.tracker.shape,), progress=not args.no_progress)
+    result = track_session(args.session, args.out, config, progress=not args.no_progress,
                            overwrite=args.overwrite)
     t = result.timings
     split = ", ".join(f"{k} {v:.1f} s" for k, v in t.items())
