@@ -14,10 +14,11 @@ import pytest
 
 from vimocap import precompile as pc
 
-# Runs the demo's honest path on a tiny session. process_session's wait for the kernels is
+# Runs the demo's honest path on a tiny session. process_session's waits for the kernels are
 # replaced by the groups run in this very process, after which every numba compile (or cache
-# load: a signature the groups had not made) is recorded: the calibration, the heading pass, the
-# hybrid and video tracks with the mesh, their evaluation and the report.
+# load: a signature the groups had not made) is recorded: the calibration after the calibration's
+# groups alone, the heading pass, the hybrid and video tracks with the mesh, their evaluation and
+# the report after all of them.
 PROBE = textwrap.dedent('''
     import dataclasses, json, sys
     from numba.core import event
@@ -36,11 +37,13 @@ PROBE = textwrap.dedent('''
 
     event.register("numba:compile", Listener())
 
-    def groups_here(shapes, progress=False):
+    def groups_here(shapes, groups=None, progress=False):
         from vimocap.precompile import GROUPS, groups_for
 
+        armed[0] = False  # the groups' own compiles are not the stages'
         for name in groups_for(shapes):
-            GROUPS[name][0]()
+            if groups is None or name in groups:
+                GROUPS[name][0]()
         armed[0] = True
 
     if __name__ == "__main__":
@@ -136,6 +139,20 @@ def test_a_failing_group_is_named_and_not_marked(tmp_path, monkeypatch):
     assert not pc._marker(tmp_path, "inertial").exists()
     # the stages log it and go on, compiling on their first calls
     pc.wait_precompiled("mesh")
+
+
+def test_a_stage_waits_for_its_own_groups(tmp_path, monkeypatch):
+    calls = []
+    monkeypatch.setattr(pc, "cache_folder", lambda: tmp_path)
+    monkeypatch.setattr(pc, "_run_group", lambda name, nice: (calls.append(name), (name, 0.5))[1])
+    monkeypatch.setattr(pc.cf, "ProcessPoolExecutor", lambda max_workers, mp_context: _InlinePool())
+    pc.wait_precompiled("mesh", groups=pc.CALIBRATION_GROUPS)
+    assert sorted(calls) == sorted(pc.CALIBRATION_GROUPS)
+    pc.wait_precompiled("mesh")
+    assert sorted(calls) == sorted(pc.groups_for("mesh"))  # the rest, each once
+    # the calibration's groups are the first the workers take, whatever the shape
+    for shape in pc.SHAPES:
+        assert pc.groups_for(shape)[:3].count("inertial") == 1 and "capsules" in pc.groups_for(shape)[:3]
 
 
 def test_no_cache_folder_no_precompile(monkeypatch):

@@ -18,7 +18,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from vimocap.precompile import start_precompile, wait_precompiled
+from vimocap.precompile import CALIBRATION_GROUPS, start_precompile, wait_precompiled
 from vimocap.results.format import RESULT_FILE, load_result, write_atomic_bytes
 from vimocap.stages.detect import DetectConfig, cameras_to_detect, detect_session
 from vimocap.stages.track import TrackConfig, track_session
@@ -112,14 +112,16 @@ def process_session(session_folder, out, config: PipelineConfig = PipelineConfig
 
         check_no_truth_inputs(session_folder, detected=True)
     t1 = time.perf_counter()
-    wait_precompiled(shapes, progress=progress)  # counted in the calibration stage, whose first calls they are
     session = load_session(session_folder)
     cal = session.calibration
     if config.calibrate and (cal is None or cal.R_WI is None or config.recalibrate):
+        # the heading search starts while the tracker's own kernels still compile
+        wait_precompiled(shapes, groups=CALIBRATION_GROUPS, progress=progress)
         cal = calibrate_session(session_folder)
         if config.heading_pass and any(e.role == "tracking" for e in session.imus):
             from vimocap.stages.calibrate import refine_heading_by_tracking
 
+            wait_precompiled(shapes, progress=progress)
             cal = refine_heading_by_tracking(session_folder, config.track)
         summary["stages"]["calibrate"] = {"seconds": time.perf_counter() - t1, "ran": True}
     else:
@@ -127,6 +129,7 @@ def process_session(session_folder, out, config: PipelineConfig = PipelineConfig
     if cal is not None:
         summary["calibration"] = {"method": cal.method, "details": dict(cal.details)}
     summary["results"] = {}
+    wait_precompiled(shapes, progress=progress)  # at once where the calibration waited already
     for mode in config.modes:
         t2 = time.perf_counter()
         rdir = out / f"result-{mode}"

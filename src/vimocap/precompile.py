@@ -32,7 +32,7 @@ from pathlib import Path
 
 log = logging.getLogger(__name__)
 
-__all__ = ["GROUPS", "SHAPES", "PrecompileReport", "cache_folder", "groups_for", "is_precompiled",
+__all__ = ["CALIBRATION_GROUPS", "GROUPS", "SHAPES", "PrecompileReport", "cache_folder", "groups_for", "is_precompiled",
            "precompile_kernels", "start_precompile", "wait_precompiled"]
 
 #: The folder in the cache folder that holds one marker per group compiled.
@@ -180,17 +180,20 @@ def _group_inertial() -> None:
 #: The body shapes the tracker draws (``TrackerConfig.shape``).
 SHAPES = ("capsules", "mesh")
 
-#: name -> (function, the tracker shapes that use it, its share of the compile time): the
-#: groups, longest first (the order the workers take them in, so that a long one does not end
-#: up last on one core).
+#: name -> (function, the tracker shapes that use it). The workers take them in this order: the
+#: calibration's heading search first (:data:`CALIBRATION_GROUPS`, so that it can start while
+#: the rest compiles), the longest of the others early, so that none is left alone at the end.
 GROUPS = {
-    "mesh_moving": (_group_mesh_moving, SHAPES[1:], 80.0),
-    "mesh_full": (_group_mesh_full, SHAPES[1:], 60.0),
-    "inertial": (_group_inertial, SHAPES, 45.0),
-    "capsules_moving": (_group_capsules_moving, SHAPES[:1], 26.0),
-    "mesh_render": (_group_mesh_render, SHAPES[1:], 22.0),
-    "capsules": (_group_capsules, SHAPES, 18.0),
+    "inertial": (_group_inertial, SHAPES),
+    "mesh_moving": (_group_mesh_moving, SHAPES[1:]),
+    "capsules": (_group_capsules, SHAPES),
+    "mesh_full": (_group_mesh_full, SHAPES[1:]),
+    "capsules_moving": (_group_capsules_moving, SHAPES[:1]),
+    "mesh_render": (_group_mesh_render, SHAPES[1:]),
 }
+
+#: What the calibration's heading search calls (:func:`vimocap.stages.calibrate.calibrate_session`).
+CALIBRATION_GROUPS = ("inertial", "capsules")
 
 
 def groups_for(shapes=SHAPES) -> list[str]:
@@ -199,7 +202,7 @@ def groups_for(shapes=SHAPES) -> list[str]:
     bad = [s for s in shapes if s not in SHAPES]
     if bad:
         raise ValueError(f"shapes: expected some of {SHAPES}, got {bad}")
-    return [name for name, (_f, used, _s) in GROUPS.items() if set(used) & set(shapes)]
+    return [name for name, (_f, used) in GROUPS.items() if set(used) & set(shapes)]
 
 
 @dataclass
@@ -262,7 +265,10 @@ def precompile_kernels(shapes=SHAPES, jobs: int | None = None, *, force: bool = 
     where numba has no cache folder to share (``report.skipped`` says why). nice: the workers'
     niceness increment (POSIX), to leave the cores to other work first. A group that fails raises
     here, naming it, and is not marked."""
-    names = groups_for(shapes) if force else _missing(shapes)
+    return _compile(groups_for(shapes) if force else _missing(shapes), jobs, nice, progress)
+
+
+def _compile(names: list[str], jobs: int | None, nice: int, progress: bool) -> PrecompileReport:
     folder = cache_folder()
     if folder is None:
         return PrecompileReport(skipped="numba has no cache folder (NUMBA_CACHE_DIR) to share between processes")
@@ -318,16 +324,24 @@ def start_precompile(shapes=SHAPES, jobs: int | None = None, *, nice: int = 10) 
     pool.shutdown(wait=False)
 
 
-def wait_precompiled(shapes=SHAPES, *, progress: bool = False) -> None:
-    """Before the first kernel call of a stage: wait for the background compiles, then compile
-    what is still missing for ``shapes``, in parallel. A failure is logged, not raised: the stage
-    then compiles what it needs itself, on its first calls, as it would without this."""
+def wait_precompiled(shapes=SHAPES, *, groups=None, progress: bool = False) -> None:
+    """Before a stage's first kernel call: wait until the groups it calls are compiled (``groups``,
+    default every group of ``shapes``), by the background compile where one runs, else now, in
+    parallel. A failure is logged, not raised: the stage then compiles what it needs itself, on
+    its first calls, as it would without this."""
+    needed = groups_for(shapes) if groups is None else [g for g in groups_for(shapes) if g in set(groups)]
     try:
-        pending = [f for f in _BACKGROUND.values() if not f.done()]
-        if pending:
+        folder = cache_folder()
+        if folder is None:
+            return
+        running = [f for f in _BACKGROUND.values() if not f.done()]
+        if running and any(not _marker(folder, g).is_file() for g in needed):
             log.info("waiting for the kernels to compile (once per install)")
-        for f in list(_BACKGROUND.values()):
-            f.result()
-        precompile_kernels(shapes, progress=progress)
+            while any(not f.done() for f in running) and any(not _marker(folder, g).is_file() for g in needed):
+                time.sleep(0.2)
+        for f in _BACKGROUND.values():
+            if f.done():
+                f.result()  # a background failure: logged below, then what is missing compiles here
+        _compile([g for g in needed if not _marker(folder, g).is_file()], None, 0, progress)
     except Exception as exc:  # a failed warm-up must not stop the work it was to speed up
         log.warning("precompiling the kernels failed (%s); they compile on their first calls instead", exc)
