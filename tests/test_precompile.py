@@ -106,8 +106,8 @@ def test_groups_by_shape():
 def test_markers_say_what_is_compiled(tmp_path, monkeypatch):
     calls = []
     monkeypatch.setattr(pc, "cache_folder", lambda: tmp_path)
-    monkeypatch.setattr(pc, "_run_group", lambda name, nice: (calls.append(name), (name, 0.5))[1])
-    monkeypatch.setattr(pc.cf, "ProcessPoolExecutor", lambda max_workers, mp_context: _InlinePool())
+    monkeypatch.setattr(pc, "_run_group", lambda job: (calls.append(job[0]), (job[0], 0.5, None))[1])
+    monkeypatch.setattr(pc, "_pool", lambda n: _InlinePool())
     assert not pc.is_precompiled("capsules")
     rep = pc.precompile_kernels("capsules", jobs=2)
     assert sorted(rep.groups) == sorted(calls) == sorted(pc.groups_for("capsules")) and rep.skipped is None
@@ -126,15 +126,13 @@ def test_markers_say_what_is_compiled(tmp_path, monkeypatch):
 
 
 def test_a_failing_group_is_named_and_not_marked(tmp_path, monkeypatch):
-    def run(name, nice):
-        if name == "inertial":
-            raise FloatingPointError("boom")
-        return name, 0.1
+    def run(job):
+        return job[0], 0.1, "FloatingPointError: boom" if job[0] == "inertial" else None
 
     monkeypatch.setattr(pc, "cache_folder", lambda: tmp_path)
     monkeypatch.setattr(pc, "_run_group", run)
-    monkeypatch.setattr(pc.cf, "ProcessPoolExecutor", lambda max_workers, mp_context: _InlinePool())
-    with pytest.raises(RuntimeError, match="'inertial' failed: boom"):
+    monkeypatch.setattr(pc, "_pool", lambda n: _InlinePool())
+    with pytest.raises(RuntimeError, match="'inertial' failed: FloatingPointError: boom"):
         pc.precompile_kernels("mesh")
     assert not pc._marker(tmp_path, "inertial").exists()
     # the stages log it and go on, compiling on their first calls
@@ -144,8 +142,8 @@ def test_a_failing_group_is_named_and_not_marked(tmp_path, monkeypatch):
 def test_a_stage_waits_for_its_own_groups(tmp_path, monkeypatch):
     calls = []
     monkeypatch.setattr(pc, "cache_folder", lambda: tmp_path)
-    monkeypatch.setattr(pc, "_run_group", lambda name, nice: (calls.append(name), (name, 0.5))[1])
-    monkeypatch.setattr(pc.cf, "ProcessPoolExecutor", lambda max_workers, mp_context: _InlinePool())
+    monkeypatch.setattr(pc, "_run_group", lambda job: (calls.append(job[0]), (job[0], 0.5, None))[1])
+    monkeypatch.setattr(pc, "_pool", lambda n: _InlinePool())
     pc.wait_precompiled("mesh", groups=pc.CALIBRATION_GROUPS)
     assert sorted(calls) == sorted(pc.CALIBRATION_GROUPS)
     pc.wait_precompiled("mesh")
@@ -162,7 +160,7 @@ def test_no_cache_folder_no_precompile(monkeypatch):
 
 
 class _InlinePool:
-    """A ProcessPoolExecutor stand-in that runs each job when submitted."""
+    """A worker pool stand-in that runs each job in this process, in order."""
 
     def __enter__(self):
         return self
@@ -170,12 +168,5 @@ class _InlinePool:
     def __exit__(self, *exc):
         return False
 
-    def submit(self, fn, *args):
-        import concurrent.futures as cf
-
-        f = cf.Future()
-        try:
-            f.set_result(fn(*args))
-        except Exception as exc:
-            f.set_exception(exc)
-        return f
+    def imap_unordered(self, fn, jobs):
+        return map(fn, jobs)

@@ -26,6 +26,7 @@ import concurrent.futures as cf
 import logging
 import multiprocessing
 import os
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -242,15 +243,28 @@ def is_precompiled(shapes=SHAPES) -> bool:
     return cache_folder() is not None and not _missing(shapes)
 
 
-def _run_group(name: str, nice: int) -> tuple[str, float]:
+def _run_group(job: tuple[str, int]) -> tuple[str, float, str | None]:
+    """In a worker: compile group ``name`` at niceness increment ``nice``; (name, seconds, the
+    error or None)."""
+    name, nice = job
     from vimocap._runtime import configure_runtime
 
     configure_runtime()
     if nice and hasattr(os, "nice"):
         os.nice(nice)
     t0 = time.perf_counter()
-    GROUPS[name][0]()
-    return name, time.perf_counter() - t0
+    try:
+        GROUPS[name][0]()
+    except Exception as exc:  # reported by the parent, naming the group
+        return name, time.perf_counter() - t0, f"{type(exc).__name__}: {exc}"
+    return name, time.perf_counter() - t0, None
+
+
+def _pool(n: int):
+    """``n`` worker processes, daemonic (an interpreter that exits, on an error of the work the
+    compile was for, ends them rather than waiting for them), each a fresh interpreter (spawn:
+    nothing compiled or locked inherited)."""
+    return multiprocessing.get_context("spawn").Pool(n)
 
 
 def _cores() -> int:
@@ -281,23 +295,19 @@ def _compile(names: list[str], jobs: int | None, nice: int, progress: bool) -> P
     n = min(len(names), _cores() if jobs is None else jobs)
     log.info("compiling vimocap's numba kernels (%s) in %d processes: once per install, cached in %s",
              ", ".join(names), n, folder)
-    ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: nothing compiled or locked inherited
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=len(names), desc="compile kernels", unit="group")
     try:
-        with cf.ProcessPoolExecutor(max_workers=n, mp_context=ctx) as pool:
-            futures = {pool.submit(_run_group, name, nice): name for name in names}
-            for f in cf.as_completed(futures):
-                try:
-                    name, s = f.result()
-                except Exception as exc:
-                    raise RuntimeError(f"precompile: kernel group {futures[f]!r} failed: {exc}") from exc
-                report.groups[name] = s
+        with _pool(n) as pool:
+            for name, seconds, error in pool.imap_unordered(_run_group, [(g, nice) for g in names]):
+                if error is not None:
+                    raise RuntimeError(f"precompile: kernel group {name!r} failed: {error}")
+                report.groups[name] = seconds
                 _marker(folder, name).parent.mkdir(parents=True, exist_ok=True)
-                _marker(folder, name).write_text(f"{s:.1f} s\n", encoding="utf-8")
+                _marker(folder, name).write_text(f"{seconds:.1f} s\n", encoding="utf-8")
                 if bar is not None:
                     bar.update()
     finally:
@@ -312,16 +322,26 @@ def _compile(names: list[str], jobs: int | None, nice: int, progress: bool) -> P
 _BACKGROUND: dict = {}
 
 
-def start_precompile(shapes=SHAPES, jobs: int | None = None, *, nice: int = 10) -> None:
-    """:func:`precompile_kernels` in a background thread of this process, its workers niced so
-    that the work in the foreground keeps its cores first; nothing where every group is marked or
-    one such run is under way. :func:`wait_precompiled` waits for it."""
+def start_precompile(shapes=SHAPES, jobs: int | None = None, *, nice: int = 0) -> None:
+    """:func:`precompile_kernels` in a background thread of this process; nothing where every
+    group is marked or one such run is under way. :func:`wait_precompiled` waits for it. The
+    thread is a daemon: a process that ends (on an error of its own work) does not wait for the
+    compile. nice: the workers' niceness increment. Not by default, because a process cannot
+    lower it again: workers niced to leave the cores to synthesis and detection first would
+    also lose them to anything else running while the stages wait for them."""
     key = tuple(sorted(groups_for(shapes)))
     if key in _BACKGROUND or is_precompiled(shapes) or cache_folder() is None:
         return
-    pool = cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="vimocap-precompile")
-    _BACKGROUND[key] = pool.submit(precompile_kernels, shapes, jobs, nice=nice)
-    pool.shutdown(wait=False)
+    future: cf.Future = cf.Future()
+
+    def run() -> None:
+        try:
+            future.set_result(precompile_kernels(shapes, jobs, nice=nice))
+        except BaseException as exc:
+            future.set_exception(exc)
+
+    _BACKGROUND[key] = future
+    threading.Thread(target=run, name="vimocap-precompile", daemon=True).start()
 
 
 def wait_precompiled(shapes=SHAPES, *, groups=None, progress: bool = False) -> None:

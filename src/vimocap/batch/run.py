@@ -156,6 +156,11 @@ def run_batch(sessions, out, config: PipelineConfig = PipelineConfig(), *, sched
     todo = [i for i, rec in enumerate(records) if rec["status"] == "pending"]
     log.info("batch of %d sessions into %s: %d to run, %d finished already", len(records), out, len(todo),
              len(records) - len(todo))
+    if todo and scheduler is None:
+        from vimocap.precompile import wait_precompiled
+
+        # once here, into the cache the local workers share, rather than in every worker at once
+        wait_precompiled((config.track.tracker.shape,))
     if todo:
         _run_pending(records, todo, doc, out, config, scheduler, workers, threads, retries, allowed_failures,
                      on_result, t0)
