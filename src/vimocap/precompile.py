@@ -104,14 +104,20 @@ def _group_mesh_full() -> None:
     _tracker(scene, "video", "mesh").energy(scene[4], scene[3])
 
 
-def _group_mesh_moving() -> None:
-    """A limb's refinement on the mesh: the held body drawn once, the moving triangles per
+def _limb_refinement(shape: str) -> None:
+    """A limb's refinement drawn as ``shape``: the held body drawn once, the moving part per
     particle."""
     scene = _scene()
     model, _cams, x0, X, obs = scene[:5]
-    trk = _tracker(scene, "video", "mesh")
+    trk = _tracker(scene, "video", shape)
     moving = _limb(model)
     trk.energy(obs, X, moving, trk.moving_base(obs, x0, moving))
+
+
+def _group_mesh_moving() -> None:
+    """A limb's refinement on the mesh: the held triangles drawn once, the moving ones per
+    particle."""
+    _limb_refinement("mesh")
 
 
 def _group_mesh_render() -> None:
@@ -145,11 +151,7 @@ def _group_capsules() -> None:
 def _group_capsules_moving() -> None:
     """A limb's refinement on capsules: the held capsules drawn once, the moving ones per
     particle."""
-    scene = _scene()
-    model, _cams, x0, X, obs = scene[:5]
-    trk = _tracker(scene, "video", "capsules")
-    moving = _limb(model)
-    trk.energy(obs, X, moving, trk.moving_base(obs, x0, moving))
+    _limb_refinement("capsules")
 
 
 def _group_inertial() -> None:
