@@ -356,14 +356,18 @@ def wait_precompiled(shapes=SHAPES, *, groups=None, progress: bool = False) -> N
         folder = cache_folder()
         if folder is None:
             return
+
+        def missing() -> list[str]:
+            return [g for g in needed if not _marker(folder, g).is_file()]
+
         running = [f for f in _BACKGROUND.values() if not f.done()]
-        if running and any(not _marker(folder, g).is_file() for g in needed):
+        if running and missing():
             log.info("waiting for the kernels to compile (once per install)")
-            while any(not f.done() for f in running) and any(not _marker(folder, g).is_file() for g in needed):
+            while any(not f.done() for f in running) and missing():
                 time.sleep(0.2)
         for f in _BACKGROUND.values():
             if f.done():
-                f.result()  # a background failure: logged below, then what is missing compiles here
-        _compile([g for g in needed if not _marker(folder, g).is_file()], None, 0, progress)
+                f.result()  # re-raises a background failure: logged below, and the stages compile themselves
+        _compile(missing(), None, 0, progress)
     except Exception as exc:  # a failed warm-up must not stop the work it was to speed up
         log.warning("precompiling the kernels failed (%s); they compile on their first calls instead", exc)

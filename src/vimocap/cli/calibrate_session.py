@@ -45,17 +45,19 @@ def rewrite_argv(argv: list[str]) -> list[str]:
 
 
 def run(args) -> int:
-    from vimocap.precompile import wait_precompiled
+    from vimocap.precompile import CALIBRATION_GROUPS, wait_precompiled
     from vimocap.session.io import load_session
     from vimocap.stages.calibrate import calibrate_session
 
     load_session(args.session)  # a bad session is said before minutes of compiling
-    wait_precompiled((tracking_config(args).tracker.shape,))
+    shapes = (tracking_config(args).tracker.shape,)
+    wait_precompiled(shapes, groups=CALIBRATION_GROUPS)  # the heading search's kernels only
     cal = calibrate_session(args.session, result=args.from_result, frames=args.frames,
                             include_validation=args.include_validation, video_start=args.video_start)
     if args.heading_pass:
         from vimocap.stages.calibrate import refine_heading_by_tracking
 
+        wait_precompiled(shapes)  # and the tracker's, for the heading pass
         cal = refine_heading_by_tracking(args.session, tracking_config(args))
     d = dict(cal.details)
     if args.json:
