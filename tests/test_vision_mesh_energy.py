@@ -17,8 +17,8 @@ from vimocap.vision.camera import Camera, intrinsic_matrix
 from vimocap.vision.energy import EnergyWeights, FrameObservation
 from vimocap.vision.mesh_energy import (MeshMovingBase, mesh_image_energy, mesh_image_energy_moving,
                                         mesh_image_energy_reference, mesh_moving_base)
-from vimocap.vision.mesh_render import (ProjectedMesh, project_mesh, project_mesh_reference, render_mesh_silhouettes,
-                                        render_mesh_silhouettes_reference, triangle_flags)
+from vimocap.vision.mesh_render import (ProjectedMesh, _edge_records, project_mesh, project_mesh_reference,
+                                        render_mesh_silhouettes, render_mesh_silhouettes_reference, triangle_flags)
 
 W, H = 96, 54
 
@@ -340,6 +340,18 @@ def test_moving_energy_matches_the_full_kernel(seed, chamfer, which):
         mesh_image_energy_moving(proj, obs, tri_moving, w, base=base, cull_back=False)
     with pytest.raises(ValueError, match="base"):
         mesh_image_energy_moving(proj, obs, tri_moving, w, base=base._replace(base=base.base[:, :-1]))
+    with pytest.raises(ValueError, match="base"):  # the base of another mesh with as many triangles
+        mesh_image_energy_moving(proj, obs, tri_moving, w, base=base._replace(triangles=base.triangles[:, ::-1]))
+    with pytest.raises(ValueError, match="MeshMovingBase"):
+        mesh_image_energy_moving(proj, obs, tri_moving, w, base=tuple(base))
+    # what every call draws, found once with the base: the moving triangles, their vertices, their edges
+    np.testing.assert_array_equal(base.moving, np.flatnonzero(tri_moving))
+    np.testing.assert_array_equal(base.vmoving, np.unique(F[tri_moving]))
+    assert base.vmoving.dtype == np.int64
+    moved_edges = {(int(min(a, b)), int(max(a, b))) for t in np.flatnonzero(tri_moving)
+                   for a, b in ((F[t, 0], F[t, 1]), (F[t, 1], F[t, 2]), (F[t, 2], F[t, 0]))}
+    ev, _ec = _edge_records(np.ascontiguousarray(F, dtype=np.int64))
+    assert {(int(a), int(b)) for a, b in ev[base.emoving]} == moved_edges
 
 
 def test_energy_of_nothing_in_view_and_of_an_empty_observation():

@@ -141,13 +141,29 @@ class MeshMovingBase(NamedTuple):
     """The held triangles of :func:`mesh_image_energy_moving`, rendered once: ``tri_moving`` (F,)
     flags, ``cull_back`` as rendered, base (C, H, W) uint8 silhouettes, cont_sat (C, 2, H+1, W+1)
     summed-area tables of their contour's chamfer terms and counts, stats (C, 4): pixels, mask
-    overlap, contour sum, contour count."""
+    overlap, contour sum, contour count; and what every call with this base draws (found once
+    here rather than per call): ``triangles`` (F, 3) the mesh's, ``moving`` (M,) int64 the moving
+    triangles, ``vmoving`` their vertices (sorted), ``emoving`` the edge records they use."""
 
     tri_moving: np.ndarray
     cull_back: bool
     base: np.ndarray
     cont_sat: np.ndarray
     stats: np.ndarray
+    triangles: np.ndarray
+    moving: np.ndarray
+    vmoving: np.ndarray
+    emoving: np.ndarray
+
+    def check(self, triangles: np.ndarray, obs: FrameObservation, tri_moving: np.ndarray, cull_back: bool) -> None:
+        """Raise ValueError unless this is the base of these ``triangles`` (F, 3), moving
+        triangles ``tri_moving`` (F,) bool, ``cull_back`` and this frame's mask shape."""
+        if (self.base.shape != obs.masks.shape or not np.array_equal(self.tri_moving, tri_moving)
+                or self.cull_back != bool(cull_back)
+                or not (self.triangles is triangles or np.array_equal(self.triangles, triangles))):
+            raise ValueError("base: expected the MeshMovingBase of these triangles, these moving triangles "
+                             f"(tri_moving), cull_back={bool(cull_back)} and this frame's mask shape "
+                             f"{obs.masks.shape}")
 
 
 def _check(proj: ProjectedMesh, obs: FrameObservation) -> None:
@@ -200,7 +216,11 @@ def _moving_sets(proj: ProjectedMesh, obs: FrameObservation, tri_moving):
 
 
 def _vertices_of(proj: ProjectedMesh, tris: np.ndarray) -> np.ndarray:
-    return np.unique(proj.triangles[tris])
+    """The vertices (sorted, int64) of triangles ``tris``: marked rather than ``np.unique``, which
+    sorts (a tenth of a millisecond per limb)."""
+    mark = np.zeros(proj.valid.shape[2], dtype=bool)
+    mark[proj.triangles[tris]] = True
+    return np.flatnonzero(mark)
 
 
 def _render_base(proj: ProjectedMesh, obs: FrameObservation, flags, held, weights: EnergyWeights,
@@ -214,7 +234,9 @@ def _render_base(proj: ProjectedMesh, obs: FrameObservation, flags, held, weight
     _mesh_static_base(proj.uv, proj.valid, proj.triangles, ec, ev, held, _vertices_of(proj, held),
                       _edges_of(ev, ec, ~flags), bool(cull_back), obs.masks, dt, use_dt, float(weights.chamfer_scale),
                       base, cont_sat, stats)
-    return MeshMovingBase(flags.copy(), bool(cull_back), base, cont_sat, stats)
+    moving = np.flatnonzero(flags)
+    return MeshMovingBase(flags.copy(), bool(cull_back), base, cont_sat, stats, proj.triangles, moving,
+                          _vertices_of(proj, moving), _edges_of(ev, ec, flags))
 
 
 def mesh_moving_base(proj: ProjectedMesh, obs: FrameObservation, tri_moving,
@@ -236,20 +258,20 @@ def mesh_image_energy_moving(proj: ProjectedMesh, obs: FrameObservation, tri_mov
     particle draws only its moving ones over them (the contour terms swapped near them, as
     :func:`vimocap.vision.energy.image_energy_moving` does). Equal to :func:`mesh_image_energy`
     where that premise holds."""
-    flags, moving, held = _moving_sets(proj, obs, tri_moving)
+    flags, _moving, held = _moving_sets(proj, obs, tri_moving)
     if base is None:
         base = _render_base(proj, obs, flags, held, weights, cull_back)
-    elif (not isinstance(base, MeshMovingBase) or base.base.shape != obs.masks.shape
-          or not np.array_equal(base.tri_moving, flags) or base.cull_back != bool(cull_back)):
-        raise ValueError("base: expected the MeshMovingBase of these moving triangles (tri_moving), cull_back="
-                         f"{bool(cull_back)} and this frame's mask shape {obs.masks.shape}")
+    elif not isinstance(base, MeshMovingBase):
+        raise ValueError(f"base: expected a MeshMovingBase, got {type(base).__name__}")
+    else:
+        base.check(proj.triangles, obs, flags, cull_back)
     P, C = proj.valid.shape[:2]
     out = np.empty(P)
     terms = np.empty((P, C, 2))
     use_dt, dt = _dt_args(obs, weights)
     ev, ec = _edge_records(proj.triangles)
-    _mesh_moving_kernel(proj.uv, proj.valid, proj.triangles, ec, ev, moving, _vertices_of(proj, moving),
-                        _edges_of(ev, ec, flags), bool(cull_back), obs.masks, obs.mask_counts, dt, use_dt,
+    _mesh_moving_kernel(proj.uv, proj.valid, proj.triangles, ec, ev, base.moving, base.vmoving, base.emoving,
+                        bool(cull_back), obs.masks, obs.mask_counts, dt, use_dt,
                         float(weights.silhouette), float(weights.chamfer), float(weights.chamfer_scale), base.base,
                         base.cont_sat, base.stats, _chunks(P), out, terms)
     return (out, terms) if return_terms else out

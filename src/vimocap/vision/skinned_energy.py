@@ -28,7 +28,7 @@ from vimocap.vision.camera import camera_tuple, kernel_params, project_xyz
 from vimocap.vision.energy import EnergyWeights, FrameObservation
 from vimocap.vision.mesh_energy import (MeshMovingBase, _dt_args, _moving_particle_energy, _particle_energy,
                                         _scratch, mesh_moving_base)
-from vimocap.vision.mesh_render import _chunks, _edge_records, _edges_of, project_mesh
+from vimocap.vision.mesh_render import _chunks, _edge_records, project_mesh
 from vimocap.vision.render import _check_cameras
 
 __all__ = ["skinned_mesh_energy", "skinned_mesh_energy_moving", "skinned_mesh_moving_base"]
@@ -173,19 +173,16 @@ def skinned_mesh_energy_moving(surface: BodySurface, fk, cameras, obs: FrameObse
     flags = np.asarray(tri_moving, dtype=np.bool_)
     if flags.shape != (F,):
         raise ValueError(f"tri_moving: expected shape ({F},) (one flag per triangle), got {flags.shape}")
-    if (not isinstance(base, MeshMovingBase) or base.base.shape != obs.masks.shape
-            or not np.array_equal(base.tri_moving, flags) or base.cull_back != bool(cull_back)):
-        raise ValueError("base: expected the MeshMovingBase of these moving triangles (tri_moving), cull_back="
-                         f"{bool(cull_back)} and this frame's mask shape {obs.masks.shape}")
-    moving = np.flatnonzero(flags)
-    vmoving = np.unique(surface.triangles[moving])
+    if not isinstance(base, MeshMovingBase):
+        raise ValueError(f"base: expected a MeshMovingBase, got {type(base).__name__}")
+    base.check(surface.triangles, obs, flags, cull_back)
     P, C = R.shape[0], obs.masks.shape[0]
     out = np.empty(P)
     terms = np.empty((P, C, 2))
     use_dt, dt = _dt_args(obs, weights)
     ev, ec = _edge_records(surface.triangles)
     _skinned_moving_kernel(R, p, surface.segments, surface.weights, np.ascontiguousarray(surface.local), Rc, tc, intr,
-                           dist, r2max, surface.triangles, ec, ev, moving, vmoving, _edges_of(ev, ec, flags),
+                           dist, r2max, surface.triangles, ec, ev, base.moving, base.vmoving, base.emoving,
                            bool(cull_back), obs.masks, obs.mask_counts, dt, use_dt, float(weights.silhouette),
                            float(weights.chamfer), float(weights.chamfer_scale), base.base, base.cont_sat, base.stats,
                            _chunks(P), out, terms)
