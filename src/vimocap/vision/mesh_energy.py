@@ -155,15 +155,17 @@ class MeshMovingBase(NamedTuple):
     vmoving: np.ndarray
     emoving: np.ndarray
 
-    def check(self, triangles: np.ndarray, obs: FrameObservation, tri_moving: np.ndarray, cull_back: bool) -> None:
-        """Raise ValueError unless this is the base of these ``triangles`` (F, 3), moving
-        triangles ``tri_moving`` (F,) bool, ``cull_back`` and this frame's mask shape."""
-        if (self.base.shape != obs.masks.shape or not np.array_equal(self.tri_moving, tri_moving)
-                or self.cull_back != bool(cull_back)
-                or not (self.triangles is triangles or np.array_equal(self.triangles, triangles))):
-            raise ValueError("base: expected the MeshMovingBase of these triangles, these moving triangles "
-                             f"(tri_moving), cull_back={bool(cull_back)} and this frame's mask shape "
-                             f"{obs.masks.shape}")
+
+def _check_base(base, triangles: np.ndarray, obs: FrameObservation, tri_moving: np.ndarray, cull_back: bool) -> None:
+    """Raise ValueError unless ``base`` is the :class:`MeshMovingBase` of these ``triangles``
+    (F, 3), moving triangles ``tri_moving`` (F,) bool, ``cull_back`` and this frame's mask shape."""
+    if not isinstance(base, MeshMovingBase):
+        raise ValueError(f"base: expected a MeshMovingBase, got {type(base).__name__}")
+    if (base.base.shape != obs.masks.shape or not np.array_equal(base.tri_moving, tri_moving)
+            or base.cull_back != bool(cull_back)
+            or not (base.triangles is triangles or np.array_equal(base.triangles, triangles))):
+        raise ValueError("base: expected the MeshMovingBase of these triangles, these moving triangles "
+                         f"(tri_moving), cull_back={bool(cull_back)} and this frame's mask shape {obs.masks.shape}")
 
 
 def _check(proj: ProjectedMesh, obs: FrameObservation) -> None:
@@ -204,15 +206,14 @@ def mesh_image_energy(proj: ProjectedMesh, obs: FrameObservation, weights: Energ
     return (out, terms) if return_terms else out
 
 
-def _moving_sets(proj: ProjectedMesh, obs: FrameObservation, tri_moving):
+def _moving_flags(proj: ProjectedMesh, obs: FrameObservation, tri_moving) -> np.ndarray:
+    """``tri_moving`` checked against ``proj`` and ``obs``: (F,) bool."""
     _check(proj, obs)
     F = proj.triangles.shape[0]
     flags = np.asarray(tri_moving, dtype=np.bool_)
     if flags.shape != (F,):
         raise ValueError(f"tri_moving: expected shape ({F},) (one flag per triangle), got {flags.shape}")
-    moving = np.flatnonzero(flags)
-    held = np.flatnonzero(~flags)
-    return flags, moving, held
+    return flags
 
 
 def _vertices_of(proj: ProjectedMesh, tris: np.ndarray) -> np.ndarray:
@@ -223,7 +224,7 @@ def _vertices_of(proj: ProjectedMesh, tris: np.ndarray) -> np.ndarray:
     return np.flatnonzero(mark)
 
 
-def _render_base(proj: ProjectedMesh, obs: FrameObservation, flags, held, weights: EnergyWeights,
+def _render_base(proj: ProjectedMesh, obs: FrameObservation, flags, weights: EnergyWeights,
                  cull_back: bool) -> MeshMovingBase:
     C, H, W = obs.masks.shape
     use_dt, dt = _dt_args(obs, weights)
@@ -231,6 +232,7 @@ def _render_base(proj: ProjectedMesh, obs: FrameObservation, flags, held, weight
     cont_sat = np.zeros((C, 2, H + 1, W + 1))
     stats = np.zeros((C, 4))
     ev, ec = _edge_records(proj.triangles)
+    held = np.flatnonzero(~flags)
     _mesh_static_base(proj.uv, proj.valid, proj.triangles, ec, ev, held, _vertices_of(proj, held),
                       _edges_of(ev, ec, ~flags), bool(cull_back), obs.masks, dt, use_dt, float(weights.chamfer_scale),
                       base, cont_sat, stats)
@@ -245,8 +247,7 @@ def mesh_moving_base(proj: ProjectedMesh, obs: FrameObservation, tri_moving,
     once against ``obs``: pass it as ``base`` to every :func:`mesh_image_energy_moving` call whose
     particles hold those triangles where particle 0 has them (e.g. the layers of one limb's
     annealing). See :func:`vimocap.vision.mesh_render.triangle_flags` for flags from vertices."""
-    flags, _moving, held = _moving_sets(proj, obs, tri_moving)
-    return _render_base(proj, obs, flags, held, weights, cull_back)
+    return _render_base(proj, obs, _moving_flags(proj, obs, tri_moving), weights, cull_back)
 
 
 def mesh_image_energy_moving(proj: ProjectedMesh, obs: FrameObservation, tri_moving,
@@ -258,13 +259,11 @@ def mesh_image_energy_moving(proj: ProjectedMesh, obs: FrameObservation, tri_mov
     particle draws only its moving ones over them (the contour terms swapped near them, as
     :func:`vimocap.vision.energy.image_energy_moving` does). Equal to :func:`mesh_image_energy`
     where that premise holds."""
-    flags, _moving, held = _moving_sets(proj, obs, tri_moving)
+    flags = _moving_flags(proj, obs, tri_moving)
     if base is None:
-        base = _render_base(proj, obs, flags, held, weights, cull_back)
-    elif not isinstance(base, MeshMovingBase):
-        raise ValueError(f"base: expected a MeshMovingBase, got {type(base).__name__}")
+        base = _render_base(proj, obs, flags, weights, cull_back)
     else:
-        base.check(proj.triangles, obs, flags, cull_back)
+        _check_base(base, proj.triangles, obs, flags, cull_back)
     P, C = proj.valid.shape[:2]
     out = np.empty(P)
     terms = np.empty((P, C, 2))

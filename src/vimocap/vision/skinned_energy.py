@@ -26,7 +26,7 @@ from numba import njit, prange
 from vimocap.body.surface import BodySurface, _check_pose_inputs, _skin_vertex, pose_surface
 from vimocap.vision.camera import camera_tuple, kernel_params, project_xyz
 from vimocap.vision.energy import EnergyWeights, FrameObservation
-from vimocap.vision.mesh_energy import (MeshMovingBase, _dt_args, _moving_particle_energy, _particle_energy,
+from vimocap.vision.mesh_energy import (MeshMovingBase, _check_base, _dt_args, _moving_particle_energy, _particle_energy,
                                         _scratch, mesh_moving_base)
 from vimocap.vision.mesh_render import _chunks, _edge_records, project_mesh
 from vimocap.vision.render import _check_cameras
@@ -173,9 +173,7 @@ def skinned_mesh_energy_moving(surface: BodySurface, fk, cameras, obs: FrameObse
     flags = np.asarray(tri_moving, dtype=np.bool_)
     if flags.shape != (F,):
         raise ValueError(f"tri_moving: expected shape ({F},) (one flag per triangle), got {flags.shape}")
-    if not isinstance(base, MeshMovingBase):
-        raise ValueError(f"base: expected a MeshMovingBase, got {type(base).__name__}")
-    base.check(surface.triangles, obs, flags, cull_back)
+    _check_base(base, surface.triangles, obs, flags, cull_back)
     P, C = R.shape[0], obs.masks.shape[0]
     out = np.empty(P)
     terms = np.empty((P, C, 2))
