@@ -212,6 +212,8 @@ def main() -> None:
     ap.add_argument("--working-width", type=int, default=InputConfig.working_width)
     ap.add_argument("--particles", type=int, default=_DEFAULT.tracker.annealing.particles)
     ap.add_argument("--layers", type=int, default=_DEFAULT.tracker.annealing.layers)
+    ap.add_argument("--coarse-layers", type=int, default=_DEFAULT.tracker.annealing.coarse_layers,
+                    help="--shapes mesh: the first annealing layers weighed with the coarser surface (default %(default)s)")
     ap.add_argument("--refine-particles", type=int, default=_DEFAULT.tracker.refine.particles)
     ap.add_argument("--refine-layers", type=int, default=_DEFAULT.tracker.refine.layers)
     ap.add_argument(
@@ -254,7 +256,7 @@ def main() -> None:
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="vimocap-bench-tracking-"))
     track = TrackConfig(
         tracker=TrackerConfig(
-            annealing=AnnealingConfig(particles=args.particles, layers=args.layers),
+            annealing=AnnealingConfig(particles=args.particles, layers=args.layers, coarse_layers=args.coarse_layers),
             refine=RefinementConfig(particles=args.refine_particles, layers=args.refine_layers),
             energy=EnergyWeights(keypoints=args.keypoints),
             twist_motion=TwistMotionConfig(weight=args.twist_motion),
@@ -275,6 +277,7 @@ def main() -> None:
         "duration_s": args.duration,
         "date": time.strftime("%Y-%m-%d"),
         "particles_x_layers": f"{args.particles}x{args.layers}",
+        "coarse_layers": args.coarse_layers,
         "refine_particles_x_layers": f"{args.refine_particles}x{args.refine_layers}",
         "keypoints": args.keypoints,
         "twist_motion_weight": args.twist_motion,

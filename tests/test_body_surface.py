@@ -118,6 +118,51 @@ def test_pose_surface_matches_reference(c, seed, n):
 
 
 @settings(max_examples=10, deadline=None)
+@given(c=coeffs, seed=st.integers(0, 2**31 - 1))
+def test_the_coarser_surface_is_the_surface_on_fewer_vertices(c, seed):
+    m = surface_model(SPACE, c, 1.7, offset_m=0.01)
+    s = body_surface(m, SPACE)
+    k = s.coarser
+    idx, tri = SPACE.coarser_vertex_index, SPACE.coarser_triangles
+    assert k is not None and k.coarser is None and k.n_vertices == idx.size < s.n_vertices / 2
+    assert tri.shape[0] < s.triangles.shape[0] / 2 and tri.min() == 0 and tri.max() == idx.size - 1
+    fk = forward_kinematics(m, _random_poses(m, 3, np.random.default_rng(seed)))
+    # the same skinning rows: posed, the coarser surface's vertices are the surface's, bit for bit
+    assert np.array_equal(pose_surface(k, fk), pose_surface(s, fk)[:, idx])
+    assert np.abs(pose_surface(k, fk) - pose_surface_reference(k, fk)).max() < 1e-12
+
+
+def test_the_coarser_surface_is_nearly_closed_and_draws_the_same_body():
+    from vimocap.vision.camera import Camera
+    from vimocap.vision.mesh_render import project_mesh, render_mesh_silhouettes
+
+    tri = SPACE.coarser_triangles
+    e = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1)
+    _, count = np.unique(e, axis=0, return_counts=True)
+    assert np.mean(count == 2) > 0.97  # the decimation keeps the closed body but for a few seams
+    m = surface_model(SPACE, None, 1.7)
+    s = body_surface(m, SPACE)
+    # the tracker's working resolution (200 px wide), the body about 100 px tall
+    K = np.array([[160.0, 0.0, 100.0], [0.0, 160.0, 56.0], [0.0, 0.0, 1.0]])
+    cams = [Camera.look_at(f"c{k}", 200, 112, K, [3.0 * np.cos(a), 3.0 * np.sin(a), 1.0], [0.0, 0.0, 0.0])
+            for k, a in enumerate((0.0, 1.6))]
+    x = m.zero_pose()[None]
+    fk = forward_kinematics(m, x)
+    full = render_mesh_silhouettes(project_mesh(pose_surface(s, fk), s.triangles, cams))[0]
+    coarse = render_mesh_silhouettes(project_mesh(pose_surface(s.coarser, fk), s.coarser.triangles, cams))[0]
+    iou = (full & coarse).sum() / (full | coarse).sum()
+    assert full.sum() > 1000 and iou > 0.9
+
+
+def test_surface_subset_bad_input():
+    s = body_surface(surface_model(SPACE, None, 1.7), SPACE)
+    with pytest.raises(ValueError, match="vertex_index"):
+        s.subset([0, 1, s.n_vertices], [[0, 1, 2]])
+    with pytest.raises(ValueError, match="triangles"):
+        s.subset([0, 1, 2], [[0, 1, 3]])
+
+
+@settings(max_examples=10, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1))
 def test_rigid_vertices_keep_their_distances(seed):
     # a vertex with all its weight on one segment moves rigidly with it

@@ -79,6 +79,40 @@ def test_annealing_config_validation():
         AnnealingConfig(particles=1)
     with pytest.raises(ValueError, match="mode"):
         bare(mode="magic")
+    with pytest.raises(ValueError, match="coarse_layers"):
+        AnnealingConfig(layers=3, coarse_layers=3)
+    with pytest.raises(ValueError, match="coarse_layers"):
+        AnnealingConfig(coarse_layers=-1)
+
+
+@given(layers=st.integers(1, 6), coarse=st.integers(0, 5), seed=st.integers(0, 2**31 - 1))
+def test_anneal_weighs_only_the_first_coarse_layers_by_the_coarse_energy(layers, coarse, seed):
+    coarse = min(coarse, layers - 1)
+    target = np.array([0.3, -0.2])
+    calls = []
+
+    def fine(x):
+        calls.append("fine")
+        return np.sum((x - target) ** 2, axis=1)
+
+    def cheap(x):
+        calls.append("coarse")
+        return np.sum((x - target) ** 2, axis=1)  # the same values: the run must be the same
+
+    cfg = AnnealingConfig(particles=30, layers=layers, coarse_layers=coarse)
+    x0 = np.random.default_rng(seed).normal(size=(30, 2))
+    res = anneal(fine, x0, cfg, np.random.default_rng(seed), coarse_energy=cheap)
+    assert calls == ["coarse"] * coarse + ["fine"] * (layers - coarse)
+    calls.clear()
+    plain = anneal(fine, x0, AnnealingConfig(particles=30, layers=layers), np.random.default_rng(seed))
+    assert calls == ["fine"] * layers
+    # the coarse energy only replaces the values it gives: the random draws and the rest are those
+    # of the run without it
+    assert np.array_equal(res.particles, plain.particles) and np.array_equal(res.estimate, plain.estimate)
+    assert np.array_equal(res.energies, plain.energies) and np.array_equal(res.betas, plain.betas)
+    calls.clear()
+    anneal(fine, x0, AnnealingConfig(particles=30, layers=layers, coarse_layers=coarse), np.random.default_rng(seed))
+    assert calls == ["fine"] * layers  # no coarse energy given: every layer the energy's
 
 
 MODEL = default_humanoid()

@@ -14,13 +14,20 @@ blended bone of :data:`~vimocap.synth.retarget.BONE_MAP` splits its weight betwe
 segments by its fraction; bones the map leaves out count for their nearest mapped ancestor),
 the largest three kept and renormalised.
 
+The coarse working mesh is decimated once more (to about ``--coarse-triangles``, the same way, its
+vertices snapped to the nearest coarse-mesh vertex): the *coarser* surface of the first annealing
+layers (``AnnealingConfig.coarse_layers``), a vertex subset of the coarse mesh, so that it is
+skinned and shaped by the same rows.
+
 Stored (float32 positions, metres, relative to the root joint centre in the zero pose; ``W``):
 ``triangles`` (F, 3), ``vertex_index`` (V,) rows of the full mesh, ``segments`` (V, 3) segment
 indices and ``weights`` (V, 3), ``persons`` (6,) names, ``height_m`` (6,), ``vertices`` (6, V, 3)
-and ``joints`` (6, J, 3) in the order of ``joint_names`` (the humanoid's joint position names).
+and ``joints`` (6, J, 3) in the order of ``joint_names`` (the humanoid's joint position names);
+``coarser_vertex_index`` (V',) rows of ``vertices`` and ``coarser_triangles`` (F', 3) into them.
 
 Run from the repository root (needs ``fast-simplification``, in the ``docs`` extra):
-``python docs/scripts/bundle_surface.py [--data ../shared/data/human] [--triangles 1500]``.
+``python docs/scripts/bundle_surface.py [--data ../shared/data/human] [--triangles 1500]
+[--coarse-triangles 500]``.
 """
 
 from __future__ import annotations
@@ -71,10 +78,26 @@ def segment_weights(model, human) -> np.ndarray:
     return np.einsum("vk,vks->vs", body.skin_weights, share[body.skin_indices])
 
 
+def decimate(fast_simplification, points, triangles, target: int) -> tuple[np.ndarray, np.ndarray]:
+    """(rows (V',) of ``points``, triangles (F', 3) into those rows) of the mesh decimated to about
+    ``target`` triangles, each new vertex snapped to its nearest point."""
+    pts, tri = fast_simplification.simplify(np.array(points, dtype=np.float64), np.array(triangles, dtype=np.int64),
+                                            target_reduction=1.0 - target / len(triangles))
+    idx = cKDTree(points).query(pts)[1]
+    uniq, inv = np.unique(idx, return_inverse=True)
+    tri = inv[tri]
+    keep = (tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])
+    tri = tri[keep]
+    # a snapped mesh can gain duplicate triangles (two collapsed onto the same three vertices)
+    _, first = np.unique(np.sort(tri, axis=1), axis=0, return_index=True)
+    return uniq, tri[np.sort(first)]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default="../shared/data/human")
     ap.add_argument("--triangles", type=int, default=1500)
+    ap.add_argument("--coarse-triangles", type=int, default=500)
     ap.add_argument("--out", default="src/vimocap/data/body_surface.npz")
     a = ap.parse_args()
     import fast_simplification
@@ -89,15 +112,8 @@ def main() -> None:
     # decimated in MakeHuman's own rest (the A-pose): in the zero pose the arms touch the trunk,
     # and edge collapses there would bridge the gap
     mean = np.mean([h.body.vertices for h in humans], axis=0)
-    pts, tri = fast_simplification.simplify(np.array(mean, dtype=np.float64), np.array(tri_full, dtype=np.int64), target_reduction=1.0 - a.triangles / len(tri_full))
-    idx = cKDTree(mean).query(pts)[1]
-    uniq, inv = np.unique(idx, return_inverse=True)
-    tri = inv[tri]
-    keep = (tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])
-    tri = tri[keep]
-    # a snapped mesh can gain duplicate triangles (two collapsed onto the same three vertices)
-    _, first = np.unique(np.sort(tri, axis=1), axis=0, return_index=True)
-    tri = tri[np.sort(first)]
+    uniq, tri = decimate(fast_simplification, mean, tri_full, a.triangles)
+    coarser_index, coarser_tri = decimate(fast_simplification, mean[uniq], tri, a.coarse_triangles)
     W = segment_weights(model, humans[0])[uniq]
     top = np.argsort(-W, axis=1)[:, :KEEP]
     w = np.take_along_axis(W, top, axis=1)
@@ -109,10 +125,12 @@ def main() -> None:
         "persons": np.array(PERSON_NAMES), "height_m": np.array([h.height_m for h in humans], dtype=np.float32),
         "vertices": full[:, uniq].astype(np.float32), "joint_names": np.array(names),
         "joints": np.stack([[j[n] for n in names] for _, _, j in posed]).astype(np.float32),
+        "coarser_vertex_index": coarser_index.astype(np.int32), "coarser_triangles": coarser_tri.astype(np.int32),
     }
     dst = Path(a.out)
     np.savez_compressed(dst, **out)
-    print(f"wrote {dst}: {len(uniq)} vertices, {len(tri)} triangles, {dst.stat().st_size} bytes")
+    print(f"wrote {dst}: {len(uniq)} vertices, {len(tri)} triangles (the coarser: {len(coarser_index)}, "
+          f"{len(coarser_tri)}), {dst.stat().st_size} bytes")
 
 
 if __name__ == "__main__":

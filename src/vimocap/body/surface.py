@@ -3,7 +3,8 @@
 The bundled shape space (``vimocap/data/body_surface.npz``, CC0, made by
 ``docs/scripts/bundle_surface.py`` from the six MakeHuman bodies of ``../shared/data/human``) holds
 one coarse closed mesh (750 vertices, about 1,500 triangles: a triangle a few pixels wide at the
-tracker's working resolution) in each of the six body shapes, posed in the default humanoid's
+tracker's working resolution) in each of the six body shapes, and a coarser one on 249 of those
+vertices (487 triangles) for the first annealing layers, posed in the default humanoid's
 zero pose (upright, arms hanging, faces +x), with each shape's
 joint centres read off its rig, and per vertex up to three segment weights. A *shape* is the
 mean of the persons plus a combination of their principal components (:class:`ShapeSpace`):
@@ -66,13 +67,28 @@ class BodySurface:
     triangles: (F, 3) int64, counter-clockwise seen from outside. segments: (V, K) int64 segment
     indices; weights: (V, K) float64, rows sum to 1 (0 for unused slots); local: (V, K, 3) each
     vertex in each of its segments' frames, metres. vertex_segment: (V,) the segment of the
-    largest weight.
+    largest weight. coarser: the same body as a coarser mesh on a subset of these vertices (the
+    first annealing layers', ``AnnealingConfig.coarse_layers``), or None.
     """
 
     triangles: np.ndarray
     segments: np.ndarray
     weights: np.ndarray
     local: np.ndarray
+    coarser: BodySurface | None = None
+
+    def subset(self, vertex_index, triangles) -> BodySurface:
+        """The surface of the vertices ``vertex_index`` (V',) (their skinning rows as they are) with
+        ``triangles`` (F', 3) indexing into them; ValueError for an index out of range."""
+        idx = np.asarray(vertex_index, dtype=np.int64)
+        tri = np.asarray(triangles, dtype=np.int64)
+        if idx.ndim != 1 or idx.size < 3 or idx.min() < 0 or idx.max() >= self.n_vertices:
+            raise ValueError(f"vertex_index: expected (V',) rows of the {self.n_vertices} vertices, got shape "
+                             f"{idx.shape}, range {idx.min() if idx.size else None}..{idx.max() if idx.size else None}")
+        if tri.ndim != 2 or tri.shape[1] != 3 or tri.size == 0 or tri.min() < 0 or tri.max() >= idx.size:
+            raise ValueError(f"triangles: expected (F', 3) indices into the {idx.size} kept vertices, got shape "
+                             f"{tri.shape}")
+        return BodySurface(tri, self.segments[idx], self.weights[idx], self.local[idx])
 
     @property
     def n_vertices(self) -> int:
@@ -99,7 +115,8 @@ class ShapeSpace:
     mean_weights (N,) the mean of the spanning persons (0 for the others); basis_weights (n, N):
     each principal component, scaled to one standard deviation over the spanning persons, as
     a combination of the persons (its entries sum to 0); joint_names (J,) the humanoid's joint
-    position names; segment_names (S,).
+    position names; segment_names (S,); coarser_vertex_index (V',) and coarser_triangles (F', 3):
+    the coarser mesh on a subset of the vertices (:attr:`BodySurface.coarser`), or None.
 
     A shape's *person weights* ``w`` (N,) (summing to 1, negative allowed: the shape is the
     affine combination ``sum_i w_i X_i`` of the persons' vertices and joints) are what a model
@@ -118,6 +135,8 @@ class ShapeSpace:
     basis_weights: np.ndarray
     joint_names: tuple
     segment_names: tuple
+    coarser_vertex_index: np.ndarray | None = None
+    coarser_triangles: np.ndarray | None = None
 
     @property
     def n_components(self) -> int:
@@ -188,7 +207,9 @@ def load_shape_space(exclude=(), n_components: int = N_COMPONENTS) -> ShapeSpace
     basis_w[:, keep] = U[:, :n].T / np.sqrt(m)
     return ShapeSpace(persons, tuple(persons[i] for i in keep), d["triangles"].astype(np.int64),
                       d["segments"].astype(np.int64), d["weights"].astype(np.float64), V, J, mean_w, basis_w,
-                      tuple(str(n) for n in d["joint_names"]), tuple(str(n) for n in d["segment_names"]))
+                      tuple(str(n) for n in d["joint_names"]), tuple(str(n) for n in d["segment_names"]),
+                      *((d["coarser_vertex_index"].astype(np.int64), d["coarser_triangles"].astype(np.int64))
+                        if "coarser_triangles" in d else (None, None)))
 
 
 def _check_space(space: ShapeSpace, model: BodyModel) -> None:
@@ -262,7 +283,10 @@ def body_surface(model: BodyModel, space: ShapeSpace | None = None) -> BodySurfa
     R0, p0 = forward_kinematics(model, model.zero_pose())
     seg = space.segments
     local = np.einsum("vkji,vkj->vki", R0[seg], Vz[:, None, :] - p0[seg])
-    return BodySurface(space.triangles, seg, space.weights, local)
+    surface = BodySurface(space.triangles, seg, space.weights, local)
+    if space.coarser_triangles is None:
+        return surface
+    return dataclasses.replace(surface, coarser=surface.subset(space.coarser_vertex_index, space.coarser_triangles))
 
 
 def _check_pose_inputs(surface, fk):

@@ -7,6 +7,12 @@ resamples them (systematic resampling), and diffuses them with a Gaussian whose 
 follows the weighted particle spread, scaled down layer by layer. An optional
 ``project`` hook maps each diffused particle back onto a constraint set (the IMU pose
 manifold in hybrid tracking) and may mark particles infeasible.
+
+Coarse to fine: with a ``coarse_energy`` (a cheaper approximation of the energy, e.g. the body
+drawn as a coarser mesh), the first ``coarse_layers`` evaluations weigh the particles by it and
+the rest by ``energy``. Each layer's ``beta`` is chosen from its own energies' spread, so a
+constant difference between the two energies does not matter; the last layer, whose energies give
+the estimate, is always weighed by ``energy``.
 """
 
 from __future__ import annotations
@@ -40,6 +46,8 @@ class AnnealingConfig:
     diffusion: float = field(default=0.5, metadata={"doc": "factor on the weighted particle covariance of the diffusion"})
     diffusion_decay: float = field(default=0.8, metadata={"doc": "the diffusion factor's decay per layer"})
     min_std: float = field(default=1e-3, metadata={"doc": "floor on the diffusion's spread, parameter units"})
+    coarse_layers: int = field(default=0, metadata={"doc": "the first layers weighed by the coarser energy, where "
+                                                           "there is one (the mesh's coarser surface); 0: none"})
 
     def __post_init__(self) -> None:
         if self.particles < 2:
@@ -48,6 +56,9 @@ class AnnealingConfig:
             raise ValueError(f"layers: expected >= 1, got {self.layers}")
         if not 0.0 < self.survival_rate < 1.0:
             raise ValueError(f"survival_rate: expected in (0, 1), got {self.survival_rate}")
+        if not 0 <= self.coarse_layers < self.layers:
+            raise ValueError(f"coarse_layers: expected 0 <= coarse_layers < layers = {self.layers}, "
+                             f"got {self.coarse_layers}")
         if self.diffusion < 0 or self.diffusion_decay <= 0 or self.min_std < 0:
             raise ValueError("diffusion, diffusion_decay, min_std: expected diffusion >= 0, decay > 0, min_std >= 0")
 
@@ -129,6 +140,7 @@ def anneal(
     lower: np.ndarray | None = None,
     upper: np.ndarray | None = None,
     active: np.ndarray | None = None,
+    coarse_energy: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> AnnealingResult:
     """Minimise ``energy`` over particles (N, d) by interacting simulated annealing.
 
@@ -137,18 +149,20 @@ def anneal(
     initial set); infeasible particles get infinite energy. lower/upper: (d,) box bounds the
     diffusion is reflected into (e.g. joint limits of the sampled parameters). active:
     indices of the dimensions that are diffused (default all); the others are left to
-    ``project`` (the passive joints of hybrid tracking).
+    ``project`` (the passive joints of hybrid tracking). coarse_energy: as ``energy``, cheaper;
+    it weighs the first ``config.coarse_layers`` evaluations (the module docstring).
     """
     rng = as_rng(rng)
     x = np.array(particles, dtype=np.float64)
     if x.ndim != 2 or x.shape[0] != config.particles:
         raise ValueError(f"particles: expected shape ({config.particles}, d), got {x.shape}")
 
-    def evaluate(x):
+    def evaluate(x, layer):
         feasible = np.ones(x.shape[0], dtype=bool)
         if project is not None:
             x, feasible = project(x, rng)
-        V = np.asarray(energy(x), dtype=np.float64)
+        f = coarse_energy if coarse_energy is not None and layer < config.coarse_layers else energy
+        V = np.asarray(f(x), dtype=np.float64)
         if not feasible.any():
             # every particle off the constraint set (e.g. sensor orientations no joint reaches):
             # weigh them as they are rather than stop; the least-squares poses are the best there is
@@ -157,7 +171,7 @@ def anneal(
         return x, np.where(feasible, V, np.inf)
 
     act = np.arange(x.shape[1]) if active is None else np.asarray(active, dtype=np.int64)
-    x, V = evaluate(x)
+    x, V = evaluate(x, 0)
     betas = []
     scale = config.diffusion
     for layer in range(config.layers):
@@ -175,7 +189,7 @@ def anneal(
         x[:, act] += rng.multivariate_normal(np.zeros(act.size), cov, size=x.shape[0], method="cholesky")
         if lower is not None or upper is not None:
             x = _reflect(x, lower, upper)
-        x, V = evaluate(x)
+        x, V = evaluate(x, layer + 1)
         scale *= config.diffusion_decay
     w = _weights(V, betas[-1])
     best = x[int(np.argmin(V))]

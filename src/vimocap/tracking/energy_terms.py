@@ -38,7 +38,8 @@ class EnergyContext:
     """One energy call: ``poses`` (P, D); ``obs`` the frame's observation; ``fk`` their forward
     kinematics ((P, S, 3, 3), (P, S, 3)); ``moving`` (S,) segment flags and ``base`` the render
     of the rest of the body where the poses differ only in those segments (a limb's refinement;
-    :meth:`ImageTerm.moving_base`)."""
+    :meth:`ImageTerm.moving_base`); ``coarse``: the image term draws the body's coarser surface
+    where it has one (the first annealing layers, ``AnnealingConfig.coarse_layers``)."""
 
     tracker: Any
     obs: FrameObservation | None  # None only for a term that reads no images (Tracker.term_energy)
@@ -46,6 +47,7 @@ class EnergyContext:
     fk: tuple
     moving: np.ndarray | None = None
     base: Any = None  # the image term's MovingBase or MeshMovingBase
+    coarse: bool = False
     _quats: np.ndarray | None = field(default=None, repr=False)
 
     @property
@@ -101,6 +103,8 @@ class ImageTerm(EnergyTerm):
         model = tracker.model
         self.shape = tracker.config.shape
         self.surface = body_surface(model) if self.shape == "mesh" else None
+        #: the coarser surface of the first annealing layers (None: the capsules, or no coarser mesh)
+        self.coarser = None if self.surface is None else self.surface.coarser
         self._cap_seg = model.capsule_arrays()[0] if self.shape == "capsules" else None
         self._triangle_flags: dict = {}  # moving segment flags -> moving triangle flags
 
@@ -136,7 +140,8 @@ class ImageTerm(EnergyTerm):
             return image_energy_moving(proj, ctx.obs, self._flags(ctx.moving), self.config, base=ctx.base)
         cams = ctx.tracker.cameras
         if ctx.moving is None:
-            return skinned_mesh_energy(self.surface, ctx.fk, cams, ctx.obs, self.config)
+            surface = self.coarser if ctx.coarse and self.coarser is not None else self.surface
+            return skinned_mesh_energy(surface, ctx.fk, cams, ctx.obs, self.config)
         flags = self._flags(ctx.moving)
         base = ctx.base
         if base is None:  # a limb's particles without a base drawn for them: draw it from the first

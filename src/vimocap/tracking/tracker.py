@@ -229,20 +229,27 @@ class Tracker:
 
     # ------------------------------------------------------------------ energy
     def energy(self, obs: FrameObservation, poses: np.ndarray, moving: np.ndarray | None = None,
-                base=None) -> np.ndarray:
+                base=None, coarse: bool = False) -> np.ndarray:
         """Energies (P,) of poses (P, D): the weighted sum of :attr:`terms`. ``moving``: (S,)
         segment flags when the poses differ only in those segments' subtree (a limb's refinement;
         :func:`vimocap.vision.energy.image_energy_moving`), with ``base`` the held rest of the
-        body already rendered (:meth:`moving_base`)."""
+        body already rendered (:meth:`moving_base`). ``coarse``: the image drawn with the body's
+        coarser surface where it has one (:attr:`has_coarse_energy`; the first annealing layers)."""
         t0 = time.perf_counter()
         fk = forward_kinematics(self.model, poses)
         t1 = time.perf_counter()
-        V = weighted_sum(self.terms, EnergyContext(self, obs, poses, fk, moving, base),
+        V = weighted_sum(self.terms, EnergyContext(self, obs, poses, fk, moving, base, coarse=coarse),
                          motion_prior=self.motion_prior_on)
         t2 = time.perf_counter()
         self.timings["fk"] += t1 - t0
         self.timings["render_energy"] += t2 - t1
         return V
+
+    @property
+    def has_coarse_energy(self) -> bool:
+        """Whether ``energy(..., coarse=True)`` draws a coarser body (the mesh's coarser surface)."""
+        image = self.term("image")
+        return isinstance(image, ImageTerm) and image.coarser is not None
 
     def term(self, name: str) -> EnergyTerm:
         """The energy term called ``name`` (KeyError naming the terms there are)."""
@@ -379,8 +386,9 @@ class Tracker:
         inner_before = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"]
         t0 = time.perf_counter()
         obs = frame.obs
+        coarse = (lambda x: self.energy(obs, x[:, :D], coarse=True)) if self.has_coarse_energy else None
         res = anneal(lambda x: self.energy(obs, x[:, :D]), x0, cfg.annealing, rng, project=project,
-                     lower=lower, upper=upper, active=active)
+                     lower=lower, upper=upper, active=active, coarse_energy=coarse)
         elapsed = time.perf_counter() - t0
         inner = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"] - inner_before
         # what is left of the annealing time: weighting, resampling and diffusion
