@@ -91,6 +91,34 @@ def test_mesh_limb_refinement_draws_the_rest_once(limb):
     assert np.ptp(full) > 0  # the limb's moves change the energy
 
 
+@pytest.mark.parametrize("coarse_layers", [0, 2])
+def test_a_step_draws_the_coarser_surface_in_its_first_layers_only(coarse_layers, monkeypatch):
+    import vimocap.tracking.energy_terms as et
+    from vimocap.tracking.annealing import AnnealingConfig
+    from vimocap.tracking.tracker import FrameInput
+
+    cams = _cameras()
+    x0, _ = _poses(np.random.default_rng(5), 1)
+    obs = _observation(cams, x0)
+    cfg = dataclasses.replace(TrackerConfig(), mode="video", shape="mesh",
+                              annealing=AnnealingConfig(particles=12, layers=3, coarse_layers=coarse_layers),
+                              refine=dataclasses.replace(TrackerConfig().refine, particles=4, layers=1))
+    trk = Tracker(MODEL, cams, cfg)
+    surface = trk.term("image").surface
+    assert trk.has_coarse_energy and not _tracker("capsules", cams).has_coarse_energy
+    drawn = []
+    real = et.skinned_mesh_energy
+
+    def spy(surf, fk, *a, **k):
+        if fk[0].shape[0] == 12:  # the annealing's calls (the refinement's have 4 particles or 1)
+            drawn.append("coarser" if surf is surface.coarser else "surface" if surf is surface else "?")
+        return real(surf, fk, *a, **k)
+
+    monkeypatch.setattr(et, "skinned_mesh_energy", spy)
+    trk.step(x0, FrameInput(obs=obs), np.random.default_rng(0))
+    assert drawn == ["coarser"] * coarse_layers + ["surface"] * (3 - coarse_layers)
+
+
 def test_unknown_shape_is_refused():
     with pytest.raises(ValueError, match="shape"):
         dataclasses.replace(TrackerConfig(), shape="voxels")

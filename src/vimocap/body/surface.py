@@ -208,8 +208,7 @@ def load_shape_space(exclude=(), n_components: int = N_COMPONENTS) -> ShapeSpace
     return ShapeSpace(persons, tuple(persons[i] for i in keep), d["triangles"].astype(np.int64),
                       d["segments"].astype(np.int64), d["weights"].astype(np.float64), V, J, mean_w, basis_w,
                       tuple(str(n) for n in d["joint_names"]), tuple(str(n) for n in d["segment_names"]),
-                      *((d["coarser_vertex_index"].astype(np.int64), d["coarser_triangles"].astype(np.int64))
-                        if "coarser_triangles" in d else (None, None)))
+                      d["coarser_vertex_index"].astype(np.int64), d["coarser_triangles"].astype(np.int64))
 
 
 def _check_space(space: ShapeSpace, model: BodyModel) -> None:

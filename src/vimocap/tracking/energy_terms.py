@@ -103,8 +103,6 @@ class ImageTerm(EnergyTerm):
         model = tracker.model
         self.shape = tracker.config.shape
         self.surface = body_surface(model) if self.shape == "mesh" else None
-        #: the coarser surface of the first annealing layers (None: the capsules, or no coarser mesh)
-        self.coarser = None if self.surface is None else self.surface.coarser
         self._cap_seg = model.capsule_arrays()[0] if self.shape == "capsules" else None
         self._triangle_flags: dict = {}  # moving segment flags -> moving triangle flags
 
@@ -140,7 +138,7 @@ class ImageTerm(EnergyTerm):
             return image_energy_moving(proj, ctx.obs, self._flags(ctx.moving), self.config, base=ctx.base)
         cams = ctx.tracker.cameras
         if ctx.moving is None:
-            surface = self.coarser if ctx.coarse and self.coarser is not None else self.surface
+            surface = self.surface.coarser if ctx.coarse and self.surface.coarser is not None else self.surface
             return skinned_mesh_energy(surface, ctx.fk, cams, ctx.obs, self.config)
         flags = self._flags(ctx.moving)
         base = ctx.base

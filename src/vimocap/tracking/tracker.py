@@ -249,7 +249,7 @@ class Tracker:
     def has_coarse_energy(self) -> bool:
         """Whether ``energy(..., coarse=True)`` draws a coarser body (the mesh's coarser surface)."""
         image = self.term("image")
-        return isinstance(image, ImageTerm) and image.coarser is not None
+        return isinstance(image, ImageTerm) and image.surface is not None and image.surface.coarser is not None
 
     def term(self, name: str) -> EnergyTerm:
         """The energy term called ``name`` (KeyError naming the terms there are)."""
@@ -386,7 +386,10 @@ class Tracker:
         inner_before = self.timings["fk"] + self.timings["render_energy"] + self.timings["ik"]
         t0 = time.perf_counter()
         obs = frame.obs
-        coarse = (lambda x: self.energy(obs, x[:, :D], coarse=True)) if self.has_coarse_energy else None
+        coarse = None
+        if cfg.annealing.coarse_layers > 0 and self.has_coarse_energy:
+            def coarse(x):
+                return self.energy(obs, x[:, :D], coarse=True)
         res = anneal(lambda x: self.energy(obs, x[:, :D]), x0, cfg.annealing, rng, project=project,
                      lower=lower, upper=upper, active=active, coarse_energy=coarse)
         elapsed = time.perf_counter() - t0
