@@ -154,6 +154,62 @@ def test_the_coarser_surface_is_nearly_closed_and_draws_the_same_body():
     assert full.sum() > 1000 and iou > 0.9
 
 
+def _full_body_in_the_zero_pose(person):
+    """The full MakeHuman body of ``person`` (13380 vertices) in the humanoid's zero pose, root at
+    the origin, as the bundle script poses it: (MeshBody, (V, 3) vertices)."""
+    from vimocap.body.mesh import load_human, skin_vertices
+    from vimocap.synth.retarget import MESH_JOINTS, MESH_TO_TRACKER_JOINTS, HumanRetarget, standing_rest_pose
+
+    model = default_humanoid()
+    human = load_human(person)
+    rt = HumanRetarget(model, human)
+    rig = rt.pose(standing_rest_pose(model)[None])
+    b = human.body
+    full = skin_vertices(b.vertices, b.skin_indices, b.skin_weights, rig.transforms)[0]
+    root = next(m for m, t in MESH_TO_TRACKER_JOINTS.items() if t == "root")
+    return human, full - rt.mesh_joints(rig)[0][list(MESH_JOINTS).index(root)]
+
+
+@pytest.mark.parametrize("person", [1, 4])
+def test_the_surface_is_a_subset_of_the_full_body_spent_on_the_trunk_and_limbs(person):
+    """Every bundled vertex is a vertex of the full MakeHuman body, and the face, hands and feet,
+    which hold 65 % of the full body's vertices and are a few pixels each at the working
+    resolution, hold at most a quarter of the surface's (the uniform decimation of before kept
+    73 % there, 71 vertices on the trunk against 220 on the head). Persons 1 and 4 are in the
+    package, so this runs without ../shared/data."""
+    from scipy.spatial import cKDTree
+
+    human, full = _full_body_in_the_zero_pose(person)
+    ours = SPACE.person_vertices[person]  # the bundle's persons in PERSON_NAMES order
+    dist, nearest = cKDTree(full).query(ours)
+    assert dist.max() < 2e-3  # the bundle's float32 and the package body's quantum
+    part = np.asarray(human.part_names)[human.body.vertex_part]
+    detail = np.isin(part, ["head", "hand_l", "hand_r", "foot_l", "foot_r"])
+    assert detail.mean() > 0.6 and detail[nearest].mean() <= 0.25
+    assert np.sum(part[nearest] == "torso") > 2 * np.sum(part[nearest] == "head")
+
+
+@pytest.mark.parametrize("person", [1, 4])
+def test_the_surface_draws_the_full_makehuman_body(person):
+    """The bundled surface draws the full body's silhouette at the tracker's working resolution
+    (200 px wide, the body about 90 px tall) over 16 views with IoU >= 0.958 on average and >= 0.93
+    in each (the 1497-triangle uniform decimation of before: 0.955 / 0.937; this one has 992)."""
+    from vimocap.vision.camera import Camera
+    from vimocap.vision.mesh_render import project_mesh, render_mesh_silhouettes
+
+    human, full = _full_body_in_the_zero_pose(person)
+    ours = SPACE.person_vertices[person]
+    K = np.array([[160.0, 0.0, 100.0], [0.0, 160.0, 56.0], [0.0, 0.0, 1.0]])
+    views = [(a, z) for a in np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False) for z in (0.2, 1.7)]
+    cams = [Camera.look_at(f"c{k}", 200, 112, K, [3.0 * np.cos(a), 3.0 * np.sin(a), z], [0.0, 0.0, -0.1])
+            for k, (a, z) in enumerate(views)]
+    want = render_mesh_silhouettes(project_mesh(full[None], np.asarray(human.body.triangles, np.int64), cams))[0]
+    got = render_mesh_silhouettes(project_mesh(ours[None], SPACE.triangles, cams))[0]
+    iou = np.array([(w & g).sum() / (w | g).sum() for w, g in zip(want, got)])
+    assert want.sum(axis=(1, 2)).min() > 500
+    assert iou.mean() >= 0.958 and iou.min() >= 0.93, iou
+
+
 def test_surface_subset_bad_input():
     s = body_surface(surface_model(SPACE, None, 1.7), SPACE)
     with pytest.raises(ValueError, match="vertex_index"):
@@ -232,16 +288,18 @@ def _ring_cameras(n=4, width=200, height=112):
             for i, a in enumerate(np.linspace(0, 2 * np.pi, n, endpoint=False) + 0.3)]
 
 
-@pytest.mark.parametrize("coeffs, height", [([-1.0, 0.5, 0.5], 1.60), ([1.0, -0.75, 0.25], 1.82)])
-def test_fit_surface_shape_recovers_a_known_shape(coeffs, height):
-    """The subject fit from masks alone (the poses known): a shape of the space rendered into four
-    cameras at the working resolution is found again from the mean shape at a height 5-10 cm off:
-    silhouette IoU >= 0.98, the height within 1.5 cm, the zero-pose surface within 1.5 cm RMS."""
+@pytest.mark.parametrize("coeffs, height, offset", [([-1.0, 0.5, 0.5], 1.60, 0.0), ([1.0, -0.75, 0.25], 1.82, 0.0),
+                                                    ([0.5, 0.5, -0.5], 1.74, 0.03)])
+def test_fit_surface_shape_recovers_a_known_shape(coeffs, height, offset):
+    """The subject fit from masks alone (the poses known): a shape of the space, its skin pushed
+    out by ``offset`` (loose clothing), rendered into four cameras at the working resolution is
+    found again from the mean shape at a height 4-12 cm off and no offset: silhouette IoU >= 0.98,
+    the height within 1.5 cm, the offset within 1 cm, the zero-pose surface within 1.5 cm RMS."""
     from vimocap.tracking.init import fit_surface_shape, surface_silhouette_iou
     from vimocap.vision.energy import FrameObservation
     from vimocap.vision.mesh_render import project_mesh, render_mesh_silhouettes
 
-    truth = surface_model(SPACE, coeffs, height)
+    truth = surface_model(SPACE, coeffs, height, offset_m=offset)
     cams = _ring_cameras()
     rng = np.random.default_rng(0)
     X = np.zeros((4, truth.n_dofs))
@@ -256,6 +314,7 @@ def test_fit_surface_shape_recovers_a_known_shape(coeffs, height):
     before = float(surface_silhouette_iou(surface_model(SPACE, None, start), cams, X, masks, SPACE).mean())
     assert iou >= 0.98 and iou > before
     assert abs(standing_height(fit) - height) < 0.015
+    assert abs(fit.surface_offset - offset) < 0.01
     z = [pose_surface(body_surface(m, SPACE), forward_kinematics(m, m.zero_pose()[None]))[0] for m in (fit, truth)]
     assert np.sqrt(np.mean(np.sum((z[0] - z[1]) ** 2, axis=1))) < 0.015
 

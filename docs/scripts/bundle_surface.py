@@ -9,6 +9,16 @@ MakeHuman's own skin weights), and its joint centres are read off the rig
 MakeHuman's rest (the A-pose, arms clear of the trunk) is decimated once (quadric edge collapse, ``fast-simplification``) to about ``--triangles``
 triangles, and each decimated vertex is snapped to the nearest full-mesh vertex, so that every
 person's coarse mesh is the same vertex subset of its full mesh (one topology for all shapes).
+
+Where the triangles go: the full mesh spends most of its vertices on the face, the hands and the
+feet (4103, 2 x 1602 and 2 x 1070 of 13380), a few pixels each at the tracker's working
+resolution, and a decimation that removes about the same share everywhere keeps them so (the
+1500-triangle mesh had 220 head vertices against 71 on the trunk). So the decimation measures its
+error in a warped copy of the body (:func:`detail_warp`), where the head, the hands and the feet are
+shrunk towards their centres by ``--detail-scale`` (the squared error there by its square), and
+collapses edges by their error first (:func:`decimate`: passes of a low aggressiveness, then one
+pass to the target): the triangles go to the trunk and the limbs, whose outline the silhouette
+energy sees.
 Each vertex's segment weights are its MakeHuman bone weights summed per humanoid segment (a
 blended bone of :data:`~vimocap.synth.retarget.BONE_MAP` splits its weight between its two
 segments by its fraction; bones the map leaves out count for their nearest mapped ancestor),
@@ -26,8 +36,8 @@ and ``joints`` (6, J, 3) in the order of ``joint_names`` (the humanoid's joint p
 ``coarser_vertex_index`` (V',) rows of ``vertices`` and ``coarser_triangles`` (F', 3) into them.
 
 Run from the repository root (needs ``fast-simplification``, in the ``docs`` extra):
-``python docs/scripts/bundle_surface.py [--data ../shared/data/human] [--triangles 1500]
-[--coarse-triangles 500]``.
+``python docs/scripts/bundle_surface.py [--data ../shared/data/human] [--triangles 1000]
+[--coarse-triangles 500] [--detail-scale 0.3]``.
 """
 
 from __future__ import annotations
@@ -78,11 +88,47 @@ def segment_weights(model, human) -> np.ndarray:
     return np.einsum("vk,vks->vs", body.skin_weights, share[body.skin_indices])
 
 
-def decimate(fast_simplification, points, triangles, target: int) -> tuple[np.ndarray, np.ndarray]:
+DETAIL_BONES = ("head", "wrist.L", "wrist.R", "foot.L", "foot.R")  # each with the bones below it
+
+
+def detail_warp(points, human, scale: float) -> np.ndarray:
+    """(V, 3) ``points`` of ``human``'s body with each region of :data:`DETAIL_BONES` shrunk
+    towards its centre by ``scale``, blended by the vertices' skin weight on the region (so the
+    warp is continuous across the neck, wrists and ankles)."""
+    body = human.body
+    out = np.array(points, dtype=np.float64)
+    B = len(human.bone_names)
+    for root in DETAIL_BONES:
+        region = np.zeros(B, bool)
+        region[human.bone_index(root)] = True
+        for b in range(B):  # parents come first
+            if human.bone_parents[b] >= 0 and region[human.bone_parents[b]]:
+                region[b] = True
+        t = (body.skin_weights * region[body.skin_indices]).sum(axis=1)  # (V,) weight on the region
+        centre = (points * t[:, None]).sum(axis=0) / t.sum()
+        out += (t * (scale - 1.0))[:, None] * (points - centre)
+    return out
+
+
+def decimate(fast_simplification, points, triangles, target: int, *, agg: float = 2.0,
+             passes: int = 60) -> tuple[np.ndarray, np.ndarray]:
     """(rows (V',) of ``points``, triangles (F', 3) into those rows) of the mesh decimated to about
-    ``target`` triangles, each new vertex snapped to its nearest point."""
-    pts, tri = fast_simplification.simplify(np.array(points, dtype=np.float64), np.array(triangles, dtype=np.int64),
-                                            target_reduction=1.0 - target / len(triangles))
+    ``target`` triangles, each new vertex snapped to its nearest point. Passes of aggressiveness
+    ``agg`` (fast-simplification's threshold schedule: low collapses the edges of least error
+    first, but a pass stops before the target) until one gains less than 2 %, then one pass of the
+    default aggressiveness to the target."""
+    pts = np.array(points, dtype=np.float64)
+    tri = np.array(triangles, dtype=np.int64)
+    for _ in range(passes):
+        if len(tri) <= target:
+            break
+        n = len(tri)
+        pts, tri = fast_simplification.simplify(np.ascontiguousarray(pts), np.ascontiguousarray(tri), target_count=target,
+                                                agg=agg)
+        if len(tri) > 0.98 * n:
+            break
+    if len(tri) > target:
+        pts, tri = fast_simplification.simplify(np.ascontiguousarray(pts), np.ascontiguousarray(tri), target_count=target)
     idx = cKDTree(points).query(pts)[1]
     uniq, inv = np.unique(idx, return_inverse=True)
     tri = inv[tri]
@@ -96,8 +142,10 @@ def decimate(fast_simplification, points, triangles, target: int) -> tuple[np.nd
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default="../shared/data/human")
-    ap.add_argument("--triangles", type=int, default=1500)
+    ap.add_argument("--triangles", type=int, default=1000)
     ap.add_argument("--coarse-triangles", type=int, default=500)
+    ap.add_argument("--detail-scale", type=float, default=0.3,
+                    help="the head, hands and feet shrunk by this for the decimation's error (1: not)")
     ap.add_argument("--out", default="src/vimocap/data/body_surface.npz")
     a = ap.parse_args()
     import fast_simplification
@@ -112,8 +160,9 @@ def main() -> None:
     # decimated in MakeHuman's own rest (the A-pose): in the zero pose the arms touch the trunk,
     # and edge collapses there would bridge the gap
     mean = np.mean([h.body.vertices for h in humans], axis=0)
-    uniq, tri = decimate(fast_simplification, mean, tri_full, a.triangles)
-    coarser_index, coarser_tri = decimate(fast_simplification, mean[uniq], tri, a.coarse_triangles)
+    warped = detail_warp(mean, humans[0], a.detail_scale)
+    uniq, tri = decimate(fast_simplification, warped, tri_full, a.triangles)
+    coarser_index, coarser_tri = decimate(fast_simplification, warped[uniq], tri, a.coarse_triangles)
     W = segment_weights(model, humans[0])[uniq]
     top = np.argsort(-W, axis=1)[:, :KEEP]
     w = np.take_along_axis(W, top, axis=1)

@@ -2,9 +2,10 @@
 
 The bundled shape space (``vimocap/data/body_surface.npz``, CC0, made by
 ``docs/scripts/bundle_surface.py`` from the six MakeHuman bodies of ``../shared/data/human``) holds
-one coarse closed mesh (750 vertices, about 1,500 triangles: a triangle a few pixels wide at the
-tracker's working resolution) in each of the six body shapes, and a coarser one on 249 of those
-vertices (487 triangles) for the first annealing layers, posed in the default humanoid's
+one coarse closed mesh (501 vertices, 992 triangles: a triangle a few pixels wide at the
+tracker's working resolution, spent on the trunk and the limbs rather than on the face, the hands
+and the feet) in each of the six body shapes, and a coarser one on 250 of those vertices (493
+triangles) for the first annealing layers, posed in the default humanoid's
 zero pose (upright, arms hanging, faces +x), with each shape's
 joint centres read off its rig, and per vertex up to three segment weights. A *shape* is the
 mean of the persons plus a combination of their principal components (:class:`ShapeSpace`):

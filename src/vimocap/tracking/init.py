@@ -452,7 +452,7 @@ def fit_surface_shape(height_m: float, cameras: Sequence[Camera], poses, observa
                       offset_step: float = 0.02, max_offset: float = 0.1, sweeps: int = 5) -> tuple[BodyModel, float]:
     """The body surface's shape (:mod:`vimocap.body.surface`) maximising the mean silhouette IoU
     over frames and cameras: a pattern search from the mean shape at ``height_m`` (metres), per
-    sweep the height (times ``1 -+ height_step``, where ``fit_height``), the surface's offset along
+    sweep the height (times ``1 -+ height_step`` as long as that gains, where ``fit_height``), the surface's offset along
     its normals (``-+ offset_step`` metres within ``[0, max_offset]``, where ``fit_offset``: loose
     clothing) and then each shape coefficient in turn (``-+ step`` standard deviations of the
     persons' spread) moved where that raises the IoU, the steps halved after each sweep. poses: (T, D) the frames' poses (joint
@@ -480,7 +480,9 @@ def fit_surface_shape(height_m: float, cameras: Sequence[Camera], poses, observa
     for _ in range(int(sweeps)):
         if fit_height:
             for f in (1.0 - height_step, 1.0 + height_step):
-                if score(c, h * f, o) > best:
+                # on along the height while that gains: a height far from the start would
+                # otherwise be reached only after the offset has filled out the smaller body
+                while score(c, h * f, o) > best:
                     h, best = h * f, score(c, h * f, o)
         if fit_offset:
             for d in (-offset_step, offset_step):
