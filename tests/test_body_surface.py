@@ -193,7 +193,8 @@ def test_the_surface_is_a_subset_of_the_full_body_spent_on_the_trunk_and_limbs(p
 def test_the_surface_draws_the_full_makehuman_body(person):
     """The bundled surface draws the full body's silhouette at the tracker's working resolution
     (200 px wide, the body about 90 px tall) over 16 views with IoU >= 0.958 on average and >= 0.93
-    in each (the 1497-triangle uniform decimation of before: 0.955 / 0.937; this one has 992)."""
+    in each: this surface's 992 triangles draw it as well as the 1497 of the uniform decimation
+    before it did (0.956 and 0.958 on average; 0.959 and 0.960 now)."""
     from vimocap.vision.camera import Camera
     from vimocap.vision.mesh_render import project_mesh, render_mesh_silhouettes
 
