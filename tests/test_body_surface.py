@@ -175,7 +175,7 @@ def test_the_surface_is_a_subset_of_the_full_body_spent_on_the_trunk_and_limbs(p
     """Every bundled vertex is a vertex of the full MakeHuman body, and the face, hands and feet,
     which hold 65 % of the full body's vertices and are a few pixels each at the working
     resolution, hold at most a quarter of the surface's (the uniform decimation of before kept
-    73 % there, 71 vertices on the trunk against 220 on the head). Persons 1 and 4 are in the
+    72 % there, 68 vertices on the trunk against 235 on the head). Persons 1 and 4 are in the
     package, so this runs without ../shared/data."""
     from scipy.spatial import cKDTree
 

@@ -13,10 +13,10 @@ git: ``git show f8ccf32:src/vimocap/data/body_surface.npz > /tmp/old.npz``.
 from __future__ import annotations
 
 import argparse
-from importlib import resources
-
 import cv2
 import numpy as np
+
+from vimocap.body.surface import load_shape_space
 
 SCALE = 240.0  # pixels per metre
 SIZE = (460, 220)  # (height, width) of one view
@@ -41,9 +41,9 @@ def _view(vertices: np.ndarray, triangles: np.ndarray, axis: int) -> np.ndarray:
     return img
 
 
-def _panel(bundle, person: int, label: str) -> np.ndarray:
-    V = np.asarray(bundle["vertices"][person], dtype=np.float64)
-    F = np.asarray(bundle["triangles"], dtype=np.int64)
+def _panel(vertices, triangles, label: str) -> np.ndarray:
+    V = np.asarray(vertices, dtype=np.float64)
+    F = np.asarray(triangles, dtype=np.int64)
     img = np.concatenate([_view(V, F, 0), _view(V, F, 1)], axis=1)
     text = f"{label}: {len(F)} triangles, {len(V)} vertices"
     cv2.putText(img, text, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
@@ -56,12 +56,12 @@ def main() -> None:
     ap.add_argument("--person", type=int, default=1, help="bundled person (default 1, F2_average)")
     ap.add_argument("--out", default="docs/img/body_surface.png")
     a = ap.parse_args()
-    with resources.files("vimocap.data").joinpath("body_surface.npz").open("rb") as fh:
-        ours = dict(np.load(fh))
+    ours = load_shape_space()
     panels = []
     if a.compare:
-        panels.append(_panel(np.load(a.compare), a.person, "compared"))
-    panels.append(_panel(ours, a.person, "bundled"))
+        other = np.load(a.compare)
+        panels.append(_panel(other["vertices"][a.person], other["triangles"], "compared"))
+    panels.append(_panel(ours.person_vertices[a.person], ours.triangles, "bundled"))
     cv2.imwrite(a.out, np.concatenate(panels, axis=1), [cv2.IMWRITE_PNG_COMPRESSION, 9])
     print(f"wrote {a.out}")
 

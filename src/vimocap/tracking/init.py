@@ -452,8 +452,8 @@ def fit_surface_shape(height_m: float, cameras: Sequence[Camera], poses, observa
                       offset_step: float = 0.02, max_offset: float = 0.1, sweeps: int = 5) -> tuple[BodyModel, float]:
     """The body surface's shape (:mod:`vimocap.body.surface`) maximising the mean silhouette IoU
     over frames and cameras: a pattern search from the mean shape at ``height_m`` (metres), per
-    sweep the height (times ``1 -+ height_step`` as long as that gains, where ``fit_height``), the surface's offset along
-    its normals (``-+ offset_step`` metres within ``[0, max_offset]``, where ``fit_offset``: loose
+    sweep the height (times ``1 -+ height_step`` as long as that gains, where ``fit_height``), the
+    surface's offset along its normals (``-+ offset_step`` metres within ``[0, max_offset]``, where ``fit_offset``: loose
     clothing) and then each shape coefficient in turn (``-+ step`` standard deviations of the
     persons' spread) moved where that raises the IoU, the steps halved after each sweep. poses: (T, D) the frames' poses (joint
     angles carry over between skeletons of the humanoid's topology). Returns (the skeleton and
