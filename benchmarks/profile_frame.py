@@ -27,6 +27,7 @@ import numpy as np
 from vimocap.session.inputs import InputConfig
 from vimocap.stages.passes import PassClock, prepare_tracking, track_pass
 from vimocap.stages.track import TrackConfig
+from vimocap.tracking.config import TrackerConfig
 
 
 def _track(setup, frames, first, seed):
@@ -57,7 +58,8 @@ def main() -> None:
     ap.add_argument("--step", type=int, default=2)
     ap.add_argument("--top", type=int, default=25)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--shape", default="capsules", choices=("capsules", "mesh"), help="the body the tracker draws")
+    ap.add_argument("--shape", default=TrackerConfig.shape, choices=("capsules", "mesh"),
+                    help="the body the tracker draws (default %(default)s)")
     ap.add_argument("--particles", type=int, help="particles per layer (default: the tracker's)")
     ap.add_argument("--layers", type=int, help="annealing layers (default: the tracker's)")
     ap.add_argument("--refine-particles", type=int, help="particles of each limb's refinement (default: the tracker's)")

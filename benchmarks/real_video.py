@@ -243,9 +243,9 @@ def main() -> None:
     ap.add_argument("--calibration", choices=("given", "refined", "both"), default="both",
                     help="the cameras as calibrated, or their orientations first refined from every view's keypoints "
                          "(vimocap calibrate refine; the left-out camera's masks are never used); default both")
-    ap.add_argument("--shape", choices=("capsules", "mesh"), default="capsules",
+    ap.add_argument("--shape", choices=("capsules", "mesh"), default=TrackerConfig.shape,
                     help="the body the tracker draws: capsules (radii fitted) or mesh (the body surface, its shape "
-                         "and height fitted; issue #24)")
+                         "and height fitted; issue #24; default %(default)s)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args()

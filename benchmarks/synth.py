@@ -50,7 +50,7 @@ def main() -> None:
     ap.add_argument("--height", type=int, default=540)
     ap.add_argument("--fps", type=float, default=50.0)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--body", choices=("capsules", "human"), default="capsules")
+    ap.add_argument("--body", choices=("capsules", "human"), default=SynthConfig.body)
     ap.add_argument("--garment", choices=("none", "tights", "skirt"), default="none")
     ap.add_argument("--motion-blur", type=int, default=1)
     ap.add_argument("--scene", choices=("room", "outdoor"), default="room")

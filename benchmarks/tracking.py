@@ -15,8 +15,8 @@ seconds; the fps stays the tracker's).
 [--refine-particles 60] [--refine-layers 4] [--keypoints 0] [--twist-motion 0.02] [--offset-rate 0.1]
 [--imu-window S] [--step 2] [--working-width 200]
 [--smooth-window 0.4] [--passes 1] [--out DIR]
-[--body capsules|human] [--person 1] [--garment none|tights|skirt] [--scene room|outdoor] [--cameras 4] [--resume]
-[--shapes capsules mesh] [--calibration exact|user]``
+[--body human|capsules] [--person 1] [--garment none|tights|skirt] [--scene room|outdoor] [--cameras 4] [--resume]
+[--shapes mesh capsules] [--calibration exact|user]``
 
 ``--calibration user`` (issue #20's calibrated variant): before anything else the session's exact
 calibration is replaced by one a user would make (:func:`calibrate_like_a_user`: intrinsics by
@@ -237,8 +237,9 @@ def main() -> None:
     ap.add_argument(
         "--body",
         choices=("capsules", "human"),
-        default="capsules",
-        help="capsules (the tracker's own body) or human (a MakeHuman person; the tracker gets pixels only)",
+        default=SynthConfig.body,
+        help="human (a MakeHuman person; the tracker gets pixels only) or capsules (the tracker's own body) "
+             "(default %(default)s)",
     )
     ap.add_argument("--person", type=int, default=1, help="--body human: MakeHuman person 0-5 (default 1, F2_average)")
     ap.add_argument("--garment", choices=("none", "tights", "skirt"), default="none")
@@ -249,8 +250,8 @@ def main() -> None:
     ap.add_argument("--cameras", type=int, default=4)
     ap.add_argument("--resume", action="store_true",
                     help="keep a session already under --out (and its detection, sync, calibration, RESULTs)")
-    ap.add_argument("--shapes", nargs="+", choices=("capsules", "mesh"), default=["capsules"],
-                    help="body shapes the tracker draws, each tracked in the same run (default capsules)")
+    ap.add_argument("--shapes", nargs="+", choices=("capsules", "mesh"), default=[TrackerConfig.shape],
+                    help="body shapes the tracker draws, each tracked in the same run (default %(default)s)")
     ap.add_argument("--out", default=None, help="keep the sessions and results here (default: a temporary folder)")
     args = ap.parse_args()
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="vimocap-bench-tracking-"))

@@ -12,8 +12,9 @@ from vimocap.tracking.config import (ImuHandlingConfig, PosePriorConfig, Refinem
                                      TwistMotionConfig)
 from vimocap.vision.energy import EnergyWeights
 
-#: no pose or twist-motion prior, no per-limb refinement, no learnt offsets; 200 x 8 particles
-BARE = TrackerConfig(annealing=AnnealingConfig(particles=200, layers=8), energy=EnergyWeights(keypoint_tau=10.0),
+#: no pose or twist-motion prior, no per-limb refinement, no learnt offsets; 200 x 8 particles; the
+#: capsule shape, since the tests' images are drawn from the capsule model itself
+BARE = TrackerConfig(shape="capsules", annealing=AnnealingConfig(particles=200, layers=8), energy=EnergyWeights(keypoint_tau=10.0),
                      pose_prior=PosePriorConfig(weight=0.0, std=0.5, centres_deg={}),
                      twist_motion=TwistMotionConfig(weight=0.0, std_deg={}), refine=RefinementConfig(particles=0),
                      imu=ImuHandlingConfig(offset_rate=0.0))

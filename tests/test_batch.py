@@ -55,7 +55,7 @@ def sources(tmp_path_factory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("sources")
     out = {}
     for seed, name in enumerate(NAMES, start=1):
-        synthesize(SynthConfig(duration=3.0, width=320, height=180, cameras=2, seed=seed), root / name,
+        synthesize(SynthConfig(body="capsules", duration=3.0, width=320, height=180, cameras=2, seed=seed), root / name,
                    progress=False)
         out[name] = root / name
     return out

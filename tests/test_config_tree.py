@@ -154,7 +154,7 @@ def tiny_session(tmp_path_factory):
     from vimocap.synth import SynthConfig
 
     root = tmp_path_factory.mktemp("tree")
-    return synced_synthetic_session(SynthConfig(duration=2.0, cameras=2, width=160, height=96, fps=25.0, seed=4),
+    return synced_synthetic_session(SynthConfig(body="capsules", duration=2.0, cameras=2, width=160, height=96, fps=25.0, seed=4),
                                     root / "session")
 
 

@@ -351,7 +351,7 @@ def synth_session(tmp_path_factory):
     from vimocap.synth import SynthConfig, synthesize
 
     out = tmp_path_factory.mktemp("synth") / "s"
-    synthesize(SynthConfig(motion="walk", duration=2.0, cameras=1, width=160, height=96, seed=5), out,
+    synthesize(SynthConfig(body="capsules", motion="walk", duration=2.0, cameras=1, width=160, height=96, seed=5), out,
                progress=False)
     return out
 

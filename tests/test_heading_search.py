@@ -19,7 +19,7 @@ from vimocap.session.inputs import InputConfig, load_inputs
 def session(tmp_path_factory):
     from vimocap.synth import SynthConfig
 
-    return synced_synthetic_session(SynthConfig(duration=2.0, cameras=4, width=160, height=96, fps=25.0, seed=5),
+    return synced_synthetic_session(SynthConfig(body="capsules", duration=2.0, cameras=4, width=160, height=96, fps=25.0, seed=5),
                                     tmp_path_factory.mktemp("heading") / "s")
 
 

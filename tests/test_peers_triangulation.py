@@ -28,7 +28,7 @@ def inputs(tmp_path_factory):
     read it (video only, every 4th reference frame)."""
     from vimocap.synth import SynthConfig
 
-    folder = synced_synthetic_session(SynthConfig(duration=2.0, cameras=4, width=160, height=96, fps=25.0, seed=11,
+    folder = synced_synthetic_session(SynthConfig(body="capsules", duration=2.0, cameras=4, width=160, height=96, fps=25.0, seed=11,
                                                   keypoint_noise_px=0.0), tmp_path_factory.mktemp("peers") / "s")
     return load_inputs(folder, InputConfig(need_imus=False, step=4))
 

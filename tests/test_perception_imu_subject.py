@@ -208,7 +208,7 @@ def imu_session(tmp_path_factory):
     sys.path.insert(0, str(Path(__file__).parent))
     from _sessions import synced_synthetic_session
 
-    folder = synced_synthetic_session(SynthConfig(duration=2.0, cameras=4, width=160, height=120, seed=1,
+    folder = synced_synthetic_session(SynthConfig(body="capsules", duration=2.0, cameras=4, width=160, height=120, seed=1,
                                                   keypoints=False), tmp_path_factory.mktemp("imusubj") / "s")
     import shutil
 

@@ -24,8 +24,9 @@ from vimocap.tracking.annealing import AnnealingConfig
 from vimocap.tracking.config import TrackerConfig
 from vimocap.session.inputs import InputConfig, load_inputs
 
+# the session renders the capsule model, so the tracker draws capsules
 TINY = TrackConfig(
-    tracker=TrackerConfig(annealing=AnnealingConfig(particles=40, layers=3)),
+    tracker=TrackerConfig(shape="capsules", annealing=AnnealingConfig(particles=40, layers=3)),
     first_pose=FirstPoseConfig(refine=2),
     checkpoint_every=3,
     inputs=InputConfig(working_width=80, step=4),
@@ -39,7 +40,7 @@ def processed(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("pipeline")
     session = root / "session"
-    synthesize(SynthConfig(duration=3.0, cameras=3, width=320, height=180, seed=3), session, progress=False)
+    synthesize(SynthConfig(body="capsules", duration=3.0, cameras=3, width=320, height=180, seed=3), session, progress=False)
     summary = process_session(session, root / "out", PipelineConfig(modes=("hybrid",), track=TINY))
     truth = tomllib.loads((session / "ground_truth" / "truth.toml").read_text())
     return session, root / "out", summary, truth
@@ -161,7 +162,7 @@ def test_a_heading_turned_off_is_turned_back_by_a_tracking_pass(processed, tmp_p
     update_calibration(session, CalibrationResults(R_WI=turned, method=cal.method, details=dict(cal.details)))
     before = heading(turned)
     track = TrackConfig(
-        tracker=TrackerConfig(annealing=AnnealingConfig(particles=60, layers=3)),
+        tracker=TrackerConfig(shape="capsules", annealing=AnnealingConfig(particles=60, layers=3)),
         first_pose=FirstPoseConfig(refine=2),
         inputs=InputConfig(working_width=120, step=2),
     )

@@ -33,7 +33,7 @@ def data(tmp_path_factory) -> dict:
     """A small synthetic session with [sync] (the true offsets, with confidences) and [calibration],
     its ground truth as a 'hybrid' result and a drifting copy as a 'video' result."""
     root = tmp_path_factory.mktemp("report")
-    session = synthesize(SynthConfig(duration=2.4, cameras=2, width=160, height=96, fps=25.0, seed=3),
+    session = synthesize(SynthConfig(body="capsules", duration=2.4, cameras=2, width=160, height=96, fps=25.0, seed=3),
                          root / "session", progress=False)
     with np.load(session.path(session.ground_truth.arrays)) as z:
         offsets = {str(n): float(o) for n, o in zip(z["camera_names"], z["camera_offsets"])}

@@ -44,7 +44,7 @@ def session(tmp_path_factory):
     from vimocap.synth import SynthConfig
 
     root = tmp_path_factory.mktemp("silent")
-    return synced_synthetic_session(SynthConfig(duration=2.2, cameras=2, width=160, height=96, fps=25.0, seed=3),
+    return synced_synthetic_session(SynthConfig(body="capsules", duration=2.2, cameras=2, width=160, height=96, fps=25.0, seed=3),
                                     root / "session")
 
 

@@ -207,7 +207,7 @@ def synth_session(tmp_path_factory):
     from vimocap.synth import SynthConfig
 
     # the true clocks (the evaluation reads the measured sensors on the reference timeline)
-    return synced_synthetic_session(SynthConfig(motion="walk", duration=2.0, cameras=1, width=160, height=96, seed=5),
+    return synced_synthetic_session(SynthConfig(body="capsules", motion="walk", duration=2.0, cameras=1, width=160, height=96, seed=5),
                                     tmp_path_factory.mktemp("synth") / "s")
 
 

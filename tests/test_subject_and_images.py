@@ -22,9 +22,10 @@ from vimocap.tracking.annealing import AnnealingConfig
 from vimocap.tracking.config import RefinementConfig, TrackerConfig
 from vimocap.session.inputs import InputConfig, load_inputs
 
+# the session renders the capsule model, so the tracker draws capsules
 TINY_VIDEO = TrackConfig(
     tracker=TrackerConfig(
-        mode="video", annealing=AnnealingConfig(particles=40, layers=3), refine=RefinementConfig(particles=20, layers=2)
+        mode="video", shape="capsules", annealing=AnnealingConfig(particles=40, layers=3), refine=RefinementConfig(particles=20, layers=2)
     ),
     first_pose=FirstPoseConfig(refine=2),
     checkpoint_every=0,
@@ -39,7 +40,7 @@ def synced(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("subject")
     session = root / "session"
-    synthesize(SynthConfig(duration=2.5, cameras=3, width=320, height=180, seed=5), session, progress=False)
+    synthesize(SynthConfig(body="capsules", duration=2.5, cameras=3, width=320, height=180, seed=5), session, progress=False)
     assert main(["sync", str(session)]) == 0
     return session
 

@@ -16,7 +16,7 @@ from vimocap.stages.sync import sync_session
 @pytest.fixture(scope="module")
 def session_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("sync") / "s"
-    synthesize(SynthConfig(motion="walk", duration=2.5, cameras=3, width=320, height=180, seed=3), out,
+    synthesize(SynthConfig(body="capsules", motion="walk", duration=2.5, cameras=3, width=320, height=180, seed=3), out,
                progress=False)
     return out
 

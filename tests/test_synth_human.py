@@ -141,10 +141,10 @@ def test_colours_per_part():
     assert "skirt" in set(np.array(MATERIALS)[sk.material])
 
 
-def test_default_stays_capsules_and_options_are_checked():
-    assert SynthConfig().body == "capsules"
+def test_default_is_the_human_and_options_are_checked():
+    assert SynthConfig().body == "human"
     for kw, word in (({"body": "robot"}, "body"), ({"body": "human", "person": 6}, "person"),
-                     ({"body": "human", "garment": "cape"}, "garment"), ({"garment": "skirt"}, "garment"),
+                     ({"body": "human", "garment": "cape"}, "garment"), ({"body": "capsules", "garment": "skirt"}, "garment"),
                      ({"body": "human", "motion_blur": 0}, "motion_blur")):
         with pytest.raises(ValueError, match=word):
             SynthConfig(duration=2.0, **kw)
@@ -158,7 +158,7 @@ def test_cli_options():
                               "--motion-blur", "3", "--magnetic-disturbances", "0", "--clock-drift", "-10"])
     assert (args.body, args.person, args.garment, args.motion_blur) == ("human", 4, "skirt", 3)
     assert args.magnetic_disturbances == 0 and args.clock_drift == -10
-    assert parser.parse_args(["synth", "--out", "x"]).body == "capsules"
+    assert parser.parse_args(["synth", "--out", "x"]).body == "human"
 
 
 def test_deterministic_for_a_seed(made, tmp_path):
@@ -218,7 +218,7 @@ def test_outdoor_scene_sways_shades_and_keeps_the_passer_by_out_of_the_mask():
     feet = X[X[:, 2] < 0.05, :2].mean(axis=0)
     assert (ground.mean(axis=0) - feet) @ sun[:2] < 0
     with pytest.raises(ValueError, match="setting"):
-        SynthConfig(duration=2.0, setting="outdoor")
+        SynthConfig(duration=2.0, body="capsules", setting="outdoor")
     with pytest.raises(ValueError, match="shadow_strength"):
         OutdoorConfig(shadow_strength=2.0)
 

@@ -21,7 +21,7 @@ from vimocap.session import load_cameras, load_session, load_subject_model
 from vimocap.synth import SynthConfig, synthesize
 
 # small and short: 2 cameras at 320x180, 25 fps, 2.4 s of action, recordings starting <= 0.6 s early
-CFG = SynthConfig(duration=2.4, cameras=2, width=320, height=180, fps=25.0, max_offset=0.6, max_tail=0.2, seed=7)
+CFG = SynthConfig(body="capsules", duration=2.4, cameras=2, width=320, height=180, fps=25.0, max_offset=0.6, max_tail=0.2, seed=7)
 
 
 def _decode(path: Path):

@@ -24,7 +24,7 @@ CAMERAS = ("cam0", "cam1")
 @pytest.fixture(scope="module")
 def result_folder(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("view")
-    session = synthesize(SynthConfig(duration=2.4, cameras=len(CAMERAS), width=160, height=96, fps=25.0, seed=5),
+    session = synthesize(SynthConfig(body="capsules", duration=2.4, cameras=len(CAMERAS), width=160, height=96, fps=25.0, seed=5),
                          root / "session", progress=False)
     with np.load(session.path(session.ground_truth.arrays)) as z:  # the true offsets as the [sync] result
         offsets = {str(n): float(o) for n, o in zip(z["camera_names"], z["camera_offsets"])}

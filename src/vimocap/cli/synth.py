@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 
 from vimocap.synth import SynthConfig, builtin_clip_names, synthesize
+from vimocap.synth.generate import BODIES
 from vimocap.synth.outdoor import OutdoorConfig
 from vimocap.synth.skin_imus import SkinImuConfig
 
@@ -35,9 +36,10 @@ def add_parser(sub) -> None:
     p.add_argument("--orientation-noise", type=float, default=2.5,
                    help="IMU orientation noise, degrees RMS (default 2.5)")
     p.add_argument("--align-world", action="store_true", help="IMU frame aligned with the camera world (R_WI = I)")
-    p.add_argument("--body", choices=("capsules", "human"), default="capsules",
-                   help="the rendered body: the tracker's capsule model (default) or a MakeHuman person "
-                        "(masks, keypoints and the model then only under ground_truth/, IMUs on the skin)")
+    p.add_argument("--body", choices=BODIES, default=SynthConfig.body,
+                   help="the rendered body: a MakeHuman person (masks, keypoints and the model only under "
+                        "ground_truth/, IMUs on the skin) or the tracker's capsule model (its true masks, keypoints "
+                        "and model named by the session: track it with --shape capsules) (default %(default)s)")
     p.add_argument("--person", type=int, default=1,
                    help="MakeHuman person 0..5 for --body human (0 F1_short_slim, 1 F2_average (default), 2 F3_heavy, "
                         "3 M1_heavy, 4 M2_average, 5 M3_tall_slim; 1 and 4 are bundled, the others need "

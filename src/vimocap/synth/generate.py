@@ -117,9 +117,10 @@ class SynthConfig:
     fields above. name: session name (default ``synth-<motion>-seed<seed>``). keypoints: write
     synthetic COCO-17 detections per camera (:mod:`vimocap.synth.detections`) with
     ``keypoint_noise_px`` RMS pixel noise per axis.
-    body: ``"capsules"`` (the tracker's own capsule model, default) or ``"human"`` (a MakeHuman
-    person, :mod:`vimocap.synth.human`; masks, keypoints and the body model then go to
-    ``ground_truth/`` only and the IMUs sit on the skin, :mod:`vimocap.synth.skin_imus`).
+    body: ``"human"`` (a MakeHuman person, default, :mod:`vimocap.synth.human`; masks, keypoints
+    and the body model go to ``ground_truth/`` only and the IMUs sit on the skin,
+    :mod:`vimocap.synth.skin_imus`) or ``"capsules"`` (the tracker's own capsule model, its true
+    masks, keypoints and model named by the session: the old self-rendered benchmark).
     person: MakeHuman person 0..5 (:data:`vimocap.body.mesh.PERSON_NAMES`, default 1,
     ``F2_average``). garment: ``none``, ``tights`` or ``skirt``. motion_blur: renders averaged per
     frame (1: none), over ``shutter`` frame periods. skin_imu: magnetic disturbances and clock
@@ -157,7 +158,7 @@ class SynthConfig:
     name: str | None = None
     keypoints: bool = True
     keypoint_noise_px: float = 2.0
-    body: str = "capsules"
+    body: str = "human"
     person: int = 1
     garment: str = "none"
     motion_blur: int = 1

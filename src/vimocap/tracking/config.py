@@ -169,8 +169,8 @@ class TrackerConfig:
     """Per-frame tracking (:class:`vimocap.tracking.tracker.Tracker`); each branch documents its fields."""
 
     mode: str = documented("hybrid", "hybrid (IMUs + video, the paper), video (every DoF sampled) or imu")
-    shape: str = documented("capsules", "the body surface the image energy draws: capsules, or mesh (the skinned "
-                                        "MakeHuman surface of the model's surface_shape, vimocap.body.surface)")
+    shape: str = documented("mesh", "the body surface the image energy draws: mesh (the skinned MakeHuman surface of "
+                                    "the model's surface_shape, vimocap.body.surface) or capsules")
     annealing: AnnealingConfig = documented(doc="the annealing budget per frame", factory=AnnealingConfig)
     energy: EnergyWeights = documented(doc="the image energy terms' weights", factory=EnergyWeights)
     motion: MotionPriorConfig = documented(doc="the motion model", factory=MotionPriorConfig)
