@@ -12,7 +12,7 @@ result smoothed offline (``<mode>_smoothed``: ``vimocap smooth``, LOESS over ``-
 seconds; the fps stays the tracker's).
 
 ``python benchmarks/tracking.py [--clips walk run] [--duration 5] [--particles 150] [--layers 6]
-[--refine-particles 60] [--refine-layers 4] [--keypoints 0] [--twist-motion 0.02] [--offset-rate 0.1]
+[--refine-particles 60] [--refine-layers 4] [--chain-candidates 8] [--keypoints 0] [--twist-motion 0.02] [--offset-rate 0.1]
 [--imu-window S] [--step 2] [--working-width 200]
 [--smooth-window 0.4] [--passes 1] [--out DIR]
 [--body human|capsules] [--person 1] [--garment none|tights|skirt] [--scene room|outdoor] [--cameras 4] [--resume]
@@ -216,6 +216,9 @@ def main() -> None:
                     help="--shapes mesh: the first annealing layers weighed with the coarser surface (default %(default)s)")
     ap.add_argument("--refine-particles", type=int, default=_DEFAULT.tracker.refine.particles)
     ap.add_argument("--refine-layers", type=int, default=_DEFAULT.tracker.refine.layers)
+    ap.add_argument("--chain-candidates", type=int, default=_DEFAULT.tracker.refine.chain_candidates,
+                    help="hybrid: angles of each IMU chain's hinge tried before its limb's refinement "
+                         "(default %(default)s; 0 off)")
     ap.add_argument(
         "--keypoints",
         type=float,
@@ -258,7 +261,8 @@ def main() -> None:
     track = TrackConfig(
         tracker=TrackerConfig(
             annealing=AnnealingConfig(particles=args.particles, layers=args.layers, coarse_layers=args.coarse_layers),
-            refine=RefinementConfig(particles=args.refine_particles, layers=args.refine_layers),
+            refine=RefinementConfig(particles=args.refine_particles, layers=args.refine_layers,
+                                    chain_candidates=args.chain_candidates),
             energy=EnergyWeights(keypoints=args.keypoints),
             twist_motion=TwistMotionConfig(weight=args.twist_motion),
             imu=ImuHandlingConfig(offset_rate=args.offset_rate),
@@ -280,6 +284,7 @@ def main() -> None:
         "particles_x_layers": f"{args.particles}x{args.layers}",
         "coarse_layers": args.coarse_layers,
         "refine_particles_x_layers": f"{args.refine_particles}x{args.refine_layers}",
+        "chain_candidates": args.chain_candidates,
         "keypoints": args.keypoints,
         "twist_motion_weight": args.twist_motion,
         "passes": args.passes,

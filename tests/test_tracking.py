@@ -407,6 +407,66 @@ def test_the_uniform_limb_search_unfolds_a_raised_arm(seed):
     assert e < trk.energy(obs, folded[None])[0] and err(found) < 0.06
 
 
+@pytest.mark.parametrize("bend", [1.2, 1.8, 2.4])
+def test_a_bent_elbow_that_fits_the_forearm_sensor_jumps_to_the_straight_arm(bend):
+    # a punch: the arm straightens in a few frames; the forearm sensor fits the bent elbow with the
+    # upper arm turned as well as the straight arm, so only a jump along the hinge gets there
+    from vimocap.manifold import reconstruct
+
+    cams, split, sens, X, _frames = _scene(1)
+    truth = X[0].copy()
+    truth[[MODEL.dof_index(n) for n in ("r_shoulder_x", "r_shoulder_z", "r_elbow_y")]] = [-1.5, -0.3, 0.15]
+    obs = FrameObservation(render_silhouettes(project_capsules(MODEL, cams, truth[None]))[0])
+    R, _ = forward_kinematics(MODEL, truth)
+    R_IS = np.stack([R[MODEL.segment_index(s)] @ R_BS for _, s, R_BS in sens])
+
+    def project(x, rng_):
+        res = reconstruct(split, x, R_IS, R_WI=np.eye(3), reference=truth)
+        return res.poses.reshape(-1, x.shape[1]), res.feasible.reshape(-1)
+
+    elbow = MODEL.dof_index("r_elbow_y")
+    bent = truth.copy()
+    bent[elbow] = bend
+    bent = project(bent[None], None)[0][0]  # the shoulder solved: the forearm as measured
+    forearm = MODEL.segment_index("r_forearm")
+    assert float(geodesic_angle(forward_kinematics(MODEL, bent)[0][forearm], R[forearm])) < 1e-6
+    hand = MODEL.joint_position_names.index("r_hand")
+    err = lambda x: np.linalg.norm(joint_positions(MODEL, x)[hand] - joint_positions(MODEL, truth)[hand])  # noqa: E731
+    assert err(bent) > 0.15
+    cfg = bare(mode="hybrid", refine={"particles": 10}, imu={"orientation_sigma_deg": 0.0})
+    trk = Tracker(MODEL, cams, cfg, split=split)
+    groups = {tuple(MODEL.dof_names[d] for d in g.dofs): g for g in trk.refinement.groups}
+    assert {tuple(MODEL.dof_names[d] for d in g.hinges) for g in groups.values() if g.hinges} == {
+        ("r_elbow_y",), ("l_elbow_y",), ("r_knee_y",), ("l_knee_y",)}
+    group = groups[("r_elbow_y",)]
+    assert group.on_chain and group.hinges == (elbow,)
+    base = trk.moving_base(obs, bent, group.moving)
+    found = trk.refinement.best_start(trk, obs, bent, group, base, None, pj_chain=project)
+    assert err(found) < 0.05 and found[elbow] < 0.5
+    assert trk.energy(obs, found[None])[0] < trk.energy(obs, bent[None])[0]
+    assert float(geodesic_angle(forward_kinematics(MODEL, found)[0][forearm], R[forearm])) < 1e-6
+    # without the chain's jumps (or without its projection) the start stays where it was
+    off = Tracker(MODEL, cams, bare(mode="hybrid", refine={"particles": 10, "chain_candidates": 0},
+                                    imu={"orientation_sigma_deg": 0.0}), split=split)
+    np.testing.assert_array_equal(off.refinement.best_start(off, obs, bent, group, base, None, pj_chain=project), bent)
+    np.testing.assert_array_equal(trk.refinement.best_start(trk, obs, bent, group, base, None), bent)
+    # video mode samples the shoulder itself: no chain, no hinges
+    video = Tracker(MODEL, cams, bare(mode="video", refine={"particles": 10}), split=split)
+    assert not any(g.hinges for g in video.refinement.groups)
+    with pytest.raises(ValueError, match=r"refine\.chain_candidates"):
+        bare(refine={"chain_candidates": -1})
+    with pytest.raises(ValueError, match=r"refine\.chain_margin"):
+        bare(refine={"chain_margin": 1.0})
+    # the jump is taken where it lowers the energy by more than chain_margin, not below
+    gain = 1.0 - trk.energy(obs, found[None], group.moving, base)[0] / trk.energy(obs, bent[None], group.moving, base)[0]
+    assert 0.1 < gain < 0.99
+    for margin, taken in ((gain - 0.005, True), (gain + 0.005, False)):
+        t_m = Tracker(MODEL, cams, bare(mode="hybrid", refine={"particles": 10, "chain_margin": margin},
+                                        imu={"orientation_sigma_deg": 0.0}), split=split)
+        start = t_m.refinement.best_start(t_m, obs, bent, group, base, None, pj_chain=project)
+        assert np.array_equal(start, found) == taken and np.array_equal(start, bent) != taken
+
+
 def test_the_first_pose_search_keeps_the_best_of_its_restarts():
     from vimocap.tracking.start import initial_pose
 

@@ -131,19 +131,23 @@ class RefinementConfig:
     twist_candidates: int = documented(12, "turns of a ball joint about its bone tried before its limb's "
                                            "refinement (0: none)")
     global_candidates: int = documented(0, "draws of a limb anywhere within its limits tried first (0: none)")
+    chain_candidates: int = documented(8, "hybrid: angles of an IMU chain's hinge (elbow, knee) across its limits "
+                                          "tried first, the passive joint solved for each (0: none)")
     candidate_margin: float = documented(0.05, "a jump (or the other pass, with passes = 2) is taken where it lowers "
                                                "the energy by this fraction")
+    chain_margin: float = documented(0.1, "a chain jump is taken where it lowers the energy by this fraction")
     hold_children: bool = documented(False, "the limbs keep their world directions while the chest is refined")
     limb_prediction: bool = documented(True, "each limb also tries its constant-velocity prediction")
 
     def __post_init__(self) -> None:
-        for f in ("particles", "layers", "twist_candidates", "global_candidates"):
+        for f in ("particles", "layers", "twist_candidates", "global_candidates", "chain_candidates"):
             check_int(getattr(self, f), f"refine.{f}", 0)
         if self.particles and (self.particles < 2 or self.layers < 1):
             raise ValueError(f"refine.particles, refine.layers: expected 0 (off) or >= 2 particles and >= 1 layer, got "
                              f"{self.particles}, {self.layers}")
         check_number(self.spread, "refine.spread", 0.0, low_open=True)
         check_number(self.candidate_margin, "refine.candidate_margin", 0.0, 1.0, high_open=True)
+        check_number(self.chain_margin, "refine.chain_margin", 0.0, 1.0, high_open=True)
         for f in ("hold_children", "limb_prediction"):
             check_bool(getattr(self, f), f"refine.{f}")
 

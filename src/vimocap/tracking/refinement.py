@@ -7,7 +7,7 @@ stage of each frame's annealing). :class:`LimbRefinement` holds the groups (:fun
 the root translation, the chest, then each limb hanging off the trunk), what each moves, and runs
 a small annealing per group (``TrackerConfig.refine``), from the best of a few jumps
 (:meth:`LimbRefinement.best_start`: a ball joint turned about its bone, a draw anywhere within the
-limits, the constant-velocity prediction).
+limits, an IMU chain's hinge across its range, the constant-velocity prediction).
 """
 
 from __future__ import annotations
@@ -88,13 +88,16 @@ class LimbGroup:
     projection (a leg under shank and foot sensors holds passive DoFs; arms and head are on no IMU
     chain); twists: the ball joints a twist jump turns (none on a chain: the passive joints would
     undo it); holds: (parent, children) for a chest-like group (its children keep their world
-    directions while it turns), else None."""
+    directions while it turns), else None; hinges: its sampled DoFs that sit between a passive
+    joint and its sensor (the elbow under a forearm sensor, the knee under a shank sensor), which
+    a chain jump sets across their range."""
 
     dofs: np.ndarray
     moving: np.ndarray | None
     on_chain: bool
     twists: tuple[TwistJoint, ...]
     holds: tuple | None
+    hinges: tuple[int, ...] = ()
 
 
 class LimbRefinement:
@@ -106,10 +109,11 @@ class LimbRefinement:
         self.groups: list[LimbGroup] = []
         if not config.refine.particles or not tracker.mode.refines:
             return
-        chains = set()
+        chains, after = set(), set()
         if split is not None and tracker.mode.needs_imus:  # hybrid: the imu mode does not refine
             chains = {int(d) for g in split.groups for a in (g.dofs, g.before, g.between1, g.between2, g.after)
                       for d in a}
+            after = {int(d) for g in split.groups for d in g.after}
         for dofs, segs in _limb_subtrees(model):
             g = np.intersect1d(dofs, tracker.active)
             if not g.size:
@@ -121,7 +125,12 @@ class LimbRefinement:
             in_g = set(g.tolist())
             twists = () if on_chain else tuple(tj for tj in tracker.twist_joints if set(tj.dofs.tolist()) <= in_g)
             holds = None if on_chain else _held_children(tracker, g)
-            self.groups.append(LimbGroup(g, None if mv.all() else mv, on_chain, twists, holds))
+            # a single-DoF joint between the passive joint and the sensor: for every angle of it the
+            # passive joint is solved, so the limb has one more pose that fits the sensor per angle
+            one_dof = {int(j.dofs[0]) for j in model.joints if len(j.dofs) == 1}
+            hinges = tuple(int(d) for d in g if d in after and d in one_dof and model.dof_is_rotation[d]
+                           and np.isfinite(tracker.lower[d]) and np.isfinite(tracker.upper[d]))
+            self.groups.append(LimbGroup(g, None if mv.all() else mv, on_chain, twists, holds, hinges))
 
     def refine(self, tracker, est: np.ndarray, energy: float, obs: FrameObservation, rng, project=None, *,
                       particles: int | None = None, layers: int | None = None,
@@ -148,7 +157,8 @@ class LimbRefinement:
             g, on_chain, mv, held = group.dofs, group.on_chain, group.moving, group.holds
             # outside the group's subtree every particle holds est's pose: its capsules are drawn once
             base = None if mv is None else t.moving_base(obs, est, mv)
-            centre = est if uniform else self.best_start(t, obs, est, group, base, rng, predicted)
+            centre = est if uniform else self.best_start(t, obs, est, group, base, rng, predicted,
+                                                         pj_chain=project if on_chain else None)
             x0 = np.broadcast_to(centre, (ann.particles, est.size)).copy()
             if uniform:
                 lo = np.where(np.isfinite(t.lower[g]), t.lower[g], est[g] - np.pi)
@@ -185,16 +195,31 @@ class LimbRefinement:
         return est, energy
 
     def best_start(self, tracker, obs: FrameObservation, est: np.ndarray, group: LimbGroup, base, rng,
-                   predicted: np.ndarray | None = None) -> np.ndarray:
+                   predicted: np.ndarray | None = None, pj_chain: Callable | None = None) -> np.ndarray:
         """The start of one limb group's refinement: ``est``, or the best of its jumps where that
         lowers the energy by the fraction ``candidate_margin``: each ball joint of ``twists`` turned
-        about its bone to ``twist_candidates`` evenly spaced angles, and ``global_candidates``
+        about its bone to ``twist_candidates`` evenly spaced angles, ``global_candidates``
         draws of the group's DoFs anywhere within their limits (a limb lost behind the body is
-        found again; off the IMU chains only, as the hybrid projection would undo the draws)."""
+        found again; off the IMU chains only, as the hybrid projection would undo the draws), and
+        on an IMU chain (``pj_chain``: the hybrid projection) each of its ``hinges`` set to
+        ``chain_candidates`` evenly spaced angles within its limits, the passive joint solved for
+        each, taken where the energy falls by ``chain_margin`` (a punching arm: the forearm sensor
+        fits a bent elbow with the upper arm turned as well as the straight arm, and the tracker
+        that holds the bent one while the arm straightens in a few frames has no small step
+        back)."""
         t = tracker
         cfg = t.config
         g, twists, on_chain, moving = group.dofs, group.twists, group.on_chain, group.moving
         cands = [est[None]]
+        n_hinge = cfg.refine.chain_candidates
+        if pj_chain is not None and group.hinges and n_hinge >= 2:
+            for d in group.hinges:
+                x = np.broadcast_to(est, (n_hinge, est.size)).copy()
+                x[:, d] = np.linspace(t.lower[d], t.upper[d], n_hinge)
+                x, feasible = pj_chain(x, rng)
+                if np.any(feasible):
+                    cands.append(x[np.asarray(feasible, dtype=bool)])
+        n_chain = sum(len(c) for c in cands)  # rows 1 .. n_chain - 1 of X are the chain jumps
         if twists and cfg.refine.twist_candidates >= 2:
             phi = np.linspace(-np.pi, np.pi, cfg.refine.twist_candidates, endpoint=False)
             phi = phi[np.abs(phi) > 1e-12]
@@ -215,8 +240,10 @@ class LimbRefinement:
         X = np.concatenate(cands)
         E = t.energy(obs, X, moving, base)
         k = int(np.argmin(E))
-        # a straight limb looks the same at every twist: pixel noise alone must not turn it
-        return X[k] if E[k] < E[0] * (1.0 - cfg.refine.candidate_margin) else est
+        # a straight limb looks the same at every twist: pixel noise alone must not turn it; nor an
+        # arm hanging at the side its elbow, which a chain jump bends with the upper arm turned
+        m = cfg.refine.chain_margin if 1 <= k < n_chain else cfg.refine.candidate_margin
+        return X[k] if E[k] < E[0] * (1.0 - m) else est
 
 
 def _held_children(tracker, g: np.ndarray):
