@@ -16,7 +16,7 @@ seconds; the fps stays the tracker's).
 [--imu-window S] [--step 2] [--working-width 200]
 [--smooth-window 0.4] [--passes 1] [--out DIR]
 [--body human|capsules] [--person 1] [--garment none|tights|skirt] [--scene room|outdoor] [--cameras 4] [--resume]
-[--shapes mesh capsules] [--calibration exact|user]``
+[--shapes mesh capsules] [--calibration exact|user] [--heading search|keypoints|auto]``
 
 ``--calibration user`` (issue #20's calibrated variant): before anything else the session's exact
 calibration is replaced by one a user would make (:func:`calibrate_like_a_user`: intrinsics by
@@ -68,6 +68,7 @@ from vimocap.tracking.config import ImuHandlingConfig, RefinementConfig, Tracker
 from vimocap.vision.energy import EnergyWeights
 from vimocap.session.inputs import InputConfig
 from vimocap.session.truth_inputs import check_no_truth_inputs
+from vimocap.stages.calibrate import HEADING_DEFAULT, HEADING_METHODS
 
 REPO = Path(__file__).resolve().parents[1]
 #: the configuration tree's defaults, shown by the options
@@ -172,7 +173,7 @@ def prepare_session(clip, sdir, args) -> dict:
 
 def _track_and_score(sdir, out_dir, track, args, info) -> dict:
     """Track the session in every mode with ``track`` into ``out_dir`` and score the results."""
-    s = process_session(sdir, out_dir, PipelineConfig(modes=tuple(args.modes), track=track,
+    s = process_session(sdir, out_dir, PipelineConfig(modes=tuple(args.modes), track=track, heading=args.heading,
                                                       resync=args.body == "human" and not info.get("resumed")))
     keys = ("frames", "fps", "init_seconds", "mpjpe_mm", "pa_mpjpe_mm", "mpjpe_mm_max", "frames_over_100mm",
             "validation_deg_mean", "validation_deg_median", "timings")
@@ -251,6 +252,8 @@ def main() -> None:
                     help="exact: the renderer's calibration; user: intrinsics by vimocap calibrate cameras from rendered "
                          "checkerboard views, extrinsics from a clicked survey of measured marks (default exact)")
     ap.add_argument("--cameras", type=int, default=4)
+    ap.add_argument("--heading", choices=HEADING_METHODS, default=HEADING_DEFAULT,
+                    help="how the calibration finds R_WI's heading (PipelineConfig.heading; default %(default)s)")
     ap.add_argument("--resume", action="store_true",
                     help="keep a session already under --out (and its detection, sync, calibration, RESULTs)")
     ap.add_argument("--shapes", nargs="+", choices=("capsules", "mesh"), default=[TrackerConfig.shape],
@@ -285,6 +288,7 @@ def main() -> None:
         "coarse_layers": args.coarse_layers,
         "refine_particles_x_layers": f"{args.refine_particles}x{args.refine_layers}",
         "chain_candidates": args.chain_candidates,
+        "heading": args.heading,
         "keypoints": args.keypoints,
         "twist_motion_weight": args.twist_motion,
         "passes": args.passes,

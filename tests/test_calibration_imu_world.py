@@ -221,3 +221,87 @@ def test_exact_data_is_fitted_exactly(scene):
     assert _deg(fit.R_WI, scene["R_WI"]) < 1e-6
     np.testing.assert_allclose(_deg(fit.R_BS, scene["R_BS"]), 0.0, atol=1e-6)
     assert _deg(exp_so3(np.zeros(3)), np.eye(3)) == 0.0
+
+
+# ---------------------------------------------------------------------------- heading from directions
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from vimocap.calibration import heading_from_directions  # noqa: E402
+
+
+def _directions(rng, n, max_elevation_deg=60.0):
+    """n unit directions with elevation within +-max_elevation_deg (a horizontal part each)."""
+    az = rng.uniform(-np.pi, np.pi, n)
+    el = np.deg2rad(rng.uniform(-max_elevation_deg, max_elevation_deg, n))
+    return np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
+
+
+def _robust_cost(h, u, d, w, scale):
+    """Reference: the Cauchy cost of the angle residuals about z, for a brute-force search."""
+    a = np.arctan2(d[:, 1], d[:, 0]) - np.arctan2(u[:, 1], u[:, 0]) - h
+    r = np.angle(np.exp(1j * a))
+    return np.sum(w * np.log1p((r / scale) ** 2))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-math.pi, math.pi), st.integers(0, 2**31 - 1), st.floats(0.0, 3.0))
+def test_heading_from_directions_recovers_a_known_heading(h, seed, noise_deg):
+    rng = np.random.default_rng(seed)
+    u = _directions(rng, 200)
+    d = (rot_z(h) @ u.T).T
+    d = d + rng.normal(scale=math.radians(noise_deg), size=d.shape)
+    lengths = rng.uniform(0.2, 3.0, size=(200, 1))  # lengths do not matter
+    fit = heading_from_directions(u * lengths, d, scale_deg=10.0)
+    # 200 pairs with 3 deg of noise per axis: the mean's error is a fraction of a degree
+    assert abs(math.degrees(math.remainder(fit.heading_rad - h, 2 * math.pi))) < 0.5 + 0.1 * noise_deg
+    assert fit.n == 200 and fit.residuals_deg.shape == (200,)
+    assert fit.rms_deg < 3.0 * noise_deg + 0.1
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.floats(-math.pi, math.pi), st.integers(0, 2**31 - 1))
+def test_heading_from_directions_is_robust_to_outliers_and_matches_a_brute_force_search(h, seed):
+    rng = np.random.default_rng(seed)
+    u = _directions(rng, 300)
+    d = (rot_z(h) @ u.T).T + rng.normal(scale=math.radians(2.0), size=(300, 3))
+    bad = rng.random(300) < 0.2  # a fifth of the pairs from a detector's left/right swap: anywhere
+    d[bad] = _directions(rng, int(bad.sum()))
+    fit = heading_from_directions(u, d, scale_deg=10.0)
+    assert abs(math.degrees(math.remainder(fit.heading_rad - h, 2 * math.pi))) < 1.5
+    assert np.median(fit.weights[bad]) < np.median(fit.weights[~bad])
+    # the fixed point is a minimum of the weighted cost: no heading within 5 deg on a fine grid is lower
+    # by more than rounding (pairs weighed by their horizontal parts, as the fit weighs them)
+    uu, dd = u / np.linalg.norm(u, axis=1, keepdims=True), d / np.linalg.norm(d, axis=1, keepdims=True)
+    w = np.hypot(uu[:, 0] * dd[:, 1] - uu[:, 1] * dd[:, 0], uu[:, 0] * dd[:, 0] + uu[:, 1] * dd[:, 1])
+    grid = fit.heading_rad + np.deg2rad(np.linspace(-5, 5, 2001))
+    costs = [_robust_cost(g, uu, dd, w, math.radians(10.0)) for g in grid]
+    best = grid[int(np.argmin(costs))]
+    assert abs(math.degrees(math.remainder(best - fit.heading_rad, 2 * math.pi))) < 0.05
+
+
+def test_heading_from_directions_edge_cases():
+    rng = np.random.default_rng(0)
+    up = np.tile([0.0, 0.0, 1.0], (10, 1))
+    with pytest.raises(ValueError, match="horizontal part"):
+        heading_from_directions(up, up)  # vertical segments: no heading
+    with pytest.raises(ValueError, match="same shape"):
+        heading_from_directions(np.ones((3, 3)), np.ones((4, 3)))
+    with pytest.raises(ValueError, match="scale_deg"):
+        heading_from_directions(np.ones((3, 3)), np.ones((3, 3)), scale_deg=0.0)
+    with pytest.raises(ValueError, match="weights"):
+        heading_from_directions(np.ones((3, 3)), np.ones((3, 3)), weights=[-1.0, 1.0, 1.0])
+    # zero weights and near-vertical pairs leave pairs out, they do not break the fit
+    u = _directions(rng, 20)
+    d = (rot_z(0.7) @ u.T).T
+    u2 = np.vstack([u, up[:2], np.zeros((1, 3))])
+    d2 = np.vstack([d, up[:2], np.zeros((1, 3))])
+    fit = heading_from_directions(u2, d2, weights=np.r_[np.ones(19), 0.0, np.ones(3)])
+    assert fit.n == 19 and np.isnan(fit.residuals_deg[-3:]).all() and np.isnan(fit.residuals_deg[19])
+    assert fit.heading_rad == pytest.approx(0.7, abs=1e-9)
+    # the convention: R_WI = Rz(h) R_tilt turns a level I's directions into W's
+    tilt = rot_x(0.1) @ rot_y(-0.05)
+    v_I = _directions(rng, 50)
+    R_WI = rot_z(-2.0) @ tilt.T
+    fit = heading_from_directions((tilt.T @ v_I.T).T, (R_WI @ v_I.T).T)
+    assert fit.heading_rad == pytest.approx(-2.0, abs=1e-9)

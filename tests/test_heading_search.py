@@ -101,3 +101,65 @@ def test_the_heading_search_starts_from_the_keypoints_where_asked_and_every_came
     assert max(errors.values()) < 15.0, errors
     with pytest.raises(ValueError, match="video_start: expected one of"):
         calibrate_session(session, video_start="truth", write=False)
+
+
+def test_the_heading_from_the_keypoints_recovers_r_wi_and_names_what_it_lacks(session, tmp_path):
+    """heading="keypoints": each tracking sensor's segment axes (the hips for the pelvis, knee to
+    ankle, elbow to hand) between triangulated keypoints against the sensors' own; on this tiny
+    session (2 s, 160 x 96 px, keypoints the truth plus 2 px noise, sensors with 2 deg mounting error
+    and 2.5 deg noise, a segment a few pixels long) within 4 deg of the true R_WI (2.9 now); each
+    sensor's own axes alone within 20 deg of the fit (6-12 now: the pooled fit is what counts)."""
+    import shutil
+    import tomllib
+
+    from vimocap.geometry.rotations import geodesic_angle
+    from vimocap.stages.calibrate import calibrate_session, keypoint_directions
+
+    truth = np.array(tomllib.loads((session / "ground_truth" / "truth.toml").read_text(encoding="utf-8"))["R_WI"])
+    cal = calibrate_session(session, heading="keypoints", write=False)
+    d = cal.details
+    assert d["heading_method"] == "keypoints" and "keypoints" in cal.method
+    assert float(np.rad2deg(geodesic_angle(np.asarray(cal.R_WI), truth))) < 4.0
+    assert set(d["heading_per_sensor_deg"]) == {"pelvis", "r_shank", "l_shank", "r_forearm", "l_forearm"}
+    assert max(abs(v) for v in d["heading_per_sensor_deg"].values()) < 20.0
+    assert d["heading_frames"] > 10 and d["heading_samples"] > 3 * d["heading_frames"]
+    assert calibrate_session(session, heading="auto", write=False).details["heading_method"] == "keypoints"
+    # the directions themselves: the sensor's and the keypoints' agree under the true R_WI
+    inputs = load_inputs(session, InputConfig(working_width=160, edges="none"))
+    u, dW, who, used = keypoint_directions(inputs, np.eye(3))
+    turned = u @ truth.T  # R_WI u: level I, so R_tilt is the identity here
+    ang = np.rad2deg(np.arccos(np.clip(np.sum(turned * dW, axis=1), -1, 1)))
+    # (short, noisy segments at this size: a wrong frame or a transposed R_BS would put the median near 90)
+    assert np.median(ang) < 25.0 and used > 10 and set(who) == set(d["heading_per_sensor_deg"])
+    # without keypoints: keypoints says so, auto searches the silhouettes
+    bare = tmp_path / "s"
+    shutil.copytree(session, bare)
+    text = (bare / "session.toml").read_text(encoding="utf-8")
+    (bare / "session.toml").write_text("\n".join(ln for ln in text.splitlines() if not ln.startswith("keypoints")),
+                                       encoding="utf-8")
+    with pytest.raises(ValueError, match="keypoints in every camera"):
+        calibrate_session(bare, heading="keypoints", write=False)
+    auto = calibrate_session(bare, heading="auto", video_frames=2, refine=False, write=False)
+    assert auto.details["heading_method"] == "search"
+    with pytest.raises(ValueError, match="heading: expected one of"):
+        calibrate_session(session, heading="truth", write=False)
+    # the pipeline and the CLIs take the same choice; auto needs no image kernel where keypoints are named
+    from vimocap.pipeline import PipelineConfig
+    from vimocap.session.io import load_session
+    from vimocap.stages.calibrate import HEADING_DEFAULT, heading_by_keypoints
+
+    assert heading_by_keypoints(load_session(session), "auto") and not heading_by_keypoints(load_session(bare), "auto")
+    assert heading_by_keypoints(load_session(bare), "keypoints") and not heading_by_keypoints(load_session(session),
+                                                                                               "search")
+    assert PipelineConfig().heading == HEADING_DEFAULT
+    with pytest.raises(ValueError, match="heading: expected one of"):
+        PipelineConfig(heading="truth")
+    import argparse
+
+    from vimocap.cli import batch as batch_cli
+
+    parser = argparse.ArgumentParser(prog="vimocap")
+    batch_cli.add_parser(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["batch", "s1", "--heading", "keypoints"])
+    assert batch_cli.config_from_args(args).heading == "keypoints"
+    assert batch_cli.config_from_args(parser.parse_args(["batch", "s1"])).heading == HEADING_DEFAULT

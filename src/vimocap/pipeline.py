@@ -19,7 +19,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from vimocap.precompile import CALIBRATION_GROUPS, start_precompile, wait_precompiled
+from vimocap._validate import check_choice
 from vimocap.results.format import RESULT_FILE, load_result, write_atomic_bytes
+from vimocap.stages.calibrate import HEADING_DEFAULT, HEADING_METHODS, heading_by_keypoints
 from vimocap.stages.detect import DetectConfig, cameras_to_detect, detect_session
 from vimocap.stages.track import TrackConfig, track_session
 
@@ -36,8 +38,9 @@ class PipelineConfig:
     configuration (its ``mode`` is replaced per run). resync / recalibrate: redo those stages even
     when the session has them. calibrate: estimate R_WI (False: keep the session's / identity).
     source_from_video: place the clap at the subject (silhouettes) and re-synchronise without the
-    sound's propagation delay (:mod:`vimocap.stages.source`). heading_pass: after the
-    heading search, refine ``R_WI``'s heading by one hybrid tracking pass at every second frame
+    sound's propagation delay (:mod:`vimocap.stages.source`). heading: how the calibration
+    finds R_WI's heading (:data:`vimocap.stages.calibrate.HEADING_METHODS`: auto, keypoints
+    or search). heading_pass: after that, refine ``R_WI``'s heading by one hybrid tracking pass at every second frame
     (:func:`vimocap.stages.calibrate.refine_heading_by_tracking`; only when the
     calibration stage runs and the session has tracking IMUs). detect: how person masks and
     keypoints are detected in the cameras that name neither
@@ -53,6 +56,7 @@ class PipelineConfig:
     recalibrate: bool = False
     calibrate: bool = True
     source_from_video: bool = True
+    heading: str = HEADING_DEFAULT
     heading_pass: bool = True
     detect: DetectConfig | None = field(default_factory=DetectConfig)
     no_truth_inputs: bool = False
@@ -64,6 +68,7 @@ class PipelineConfig:
         if not modes or any(m not in MODES for m in modes):
             raise ValueError(f"modes: expected one or more of {MODES}, got {self.modes!r}")
         object.__setattr__(self, "modes", modes)
+        check_choice(self.heading, "heading", HEADING_METHODS)
         if self.detect is not None and not isinstance(self.detect, DetectConfig):
             raise ValueError(f"detect: expected a DetectConfig or None, got {type(self.detect).__name__}")
 
@@ -115,9 +120,11 @@ def process_session(session_folder, out, config: PipelineConfig = PipelineConfig
     session = load_session(session_folder)
     cal = session.calibration
     if config.calibrate and (cal is None or cal.R_WI is None or config.recalibrate):
-        # the heading search starts while the tracker's own kernels still compile
-        wait_precompiled(shapes, groups=CALIBRATION_GROUPS, progress=progress)
-        cal = calibrate_session(session_folder)
+        if not heading_by_keypoints(session, config.heading):
+            # the heading search starts while the tracker's own kernels still compile; the
+            # keypoints' heading needs none of them
+            wait_precompiled(shapes, groups=CALIBRATION_GROUPS, progress=progress)
+        cal = calibrate_session(session_folder, heading=config.heading)
         if config.heading_pass and any(e.role == "tracking" for e in session.imus):
             from vimocap.stages.calibrate import refine_heading_by_tracking
 

@@ -30,11 +30,13 @@ from vimocap.calibration.cameras import (
 )
 from vimocap.calibration.imu_world import (
     HandEyeFit,
+    HeadingFit,
     RotationFit,
     TiltFit,
     estimate_R_BS,
     estimate_R_WI,
     estimate_R_WI_and_R_BS,
+    heading_from_directions,
     rotation_mean,
     tilt_from_gravity,
     wahba,
@@ -64,6 +66,8 @@ __all__ = [
     "is_video",
     "view_reprojection_rms",
     "HandEyeFit",
+    "HeadingFit",
+    "heading_from_directions",
     "RotationFit",
     "TiltFit",
     "estimate_R_BS",

@@ -23,6 +23,10 @@ orientation and the two unknown constant rotations ``R_WI`` (IMU global frame ->
   rotation about one axis raises ValueError.
 - :func:`tilt_from_gravity`: the world's true "up" from static accelerometer samples whose sensor
   orientation in ``W`` is known; ``R_WI = R_tilt @ Rz(heading)``.
+- :func:`heading_from_directions`: the rotation about the vertical that best turns directions
+  known in a level ``I`` (a segment's axis from its sensor) onto the same directions measured in
+  ``W`` (that axis between two triangulated keypoints), robust to outliers; closed form per
+  reweighting step.
 
 Residuals are geodesic angles in degrees (reports); the rotations themselves are matrices.
 
@@ -54,6 +58,8 @@ __all__ = [
     "estimate_R_WI",
     "estimate_R_BS",
     "estimate_R_WI_and_R_BS",
+    "HeadingFit",
+    "heading_from_directions",
 ]
 
 log = logging.getLogger(__name__)
@@ -103,6 +109,26 @@ class TiltFit:
     spread_deg: float
     n_used: int
     n_rejected: int
+
+
+@dataclass(frozen=True)
+class HeadingFit:
+    """A rotation about the vertical fitted to direction pairs (:func:`heading_from_directions`).
+
+    heading_rad: ``h`` of ``Rz(h)``. residuals_deg (N,): per pair the angle about z between the
+    measured direction and the turned one (signed, degrees; NaN where a pair has no horizontal
+    part). rms_deg / median_deg: robust spread, the RMS and median of ``|residual|`` weighted by
+    the final weights. weights (N,): the final robust weights times the pairs' own. n: pairs with
+    a horizontal part. iterations: reweighting steps run.
+    """
+
+    heading_rad: float
+    residuals_deg: np.ndarray
+    rms_deg: float
+    median_deg: float
+    weights: np.ndarray
+    n: int
+    iterations: int
 
 
 @dataclass(frozen=True)
@@ -195,6 +221,72 @@ def wahba(v_from, v_to, weights=None) -> RotationFit:
     res = np.rad2deg(np.arccos(np.clip(cosang, -1.0, 1.0)))
     rms, med, mx = _stats(res)
     return RotationFit(R, res, rms, med, mx, s / max(s[0], 1e-300), a.shape[0])
+
+
+def _heading_terms(u: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per pair ``(|u_h||d_h| sin, |u_h||d_h| cos)`` of the angle about z from ``u`` to ``d``."""
+    return u[:, 0] * d[:, 1] - u[:, 1] * d[:, 0], u[:, 0] * d[:, 0] + u[:, 1] * d[:, 1]
+
+
+def heading_from_directions(u_I, d_W, weights=None, *, scale_deg: float = 10.0, max_iter: int = 50,
+                            tol_deg: float = 1e-6, min_horizontal: float = 0.05) -> HeadingFit:
+    """The heading ``h`` that best turns directions ``u_I`` onto ``d_W``: ``d_W ~ Rz(h) u_I``.
+
+    u_I, d_W: (..., 3) the same directions in a level frame (``R_tilt`` applied) and in ``W``;
+    their lengths are ignored (each pair is normalised). Only the horizontal parts carry the
+    heading: a pair weighs ``|u_h| |d_h|`` of the unit vectors (a vertical shank, nothing), pairs
+    below ``min_horizontal`` of that are left out. weights: optional (...,) non-negative.
+
+    Solved by iteratively reweighted least squares of the angle residuals about z with Cauchy
+    weights of scale ``scale_deg`` (a few pairs turned by a left/right swap of the detector do
+    not pull it), each step in closed form ``h = atan2(sum w s, sum w c)`` from the unweighted
+    fit, until ``h`` moves less than ``tol_deg``. Raises ValueError where no pair has a
+    horizontal part.
+
+    Convention: ``R_WI = Rz(h) @ R_tilt`` (:mod:`vimocap.stages.calibrate`), so ``u_I`` is
+    ``R_tilt @ v_I``.
+    """
+    u = check_vectors(u_I, "u_I")
+    d = check_vectors(d_W, "d_W")
+    if u.shape != d.shape:
+        raise ValueError(f"u_I and d_W: expected the same shape, got {u.shape} and {d.shape}")
+    u = u.reshape(-1, 3)
+    d = d.reshape(-1, 3)
+    w0 = _weights(None if weights is None else np.ravel(weights), (u.shape[0],))
+    if not (isinstance(scale_deg, (int, float)) and math.isfinite(scale_deg) and scale_deg > 0):
+        raise ValueError(f"scale_deg: expected a positive number of degrees, got {scale_deg!r}")
+    nu, nd = np.linalg.norm(u, axis=1), np.linalg.norm(d, axis=1)
+    ok = (nu > 0) & (nd > 0)
+    uu = np.where(ok[:, None], u / np.where(ok, nu, 1.0)[:, None], 0.0)
+    dd = np.where(ok[:, None], d / np.where(ok, nd, 1.0)[:, None], 0.0)
+    sn, cs = _heading_terms(uu, dd)
+    horiz = np.hypot(sn, cs)
+    use = ok & (horiz >= min_horizontal) & (w0 > 0)
+    if not np.any(use):
+        raise ValueError(f"heading_from_directions: none of the {u.shape[0]} direction pairs has a horizontal part "
+                         f"(|u_h||d_h| >= {min_horizontal}); the heading is not determined")
+    w_pair = np.where(use, w0, 0.0)
+    scale = math.radians(scale_deg)
+    w = w_pair.copy()
+    h = math.atan2(float(np.sum(w * sn)), float(np.sum(w * cs)))
+    iterations = 0
+    while iterations < max_iter:
+        iterations += 1
+        r = np.arctan2(sn * math.cos(h) - cs * math.sin(h), cs * math.cos(h) + sn * math.sin(h))
+        w = w_pair / (1.0 + (r / scale) ** 2)
+        h_new = math.atan2(float(np.sum(w * sn)), float(np.sum(w * cs)))
+        step = abs(math.remainder(h_new - h, 2 * math.pi))
+        h = h_new
+        if step < math.radians(tol_deg):
+            break
+    r = np.arctan2(sn * math.cos(h) - cs * math.sin(h), cs * math.cos(h) + sn * math.sin(h))
+    res = np.where(use, np.rad2deg(r), np.nan)
+    a = np.abs(res[use])
+    wu = w[use] / np.sum(w[use])
+    rms = float(np.sqrt(np.sum(wu * a**2)))
+    order = np.argsort(a)
+    med = float(a[order][np.searchsorted(np.cumsum(wu[order]), 0.5)])
+    return HeadingFit(float(h), res, rms, med, w, int(np.count_nonzero(use)), iterations)
 
 
 def rotation_mean(R, weights=None, axis: int = 0) -> RotationFit:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 
 from vimocap.cli.tracking_options import add_tracking_options, tracking_config
+from vimocap.stages.calibrate import HEADING_DEFAULT, HEADING_METHODS
 from vimocap.tracking.config import MODES
 
 
@@ -27,6 +28,10 @@ def add_parser(sub) -> None:
                    help="numba / BLAS threads per worker (default 1; one task at a time per worker)")
     p.add_argument("--out", default="vimocap-batch", help="output folder (default ./vimocap-batch)")
     p.add_argument("--modes", nargs="+", choices=MODES, default=["hybrid"], help="tracking modes (default hybrid)")
+    p.add_argument("--heading", choices=HEADING_METHODS, default=HEADING_DEFAULT,
+                   help="how the calibration finds R_WI's heading: auto (the keypoints where every camera has them, "
+                        "else the silhouette search), keypoints or search (vimocap calibrate --heading; default "
+                        "%(default)s)")
     add_tracking_options(p, mode=False)
     p.add_argument("--retries", type=int, default=1,
                    help="Dask re-runs of a task that raised (default 1; a session's own error is reported, "
@@ -40,7 +45,7 @@ def add_parser(sub) -> None:
 def config_from_args(args):
     from vimocap.pipeline import PipelineConfig
 
-    return PipelineConfig(modes=tuple(args.modes), track=tracking_config(args))
+    return PipelineConfig(modes=tuple(args.modes), track=tracking_config(args), heading=args.heading)
 
 
 def _fmt(v, spec: str) -> str:

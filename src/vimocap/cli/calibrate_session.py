@@ -9,6 +9,7 @@ import json
 import numpy as np
 
 from vimocap.cli.tracking_options import add_tracking_options, tracking_config
+from vimocap.stages.calibrate import HEADING_DEFAULT, HEADING_METHODS
 
 
 def add_subparser(csub) -> None:
@@ -23,6 +24,11 @@ def add_subparser(csub) -> None:
     s.add_argument("--include-validation", action="store_true",
                    help="with --from-result, re-estimate the validation sensors' R_BS too (their error is then "
                         "fitted, not measured)")
+    s.add_argument("--heading", choices=HEADING_METHODS, default=HEADING_DEFAULT,
+                   help="how the heading is found: keypoints (each tracking sensor's segment axis between two "
+                        "triangulated keypoints against the same axis from the sensor; a second or two), search (a "
+                        "silhouette search over the poses the tracking IMUs give; tens of seconds) or auto "
+                        "(keypoints where every camera has them, else search) (default %(default)s)")
     s.add_argument("--frames", type=int, default=30, help="frames for the heading search (default 30)")
     s.add_argument("--video-start", choices=("auto", "keypoints", "search"), default="search",
                    help="how the heading search finds its frames' video-only poses: search (a coarse search of the "
@@ -47,13 +53,15 @@ def rewrite_argv(argv: list[str]) -> list[str]:
 def run(args) -> int:
     from vimocap.precompile import CALIBRATION_GROUPS, wait_precompiled
     from vimocap.session.io import load_session
-    from vimocap.stages.calibrate import calibrate_session
+    from vimocap.stages.calibrate import calibrate_session, heading_by_keypoints
 
-    load_session(args.session)  # a bad session is said before minutes of compiling
+    session = load_session(args.session)  # a bad session is said before minutes of compiling
     shapes = (tracking_config(args).tracker.shape,)
-    wait_precompiled(shapes, groups=CALIBRATION_GROUPS)  # the heading search's kernels only
+    if not heading_by_keypoints(session, args.heading):
+        wait_precompiled(shapes, groups=CALIBRATION_GROUPS)  # the heading search's kernels only
     cal = calibrate_session(args.session, result=args.from_result, frames=args.frames,
-                            include_validation=args.include_validation, video_start=args.video_start)
+                            include_validation=args.include_validation, video_start=args.video_start,
+                            heading=args.heading)
     if args.heading_pass:
         from vimocap.stages.calibrate import refine_heading_by_tracking
 
@@ -65,8 +73,14 @@ def run(args) -> int:
                           for k, v in cal.R_BS.items()}, "method": cal.method, "details": d}, indent=2))
         return 0
     print(f"session {args.session}: {cal.method}")
-    print(f"  R_WI heading {d['heading_deg']:+.2f} deg (per-frame spread {d['heading_spread_deg']:.2f} deg over "
-          f"{d['heading_frames']} frames, energy margin {d['heading_margin']:.3f}), tilt {d['tilt_deg']:.2f} deg")
+    if d.get("heading_method") == "keypoints":
+        print(f"  R_WI heading {d['heading_deg']:+.2f} deg (robust spread {d['heading_spread_deg']:.2f} deg over "
+              f"{d['heading_samples']} segment axes in {d['heading_frames']} frames), tilt {d['tilt_deg']:.2f} deg")
+        for name, off in d.get("heading_per_sensor_deg", {}).items():
+            print(f"    {name:<14} its own axes: {off:+.2f} deg from the fit")
+    else:
+        print(f"  R_WI heading {d['heading_deg']:+.2f} deg (per-frame spread {d['heading_spread_deg']:.2f} deg over "
+              f"{d['heading_frames']} frames, energy margin {d['heading_margin']:.3f}), tilt {d['tilt_deg']:.2f} deg")
     if "heading_pass_deg" in d:
         print(f"  heading refined by {d['heading_pass_deg']:+.2f} deg over {d['heading_pass_frames']} tracked frames")
     for name, r in d.get("R_BS_residuals", {}).items():

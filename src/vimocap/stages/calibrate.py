@@ -6,7 +6,15 @@ R_WI = Rz(heading) @ R_tilt^T:
   frame by its orientation (``R_IS a_S``), point up; the smallest rotation taking ``e_z`` of I
   onto their mean up (:func:`vimocap.calibration.imu_world.tilt_from_gravity`) — about zero for
   the usual Z-up IMU frames, a check that the IMU frame is level;
-- heading from the images: on frames spread over the session, a video-only first pose
+- heading from the keypoints (``heading="keypoints"``, and ``"auto"`` where every camera has
+  keypoints): each tracking sensor's segment axes (its two ends' keypoints, e.g. knee to ankle
+  for a shank sensor, the hip line for the pelvis) triangulated in every second frame, against
+  the same axes in ``I`` from the sensor (``R_IS R_BS^T``, nominal ``R_BS``); the heading about
+  the vertical that turns the one onto the other, robust to left/right swaps
+  (:func:`vimocap.calibration.imu_world.heading_from_directions`). Milliseconds of arithmetic
+  after the keypoints are read; the residual is the sensors' disagreement (a strap turned on the
+  skin, the keypoints' own joint definitions), reported per sensor;
+- heading from the images (``heading="search"``): on frames spread over the session, a video-only first pose
   (:func:`vimocap.tracking.start.initial_pose`) gives what the tracking sensors leave open
   (translation, knees, trunk, arms); the tracking sensors give the rest (closed-form IK,
   :func:`vimocap.manifold.reconstruct`) for headings every 2 degrees and then 0.25 degrees, feet
@@ -44,7 +52,8 @@ if TYPE_CHECKING:  # imported where used: the tracking stack is heavy to load
 log = logging.getLogger(__name__)
 
 __all__ = ["calibrate_session", "estimate_heading_by_tracking", "refine_heading_by_tracking", "HeadingEstimate",
-           "HEADING_PASS_RATE"]
+           "HEADING_PASS_RATE", "HEADING_METHODS", "HEADING_DEFAULT", "keypoint_directions",
+           "heading_by_keypoints"]
 
 
 def _tilt(session):
@@ -92,6 +101,108 @@ def _search_config(mode: str, particles: int, layers: int, orientation_sigma_deg
 
 #: How the heading search finds each frame's video-only pose.
 VIDEO_STARTS = ("auto", "keypoints", "search")
+#: How :func:`calibrate_session` finds the heading: auto (keypoints where every camera has them,
+#: else search), search (the silhouettes over the IMU poses) or keypoints (segment axes).
+HEADING_METHODS = ("auto", "search", "keypoints")
+#: The heading method of :func:`calibrate_session`, ``vimocap calibrate`` and the pipeline.
+HEADING_DEFAULT = "search"
+
+
+def heading_by_keypoints(session, heading: str) -> bool:
+    """Whether ``heading`` (:data:`HEADING_METHODS`) takes the keypoints' heading on ``session``
+    (auto: two cameras or more, each naming keypoints), so no image kernel is needed for it."""
+    check_choice(heading, "heading", HEADING_METHODS)
+    return heading == "keypoints" or (heading == "auto" and len(session.cameras) >= 2
+                                      and all(c.keypoints for c in session.cameras))
+
+
+def _rigid_keypoints(model, mapping, segment: int) -> list[int]:
+    """The matched keypoints whose model points are all fixed in ``segment``'s frame: its own
+    joint, its children's joints (each at a fixed offset in its parent), its sites."""
+    S = model.n_segments
+    out = []
+    for j in range(len(mapping)):
+        pts = np.flatnonzero(np.abs(mapping.model_weights[j]) > 1e-12)
+        if all((p == segment or model.joints[p].parent_segment == segment) if p < S
+               else model.segment_index(model.sites[p - S].segment) == segment for p in pts):
+            out.append(j)
+    return out
+
+
+def keypoint_directions(inputs, tilt, *, frames: int = 80, min_length_m: float = 0.05):
+    """Each tracking sensor's segment axes as the keypoints and the sensor see them.
+
+    inputs: :class:`~vimocap.session.inputs.SessionInputs` with keypoints; tilt: (3, 3) ``R_tilt``.
+    For every pair of matched keypoints fixed in a tracking sensor's segment and at least
+    ``min_length_m`` apart on the model (a shank's knee and ankle, a forearm's elbow and hand, the
+    pelvis's hips), in ``frames`` frames spread evenly over the session, where both triangulate: ``d_W`` the unit direction
+    between the triangulated points (W) and ``u_I = R_tilt R_IS R_BS^T a_B`` the model's direction
+    ``a_B`` in the segment frame carried by the sensor (nominal ``R_BS``). Returns ``(u_I (N, 3),
+    d_W (N, 3), sensor (N,) names, frames used)``."""
+    from vimocap.body.fk import forward_kinematics, joint_positions
+    from vimocap.tracking.init import triangulate_keypoints
+
+    model, mapping = inputs.model, inputs.keypoint_mapping
+    if mapping is None or inputs.keypoint_tracks is None or inputs.R_IS is None:
+        raise ValueError(f"{inputs.session.folder}: the heading from the keypoints needs keypoints in every camera "
+                         "and the IMUs (run 'vimocap detect' first)")
+    x0 = model.zero_pose()
+    R0, _ = forward_kinematics(model, x0)
+    P0 = mapping.model_points(joint_positions(model, x0))
+    pairs = []  # (sensor column, keypoint a, keypoint b, a_B)
+    for i in inputs.tracking:
+        k = model.segment_index(inputs.sensor_segments[i])
+        pts = _rigid_keypoints(model, mapping, k)
+        for ia, a in enumerate(pts):
+            for b in pts[ia + 1:]:
+                v = P0[b] - P0[a]
+                if np.linalg.norm(v) >= min_length_m:
+                    pairs.append((int(i), a, b, R0[k].T @ (v / np.linalg.norm(v))))
+    if not pairs:
+        raise ValueError(f"{inputs.session.folder}: no two keypoints fixed in one tracking sensor's segment (sensors on "
+                         f"{sorted({inputs.sensor_segments[i] for i in inputs.tracking})}); the heading needs the "
+                         "image search")
+    pick = np.unique(np.linspace(0, inputs.frames - 1, min(int(frames), inputs.frames)).round().astype(int))
+    u: list[np.ndarray] = []
+    d: list[np.ndarray] = []
+    who: list[str] = []
+    used = 0
+    for t, obs in zip(pick, inputs.observations_at(pick)):
+        if obs.keypoints is None:
+            continue
+        X = triangulate_keypoints(inputs.cameras, obs.keypoints)[0]
+        n0 = len(d)
+        for i, a, b, a_B in pairs:
+            v = X[b] - X[a]
+            if np.all(np.isfinite(v)) and np.linalg.norm(v) > 1e-6:
+                d.append(v / np.linalg.norm(v))
+                u.append(tilt @ inputs.R_IS[t, i] @ inputs.R_BS[i].T @ a_B)
+                who.append(inputs.sensor_names[i])
+        used += len(d) > n0
+    return np.reshape(u, (-1, 3)), np.reshape(d, (-1, 3)), np.array(who, dtype=object), used
+
+
+def _keypoint_heading(inputs, tilt) -> tuple[float, dict]:
+    """The heading from :func:`keypoint_directions` and its details (per sensor, the heading its
+    own axes give, degrees from the fit)."""
+    from vimocap.calibration.imu_world import heading_from_directions
+
+    u, d, who, used = keypoint_directions(inputs, tilt)
+    if len(u) == 0:
+        raise ValueError(f"{inputs.session.folder}: no frame triangulates a tracking sensor's segment axis from the "
+                         "keypoints; the heading needs the image search")
+    fit = heading_from_directions(u, d)
+    per_sensor = {}
+    for name in dict.fromkeys(who.tolist()):
+        m = who == name
+        try:
+            h = heading_from_directions(u[m], d[m]).heading_rad
+        except ValueError:  # a segment whose axes stayed vertical
+            continue
+        per_sensor[name] = math.degrees(math.remainder(h - fit.heading_rad, 2 * math.pi))
+    details = {"heading_frames": int(used), "heading_samples": int(fit.n), "heading_spread_deg": fit.rms_deg,
+               "heading_per_sensor_deg": per_sensor}
+    return fit.heading_rad, details
 
 
 def _video_poses(inputs, obs_by_frame: dict, rng, method: str = "search") -> dict:
@@ -204,9 +315,14 @@ def _hybrid_energies(inputs, search: _HeadingSearch, tilt, headings, seed: int) 
 
 def calibrate_session(folder, *, result=None, frames: int = 30, include_validation: bool = False,
                       working_width: int = 160, video_frames: int = 8, refine: bool = True, seed: int = 0,
-                      video_start: str = "search", write: bool = True) -> CalibrationResults:
+                      video_start: str = "search", heading: str = HEADING_DEFAULT, write: bool = True) -> CalibrationResults:
     """Estimate ``R_WI`` (and with ``result`` the ``R_BS``) of a synchronised session; with
     ``write`` store them in its ``[calibration]`` section (keeping a ``cameras`` entry).
+
+    heading: how the heading is found (:data:`HEADING_METHODS`, the module docstring): search,
+    keypoints (an error where the session has no keypoints or no tracking sensor's segment has
+    two of them), or auto (keypoints where every camera has them, else search). The options
+    below are the search's.
 
     video_frames > 0: the heading search runs on that many frames, each with the DoFs that the
     tracking sensors leave open (translation, knees, trunk, arms) from a video-only first pose;
@@ -231,7 +347,19 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
         raise ValueError(f"{session.folder}: no tracking IMUs: R_WI needs at least one")
     tilt, tilt_fit = _tilt(session)
     rng = np.random.default_rng(seed)
+    check_choice(heading, "heading", HEADING_METHODS)
     check_choice(video_start, "video_start", VIDEO_STARTS)
+    if heading == "auto":
+        from vimocap.stages.passes import has_keypoints
+
+        heading = "keypoints" if has_keypoints(inputs) else "search"
+    if heading == "keypoints":
+        h, found = _keypoint_heading(inputs, tilt)
+        kp_details = {"heading_deg": math.degrees(h), "heading_method": "keypoints", **found,
+                   "tilt_deg": 0.0 if tilt_fit is None else float(tilt_fit.tilt_deg),
+                   "tilt_spread_deg": None if tilt_fit is None else float(tilt_fit.spread_deg)}
+        method = "R_WI: tilt from gravity, heading from the tracking sensors' segment axes in the keypoints"
+        return _finish(session, prev, rot_z(h) @ tilt, kp_details, method, result, include_validation, write)
     if video_start == "auto":
         from vimocap.stages.passes import has_keypoints
 
@@ -246,30 +374,31 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
     k = int(np.argmin(Ec.sum(axis=0)))
     fine = coarse[k] + np.deg2rad(np.arange(-2.0, 2.0001, 0.25))
     Ef = energies(fine, tilt)
-    heading = float(fine[int(np.argmin(Ef.sum(axis=0)))])
+    h = float(fine[int(np.argmin(Ef.sum(axis=0)))])
     per_frame = np.rad2deg(fine[np.argmin(Ef, axis=1)])
     refined = {}
     if refine and video_frames > 0:
         # two grids (4 then 1.5 degrees) of hybrid fits, each closed by a parabola through its minimum
-        coarse_heading = heading
-        grid = heading + np.deg2rad(np.arange(-16.0, 16.001, 4.0))
+        coarse_heading = h
+        grid = h + np.deg2rad(np.arange(-16.0, 16.001, 4.0))
         Eh = _hybrid_energies(inputs, search, tilt, grid, seed)
         h1 = _quadratic_min(grid, Eh.sum(axis=0))
         grid2 = h1 + np.deg2rad(np.arange(-3.0, 3.001, 1.5))
         Eh2 = _hybrid_energies(inputs, search, tilt, grid2, seed)
-        heading = _quadratic_min(grid2, Eh2.sum(axis=0))
+        h = _quadratic_min(grid2, Eh2.sum(axis=0))
         per_frame = np.rad2deg(grid2[np.argmin(Eh2, axis=1)])
         refined = {"heading_first_search_deg": math.degrees(coarse_heading),
                    "heading_refined_energy": float(Eh2.sum(axis=0).min() / len(pick))}
-    far = np.abs(np.angle(np.exp(1j * (coarse - heading)))) > np.deg2rad(30)
+    far = np.abs(np.angle(np.exp(1j * (coarse - h)))) > np.deg2rad(30)
     total = Ec.sum(axis=0) / len(pick)
     margin = float(total[far].min() - Ef.sum(axis=0).min() / len(pick))
-    R_WI = rot_z(heading) @ tilt
+    R_WI = rot_z(h) @ tilt
     details: dict[str, object] = {
-        "heading_deg": math.degrees(heading),
+        "heading_deg": math.degrees(h),
+        "heading_method": "search",
         "heading_frames": len(pick),
         "heading_video_start": video_start if video_frames > 0 else "none",
-        "heading_spread_deg": float(np.sqrt(np.mean((per_frame - math.degrees(heading)) ** 2))),
+        "heading_spread_deg": float(np.sqrt(np.mean((per_frame - math.degrees(h)) ** 2))),
         "heading_energy": float(Ef.sum(axis=0).min() / len(pick)),
         "heading_margin": margin,
         "tilt_deg": 0.0 if tilt_fit is None else float(tilt_fit.tilt_deg),
@@ -278,10 +407,16 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
     }
     if margin < 0.01:
         log.warning("R_WI heading is ambiguous: another heading >30 deg away is within %.3f in energy", margin)
-    R_BS = {}
     method = "R_WI: tilt from gravity, heading by silhouette search over IMU poses"
     if refined:
         method += ", refined by hybrid fits"
+    return _finish(session, prev, R_WI, details, method, result, include_validation, write)
+
+
+def _finish(session, prev, R_WI, details: dict, method: str, result, include_validation: bool,
+            write: bool) -> CalibrationResults:
+    """``R_BS`` from ``result`` where given, the calibration assembled, written (``write``) and logged."""
+    R_BS = {}
     if result is not None:
         from vimocap.body.fk import forward_kinematics
         from vimocap.evaluate.result_eval import measured_orientations
@@ -304,8 +439,8 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
                              details=details)
     if write:
         update_calibration(session.folder, cal)
-    log.info("R_WI heading %.2f deg (spread %.2f deg over %d frames), tilt %.2f deg", details["heading_deg"],
-             details["heading_spread_deg"], len(pick), details["tilt_deg"])
+    log.info("R_WI heading %.2f deg (%s; spread %.2f deg over %d frames), tilt %.2f deg", details["heading_deg"],
+             details["heading_method"], details["heading_spread_deg"], details["heading_frames"], details["tilt_deg"])
     return cal
 
 
