@@ -258,6 +258,8 @@ def main() -> None:
                     help="keep a session already under --out (and its detection, sync, calibration, RESULTs)")
     ap.add_argument("--shapes", nargs="+", choices=("capsules", "mesh"), default=[TrackerConfig.shape],
                     help="body shapes the tracker draws, each tracked in the same run (default %(default)s)")
+    ap.add_argument("--track-seed", type=int, default=_DEFAULT.seed,
+                    help="the tracker's random seed (TrackConfig.seed; the sessions keep seed 0; default %(default)s)")
     ap.add_argument("--out", default=None, help="keep the sessions and results here (default: a temporary folder)")
     args = ap.parse_args()
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="vimocap-bench-tracking-"))
@@ -272,6 +274,7 @@ def main() -> None:
         ),
         passes=args.passes,
         inputs=InputConfig(working_width=args.working_width, step=args.step, imu_window=args.imu_window),
+        seed=args.track_seed,
     )
     report = {
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load_avg_start": os.getloadavg()},
@@ -289,6 +292,7 @@ def main() -> None:
         "refine_particles_x_layers": f"{args.refine_particles}x{args.refine_layers}",
         "chain_candidates": args.chain_candidates,
         "heading": args.heading,
+        "track_seed": args.track_seed,
         "keypoints": args.keypoints,
         "twist_motion_weight": args.twist_motion,
         "passes": args.passes,
