@@ -8,12 +8,12 @@ R_WI = Rz(heading) @ R_tilt^T:
   the usual Z-up IMU frames, a check that the IMU frame is level;
 - heading from the keypoints (``heading="keypoints"``, and ``"auto"`` where every camera has
   keypoints): each tracking sensor's segment axes (its two ends' keypoints, e.g. knee to ankle
-  for a shank sensor, the hip line for the pelvis) triangulated in every second frame, against
-  the same axes in ``I`` from the sensor (``R_IS R_BS^T``, nominal ``R_BS``); the heading about
-  the vertical that turns the one onto the other, robust to left/right swaps
-  (:func:`vimocap.calibration.imu_world.heading_from_directions`). Milliseconds of arithmetic
-  after the keypoints are read; the residual is the sensors' disagreement (a strap turned on the
-  skin, the keypoints' own joint definitions), reported per sensor;
+  for a shank sensor, the hip line for the pelvis) triangulated in 80 frames spread over the
+  session, against the same axes in ``I`` from the sensor (``R_IS R_BS^T``, nominal ``R_BS``);
+  the heading about the vertical that turns the one onto the other, robust to left/right swaps
+  (:func:`vimocap.calibration.imu_world.heading_from_directions`). A second or two, most of it
+  reading and triangulating the keypoints; the residual is the sensors' disagreement (a strap
+  turned on the skin, the keypoints' own joint definitions), reported per sensor;
 - heading from the images (``heading="search"``): on frames spread over the session, a video-only first pose
   (:func:`vimocap.tracking.start.initial_pose`) gives what the tracking sensors leave open
   (translation, knees, trunk, arms); the tracking sensors give the rest (closed-form IK,
@@ -135,10 +135,10 @@ def keypoint_directions(inputs, tilt, *, frames: int = 80, min_length_m: float =
     inputs: :class:`~vimocap.session.inputs.SessionInputs` with keypoints; tilt: (3, 3) ``R_tilt``.
     For every pair of matched keypoints fixed in a tracking sensor's segment and at least
     ``min_length_m`` apart on the model (a shank's knee and ankle, a forearm's elbow and hand, the
-    pelvis's hips), in ``frames`` frames spread evenly over the session, where both triangulate: ``d_W`` the unit direction
-    between the triangulated points (W) and ``u_I = R_tilt R_IS R_BS^T a_B`` the model's direction
-    ``a_B`` in the segment frame carried by the sensor (nominal ``R_BS``). Returns ``(u_I (N, 3),
-    d_W (N, 3), sensor (N,) names, frames used)``."""
+    pelvis's hips), in ``frames`` frames spread evenly over the session, where both triangulate:
+    ``d_W`` the unit direction between the triangulated points (W) and ``u_I = R_tilt R_IS R_BS^T
+    a_B`` the model's direction ``a_B`` in the segment frame carried by the sensor (nominal
+    ``R_BS``). Returns ``(u_I (N, 3), d_W (N, 3), sensor (N,) names, frames used)``."""
     from vimocap.body.fk import forward_kinematics, joint_positions
     from vimocap.tracking.init import triangulate_keypoints
 
