@@ -40,8 +40,8 @@ class PipelineConfig:
     source_from_video: place the clap at the subject (silhouettes) and re-synchronise without the
     sound's propagation delay (:mod:`vimocap.stages.source`). heading: how the calibration
     finds R_WI's heading (:data:`vimocap.stages.calibrate.HEADING_METHODS`: auto, keypoints
-    or search). heading_pass: after that, refine ``R_WI``'s heading by one hybrid tracking pass at every second frame
-    (:func:`vimocap.stages.calibrate.refine_heading_by_tracking`; only when the
+    or search). heading_pass: after that, refine ``R_WI``'s heading by one hybrid tracking
+    pass at every second frame (:func:`vimocap.stages.calibrate.refine_heading_by_tracking`; only when the
     calibration stage runs and the session has tracking IMUs). detect: how person masks and
     keypoints are detected in the cameras that name neither
     (:func:`vimocap.stages.detect.detect_session`; the default detector is MediaPipe where

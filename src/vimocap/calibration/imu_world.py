@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vimocap._validate import as_float_array, check_finite, check_int, check_matrices, check_vectors
+from vimocap._validate import as_float_array, check_finite, check_int, check_matrices, check_number, check_vectors
 from vimocap.geometry import geodesic_angle, log_so3, rot_z
 
 __all__ = [
@@ -253,8 +253,7 @@ def heading_from_directions(u_I, d_W, weights=None, *, scale_deg: float = 10.0, 
     u = u.reshape(-1, 3)
     d = d.reshape(-1, 3)
     w0 = _weights(None if weights is None else np.ravel(weights), (u.shape[0],))
-    if not (isinstance(scale_deg, (int, float)) and math.isfinite(scale_deg) and scale_deg > 0):
-        raise ValueError(f"scale_deg: expected a positive number of degrees, got {scale_deg!r}")
+    check_number(scale_deg, "scale_deg", 0.0, low_open=True)
     nu, nd = np.linalg.norm(u, axis=1), np.linalg.norm(d, axis=1)
     ok = (nu > 0) & (nd > 0)
     uu = np.where(ok[:, None], u / np.where(ok, nu, 1.0)[:, None], 0.0)
@@ -267,20 +266,22 @@ def heading_from_directions(u_I, d_W, weights=None, *, scale_deg: float = 10.0, 
                          f"(|u_h||d_h| >= {min_horizontal}); the heading is not determined")
     w_pair = np.where(use, w0, 0.0)
     scale = math.radians(scale_deg)
+
+    def residuals(h_: float) -> np.ndarray:  # each pair's angle about z after turning by h_
+        return np.arctan2(sn * math.cos(h_) - cs * math.sin(h_), cs * math.cos(h_) + sn * math.sin(h_))
+
     w = w_pair.copy()
     h = math.atan2(float(np.sum(w * sn)), float(np.sum(w * cs)))
     iterations = 0
     while iterations < max_iter:
         iterations += 1
-        r = np.arctan2(sn * math.cos(h) - cs * math.sin(h), cs * math.cos(h) + sn * math.sin(h))
-        w = w_pair / (1.0 + (r / scale) ** 2)
+        w = w_pair / (1.0 + (residuals(h) / scale) ** 2)
         h_new = math.atan2(float(np.sum(w * sn)), float(np.sum(w * cs)))
         step = abs(math.remainder(h_new - h, 2 * math.pi))
         h = h_new
         if step < math.radians(tol_deg):
             break
-    r = np.arctan2(sn * math.cos(h) - cs * math.sin(h), cs * math.cos(h) + sn * math.sin(h))
-    res = np.where(use, np.rad2deg(r), np.nan)
+    res = np.where(use, np.rad2deg(residuals(h)), np.nan)
     a = np.abs(res[use])
     wu = w[use] / np.sum(w[use])
     rms = float(np.sqrt(np.sum(wu * a**2)))

@@ -347,13 +347,8 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
         raise ValueError(f"{session.folder}: no tracking IMUs: R_WI needs at least one")
     tilt, tilt_fit = _tilt(session)
     rng = np.random.default_rng(seed)
-    check_choice(heading, "heading", HEADING_METHODS)
     check_choice(video_start, "video_start", VIDEO_STARTS)
-    if heading == "auto":
-        from vimocap.stages.passes import has_keypoints
-
-        heading = "keypoints" if has_keypoints(inputs) else "search"
-    if heading == "keypoints":
+    if heading_by_keypoints(session, heading):  # the one reading of auto, the pipeline's too
         h, found = _keypoint_heading(inputs, tilt)
         kp_details = {"heading_deg": math.degrees(h), "heading_method": "keypoints", **found,
                    "tilt_deg": 0.0 if tilt_fit is None else float(tilt_fit.tilt_deg),
