@@ -94,13 +94,13 @@ def test_the_heading_search_starts_from_the_keypoints_where_asked_and_every_came
     errors = {}
     for method, expected in (("auto", "keypoints"), (None, "search")):
         kw = {} if method is None else {"video_start": method}  # None: the default
-        cal = calibrate_session(session, video_frames=3, refine=False, write=False, **kw)
+        cal = calibrate_session(session, heading="search", video_frames=3, refine=False, write=False, **kw)
         assert cal.details["heading_video_start"] == expected
         errors[method] = float(np.rad2deg(geodesic_angle(np.asarray(cal.R_WI), np.array(truth["R_WI"]))))
     # a tiny session (2 s, 160 x 96, 3 frames, no refinement): both near the truth, neither a flipped heading
     assert max(errors.values()) < 15.0, errors
     with pytest.raises(ValueError, match="video_start: expected one of"):
-        calibrate_session(session, video_start="truth", write=False)
+        calibrate_session(session, heading="search", video_start="truth", write=False)
 
 
 def test_the_heading_from_the_keypoints_recovers_r_wi_and_names_what_it_lacks(session, tmp_path):
@@ -124,6 +124,7 @@ def test_the_heading_from_the_keypoints_recovers_r_wi_and_names_what_it_lacks(se
     assert max(abs(v) for v in d["heading_per_sensor_deg"].values()) < 20.0
     assert d["heading_frames"] > 10 and d["heading_samples"] > 3 * d["heading_frames"]
     assert calibrate_session(session, heading="auto", write=False).details["heading_method"] == "keypoints"
+    assert calibrate_session(session, write=False).details["heading_method"] == "keypoints"  # the default: auto
     # the directions themselves: the sensor's and the keypoints' agree under the true R_WI
     inputs = load_inputs(session, InputConfig(working_width=160, edges="none"))
     u, dW, who, used = keypoint_directions(inputs, np.eye(3))

@@ -104,8 +104,11 @@ VIDEO_STARTS = ("auto", "keypoints", "search")
 #: How :func:`calibrate_session` finds the heading: auto (keypoints where every camera has them,
 #: else search), search (the silhouettes over the IMU poses) or keypoints (segment axes).
 HEADING_METHODS = ("auto", "search", "keypoints")
-#: The heading method of :func:`calibrate_session`, ``vimocap calibrate`` and the pipeline.
-HEADING_DEFAULT = "search"
+#: The heading method of :func:`calibrate_session`, ``vimocap calibrate`` and the pipeline: the
+#: keypoints where every camera has them (seconds; the search takes tens of seconds and, over three
+#: tracking seeds of the honest benchmark's sessions, tracked no better: docs/benchmarks.md), else
+#: the search.
+HEADING_DEFAULT = "auto"
 
 
 def heading_by_keypoints(session, heading: str) -> bool:
@@ -321,7 +324,7 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
 
     heading: how the heading is found (:data:`HEADING_METHODS`, the module docstring): search,
     keypoints (an error where the session has no keypoints or no tracking sensor's segment has
-    two of them), or auto (keypoints where every camera has them, else search). The options
+    two of them), or auto (keypoints where every camera has them, else search; the default). The options
     below are the search's.
 
     video_frames > 0: the heading search runs on that many frames, each with the DoFs that the
