@@ -162,6 +162,36 @@ def test_overlay_draws_the_model_where_the_mask_is(data):
         assert changed[~near & below_label].mean() < 0.01, ov.camera
 
 
+def test_overlay_outlines_each_result_as_it_was_tracked(data, monkeypatch):
+    """A RESULT tracked with the surface is outlined by its surface, not by capsules: the masks the
+    overlay draws are the mesh's silhouettes (the evaluation's own renderer), a capsule RESULT's
+    its capsules'."""
+    import vimocap.report.overlays as overlays
+    from vimocap.session.io import load_cameras
+    from vimocap.vision.body_silhouettes import BodySilhouettes, result_shape
+    from vimocap.vision.observations import fit_camera_to_image
+
+    drawn = []
+    draw = overlays._draw
+    monkeypatch.setattr(overlays, "_draw", lambda frame, masks: (drawn.append((frame.shape, masks)), draw(frame, masks))[1])
+    r = load_result(data["hybrid"])
+    mesh = r.with_arrays(config={**r.config, "tracker": {**dict(r.config.get("tracker", {})), "shape": "mesh"}})
+    assert (result_shape(r.config), result_shape(mesh.config)) == ("capsules", "mesh")
+    s = load_session(r.session_path())
+    cams = load_cameras(s)
+    i = int(overlays.pick_frames(r.frames, 1)[0])
+    for result, shape in ((mesh, "mesh"), (r, "capsules")):
+        drawn.clear()
+        overlays.overlay_images(s, cams[:1], [result], [i], width=160)
+        (shape_hw, masks), = drawn
+        fitted = fit_camera_to_image(cams[0], shape_hw[1::-1])
+        want = {k: BodySilhouettes(result.model, k)([fitted], result.poses[i:i + 1])[0, 0] for k in ("mesh", "capsules")}
+        assert want["mesh"].sum() > 100 and np.sum(want["mesh"] != want["capsules"]) > 50  # the check can fail
+        assert len(masks) == 1 and np.array_equal(masks[0], want[shape]), shape
+    with pytest.raises(ValueError, match=r"tracker\.shape: expected one of"):
+        result_shape({"tracker": {"shape": "spheres"}})
+
+
 def test_cli_single_result(data, tmp_path, capsys):
     from vimocap.cli import report as cli
 

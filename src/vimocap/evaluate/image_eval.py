@@ -48,10 +48,7 @@ def image_agreement(result, session=None) -> dict | None:
     series (the mean over cameras of each frame; NaN-free frames only)."""
     from vimocap.session.io import load_session
     from vimocap.session.inputs import InputConfig, load_inputs
-    from vimocap.body.fk import forward_kinematics
-    from vimocap.body.surface import body_surface, pose_surface
-    from vimocap.vision.mesh_render import project_mesh, render_mesh_silhouettes
-    from vimocap.vision.render import project_capsules, render_silhouettes
+    from vimocap.vision.body_silhouettes import BodySilhouettes, result_shape
 
     if not isinstance(result, TrackingResult):
         result = load_result(result)
@@ -77,13 +74,10 @@ def image_agreement(result, session=None) -> dict | None:
         log.info("%s: %d of %d frames are not on the session's timeline: not measured", result.folder,
                  int((~on).sum()), len(times))
     model = result.model
-    surface = body_surface(model) if result.config.get("tracker", {}).get("shape") == "mesh" else None
+    draw = BodySilhouettes(model, result_shape(result.config))
 
     def silhouettes(x):  # (C, H, W) bool
-        if surface is None:
-            return render_silhouettes(project_capsules(model, inputs.cameras, x[None]))[0] > 0
-        verts = pose_surface(surface, forward_kinematics(model, x[None]))
-        return render_mesh_silhouettes(project_mesh(verts, surface.triangles, inputs.cameras))[0] > 0
+        return draw(inputs.cameras, x[None])[0] > 0
 
     names = list(session.camera_names)
     C, T = len(names), len(times)

@@ -102,8 +102,8 @@ def overlay_images(session, cameras, results: Sequence, tracked: Sequence[int] |
     ``results[0]``; the other results' outlines (the comparison, matched by time) are drawn too.
     Each frame is downscaled to ``width`` pixels (never enlarged). A camera whose video cannot
     be decoded is skipped with a warning."""
+    from vimocap.vision.body_silhouettes import BodySilhouettes, result_shape
     from vimocap.vision.observations import fit_camera_to_image
-    from vimocap.vision.render import project_capsules, render_silhouettes
 
     primary = results[0]
     tracked = [int(i) for i in tracked]
@@ -119,6 +119,8 @@ def overlay_images(session, cameras, results: Sequence, tracked: Sequence[int] |
         j0 = np.clip(j - 1, 0, r.frames - 1)
         j = np.where(np.abs(r.times[j0] - times) < np.abs(r.times[j] - times), j0, j)
         others.append((r, j))
+    # each result outlined as it was tracked (its capsules or its surface)
+    draw = {id(r): BodySilhouettes(r.model, result_shape(r.config)) for r in [primary] + [r for r, _j in others]}
     out: list[Overlay] = []
     for cam in cameras:
         entry = session.camera(cam.name)
@@ -139,9 +141,9 @@ def overlay_images(session, cameras, results: Sequence, tracked: Sequence[int] |
             size = (max(1, int(round(w * scale))), max(1, int(round(h * scale))))
             small = frame if size == (w, h) else cv2.resize(frame, size, interpolation=cv2.INTER_AREA)
             fitted = fit_camera_to_image(cam, (w, h)).resized(*size)
-            masks = [render_silhouettes(project_capsules(primary.model, [fitted], primary.poses[i:i + 1]))[0, 0]]
+            masks = [draw[id(primary)]([fitted], primary.poses[i:i + 1])[0, 0]]
             for r, j in others:
-                masks.append(render_silhouettes(project_capsules(r.model, [fitted], r.poses[j[k]:j[k] + 1]))[0, 0])
+                masks.append(draw[id(r)]([fitted], r.poses[j[k]:j[k] + 1])[0, 0])
             tile = _draw(small, masks)
             _label(tile, f"{cam.name} #{int(f)}  t={primary.times[i]:.2f}s")
             tiles.append(tile)
