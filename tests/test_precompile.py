@@ -41,9 +41,8 @@ PROBE = textwrap.dedent('''
         from vimocap.precompile import GROUPS, groups_for
 
         armed[0] = False  # the groups' own compiles are not the stages'
-        for name in groups_for(shapes):
-            if groups is None or name in groups:
-                GROUPS[name][0]()
+        for name in (groups_for(shapes) if groups is None else groups):
+            GROUPS[name][0]()
         armed[0] = True
 
     if __name__ == "__main__":
@@ -96,9 +95,10 @@ def test_the_stages_compile_nothing_after_the_groups(tmp_path):
 def test_groups_by_shape():
     mesh, caps = set(pc.groups_for("mesh")), set(pc.groups_for(("capsules",)))
     assert set(pc.groups_for()) == mesh | caps == set(pc.GROUPS)
-    # the calibration's heading search draws capsules and the IMUs' kernels serve both shapes
-    assert {"capsules", "inertial"} <= mesh & caps
-    assert "capsules_moving" not in mesh and not any(g.startswith("mesh") for g in caps)
+    # the IMUs' kernels serve both shapes; the mesh tracker draws no capsules (only the heading
+    # search does, which asks for its groups itself)
+    assert mesh & caps == {"inertial"} and "capsules" in caps and set(pc.CALIBRATION_GROUPS) <= caps
+    assert not any(g.startswith("capsules") for g in mesh) and not any(g.startswith("mesh") for g in caps)
     with pytest.raises(ValueError, match="spheres"):
         pc.groups_for(("mesh", "spheres"))
 
@@ -144,13 +144,51 @@ def test_a_stage_waits_for_its_own_groups(tmp_path, monkeypatch):
     monkeypatch.setattr(pc, "cache_folder", lambda: tmp_path)
     monkeypatch.setattr(pc, "_run_group", lambda job: (calls.append(job[0]), (job[0], 0.5, None))[1])
     monkeypatch.setattr(pc, "_pool", lambda n: _InlinePool())
+    # the heading search's groups, whatever the tracker's shape (the mesh tracker itself draws no capsules)
     pc.wait_precompiled("mesh", groups=pc.CALIBRATION_GROUPS)
     assert sorted(calls) == sorted(pc.CALIBRATION_GROUPS)
     pc.wait_precompiled("mesh")
-    assert sorted(calls) == sorted(pc.groups_for("mesh"))  # the rest, each once
-    # the calibration's groups are the first the workers take, whatever the shape
+    assert sorted(calls) == sorted(set(pc.groups_for("mesh")) | set(pc.CALIBRATION_GROUPS))  # the rest, each once
+    with pytest.raises(ValueError, match="groups: expected one of"):
+        pc.wait_precompiled("mesh", groups=("spheres",))
+    # the calibration's groups that a shape compiles are the first the workers take
     for shape in pc.SHAPES:
-        assert pc.groups_for(shape)[:3].count("inertial") == 1 and "capsules" in pc.groups_for(shape)[:3]
+        first = pc.groups_for(shape)
+        mine = [g for g in pc.CALIBRATION_GROUPS if g in first]
+        assert mine and sorted(first[:len(mine)]) == sorted(mine), (shape, first)
+
+
+def test_a_stage_does_not_wait_for_a_background_compile_of_other_groups(tmp_path, monkeypatch):
+    """The heading search on a mesh session without keypoints asks for the capsules, which the
+    mesh's background compile does not make: it compiles them at once instead of waiting for the
+    background to finish the mesh's groups."""
+    import concurrent.futures as cf
+    import threading
+
+    calls = []
+    monkeypatch.setattr(pc, "cache_folder", lambda: tmp_path)
+    monkeypatch.setattr(pc, "_run_group", lambda job: (calls.append(job[0]), (job[0], 0.5, None))[1])
+    monkeypatch.setattr(pc, "_pool", lambda n: _InlinePool())
+    never = cf.Future()  # a background compile of the mesh's groups that does not finish here
+    monkeypatch.setitem(pc._BACKGROUND, tuple(sorted(pc.groups_for("mesh"))), never)
+    done = threading.Event()
+    worker = threading.Thread(target=lambda: (pc.wait_precompiled("mesh", groups=("capsules",)), done.set()),
+                              daemon=True)
+    worker.start()
+    worker.join(timeout=30)
+    assert done.is_set(), "waited for a background compile that does not make the capsules"
+    assert calls == ["capsules"]
+    # a group that background compile makes is waited for (here: until it is marked)
+    done.clear()
+    worker = threading.Thread(target=lambda: (pc.wait_precompiled("mesh", groups=("mesh_full",)), done.set()),
+                              daemon=True)
+    worker.start()
+    worker.join(timeout=1.0)
+    assert not done.is_set()
+    pc._marker(tmp_path, "mesh_full").parent.mkdir(parents=True, exist_ok=True)
+    pc._marker(tmp_path, "mesh_full").write_text("1 s\n", encoding="utf-8")
+    worker.join(timeout=30)
+    assert done.is_set() and calls == ["capsules"]
 
 
 def test_no_cache_folder_no_precompile(monkeypatch):

@@ -31,6 +31,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from vimocap._validate import check_choice
+
 log = logging.getLogger(__name__)
 
 __all__ = ["CALIBRATION_GROUPS", "GROUPS", "SHAPES", "PrecompileReport", "cache_folder", "groups_for", "is_precompiled",
@@ -136,8 +138,9 @@ def _group_mesh_render() -> None:
 
 
 def _group_capsules() -> None:
-    """The capsule energy of every particle (the calibration's heading search, whatever the
-    tracker's shape) and the capsules' silhouettes drawn whole (the report's overlays)."""
+    """The capsule energy of every particle (the capsule tracker; the calibration's heading search,
+    whatever the tracker's shape) and the capsules' silhouettes drawn whole (a capsule RESULT's
+    IoU and report overlays)."""
     from vimocap.vision.energy import EnergyWeights, image_energy
     from vimocap.vision.render import project_capsules, render_silhouettes
 
@@ -186,10 +189,13 @@ SHAPES = ("capsules", "mesh")
 #: name -> (function, the tracker shapes that use it). The workers take them in this order: the
 #: calibration's heading search first (:data:`CALIBRATION_GROUPS`, so that it can start while
 #: the rest compiles), the longest of the others early, so that none is left alone at the end.
+#: The mesh tracker does not call the capsules (its RESULT's IoU and overlays draw its surface);
+#: only the heading search does, where a session has no keypoints (:func:`wait_precompiled`
+#: compiles them then).
 GROUPS = {
     "inertial": (_group_inertial, SHAPES),
     "mesh_moving": (_group_mesh_moving, SHAPES[1:]),
-    "capsules": (_group_capsules, SHAPES),
+    "capsules": (_group_capsules, SHAPES[:1]),
     "mesh_full": (_group_mesh_full, SHAPES[1:]),
     "capsules_moving": (_group_capsules_moving, SHAPES[:1]),
     "mesh_render": (_group_mesh_render, SHAPES[1:]),
@@ -200,7 +206,7 @@ CALIBRATION_GROUPS = ("inertial", "capsules")
 
 
 def groups_for(shapes=SHAPES) -> list[str]:
-    """The groups that tracking with any of ``shapes`` calls (the calibration's are in both)."""
+    """The groups that tracking with any of ``shapes`` calls."""
     shapes = (shapes,) if isinstance(shapes, str) else tuple(shapes)
     bad = [s for s in shapes if s not in SHAPES]
     if bad:
@@ -347,11 +353,15 @@ def start_precompile(shapes=SHAPES, jobs: int | None = None, *, nice: int = 0) -
 
 
 def wait_precompiled(shapes=SHAPES, *, groups=None, progress: bool = False) -> None:
-    """Before a stage's first kernel call: wait until the groups it calls are compiled (``groups``,
-    default every group of ``shapes``), by the background compile where one runs, else now, in
-    parallel. A failure is logged, not raised: the stage then compiles what it needs itself, on
-    its first calls, as it would without this."""
-    needed = groups_for(shapes) if groups is None else [g for g in groups_for(shapes) if g in set(groups)]
+    """Before a stage's first kernel call: wait until the groups it calls are compiled (``groups``:
+    names of :data:`GROUPS`, e.g. :data:`CALIBRATION_GROUPS`; default every group of ``shapes``),
+    by the background compile where one runs that makes them, else now, in parallel. A failure is
+    logged, not raised: the stage then compiles what it needs itself, on its first calls, as it
+    would without this."""
+    if groups is None:
+        needed = groups_for(shapes)
+    else:
+        needed = [check_choice(g, "groups", tuple(GROUPS)) for g in groups]
     try:
         folder = cache_folder()
         if folder is None:
@@ -360,7 +370,8 @@ def wait_precompiled(shapes=SHAPES, *, groups=None, progress: bool = False) -> N
         def missing() -> list[str]:
             return [g for g in needed if not _marker(folder, g).is_file()]
 
-        running = [f for f in _BACKGROUND.values() if not f.done()]
+        # only the background compiles that make a group still missing are waited for
+        running = [f for key, f in _BACKGROUND.items() if not f.done() and set(key) & set(missing())]
         if running and missing():
             log.info("waiting for the kernels to compile (once per install)")
             while any(not f.done() for f in running) and missing():
