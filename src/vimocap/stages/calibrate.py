@@ -6,15 +6,15 @@ R_WI = Rz(heading) @ R_tilt^T:
   frame by its orientation (``R_IS a_S``), point up; the smallest rotation taking ``e_z`` of I
   onto their mean up (:func:`vimocap.calibration.imu_world.tilt_from_gravity`) — about zero for
   the usual Z-up IMU frames, a check that the IMU frame is level;
-- heading from the keypoints (``heading="keypoints"``, and ``"auto"`` where every camera has
-  keypoints): each tracking sensor's segment axes (its two ends' keypoints, e.g. knee to ankle
+- heading from the keypoints (``heading="keypoints"``, and ``"auto"``, the default, where every
+  camera has keypoints): each tracking sensor's segment axes (its two ends' keypoints, e.g. knee to ankle
   for a shank sensor, the hip line for the pelvis) triangulated in 80 frames spread over the
   session, against the same axes in ``I`` from the sensor (``R_IS R_BS^T``, nominal ``R_BS``);
   the heading about the vertical that turns the one onto the other, robust to left/right swaps
   (:func:`vimocap.calibration.imu_world.heading_from_directions`). A second or two, most of it
   reading and triangulating the keypoints; the residual is the sensors' disagreement (a strap
   turned on the skin, the keypoints' own joint definitions), reported per sensor;
-- heading from the images (``heading="search"``): on frames spread over the session, a video-only first pose
+- heading from the images (``heading="search"``, and ``"auto"`` where a camera has no keypoints): on frames spread over the session, a video-only first pose
   (:func:`vimocap.tracking.start.initial_pose`) gives what the tracking sensors leave open
   (translation, knees, trunk, arms); the tracking sensors give the rest (closed-form IK,
   :func:`vimocap.manifold.reconstruct`) for headings every 2 degrees and then 0.25 degrees, feet
@@ -324,8 +324,8 @@ def calibrate_session(folder, *, result=None, frames: int = 30, include_validati
 
     heading: how the heading is found (:data:`HEADING_METHODS`, the module docstring): search,
     keypoints (an error where the session has no keypoints or no tracking sensor's segment has
-    two of them), or auto (keypoints where every camera has them, else search; the default). The options
-    below are the search's.
+    two of them), or auto (the default: keypoints where every camera has them, else search). The
+    options below are the search's.
 
     video_frames > 0: the heading search runs on that many frames, each with the DoFs that the
     tracking sensors leave open (translation, knees, trunk, arms) from a video-only first pose;
