@@ -135,6 +135,47 @@ def test_the_mesh_subject_is_fitted_saved_and_resumed(synced, tmp_path):
     np.testing.assert_array_equal(done.poses, whole.poses)
 
 
+def test_the_subject_fitted_once_is_the_tracks_own_and_the_session_can_name_it(synced, tmp_path, capsys):
+    """vimocap subject: the model a track with the same configuration fits, written as a body-model
+    file; with --use the session names it and a later track uses it without fitting again."""
+    from vimocap.body.model_io import model_to_dict
+    from vimocap.stages.subject import SUBJECT_FILE, fit_session_subject
+
+    session = _without_subject(synced, tmp_path / "s")
+    tracked = track_session(session, tmp_path / "r", TINY_VIDEO, stop_after=1)
+    assert tracked.details["subject"]["method"] == "keypoints"
+    before = (session / "session.toml").read_text()
+    rep = fit_session_subject(session, TINY_VIDEO)
+    assert rep.path == session / SUBJECT_FILE and not rep.used
+    assert model_to_dict(rep.model) == model_to_dict(tracked.model)  # the same fit, to the last digit
+    assert (session / "session.toml").read_text() == before  # without use the session is left as it was
+    # nothing is replaced unasked, and the session names only a file inside it
+    with pytest.raises(ValueError, match="exists; give another file or --overwrite"):
+        fit_session_subject(session, TINY_VIDEO)
+    with pytest.raises(ValueError, match="outside the session folder"):
+        fit_session_subject(session, TINY_VIDEO, out=tmp_path / "elsewhere.toml", use=True)
+    with pytest.raises(ValueError, match=r"ends in \.toml"):
+        fit_session_subject(session, TINY_VIDEO, out="subject/fitted.txt")
+    assert not (tmp_path / "elsewhere.toml").exists() and (session / "session.toml").read_text() == before
+    # the command line, with the same inputs; --use names the file
+    argv = ["subject", str(session), "--width", "120", "--step", "10", "--seed", str(TINY_VIDEO.seed), "--shape",
+            "capsules", "--overwrite", "--use"]
+    assert main(argv) == 0
+    assert "subject fitted" in capsys.readouterr().out
+    assert load_session(session).subject.model == SUBJECT_FILE
+    assert model_to_dict(load_subject_model(load_session(session))) == model_to_dict(tracked.model)
+    again = track_session(session, tmp_path / "r2", TINY_VIDEO, stop_after=1)
+    assert again.details["subject"]["method"] == "session"
+    assert model_to_dict(again.model) == model_to_dict(tracked.model)
+    # a session without keypoints: the error says what to run
+    bare = _without_subject(synced, tmp_path / "bare")
+    text = (bare / "session.toml").read_text()
+    (bare / "session.toml").write_text(re.sub(r'(?m)^keypoints = ".*"\n', "", text))
+    with pytest.raises(ValueError, match="run 'vimocap detect"):
+        fit_session_subject(bare, TINY_VIDEO)
+    assert not (bare / SUBJECT_FILE).exists()
+
+
 def test_subject_keypoints_without_keypoints_is_an_error(synced, tmp_path):
     session = _without_subject(synced, tmp_path / "s")
     text = (session / "session.toml").read_text()

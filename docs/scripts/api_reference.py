@@ -10,7 +10,7 @@ from pathlib import Path
 
 PACKAGES = ["vimocap.geometry", "vimocap.ik", "vimocap.stats", "vimocap.body", "vimocap.sensors", "vimocap.manifold",
             "vimocap.vision", "vimocap.perception", "vimocap.calibration", "vimocap.tracking", "vimocap.evaluate", "vimocap.sync",
-            "vimocap.session", "vimocap.stages.track", "vimocap.stages.passes", "vimocap.stages.calibrate",
+            "vimocap.session", "vimocap.stages.track", "vimocap.stages.passes", "vimocap.stages.calibrate", "vimocap.stages.subject",
             "vimocap.stages.sync", "vimocap.stages.detect", "vimocap.synth", "vimocap.io", "vimocap.results", "vimocap.export", "vimocap.view",
             "vimocap.report", "vimocap.pipeline", "vimocap.demo", "vimocap.batch"]
 

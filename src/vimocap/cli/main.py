@@ -14,10 +14,10 @@ import sys
 
 from vimocap import __version__
 from vimocap.cli import (batch, calibrate, calibrate_session, demo, detect, evaluate, export, importer, precompile,
-                         report, selfcheck, smooth, sync, synth, track, view)
+                         report, selfcheck, smooth, subject, sync, synth, track, view)
 
-_COMMANDS = (demo, selfcheck, synth, sync, detect, calibrate, track, smooth, evaluate, report, view, export, importer, batch,
-             precompile)
+_COMMANDS = (demo, selfcheck, synth, sync, detect, calibrate, subject, track, smooth, evaluate, report, view, export,
+             importer, batch, precompile)
 
 
 def build_parser() -> argparse.ArgumentParser:

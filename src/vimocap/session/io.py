@@ -61,6 +61,7 @@ __all__ = [
     "load_subject_model",
     "RESULT_SECTIONS",
     "update_cameras",
+    "update_subject_model",
 ]
 
 #: Sections that later stages replace with :func:`update_section`.
@@ -529,6 +530,29 @@ def update_section(folder, section: str, table: Mapping[str, Any] | None) -> Ses
     check_files(session, f"{path} (updated [{section}])", check_calibration=False)
     _write_atomic(path, session_to_toml(session))
     logger.info("updated [%s] of %s", section, path)
+    return session
+
+
+def update_subject_model(folder, model: str | None) -> Session:
+    """Name ``model`` (a body-model TOML, path relative to the session folder; None: none) in the
+    ``[subject]`` table of ``<folder>/session.toml``, atomically, keeping the height and
+    everything else; returns the updated, validated session (the file must exist and load as a
+    model whose segments hold the IMUs). On error the file is left as it was."""
+    root = _folder(folder)
+    path = root / SESSION_FILE
+    doc = _read_doc(path)
+    subject = dict(doc.get("subject", {}) or {})
+    if model is None:
+        subject.pop("model", None)
+    else:
+        if not isinstance(model, str) or not model:
+            raise ValueError(f"model: expected a path relative to the session folder, got {model!r}")
+        subject["model"] = model
+    doc["subject"] = subject
+    session = session_from_dict(doc, f"{path} (updated [subject])", folder=root)
+    check_files(session, f"{path} (updated [subject])", check_calibration=False)
+    _write_atomic(path, session_to_toml(session))
+    logger.info("updated [subject] of %s: model %s", path, model)
     return session
 
 
