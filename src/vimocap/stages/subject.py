@@ -18,6 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from vimocap._files import write_atomic_text
+from vimocap.body.model import BodyModel
 from vimocap.stages.track_config import TrackConfig
 
 log = logging.getLogger(__name__)
@@ -34,7 +35,7 @@ class SubjectReport(NamedTuple):
     and ``used`` (whether the session's ``[subject] model`` now names it)."""
 
     path: Path
-    model: object
+    model: BodyModel
     details: dict
     used: bool
 
@@ -75,7 +76,7 @@ def fit_session_subject(folder, config: TrackConfig | None = None, *, out=None, 
     if not isinstance(config, TrackConfig):
         raise ValueError(f"config: expected a TrackConfig, got {type(config).__name__}")
     session = load_session(folder)
-    root = session.folder
+    root = Path(folder) if session.folder is None else session.folder
     target = _target(root, out)
     if use and target.relative is None:
         raise ValueError(f"out: {target.path} is outside the session folder {root}; the session can name only a "
