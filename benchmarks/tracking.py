@@ -12,7 +12,7 @@ result smoothed offline (``<mode>_smoothed``: ``vimocap smooth``, LOESS over ``-
 seconds; the fps stays the tracker's).
 
 ``python benchmarks/tracking.py [--clips walk run] [--duration 5] [--particles 150] [--layers 6]
-[--refine-particles 60] [--refine-layers 4] [--chain-candidates 8] [--keypoints 0] [--twist-motion 0.02] [--offset-rate 0.1]
+[--refine-particles 60] [--refine-layers 4] [--chain-candidates 8] [--chain-keypoint-px 0] [--keypoints 0] [--twist-motion 0.02] [--offset-rate 0.1]
 [--imu-window S] [--step 2] [--working-width 200]
 [--smooth-window 0.4] [--passes 1] [--out DIR]
 [--body human|capsules] [--person 1] [--garment none|tights|skirt] [--scene room|outdoor] [--cameras 4] [--resume]
@@ -138,6 +138,23 @@ def calibrate_like_a_user(sdir, seed: int = 0) -> dict:
     return {"method": "user", "cameras": errors}
 
 
+def _check_resumed_body(sdir, args) -> None:
+    """A resumed session must be the one these options render: the subject's shape space leaves
+    out ``--person`` (the rendered person), so a session of another person would be tracked with
+    its own body shape available to the fit. ValueError naming the file and both values."""
+    import tomllib
+
+    path = Path(sdir) / "ground_truth" / "truth.toml"
+    body = tomllib.loads(path.read_text(encoding="utf-8")).get("body", {})
+    rendered = (body.get("kind"), body.get("person"), body.get("garment") or "none")
+    wanted = ("human", args.person, args.garment)
+    if rendered != wanted:
+        raise ValueError(f"--resume: {path} [body] renders kind {rendered[0]!r}, person {rendered[1]!r}, garment "
+                         f"{rendered[2]!r}, but the options ask for person {args.person} and garment "
+                         f"{args.garment!r}; give the session's --person and --garment (the subject's "
+                         "shape space must leave out the rendered person)")
+
+
 def prepare_session(clip, sdir, args) -> dict:
     """Synthesize ``clip`` into ``sdir`` with the body options of ``args``; in the human case check
     that no truth is named and run the detection. Returns facts for the report."""
@@ -145,7 +162,9 @@ def prepare_session(clip, sdir, args) -> dict:
     if args.resume and (Path(sdir) / "session.toml").is_file():
         info = {"resumed": True, "body": args.body}
         if human:
+            _check_resumed_body(sdir, args)
             info["truth_inputs"] = check_no_truth_inputs(sdir, detected=True)
+            info.update(person=args.person, garment=args.garment, scene=args.scene)
         return info
     t0 = time.perf_counter()
     synthesize(SynthConfig(motion=clip, duration=args.duration, width=args.width, height=args.width * 9 // 16,
@@ -220,6 +239,9 @@ def main() -> None:
     ap.add_argument("--chain-candidates", type=int, default=_DEFAULT.tracker.refine.chain_candidates,
                     help="hybrid: angles of each IMU chain's hinge tried before its limb's refinement "
                          "(default %(default)s; 0 off)")
+    ap.add_argument("--chain-keypoint-px", type=float, default=_DEFAULT.tracker.refine.chain_keypoint_px,
+                    help="hybrid: a chain jump is also taken where the hinge's limb's keypoints lie this many "
+                         "working pixels closer (default %(default)s; 0 off)")
     ap.add_argument(
         "--keypoints",
         type=float,
@@ -267,7 +289,8 @@ def main() -> None:
         tracker=TrackerConfig(
             annealing=AnnealingConfig(particles=args.particles, layers=args.layers, coarse_layers=args.coarse_layers),
             refine=RefinementConfig(particles=args.refine_particles, layers=args.refine_layers,
-                                    chain_candidates=args.chain_candidates),
+                                    chain_candidates=args.chain_candidates,
+                                    chain_keypoint_px=args.chain_keypoint_px),
             energy=EnergyWeights(keypoints=args.keypoints),
             twist_motion=TwistMotionConfig(weight=args.twist_motion),
             imu=ImuHandlingConfig(offset_rate=args.offset_rate),
@@ -291,6 +314,7 @@ def main() -> None:
         "coarse_layers": args.coarse_layers,
         "refine_particles_x_layers": f"{args.refine_particles}x{args.refine_layers}",
         "chain_candidates": args.chain_candidates,
+        "chain_keypoint_px": args.chain_keypoint_px,
         "heading": args.heading,
         "track_seed": args.track_seed,
         "keypoints": args.keypoints,

@@ -1,0 +1,32 @@
+"""benchmarks/tracking.py --resume: a session of another person than the options render is refused
+(the subject's shape space leaves out --person: a mismatch would leave the rendered body's own
+shape in it)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+import tracking as bench  # noqa: E402
+
+
+def _session(tmp_path, person, garment):
+    gt = tmp_path / "ground_truth"
+    gt.mkdir(parents=True)
+    (gt / "truth.toml").write_text(f'[body]\nkind = "human"\nperson = {person}\nname = "x"\ngarment = "{garment}"\n',
+                                   encoding="utf-8")
+    return tmp_path
+
+
+def test_a_resumed_session_of_another_person_is_refused(tmp_path):
+    sdir = _session(tmp_path, 4, "skirt")
+    with pytest.raises(ValueError, match=r"truth\.toml \[body\] renders kind 'human', person 4, garment 'skirt'"):
+        bench._check_resumed_body(sdir, argparse.Namespace(person=1, garment="none"))
+    with pytest.raises(ValueError, match="garment"):
+        bench._check_resumed_body(sdir, argparse.Namespace(person=4, garment="none"))
+    bench._check_resumed_body(sdir, argparse.Namespace(person=4, garment="skirt"))  # the session's own: fine
