@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import cv2
 import numpy as np
 import pytest
 from hypothesis import given
@@ -465,6 +466,84 @@ def test_a_bent_elbow_that_fits_the_forearm_sensor_jumps_to_the_straight_arm(ben
                                         imu={"orientation_sigma_deg": 0.0}), split=split)
         start = t_m.refinement.best_start(t_m, obs, bent, group, base, None, pj_chain=project)
         assert np.array_equal(start, found) == taken and np.array_equal(start, bent) != taken
+
+
+def test_a_chain_jump_the_silhouettes_cannot_tell_is_taken_where_the_keypoints_show_it():
+    """refine.chain_keypoint_px: the masks show the bent arm (the image energy keeps it), the
+    keypoints the straight one; the jump along the hinge is taken by the keypoints where they lie
+    that many pixels closer and the image energy is within the slack, and not otherwise."""
+    from vimocap.manifold import reconstruct
+    from vimocap.tracking.refinement import _moved_keypoints, chain_keypoint_cost
+    from vimocap.vision.camera import project_to_cameras
+    from vimocap.vision.keypoints import keypoint_mapping
+
+    cams, split, sens, X, _frames = _scene(1)
+    truth = X[0].copy()
+    truth[[MODEL.dof_index(n) for n in ("r_shoulder_x", "r_shoulder_z", "r_elbow_y")]] = [-1.5, -0.3, 0.15]
+    R, _ = forward_kinematics(MODEL, truth)
+    R_IS = np.stack([R[MODEL.segment_index(s)] @ R_BS for _, s, R_BS in sens])
+
+    def project(x, rng_):
+        res = reconstruct(split, x, R_IS, R_WI=np.eye(3), reference=truth)
+        return res.poses.reshape(-1, x.shape[1]), res.feasible.reshape(-1)
+
+    elbow = MODEL.dof_index("r_elbow_y")
+    bent = truth.copy()
+    bent[elbow] = 2.4
+    bent = project(bent[None], None)[0][0]
+    mapping = keypoint_mapping("mediapipe_pose_33", MODEL, feet=False)
+    uv = project_to_cameras(cams, mapping.model_points(joint_positions(MODEL, truth[None])))[0]  # (C, J, 2)
+    kp = np.concatenate([uv, np.ones(uv.shape[:2] + (1,))], axis=-1)
+    # the silhouettes of the bent arm (a pixel wider, as a detector's are: no pose fits them exactly),
+    # the keypoints of the straight one
+    masks = render_silhouettes(project_capsules(MODEL, cams, bent[None]))[0]
+    masks = np.stack([cv2.dilate(m, np.ones((3, 3), np.uint8)) for m in masks])
+    obs = FrameObservation(masks, keypoints=kp)
+
+    def tracker(px, slack=0.1):
+        return Tracker(MODEL, cams, bare(mode="hybrid", refine={"particles": 10, "chain_keypoint_px": px,
+                                                                "chain_keypoint_slack": slack},
+                                         imu={"orientation_sigma_deg": 0.0}), split=split, keypoint_mapping=mapping)
+
+    trk = tracker(2.0, slack=0.15)
+    group = next(g for g in trk.refinement.groups if g.hinges == (elbow,))
+    names = {mapping.names[k] for k in group.keypoints}
+    assert {"r_elbow", "r_hand"} <= names and not names & {"r_shoulder", "l_elbow", "r_knee"}
+    assert group.keypoints == _moved_keypoints(MODEL, mapping, group.moving)
+    base = trk.moving_base(obs, bent, group.moving)
+    E = trk.energy(obs, np.stack([bent, truth]), group.moving, base)
+    assert E[0] < E[1]  # the image energy keeps the bent arm: the check can fail
+    found = trk.refinement.best_start(trk, obs, bent, group, base, None, pj_chain=project)
+    hand = MODEL.joint_position_names.index("r_hand")
+    assert np.linalg.norm(joint_positions(MODEL, found)[hand] - joint_positions(MODEL, truth)[hand]) < 0.1
+    # off, or with no slack for its image energy, or without keypoints: the start stays
+    for t, o in ((tracker(0.0), obs), (tracker(2.0, slack=0.0), obs), (tracker(20.0), obs),
+                 (trk, FrameObservation(obs.masks))):
+        g = next(g for g in t.refinement.groups if g.hinges == (elbow,))
+        np.testing.assert_array_equal(t.refinement.best_start(t, o, bent, g, base, None, pj_chain=project), bent)
+    # the cost against a plain loop: per camera the mean distance of the seen keypoints, the median over cameras
+    P = np.stack([bent, truth, found])
+    idx = list(group.keypoints)
+    kp2 = kp.copy()
+    kp2[0, idx[0], 2] = 0.0  # one keypoint unseen in one camera
+    o2 = FrameObservation(obs.masks, keypoints=kp2)
+    got = chain_keypoint_cost(trk, o2, P, group.keypoints)
+    pts = mapping.model_points(joint_positions(MODEL, P))
+    want = []
+    for p in range(len(P)):
+        per = []
+        for c, cam in enumerate(cams):
+            d = [np.linalg.norm(cam.project(pts[p, k][None])[0] - kp2[c, k, :2]) for k in idx if kp2[c, k, 2] > 0]
+            if d:
+                per.append(np.mean(d))
+        want.append(np.median(per))
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
+    assert got[1] < 1e-6 and got[0] > got[2] + 2.0
+    unseen = kp.copy()
+    unseen[1:, :, 2] = 0.0  # one camera alone: no median
+    assert np.isinf(chain_keypoint_cost(trk, FrameObservation(obs.masks, keypoints=unseen), P, idx)).all()
+    with pytest.raises(ValueError, match=r"refine\.chain_keypoint_px"):
+        bare(refine={"chain_keypoint_px": -1.0})
 
 
 def test_the_first_pose_search_keeps_the_best_of_its_restarts():

@@ -42,7 +42,9 @@ def tracker_for(inputs: SessionInputs, config: TrackConfig) -> Tracker:
         if inputs.R_IS is None or inputs.tracking.size == 0:
             raise ValueError(f"mode {config.mode!r}: the session has no tracking IMUs; use --mode video")
         split = split_for_sensors(inputs.model, inputs.tracking_sensors())
-    mapping = inputs.keypoint_mapping if config.tracker.energy.keypoints > 0 else None
+    # the keypoints serve the keypoint term and the chain jumps' check (refine.chain_keypoint_px)
+    uses = config.tracker.energy.keypoints > 0 or config.tracker.refine.chain_keypoint_px > 0
+    mapping = inputs.keypoint_mapping if uses else None
     return Tracker(inputs.model, inputs.cameras, config.tracker, split=split, R_WI=inputs.R_WI,
                    keypoint_mapping=mapping)
 

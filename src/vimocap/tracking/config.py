@@ -136,6 +136,11 @@ class RefinementConfig:
     candidate_margin: float = documented(0.05, "a jump (or the other pass, with passes = 2) is taken where it lowers "
                                                "the energy by this fraction")
     chain_margin: float = documented(0.1, "a chain jump is taken where it lowers the energy by this fraction")
+    chain_keypoint_px: float = documented(6.0, "a chain jump is also taken where the 2D keypoints of the hinge's "
+                                               "limb (knee to toe, elbow to wrist) lie this many working pixels "
+                                               "closer, the median over cameras (0: the image energy alone)")
+    chain_keypoint_slack: float = documented(0.1, "such a jump's image energy may exceed the estimate's by this "
+                                                  "fraction")
     hold_children: bool = documented(False, "the limbs keep their world directions while the chest is refined")
     limb_prediction: bool = documented(True, "each limb also tries its constant-velocity prediction")
 
@@ -148,6 +153,8 @@ class RefinementConfig:
         check_number(self.spread, "refine.spread", 0.0, low_open=True)
         check_number(self.candidate_margin, "refine.candidate_margin", 0.0, 1.0, high_open=True)
         check_number(self.chain_margin, "refine.chain_margin", 0.0, 1.0, high_open=True)
+        check_number(self.chain_keypoint_px, "refine.chain_keypoint_px", 0.0)
+        check_number(self.chain_keypoint_slack, "refine.chain_keypoint_slack", 0.0)
         for f in ("hold_children", "limb_prediction"):
             check_bool(getattr(self, f), f"refine.{f}")
 

@@ -12,6 +12,7 @@ limits, an IMU chain's hinge across its range, the constant-velocity prediction)
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,6 +23,8 @@ from vimocap.body.model import BodyModel
 from vimocap.tracking.annealing import AnnealingConfig, _reflect, anneal
 from vimocap.tracking.twist_moves import TwistJoint, hold_children, twist_about_bone
 from vimocap.vision.energy import FrameObservation
+
+log = logging.getLogger(__name__)
 
 __all__ = ["LimbGroup", "LimbRefinement", "limb_groups"]
 
@@ -98,6 +101,7 @@ class LimbGroup:
     twists: tuple[TwistJoint, ...]
     holds: tuple | None
     hinges: tuple[int, ...] = ()
+    keypoints: tuple[int, ...] = ()  # the mapped 2D keypoints the group's limb moves (knee to toe)
 
 
 class LimbRefinement:
@@ -130,7 +134,8 @@ class LimbRefinement:
             one_dof = {int(j.dofs[0]) for j in model.joints if len(j.dofs) == 1}
             hinges = tuple(int(d) for d in g if d in after and d in one_dof and model.dof_is_rotation[d]
                            and np.isfinite(tracker.lower[d]) and np.isfinite(tracker.upper[d]))
-            self.groups.append(LimbGroup(g, None if mv.all() else mv, on_chain, twists, holds, hinges))
+            kps = _moved_keypoints(model, tracker.keypoint_mapping, mv) if hinges else ()
+            self.groups.append(LimbGroup(g, None if mv.all() else mv, on_chain, twists, holds, hinges, kps))
 
     def refine(self, tracker, est: np.ndarray, energy: float, obs: FrameObservation, rng, project=None, *,
                       particles: int | None = None, layers: int | None = None,
@@ -243,7 +248,61 @@ class LimbRefinement:
         # a straight limb looks the same at every twist: pixel noise alone must not turn it; nor an
         # arm hanging at the side its elbow, which a chain jump bends with the upper arm turned
         m = cfg.refine.chain_margin if 1 <= k < n_chain else cfg.refine.candidate_margin
-        return X[k] if E[k] < E[0] * (1.0 - m) else est
+        if E[k] < E[0] * (1.0 - m):
+            return X[k]
+        if n_chain > 1 and cfg.refine.chain_keypoint_px > 0 and group.keypoints and obs.keypoints is not None:
+            # where the silhouettes cannot tell the hinge's two fits apart (a knee bent under a raised
+            # thigh against the straight leg, both under one shank sensor, a skirt over the thigh) the
+            # limb's end is far apart in the images: its keypoints decide, within an energy slack
+            cost = chain_keypoint_cost(t, obs, X[:n_chain], group.keypoints)
+            j = 1 + int(np.argmin(cost[1:]))
+            if (cost[0] - cost[j] >= cfg.refine.chain_keypoint_px
+                    and E[j] <= E[0] * (1.0 + cfg.refine.chain_keypoint_slack)):
+                log.debug("chain jump by the keypoints: hinges %s, %.1f -> %.1f px, energy %.4f -> %.4f",
+                          group.hinges, cost[0], cost[j], E[0], E[j])
+                return X[j]
+        return est
+
+
+def _moved_keypoints(model: BodyModel, mapping, moving: np.ndarray) -> tuple[int, ...]:
+    """The keypoints of ``mapping`` (None: none) whose model points all move with the segments
+    flagged in ``moving`` (S,): the joints below the limb's root and the sites on its segments."""
+    if mapping is None:
+        return ()
+    S = model.n_segments
+    # joint position p is segment p's origin: it moves with the limb where its parent segment does
+    parent_moves = np.array([j.parent_segment >= 0 and bool(moving[j.parent_segment]) for j in model.joints])
+    out = []
+    for k in range(len(mapping)):
+        pts = np.flatnonzero(np.abs(mapping.model_weights[k]) > 1e-12)
+        if pts.size and all(parent_moves[p] if p < S else bool(moving[model.segment_index(model.sites[p - S].segment)])
+                            for p in pts):
+            out.append(k)
+    return tuple(out)
+
+
+def chain_keypoint_cost(tracker, obs: FrameObservation, X: np.ndarray, keypoints) -> np.ndarray:
+    """(P,) working pixels: for poses X (P, D), the mean distance of the keypoints ``keypoints``
+    (indices into the tracker's mapping) projected against the frame's detected ones (those with
+    confidence > 0) in each camera, then the median over the cameras that see any (inf where fewer
+    than two do)."""
+    from vimocap.body.fk import joint_positions
+    from vimocap.vision.camera import project_to_cameras
+
+    if obs.keypoints is None or tracker.keypoint_mapping is None:
+        raise ValueError("chain_keypoint_cost: needs the frame's keypoints and the tracker's keypoint mapping")
+    idx = np.asarray(keypoints, dtype=np.int64)
+    pts = tracker.keypoint_mapping.model_points(joint_positions(tracker.model, X))[:, idx]  # (P, K, 3)
+    uv = project_to_cameras(tracker.cameras, pts)  # (P, C, K, 2)
+    det = obs.keypoints[:, idx]  # (C, K, 3)
+    seen = det[..., 2] > 0  # (C, K)
+    d = np.linalg.norm(uv - det[None, ..., :2], axis=-1)  # (P, C, K)
+    n = seen.sum(axis=1)  # (C,)
+    cams = n > 0
+    if cams.sum() < 2:
+        return np.full(X.shape[0], np.inf)
+    per_cam = np.where(seen[None], d, 0.0).sum(axis=2)[:, cams] / n[cams]
+    return np.median(per_cam, axis=1)
 
 
 def _held_children(tracker, g: np.ndarray):
