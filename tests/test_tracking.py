@@ -516,9 +516,12 @@ def test_a_chain_jump_the_silhouettes_cannot_tell_is_taken_where_the_keypoints_s
     found = trk.refinement.best_start(trk, obs, bent, group, base, None, pj_chain=project)
     hand = MODEL.joint_position_names.index("r_hand")
     assert np.linalg.norm(joint_positions(MODEL, found)[hand] - joint_positions(MODEL, truth)[hand]) < 0.1
-    # off, or with no slack for its image energy, or without keypoints: the start stays
+    # off, or with no slack for its image energy, or without keypoints (or seen by one camera
+    # alone): the start stays
+    one_camera = kp.copy()
+    one_camera[1:, :, 2] = 0.0
     for t, o in ((tracker(0.0), obs), (tracker(2.0, slack=0.0), obs), (tracker(20.0), obs),
-                 (trk, FrameObservation(obs.masks))):
+                 (trk, FrameObservation(obs.masks)), (trk, FrameObservation(obs.masks, keypoints=one_camera))):
         g = next(g for g in t.refinement.groups if g.hinges == (elbow,))
         np.testing.assert_array_equal(t.refinement.best_start(t, o, bent, g, base, None, pj_chain=project), bent)
     # the cost against a plain loop: per camera the mean distance of the seen keypoints, the median over cameras
@@ -539,9 +542,8 @@ def test_a_chain_jump_the_silhouettes_cannot_tell_is_taken_where_the_keypoints_s
         want.append(np.median(per))
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
     assert got[1] < 1e-6 and got[0] > got[2] + 2.0
-    unseen = kp.copy()
-    unseen[1:, :, 2] = 0.0  # one camera alone: no median
-    assert np.isinf(chain_keypoint_cost(trk, FrameObservation(obs.masks, keypoints=unseen), P, idx)).all()
+    # one camera alone: no median
+    assert np.isinf(chain_keypoint_cost(trk, FrameObservation(obs.masks, keypoints=one_camera), P, idx)).all()
     with pytest.raises(ValueError, match=r"refine\.chain_keypoint_px"):
         bare(refine={"chain_keypoint_px": -1.0})
 

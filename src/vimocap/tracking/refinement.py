@@ -256,7 +256,7 @@ class LimbRefinement:
             # limb's end is far apart in the images: its keypoints decide, within an energy slack
             cost = chain_keypoint_cost(t, obs, X[:n_chain], group.keypoints)
             j = 1 + int(np.argmin(cost[1:]))
-            if (cost[0] - cost[j] >= cfg.refine.chain_keypoint_px
+            if (np.isfinite(cost[0]) and cost[0] - cost[j] >= cfg.refine.chain_keypoint_px
                     and E[j] <= E[0] * (1.0 + cfg.refine.chain_keypoint_slack)):
                 log.debug("chain jump by the keypoints: hinges %s, %.1f -> %.1f px, energy %.4f -> %.4f",
                           group.hinges, cost[0], cost[j], E[0], E[j])
