@@ -408,16 +408,14 @@ def test_the_uniform_limb_search_unfolds_a_raised_arm(seed):
     assert e < trk.energy(obs, folded[None])[0] and err(found) < 0.06
 
 
-@pytest.mark.parametrize("bend", [1.2, 1.8, 2.4])
-def test_a_bent_elbow_that_fits_the_forearm_sensor_jumps_to_the_straight_arm(bend):
-    # a punch: the arm straightens in a few frames; the forearm sensor fits the bent elbow with the
-    # upper arm turned as well as the straight arm, so only a jump along the hinge gets there
+def _punch(bend: float):
+    """A punch's frame: the straight arm (truth), the forearm sensor's hybrid projection fixed at
+    it (project), and the bent arm that fits the same sensor (bent, the shoulder solved)."""
     from vimocap.manifold import reconstruct
 
     cams, split, sens, X, _frames = _scene(1)
     truth = X[0].copy()
     truth[[MODEL.dof_index(n) for n in ("r_shoulder_x", "r_shoulder_z", "r_elbow_y")]] = [-1.5, -0.3, 0.15]
-    obs = FrameObservation(render_silhouettes(project_capsules(MODEL, cams, truth[None]))[0])
     R, _ = forward_kinematics(MODEL, truth)
     R_IS = np.stack([R[MODEL.segment_index(s)] @ R_BS for _, s, R_BS in sens])
 
@@ -425,10 +423,19 @@ def test_a_bent_elbow_that_fits_the_forearm_sensor_jumps_to_the_straight_arm(ben
         res = reconstruct(split, x, R_IS, R_WI=np.eye(3), reference=truth)
         return res.poses.reshape(-1, x.shape[1]), res.feasible.reshape(-1)
 
-    elbow = MODEL.dof_index("r_elbow_y")
     bent = truth.copy()
-    bent[elbow] = bend
+    bent[MODEL.dof_index("r_elbow_y")] = bend
     bent = project(bent[None], None)[0][0]  # the shoulder solved: the forearm as measured
+    return cams, split, R, truth, bent, project
+
+
+@pytest.mark.parametrize("bend", [1.2, 1.8, 2.4])
+def test_a_bent_elbow_that_fits_the_forearm_sensor_jumps_to_the_straight_arm(bend):
+    # a punch: the arm straightens in a few frames; the forearm sensor fits the bent elbow with the
+    # upper arm turned as well as the straight arm, so only a jump along the hinge gets there
+    cams, split, R, truth, bent, project = _punch(bend)
+    obs = FrameObservation(render_silhouettes(project_capsules(MODEL, cams, truth[None]))[0])
+    elbow = MODEL.dof_index("r_elbow_y")
     forearm = MODEL.segment_index("r_forearm")
     assert float(geodesic_angle(forward_kinematics(MODEL, bent)[0][forearm], R[forearm])) < 1e-6
     hand = MODEL.joint_position_names.index("r_hand")
@@ -472,25 +479,12 @@ def test_a_chain_jump_the_silhouettes_cannot_tell_is_taken_where_the_keypoints_s
     """refine.chain_keypoint_px: the masks show the bent arm (the image energy keeps it), the
     keypoints the straight one; the jump along the hinge is taken by the keypoints where they lie
     that many pixels closer and the image energy is within the slack, and not otherwise."""
-    from vimocap.manifold import reconstruct
     from vimocap.tracking.refinement import _moved_keypoints, chain_keypoint_cost
     from vimocap.vision.camera import project_to_cameras
     from vimocap.vision.keypoints import keypoint_mapping
 
-    cams, split, sens, X, _frames = _scene(1)
-    truth = X[0].copy()
-    truth[[MODEL.dof_index(n) for n in ("r_shoulder_x", "r_shoulder_z", "r_elbow_y")]] = [-1.5, -0.3, 0.15]
-    R, _ = forward_kinematics(MODEL, truth)
-    R_IS = np.stack([R[MODEL.segment_index(s)] @ R_BS for _, s, R_BS in sens])
-
-    def project(x, rng_):
-        res = reconstruct(split, x, R_IS, R_WI=np.eye(3), reference=truth)
-        return res.poses.reshape(-1, x.shape[1]), res.feasible.reshape(-1)
-
+    cams, split, _R, truth, bent, project = _punch(2.4)
     elbow = MODEL.dof_index("r_elbow_y")
-    bent = truth.copy()
-    bent[elbow] = 2.4
-    bent = project(bent[None], None)[0][0]
     mapping = keypoint_mapping("mediapipe_pose_33", MODEL, feet=False)
     uv = project_to_cameras(cams, mapping.model_points(joint_positions(MODEL, truth[None])))[0]  # (C, J, 2)
     kp = np.concatenate([uv, np.ones(uv.shape[:2] + (1,))], axis=-1)

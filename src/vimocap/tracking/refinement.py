@@ -211,7 +211,10 @@ class LimbRefinement:
         each, taken where the energy falls by ``chain_margin`` (a punching arm: the forearm sensor
         fits a bent elbow with the upper arm turned as well as the straight arm, and the tracker
         that holds the bent one while the arm straightens in a few frames has no small step
-        back)."""
+        back). Where no jump clears its margin, a chain jump whose limb's keypoints lie
+        ``chain_keypoint_px`` closer (:func:`chain_keypoint_cost`) is taken if its energy is at
+        most ``chain_keypoint_slack`` above est's (the silhouettes cannot tell a knee bent under
+        a raised thigh from the straight leg under a skirt; the foot's keypoints can)."""
         t = tracker
         cfg = t.config
         g, twists, on_chain, moving = group.dofs, group.twists, group.on_chain, group.moving
