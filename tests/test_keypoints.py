@@ -204,3 +204,22 @@ def test_demo_keypoints(shared_data):
         assert m.shape == (100, len(mp), 3)
         w, h = t.image_size
         assert np.all((m[..., 0] > -0.5) & (m[..., 0] < w) & (m[..., 1] > -0.5) & (m[..., 1] < h))
+
+
+def test_keypoints_where_selects_by_the_segments_each_model_point_is_fixed_in():
+    """Fixed in the right shank: its knee (the shank's origin) and ankle (its child's origin), not
+    the hip or the thigh's other points; moved with the right leg: knee to foot, not the hip."""
+    from vimocap.vision.keypoints import keypoint_mapping, keypoints_where
+
+    model = default_humanoid()
+    mapping = keypoint_mapping("mediapipe_pose_33", model, feet=True)
+    names = lambda ks: {mapping.names[k] for k in ks}  # noqa: E731
+    shank = model.segment_index("r_shank")
+    assert names(keypoints_where(model, mapping, fixed_in=shank)) == {"r_knee", "r_ankle"}
+    leg = np.zeros(model.n_segments, dtype=bool)
+    leg[[model.segment_index(n) for n in ("r_thigh", "r_shank", "r_foot")]] = True
+    moved = names(keypoints_where(model, mapping, moved_by=leg))
+    assert {"r_knee", "r_ankle"} <= moved and "r_hip" not in moved and not any(n.startswith("l_") for n in moved)
+    assert keypoints_where(model, mapping, moved_by=np.zeros(model.n_segments, dtype=bool)) == ()
+    with pytest.raises(ValueError, match="one of them"):
+        keypoints_where(model, mapping)

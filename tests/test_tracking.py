@@ -479,9 +479,9 @@ def test_a_chain_jump_the_silhouettes_cannot_tell_is_taken_where_the_keypoints_s
     """refine.chain_keypoint_px: the masks show the bent arm (the image energy keeps it), the
     keypoints the straight one; the jump along the hinge is taken by the keypoints where they lie
     that many pixels closer and the image energy is within the slack, and not otherwise."""
-    from vimocap.tracking.refinement import _moved_keypoints, chain_keypoint_cost
+    from vimocap.tracking.refinement import chain_keypoint_cost
     from vimocap.vision.camera import project_to_cameras
-    from vimocap.vision.keypoints import keypoint_mapping
+    from vimocap.vision.keypoints import keypoint_mapping, keypoints_where
 
     cams, split, _R, truth, bent, project = _punch(2.4)
     elbow = MODEL.dof_index("r_elbow_y")
@@ -503,7 +503,7 @@ def test_a_chain_jump_the_silhouettes_cannot_tell_is_taken_where_the_keypoints_s
     group = next(g for g in trk.refinement.groups if g.hinges == (elbow,))
     names = {mapping.names[k] for k in group.keypoints}
     assert {"r_elbow", "r_hand"} <= names and not names & {"r_shoulder", "l_elbow", "r_knee"}
-    assert group.keypoints == _moved_keypoints(MODEL, mapping, group.moving)
+    assert group.keypoints == keypoints_where(MODEL, mapping, moved_by=group.moving)
     base = trk.moving_base(obs, bent, group.moving)
     E = trk.energy(obs, np.stack([bent, truth]), group.moving, base)
     assert E[0] < E[1]  # the image energy keeps the bent arm: the check can fail

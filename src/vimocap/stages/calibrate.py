@@ -119,19 +119,6 @@ def heading_by_keypoints(session, heading: str) -> bool:
                                       and all(c.keypoints for c in session.cameras))
 
 
-def _rigid_keypoints(model, mapping, segment: int) -> list[int]:
-    """The matched keypoints whose model points are all fixed in ``segment``'s frame: its own
-    joint, its children's joints (each at a fixed offset in its parent), its sites."""
-    S = model.n_segments
-    out = []
-    for j in range(len(mapping)):
-        pts = np.flatnonzero(np.abs(mapping.model_weights[j]) > 1e-12)
-        if all((p == segment or model.joints[p].parent_segment == segment) if p < S
-               else model.segment_index(model.sites[p - S].segment) == segment for p in pts):
-            out.append(j)
-    return out
-
-
 def keypoint_directions(inputs, tilt, *, frames: int = 80, min_length_m: float = 0.05):
     """Each tracking sensor's segment axes as the keypoints and the sensor see them.
 
@@ -144,6 +131,7 @@ def keypoint_directions(inputs, tilt, *, frames: int = 80, min_length_m: float =
     ``R_BS``). Returns ``(u_I (N, 3), d_W (N, 3), sensor (N,) names, frames used)``."""
     from vimocap.body.fk import forward_kinematics, joint_positions
     from vimocap.tracking.init import triangulate_keypoints
+    from vimocap.vision.keypoints import keypoints_where
 
     model, mapping = inputs.model, inputs.keypoint_mapping
     if mapping is None or inputs.keypoint_tracks is None or inputs.R_IS is None:
@@ -155,7 +143,7 @@ def keypoint_directions(inputs, tilt, *, frames: int = 80, min_length_m: float =
     pairs = []  # (sensor column, keypoint a, keypoint b, a_B)
     for i in inputs.tracking:
         k = model.segment_index(inputs.sensor_segments[i])
-        pts = _rigid_keypoints(model, mapping, k)
+        pts = keypoints_where(model, mapping, fixed_in=k)  # fixed in the sensor's segment
         for ia, a in enumerate(pts):
             for b in pts[ia + 1:]:
                 v = P0[b] - P0[a]

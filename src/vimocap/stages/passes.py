@@ -32,6 +32,7 @@ from vimocap.vision.energy import FrameObservation
 log = logging.getLogger(__name__)
 
 __all__ = ["TrackingSetup", "PassClock", "prepare_tracking", "track_pass", "tracker_for", "search_start",
+           "fit_configured_subject",
            "rng_state", "restore_rng"]
 
 
@@ -58,6 +59,14 @@ def _subject_method(inputs: SessionInputs, config: TrackConfig) -> str:
 def has_keypoints(inputs: SessionInputs) -> bool:
     """Every camera of the session has 2D keypoints, and there are two cameras or more."""
     return inputs.keypoint_mapping is not None and len(inputs.cameras) >= 2
+
+
+def fit_configured_subject(inputs: SessionInputs, config: TrackConfig):
+    """The subject fit (:func:`vimocap.tracking.subject.fit_subject`) a track with ``config``
+    makes: its shape, shape space and its own random stream (``[seed, 1]``: the tracking's is the
+    same with or without the fit); ``vimocap subject`` makes the same one."""
+    return fit_subject(inputs, shape=config.tracker.shape, rng=np.random.default_rng([config.seed, 1]),
+                       shape_space_exclude=config.shape_space_exclude)
 
 
 def _use_model(inputs: SessionInputs, model) -> None:
@@ -201,9 +210,7 @@ def prepare_tracking(session_folder, config: TrackConfig, *, progress: bool = Fa
             subject = dict(resume.details.get("subject", {"method": "keypoints"}))
         else:
             try:
-                # its own random stream: the tracking's is the same with or without it
-                fit = fit_subject(inputs, shape=config.tracker.shape, rng=np.random.default_rng([config.seed, 1]),
-                                  shape_space_exclude=config.shape_space_exclude)
+                fit = fit_configured_subject(inputs, config)
             except ValueError as exc:
                 if config.subject != "auto":
                     raise

@@ -15,8 +15,6 @@ import logging
 from pathlib import Path
 from typing import NamedTuple
 
-import numpy as np
-
 from vimocap._files import write_atomic_text
 from vimocap.body.model import BodyModel
 from vimocap.stages.track_config import TrackConfig
@@ -69,8 +67,7 @@ def fit_session_subject(folder, config: TrackConfig | None = None, *, out=None, 
     from vimocap.body.model_io import model_to_toml
     from vimocap.session.inputs import load_inputs
     from vimocap.session.io import load_session, update_subject_model
-    from vimocap.stages.passes import has_keypoints
-    from vimocap.tracking.subject import fit_subject
+    from vimocap.stages.passes import fit_configured_subject, has_keypoints
 
     config = TrackConfig() if config is None else config
     if not isinstance(config, TrackConfig):
@@ -88,9 +85,7 @@ def fit_session_subject(folder, config: TrackConfig | None = None, *, out=None, 
     if not has_keypoints(inputs):
         raise ValueError(f"{root}: fitting the subject needs 2D keypoints in every camera, two cameras or more "
                          f"(the cameras' 'keypoints' entries; run 'vimocap detect {root}' first)")
-    # the random stream and shape space of vimocap.stages.passes.prepare_tracking: the same model
-    fit = fit_subject(inputs, shape=config.tracker.shape, rng=np.random.default_rng([config.seed, 1]),
-                      shape_space_exclude=config.shape_space_exclude)
+    fit = fit_configured_subject(inputs, config)  # the track's own fit: the same model
     target.path.parent.mkdir(parents=True, exist_ok=True)
     write_atomic_text(target.path, model_to_toml(fit.model))
     log.info("subject fitted (%s) -> %s", config.tracker.shape, target.path)

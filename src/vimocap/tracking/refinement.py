@@ -23,6 +23,7 @@ from vimocap.body.model import BodyModel
 from vimocap.tracking.annealing import AnnealingConfig, _reflect, anneal
 from vimocap.tracking.twist_moves import TwistJoint, hold_children, twist_about_bone
 from vimocap.vision.energy import FrameObservation
+from vimocap.vision.keypoints import keypoints_where
 
 log = logging.getLogger(__name__)
 
@@ -134,7 +135,9 @@ class LimbRefinement:
             one_dof = {int(j.dofs[0]) for j in model.joints if len(j.dofs) == 1}
             hinges = tuple(int(d) for d in g if d in after and d in one_dof and model.dof_is_rotation[d]
                            and np.isfinite(tracker.lower[d]) and np.isfinite(tracker.upper[d]))
-            kps = _moved_keypoints(model, tracker.keypoint_mapping, mv) if hinges else ()
+            # the keypoints the limb moves (knee to toe), for the chain jumps' keypoint check
+            kps = () if not hinges or tracker.keypoint_mapping is None else keypoints_where(
+                model, tracker.keypoint_mapping, moved_by=mv)
             self.groups.append(LimbGroup(g, None if mv.all() else mv, on_chain, twists, holds, hinges, kps))
 
     def refine(self, tracker, est: np.ndarray, energy: float, obs: FrameObservation, rng, project=None, *,
@@ -265,23 +268,6 @@ class LimbRefinement:
                           group.hinges, cost[0], cost[j], E[0], E[j])
                 return X[j]
         return est
-
-
-def _moved_keypoints(model: BodyModel, mapping, moving: np.ndarray) -> tuple[int, ...]:
-    """The keypoints of ``mapping`` (None: none) whose model points all move with the segments
-    flagged in ``moving`` (S,): the joints below the limb's root and the sites on its segments."""
-    if mapping is None:
-        return ()
-    S = model.n_segments
-    # joint position p is segment p's origin: it moves with the limb where its parent segment does
-    parent_moves = np.array([j.parent_segment >= 0 and bool(moving[j.parent_segment]) for j in model.joints])
-    out = []
-    for k in range(len(mapping)):
-        pts = np.flatnonzero(np.abs(mapping.model_weights[k]) > 1e-12)
-        if pts.size and all(parent_moves[p] if p < S else bool(moving[model.segment_index(model.sites[p - S].segment)])
-                            for p in pts):
-            out.append(k)
-    return tuple(out)
 
 
 def chain_keypoint_cost(tracker, obs: FrameObservation, X: np.ndarray, keypoints) -> np.ndarray:

@@ -58,6 +58,7 @@ __all__ = [
     "read_openpose_folder",
     "read_keypoints",
     "keypoint_mapping",
+    "keypoints_where",
     "to_working_pixels",
 ]
 
@@ -406,6 +407,29 @@ class KeypointMapping:
             raise ValueError(f"joint_positions: expected (..., {self.model_weights.shape[1]}, 3) in the order of "
                              f"model.joint_position_names, got {p.shape}")
         return np.einsum("jp,...pc->...jc", self.model_weights, p)
+
+
+def keypoints_where(model: BodyModel, mapping: KeypointMapping, *, fixed_in: int | None = None,
+                    moved_by=None) -> tuple[int, ...]:
+    """The keypoints of ``mapping`` whose model points are all fixed in segment ``fixed_in`` (its
+    own joint centre, its children's, its sites), or all moved by the segments flagged in
+    ``moved_by`` (S,) bool (a limb: the joint centres below its root, the sites on it). A joint
+    centre is fixed in its own segment and its parent's, a site in its segment; give one of the two."""
+    if (fixed_in is None) == (moved_by is None):
+        raise ValueError("keypoints_where: give fixed_in (a segment index) or moved_by (segment flags), one of them")
+    segs = [{p, j.parent_segment} - {-1} for p, j in enumerate(model.joints)]
+    segs += [{model.segment_index(st.segment)} for st in model.sites]
+    if fixed_in is not None:
+        ok = [fixed_in in s for s in segs]
+    else:
+        flags = np.asarray(moved_by, dtype=bool)
+        ok = [bool(flags[list(s)].all()) for s in segs]
+    out = []
+    for k in range(len(mapping)):
+        pts = np.flatnonzero(np.abs(mapping.model_weights[k]) > 1e-12)
+        if pts.size and all(ok[p] for p in pts):
+            out.append(k)
+    return tuple(out)
 
 
 def _head_centre_weight(model: BodyModel) -> float:
