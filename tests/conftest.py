@@ -33,3 +33,25 @@ def shared_data() -> Path:
     if not (path / "README.md").exists():
         pytest.skip(f"real data folder not found at {path} (set VIMOCAP_SHARED_DATA); a fresh clone has none")
     return path
+
+
+@pytest.fixture(scope="session")
+def imu_session(tmp_path_factory):
+    """A small synthetic session (4 cameras, 160 x 120, synchronised, IMUs with a heading in R_WI)
+    without masks or keypoints: what ``vimocap detect`` starts from."""
+    import sys
+    from pathlib import Path
+
+    from vimocap.session.io import update_cameras
+    from vimocap.synth import SynthConfig
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from _sessions import synced_synthetic_session
+
+    folder = synced_synthetic_session(SynthConfig(body="capsules", duration=2.0, cameras=4, width=160, height=120, seed=1,
+                                                  keypoints=False), tmp_path_factory.mktemp("imusubj") / "s")
+    import shutil
+
+    shutil.rmtree(folder / "masks")
+    update_cameras(folder, {f"cam{k}": {"masks": None} for k in range(4)})
+    return folder

@@ -195,28 +195,6 @@ def test_the_agreement_matches_a_per_frame_reference(seed):
 
 
 # ---------------------------------------------------------------------------------------------- the stage
-@pytest.fixture(scope="module")
-def imu_session(tmp_path_factory):
-    """A small synthetic session (4 cameras, 160 x 120, synchronised, IMUs with a heading in R_WI)
-    without masks or keypoints: what ``vimocap detect`` starts from."""
-    import sys
-    from pathlib import Path
-
-    from vimocap.session.io import update_cameras
-    from vimocap.synth import SynthConfig
-
-    sys.path.insert(0, str(Path(__file__).parent))
-    from _sessions import synced_synthetic_session
-
-    folder = synced_synthetic_session(SynthConfig(body="capsules", duration=2.0, cameras=4, width=160, height=120, seed=1,
-                                                  keypoints=False), tmp_path_factory.mktemp("imusubj") / "s")
-    import shutil
-
-    shutil.rmtree(folder / "masks")
-    update_cameras(folder, {f"cam{k}": {"masks": None} for k in range(4)})
-    return folder
-
-
 class _Scene:
     """Person A (the subject, the session's truth) in every frame; person B (A upside down, 1 m
     aside: a pose the IMUs cannot have) where ``b_frames`` says, in every view. The fake detector

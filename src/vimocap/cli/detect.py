@@ -28,6 +28,8 @@ def add_parser(sub) -> None:
                         "IMU-posed segments' by more than this (median, degrees) are someone else in every view and "
                         "are detected again (default %(default)s)")
     p.add_argument("--no-imu-check", action="store_true", help="do not check the subject against the IMUs")
+    p.add_argument("--no-find-missed", action="store_true",
+                   help="do not look for the subject in a crop where a view found nobody but the others see them")
     p.add_argument("--workers", type=int, default=None, help="processes (default: the machine's cores)")
     p.add_argument("--overwrite", action="store_true",
                    help="detect cameras again, replacing the masks / keypoints their entries name")
@@ -37,7 +39,8 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     cfg = DetectConfig(detector=args.detector, mask_threshold=args.mask_threshold, workers=args.workers,
-                       imu_disagreement_deg=None if args.no_imu_check else args.imu_disagreement_deg)
+                       imu_disagreement_deg=None if args.no_imu_check else args.imu_disagreement_deg,
+                       find_missed=not args.no_find_missed)
     rep = detect_session(args.session, cfg, cameras=args.cameras, overwrite=args.overwrite,
                          progress=not args.no_progress)
     for c in rep.cameras:
@@ -48,6 +51,8 @@ def run(args) -> int:
         if c.swapped_frames or c.redetected_frames or c.dropped_frames:
             extra = (f"; left/right swaps undone in {len(c.swapped_frames)}, re-detected {len(c.redetected_frames)}, "
                      f"keypoints dropped in {len(c.dropped_frames)} frames")
+        if c.found_frames:
+            extra += f"; nobody in the whole frame but found in a crop where the others see them in {len(c.found_frames)}"
         if c.imu_rejected_frames:
             extra += (f"; someone else by the IMUs in {len(c.imu_rejected_frames)} frames, the subject found again in "
                       f"{len(c.imu_redetected_frames)}")

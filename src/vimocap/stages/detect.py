@@ -25,6 +25,10 @@ every consumer of the keypoints:
   ``consistency`` times the person's size away) is detected again in a crop around where the
   others see the subject; if that fails its keypoints are dropped for the frame and its mask
   cut to the subject's projected region;
+- missed views: a view where the detector found nobody while two or more others see the subject
+  (MediaPipe's detector sees the whole frame at 224 px, so a person a third of the frame's height
+  or less is often missed) is detected again in a crop around where the others see the subject,
+  and kept where its keypoints agree with their triangulation;
 - the subject against the IMUs (where the session has them, with ``[sync] imu_offset``): frames
   whose views triangulate consistently but whose limbs' inclinations disagree with the IMU-posed
   segments by more than ``imu_disagreement_deg`` (:mod:`vimocap.perception.imu_agreement`,
@@ -56,7 +60,7 @@ import cv2
 import numpy as np
 
 from vimocap._files import write_atomic_text
-from vimocap._validate import check_choice, check_int, check_number, check_unique_names
+from vimocap._validate import check_bool, check_choice, check_int, check_number, check_unique_names
 from vimocap.perception.background import OfflineBackgroundConfig
 from vimocap.perception.imu_agreement import MEDIAPIPE_MIRROR, LimbSegments, imu_agreement, limb_segments
 from vimocap.perception.landmarks import SWAP_ARMS, SWAP_LEGS, swap_names
@@ -79,7 +83,7 @@ from vimocap.session.format import Session
 from vimocap.session.io import load_cameras, load_session, load_subject_model, update_cameras
 from vimocap.session.timing import camera_frame_numbers
 from vimocap.vision.camera import triangulate
-from vimocap.vision.keypoint_swaps import correct_left_right_swaps_frames
+from vimocap.vision.keypoint_swaps import correct_left_right_swaps_frames, left_right_permutation
 from vimocap.vision.keypoints import MEDIAPIPE_33
 from vimocap.vision.observations import choose_alignment, fit_camera_to_image, read_mask, read_video_frames
 
@@ -90,6 +94,8 @@ __all__ = ["DETECTORS", "DetectConfig", "CameraDetection", "DetectReport", "dete
 
 #: Detector names of ``vimocap detect --detector``.
 DETECTORS = ("auto", "mediapipe", "background")
+#: the MediaPipe landmarks with left and right exchanged (an index per landmark)
+_MIRROR_33 = left_right_permutation(swap_names(MEDIAPIPE_33))
 _STATE_DIR = "detect"
 
 
@@ -107,7 +113,9 @@ class DetectConfig:
     imu_disagreement_deg: where the session has synchronised IMUs, frames whose triangulated limbs'
     inclinations differ from the IMU-posed segments' by more than this (median over segments,
     degrees) are someone else in every view: detected again with that person blanked out (None: no
-    IMU check). workers: processes (None: the machine's cores, at most one per camera)."""
+    IMU check). find_missed: look for the subject in a crop where a view has no person but the others
+    see them (the module docstring). workers: processes (None: the machine's cores, at most one per
+    camera)."""
 
     detector: str = "auto"
     mask_threshold: float = 0.5
@@ -117,6 +125,7 @@ class DetectConfig:
     consistency: float = 0.15
     skeleton_radius: float = 0.08
     imu_disagreement_deg: float | None = 30.0
+    find_missed: bool = True
     workers: int | None = None
     mediapipe: MediaPipeConfig = field(default_factory=MediaPipeConfig)
     background: OfflineBackgroundConfig = field(default_factory=OfflineBackgroundConfig)
@@ -128,6 +137,7 @@ class DetectConfig:
         for name in ("box_margin", "clip_margin", "consistency", "skeleton_radius"):
             check_number(getattr(self, name), name, 0.0, 5.0)
         check_number(self.imu_disagreement_deg, "imu_disagreement_deg", 0.0, 180.0, low_open=True, optional=True)
+        check_bool(self.find_missed, "find_missed")
         check_int(self.workers, "workers", 1, optional=True)
 
 
@@ -137,7 +147,8 @@ class CameraDetection:
     spent (0 where skipped), the files written (session-relative), and what the cross-camera step
     changed (frames with swapped labels, frames re-detected in a crop, frames whose keypoints were
     dropped; frames where every view was on someone else by the IMUs, and those of them detected
-    again on the subject)."""
+    again on the subject; frames where the detector had found nobody and a crop where the other
+    views see the subject found them, no longer in ``missed_frames``)."""
 
     name: str
     frames: int
@@ -152,6 +163,7 @@ class CameraDetection:
     dropped_frames: list[int] = field(default_factory=list)
     imu_rejected_frames: list[int] = field(default_factory=list)
     imu_redetected_frames: list[int] = field(default_factory=list)
+    found_frames: list[int] = field(default_factory=list)
 
 
 @dataclass
@@ -337,9 +349,10 @@ def _across_cameras(session: Session, names: list[str], tracks: dict[str, np.nda
             if bad is not None:
                 off[names[c]][int(row[c])] = bad
     _redetect(session, names, tracks, results, off, fitted, config, folder)
+    found_rows = _find_missed(session, names, tracks, results, frames, fitted, config, folder)
     imu_rows = _imu_subject(session, names, tracks, results, frames, t_rows, fitted, config, folder)
     again = [row for i, row in enumerate(frames)
-             if i in imu_rows or any(int(row[c]) in off[n] for c, n in enumerate(names))]
+             if i in imu_rows or i in found_rows or any(int(row[c]) in off[n] for c, n in enumerate(names))]
     fix_swaps(again)
     for n in names:
         results[n]["swapped"] = sorted(set(results[n]["swapped"]))
@@ -366,14 +379,8 @@ def _redetect(session, names, tracks, results, off, fitted, config: DetectConfig
                 kp, prob = _crop_detect(det, frame, lo, hi, 0.25)
                 H, W = frame.shape[:2]
                 clip = _box(lo, hi, size, config.clip_margin, (W, H))
-                accepted = False
-                if kp is not None:  # the crop's detection must agree with the others' triangulation
-                    proj = todo[f][4]
-                    use = np.isfinite(proj[:, 0]) & (kp[:, 2] >= config.min_confidence)
-                    if use.sum() >= 3:
-                        err = float(np.median(np.linalg.norm(kp[use, :2] - proj[use], axis=-1)))
-                        accepted = err <= config.consistency * size
-                if accepted:
+                # the crop's detection must agree with the others' triangulation
+                if kp is not None and _agrees(kp, todo[f][4], size, config):
                     tracks[n][f] = kp
                     mask = subject_from_keypoints(prob > config.mask_threshold, kp, _cut(config)) & _box_mask(clip, (W, H))
                     results[n]["redetected"].append(f)
@@ -382,6 +389,99 @@ def _redetect(session, names, tracks, results, off, fitted, config: DetectConfig
                     mask = subject_mask(read_mask(mask_path(mask_dir, f)), _box(lo, hi, size, 0.0, (W, H)), clip)
                     results[n]["dropped"].append(f)
                 write_mask(mask_dir, f, mask)
+
+
+def _agrees(kp: np.ndarray, proj: np.ndarray, size: float, config: DetectConfig) -> bool:
+    """Whether a view's keypoints kp (33, 3) lie within ``config.consistency`` of the person's size
+    (pixels) from the other views' triangulation projected into it, proj (33, 2) (NaN where not
+    triangulated): the median over the landmarks both have, at least three, in the keypoints'
+    labelling or with left and right exchanged (a detection facing the wrong way is still the
+    subject; the swap fix relabels it after)."""
+    use = np.isfinite(proj[:, 0]) & np.isfinite(kp[:, 0]) & (kp[:, 2] >= config.min_confidence)
+    if use.sum() < 3:
+        return False
+    swapped = kp[_MIRROR_33]
+    err = min(float(np.median(np.linalg.norm(k[use, :2] - proj[use], axis=-1))) for k in (kp, swapped))
+    return err <= config.consistency * size
+
+
+def _missed_views_frames(cams, kp: np.ndarray, min_conf: float, image_sizes) -> list[list]:
+    """Per frame of kp (F, C, L, 3), per view: None, or where the view has fewer than 6 landmarks at
+    ``min_conf`` (the detector found nobody) while two or more other views have 6 or more, and
+    their triangulation projects 6 or more landmarks into the view's image (w, h) of
+    ``image_sizes``: (lo, hi, size, projected), the extent (2,) x 2 of the subject projected into
+    the view, its diagonal (pixels) and the projected landmarks (L, 2), NaN where not triangulated."""
+    F, C = kp.shape[:2]
+    good = np.isfinite(kp[..., :2]).all(axis=-1) & (kp[..., 2] >= min_conf)  # (F, C, L)
+    usable = good.sum(axis=-1) >= 6  # (F, C)
+    out: list[list] = [[None] * C for _ in range(F)]
+    for c in range(C):
+        others = [o for o in range(C) if o != c]
+        rows = np.flatnonzero(~usable[:, c] & (usable[:, others].sum(axis=1) >= 2))
+        if rows.size == 0:
+            continue
+        sub = kp[rows][:, others]  # (R, C - 1, L, 3)
+        seen = good[rows][:, others] & usable[rows][:, others, None]  # a view with a few stray points adds none
+        uv = np.where(seen[..., None], sub[..., :2], np.nan)
+        X = triangulate([cams[o] for o in others], np.moveaxis(uv, 1, 2))  # (R, L, 3), NaN where < 2 views
+        proj = cams[c].project_numpy(X)  # (R, L, 2), NaN behind the view
+        w, h = image_sizes[c]
+        for k, f in enumerate(rows):
+            p = proj[k]
+            ok = np.isfinite(p).all(axis=-1)
+            inside = ok & (p[:, 0] >= 0) & (p[:, 0] <= w - 1) & (p[:, 1] >= 0) & (p[:, 1] <= h - 1)
+            if inside.sum() < 6:
+                continue
+            lo, hi = p[ok].min(axis=0), p[ok].max(axis=0)
+            out[f][c] = (lo, hi, float(np.hypot(*(hi - lo))), np.where(ok[:, None], p, np.nan))
+    return out
+
+
+def _find_missed(session, names, tracks, results, frames: np.ndarray, fitted, config: DetectConfig,
+                 folder: Path) -> set[int]:
+    """Views where the detector found nobody while the others see the subject, in the rows of
+    ``frames`` (F, C) (the reference frames every camera has): detected again in a crop around
+    where the others see them (MediaPipe's detector sees the whole frame at 224 px and often misses
+    a person a third of its height or less; in a crop of their size it sees them at its full
+    input). A detection is kept where its keypoints agree with the others' triangulation
+    (:func:`_agrees`), its mask the crop's cut to the subject; elsewhere the view stays as it was.
+    Returns the rows changed."""
+    if not config.find_missed:
+        return set()
+    kps = np.stack([np.stack([tracks[n][row[c]] for c, n in enumerate(names)]) for row in frames])
+    sizes = [results[n]["size"] for n in names]
+    flags = _missed_views_frames(fitted, kps, config.min_confidence, sizes)
+    changed: set[int] = set()
+    for c, n in enumerate(names):
+        todo: dict[int, tuple] = {}  # camera frame -> (its first row, the flag)
+        for r, views in enumerate(flags):
+            if views[c] is not None:
+                todo.setdefault(int(frames[r, c]), (r, views[c]))
+        if not todo:
+            continue
+        mask_dir = folder / "masks" / n
+        video = session.path(session.camera(n).video)
+        found = []
+        with MediaPipePose(config.mediapipe, static=True) as det:
+            for f, frame in enumerate(read_video_frames(video)):
+                if f not in todo:
+                    continue
+                r, (lo, hi, size, proj) = todo[f]
+                kp, prob = _crop_detect(det, frame, lo, hi, 0.25)
+                if kp is None or not _agrees(kp, proj, size, config):
+                    continue
+                H, W = frame.shape[:2]
+                tracks[n][f] = kp
+                clip = _box(lo, hi, size, config.clip_margin, (W, H))
+                write_mask(mask_dir, f, subject_from_keypoints(prob > config.mask_threshold, kp, _cut(config))
+                           & _box_mask(clip, (W, H)))
+                found.append(f)
+                changed.update(int(rr) for rr in np.flatnonzero(frames[:, c] == f))
+        results[n]["found"] = found
+        results[n]["missed"] = [f for f in results[n]["missed"] if f not in set(found)]
+        log.info("camera %s: nobody detected in %d frames where the other views see the subject; found in a crop "
+                 "around them in %d", n, len(todo), len(found))
+    return changed
 
 
 def _imu_orientations(session: Session, t: np.ndarray):
@@ -628,18 +728,20 @@ def detect_session(folder, config: DetectConfig = DetectConfig(), *, cameras: Se
         if rec is None or first is None:
             raise ValueError(f"camera {j.name!r}: detection did not finish ({j.state})")
         missed = [r["frame"] for r in records if r["keypoints"] is None]
-        if detector == "mediapipe" and len(missed) == len(records):
-            raise ValueError(f"camera {j.name!r} ({j.video}): nobody was detected in any of its {len(records)} "
-                             f"frames (0-{len(records) - 1}); check the video shows the subject, or use "
-                             f"--detector background for a static camera")
         if detector == "mediapipe":
             tracks[j.name] = np.stack([keypoint_array(r["keypoints"]) for r in records])
         results[j.name] = {"frames": len(records), "missed": missed, "seconds": done[j.name]["seconds"],
                            "size": (first.shape[1], first.shape[0]), "swapped": [], "redetected": [], "dropped": [],
-                           "imu_rejected": [], "imu_redetected": []}
+                           "imu_rejected": [], "imu_redetected": [], "found": []}
     t1 = time.perf_counter()
     if detector == "mediapipe" and tracks:
         _across_cameras(session, list(tracks), tracks, results, config, root)
+        for j in jobs:  # after the cross-camera step, which may find the subject in a crop of a missed view
+            r = results[j.name]
+            if len(r["missed"]) == r["frames"]:
+                raise ValueError(f"camera {j.name!r} ({j.video}): nobody was detected in any of its {r['frames']} "
+                                 f"frames (0-{r['frames'] - 1}); check the video shows the subject, or use "
+                                 f"--detector background for a static camera")
     stages["across_cameras"] = time.perf_counter() - t1
     t1 = time.perf_counter()
     fields, meta = {}, {}
@@ -657,7 +759,8 @@ def detect_session(folder, config: DetectConfig = DetectConfig(), *, cameras: Se
                         "swapped_frames": len(r["swapped"]), "redetected_frames": len(r["redetected"]),
                         "dropped_frames": len(r["dropped"]), "imu_disagreement_deg": config.imu_disagreement_deg,
                         "imu_rejected_frames": len(r["imu_rejected"]),
-                        "imu_redetected_frames": len(r["imu_redetected"])}
+                        "imu_redetected_frames": len(r["imu_redetected"]), "find_missed": config.find_missed,
+                        "found_frames": len(r["found"])}
         if config.imu_disagreement_deg is None:
             del meta[j.name]["imu_disagreement_deg"]
     if fields:
@@ -670,7 +773,7 @@ def detect_session(folder, config: DetectConfig = DetectConfig(), *, cameras: Se
             r = results[n]
             out.append(CameraDetection(n, r["frames"], r["frames"] - len(r["missed"]), r["missed"], r["seconds"],
                                        f"masks/{n}", fields[n]["keypoints"], False, r["swapped"], r["redetected"],
-                                       r["dropped"], r["imu_rejected"], r["imu_redetected"]))
+                                       r["dropped"], r["imu_rejected"], r["imu_redetected"], r["found"]))
         else:
             p = prov_all[n]
             e = session.camera(n)
