@@ -20,7 +20,7 @@ from vimocap.perception import keypoint_box, mediapipe_to_coco17, smooth_masks, 
 from vimocap.perception.background import OfflineBackgroundConfig, offline_background_masks
 from vimocap.perception.video_detect import CameraJob, read_state, run_camera
 from vimocap.stages.detect import DetectConfig, detect_session
-from vimocap.session.io import load_session
+from vimocap.session.io import load_session, update_cameras
 from vimocap.vision.keypoint_swaps import left_right_permutation
 from vimocap.vision.keypoints import COCO_17, MEDIAPIPE_33, read_keypoints, read_mediapipe_json
 from vimocap.vision.observations import read_mask
@@ -183,6 +183,38 @@ def test_background_detection_of_a_session_names_its_masks_and_resumes(tmp_path)
     # a second run skips the cameras already done
     again = detect_session(root, DetectConfig(detector="background"), progress=False)
     assert all(c.skipped for c in again.cameras)
+
+
+def test_an_overwrite_stopped_before_it_names_the_new_masks_leaves_a_session_that_detects_again(tmp_path,
+                                                                                             monkeypatch):
+    import vimocap.stages.detect as det
+
+    frames, _ = _textured_scene(np.random.default_rng(4), n=12, still=3)
+    root = tmp_path / "s"
+    root.mkdir()
+    for c in ("a", "b"):
+        _write_video(root / f"{c}.mp4", frames)
+    _session(root, {"a": "a.mp4", "b": "b.mp4"}, _calibration(root, ["a", "b"]), 25.0)
+    detect_session(root, DetectConfig(detector="background", workers=1), progress=False)
+    (root / "own").mkdir()
+    update_cameras(root, {"b": {"masks": "own"}})  # b's masks are the user's: never removed, still named
+
+    class Stopped(Exception):
+        pass
+
+    def stopped(jobs, config, progress):
+        raise Stopped  # a kill after the old masks are gone, before the new ones are named
+
+    monkeypatch.setattr(det, "_run_jobs", stopped)
+    with pytest.raises(Stopped):
+        detect_session(root, DetectConfig(detector="background", workers=1), overwrite=True, progress=False)
+    s = load_session(root)  # it loads: a's entry no longer names the removed folder
+    assert s.camera("a").masks is None and not (root / "masks" / "a").exists()
+    assert s.camera("b").masks == "own" and (root / "own").is_dir()
+    monkeypatch.undo()
+    rep = detect_session(root, DetectConfig(detector="background", workers=1), cameras=["a"], progress=False)
+    assert rep.cameras[0].frames == 12 and load_session(root).camera("a").masks == "masks/a"
+    assert len(list((root / "masks" / "a").glob("*.png"))) == 12
 
 
 def test_an_interrupted_camera_resumes_after_its_last_frame(tmp_path):

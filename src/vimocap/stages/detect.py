@@ -705,12 +705,17 @@ def detect_session(folder, config: DetectConfig = DetectConfig(), *, cameras: Se
         todo.append(n)
     _check_outputs(root, session, [n for n in todo if not isinstance(prov_all.get(n), dict)], overwrite)
     state_dir.mkdir(exist_ok=True)
-    for n in todo:
-        if overwrite:
+    if overwrite:
+        # the entries of the mask folders about to go are un-named first (one atomic update), so that
+        # a run stopped before it names the new ones leaves a session that loads and detects again
+        ours = [n for n in todo if (root / "masks" / n / MASKS_MARKER).is_file()]
+        gone = {n: {"masks": None, "keypoints": None} for n in ours if session.camera(n).masks == f"masks/{n}"}
+        if gone:
+            update_cameras(root, gone)
+        for n in todo:
             (state_dir / f"{n}.jsonl").unlink(missing_ok=True)
-            m = root / "masks" / n
-            if m.is_dir() and (m / MASKS_MARKER).is_file():
-                shutil.rmtree(m)
+            if n in ours:
+                shutil.rmtree(root / "masks" / n)
     (root / "keypoints").mkdir(exist_ok=True)
     t0 = time.perf_counter()
     jobs = [_job(n, str(session.path(session.camera(n).video)), str(root / "masks" / n), str(state_dir / f"{n}.jsonl"),
