@@ -164,13 +164,20 @@ def _calibration(folder: Path, names, w=160, h=120) -> str:
     return "cameras.toml"
 
 
-def test_background_detection_of_a_session_names_its_masks_and_resumes(tmp_path):
-    frames, truth = _textured_scene(np.random.default_rng(2), n=30, still=5)
+def _two_camera_scene(tmp_path, seed: int, n: int, still: int):
+    """A session folder of two cameras ``a``, ``b`` filming one textured scene (``_textured_scene``,
+    n frames): (folder, the subject's true masks)."""
+    frames, truth = _textured_scene(np.random.default_rng(seed), n=n, still=still)
     root = tmp_path / "s"
     root.mkdir()
     for c in ("a", "b"):
         _write_video(root / f"{c}.mp4", frames)
     _session(root, {"a": "a.mp4", "b": "b.mp4"}, _calibration(root, ["a", "b"]), 25.0)
+    return root, truth
+
+
+def test_background_detection_of_a_session_names_its_masks_and_resumes(tmp_path):
+    root, truth = _two_camera_scene(tmp_path, 2, 30, 5)
     rep = detect_session(root, DetectConfig(detector="background", workers=2), progress=False)
     assert [c.frames for c in rep.cameras] == [30, 30]
     s = load_session(root)
@@ -189,12 +196,7 @@ def test_an_overwrite_stopped_before_it_names_the_new_masks_leaves_a_session_tha
                                                                                              monkeypatch):
     import vimocap.stages.detect as det
 
-    frames, _ = _textured_scene(np.random.default_rng(4), n=12, still=3)
-    root = tmp_path / "s"
-    root.mkdir()
-    for c in ("a", "b"):
-        _write_video(root / f"{c}.mp4", frames)
-    _session(root, {"a": "a.mp4", "b": "b.mp4"}, _calibration(root, ["a", "b"]), 25.0)
+    root, _ = _two_camera_scene(tmp_path, 4, 12, 3)
     detect_session(root, DetectConfig(detector="background", workers=1), progress=False)
     (root / "own").mkdir()
     update_cameras(root, {"b": {"masks": "own"}})  # b's masks are the user's: never removed, still named
