@@ -708,13 +708,13 @@ def detect_session(folder, config: DetectConfig = DetectConfig(), *, cameras: Se
     if overwrite:
         # the entries of the mask folders about to go are un-named first (one atomic update), so that
         # a run stopped before it names the new ones leaves a session that loads and detects again
-        ours = [n for n in todo if (root / "masks" / n / MASKS_MARKER).is_file()]
-        gone = {n: {"masks": None, "keypoints": None} for n in ours if session.camera(n).masks == f"masks/{n}"}
+        removed = [n for n in todo if (root / "masks" / n / MASKS_MARKER).is_file()]
+        gone = {n: {"masks": None, "keypoints": None} for n in removed if session.camera(n).masks == f"masks/{n}"}
         if gone:
             update_cameras(root, gone)
         for n in todo:
             (state_dir / f"{n}.jsonl").unlink(missing_ok=True)
-            if n in ours:
+            if n in removed:
                 shutil.rmtree(root / "masks" / n)
     (root / "keypoints").mkdir(exist_ok=True)
     t0 = time.perf_counter()
