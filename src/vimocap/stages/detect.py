@@ -478,7 +478,8 @@ def _find_missed(session, names, tracks, results, frames: np.ndarray, fitted, co
                 found.append(f)
                 changed.update(int(rr) for rr in np.flatnonzero(frames[:, c] == f))
         results[n]["found"] = found
-        results[n]["missed"] = [f for f in results[n]["missed"] if f not in set(found)]
+        found_set = set(found)
+        results[n]["missed"] = [f for f in results[n]["missed"] if f not in found_set]
         log.info("camera %s: nobody detected in %d frames where the other views see the subject; found in a crop "
                  "around them in %d", n, len(todo), len(found))
     return changed
