@@ -155,3 +155,20 @@ def test_mediapipe_misses_a_small_person_in_the_whole_frame_and_finds_them_in_a_
     truth[y0:y0 + small.shape[0], x0:x0 + small.shape[1]] = person
     found = prob > 0.5
     assert (found & truth).sum() / (found | truth).sum() > 0.8
+
+
+def test_the_frames_to_detect_again_are_read_in_order_and_the_video_no_further(monkeypatch):
+    import vimocap.stages.detect as det
+
+    read = []
+
+    def frames(video):
+        for f in range(100):
+            read.append(f)
+            yield np.full((2, 2, 3), f, np.uint8)
+
+    monkeypatch.setattr(det, "read_video_frames", frames)
+    got = [(f, int(img[0, 0, 0])) for f, img in det._frames_of("v.mp4", {40: "x", 7: "y", 12: "z"})]
+    assert got == [(7, 7), (12, 12), (40, 40)]
+    assert read == list(range(41))  # nothing decoded after the last wanted frame
+    assert list(det._frames_of("v.mp4", {})) == []

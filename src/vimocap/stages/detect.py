@@ -272,6 +272,20 @@ def _consistent_views_frames(cams, kp: np.ndarray, min_conf: float, limit: float
     return out
 
 
+def _frames_of(video, wanted):
+    """(frame number, BGR frame) of the ``wanted`` frame numbers (a set or dict) of ``video``, in
+    order; the decoding stops after the last of them (a few re-detections in an hour of video do
+    not decode all of it)."""
+    if not wanted:
+        return
+    last = max(wanted)
+    for f, frame in enumerate(read_video_frames(video)):
+        if f in wanted:
+            yield f, frame
+        if f >= last:
+            return
+
+
 def _crop_detect(det: MediaPipePose, frame: np.ndarray, lo, hi, margin: float):
     """The detector on the crop around (lo, hi) (pixels) grown by ``margin``: keypoints (33, 3) and the
     probability in full-frame pixels."""
@@ -372,9 +386,7 @@ def _redetect(session, names, tracks, results, off, fitted, config: DetectConfig
         mask_dir = folder / "masks" / n
         video = session.path(session.camera(n).video)
         with MediaPipePose(config.mediapipe, static=True) as det:
-            for f, frame in enumerate(read_video_frames(video)):
-                if f not in todo:
-                    continue
+            for f, frame in _frames_of(video, todo):
                 lo, hi, _, size, _ = todo[f]
                 kp, prob = _crop_detect(det, frame, lo, hi, 0.25)
                 H, W = frame.shape[:2]
@@ -463,9 +475,7 @@ def _find_missed(session, names, tracks, results, frames: np.ndarray, fitted, co
         video = session.path(session.camera(n).video)
         found = []
         with MediaPipePose(config.mediapipe, static=True) as det:
-            for f, frame in enumerate(read_video_frames(video)):
-                if f not in todo:
-                    continue
+            for f, frame in _frames_of(video, todo):
                 r, (lo, hi, size, proj) = todo[f]
                 kp, prob = _crop_detect(det, frame, lo, hi, 0.25)
                 if kp is None or not _agrees(kp, proj, size, config):
@@ -585,9 +595,7 @@ def _imu_subject(session, names, tracks, results, frames: np.ndarray, t: np.ndar
             todo.setdefault(int(frames[r, c]), i)
         (scratch / n).mkdir(parents=True, exist_ok=True)
         with MediaPipePose(config.mediapipe, static=True) as det:
-            for f, frame in enumerate(read_video_frames(session.path(session.camera(n).video))):
-                if f not in todo:
-                    continue
+            for f, frame in _frames_of(session.path(session.camera(n).video), todo):
                 i = todo[f]
                 box = other_box.get((int(bad[i]), c))
                 img = np.array(frame, copy=True)
