@@ -471,6 +471,8 @@ def _find_missed(session, names, tracks, results, frames: np.ndarray, fitted, co
                 todo.setdefault(int(frames[r, c]), (r, views[c]))
         if not todo:
             continue
+        log.info("camera %s: nobody detected in %d frames where the other views see the subject: looking in a crop "
+                 "around them", n, len(todo))
         mask_dir = folder / "masks" / n
         video = session.path(session.camera(n).video)
         found = []
@@ -490,8 +492,7 @@ def _find_missed(session, names, tracks, results, frames: np.ndarray, fitted, co
         results[n]["found"] = found
         found_set = set(found)
         results[n]["missed"] = [f for f in results[n]["missed"] if f not in found_set]
-        log.info("camera %s: nobody detected in %d frames where the other views see the subject; found in a crop "
-                 "around them in %d", n, len(todo), len(found))
+        log.info("camera %s: the subject found in a crop in %d of those %d frames", n, len(found), len(todo))
     return changed
 
 
