@@ -286,6 +286,16 @@ def _frames_of(video, wanted):
             return
 
 
+def _crops_of(session, name: str, todo: dict, config: DetectConfig):
+    """For each frame of ``todo`` ({camera frame: (lo, hi, ...)}, the subject's extent (2,) x 2
+    first) in camera ``name``'s video, in order: (frame, (H, W), keypoints, probability), the
+    detector on the crop around that extent (:func:`_crop_detect`; None, None where it finds nobody)."""
+    with MediaPipePose(config.mediapipe, static=True) as det:
+        for f, frame in _frames_of(session.path(session.camera(name).video), todo):
+            kp, prob = _crop_detect(det, frame, todo[f][0], todo[f][1], 0.25)
+            yield f, frame.shape[:2], kp, prob
+
+
 def _crop_detect(det: MediaPipePose, frame: np.ndarray, lo, hi, margin: float):
     """The detector on the crop around (lo, hi) (pixels) grown by ``margin``: keypoints (33, 3) and the
     probability in full-frame pixels."""
@@ -384,23 +394,19 @@ def _redetect(session, names, tracks, results, off, fitted, config: DetectConfig
         log.info("camera %s: the detector is off the subject in %d frames: detecting again where the other views "
                  "see the subject", n, len(todo))
         mask_dir = folder / "masks" / n
-        video = session.path(session.camera(n).video)
-        with MediaPipePose(config.mediapipe, static=True) as det:
-            for f, frame in _frames_of(video, todo):
-                lo, hi, _, size, _ = todo[f]
-                kp, prob = _crop_detect(det, frame, lo, hi, 0.25)
-                H, W = frame.shape[:2]
-                clip = _box(lo, hi, size, config.clip_margin, (W, H))
-                # the crop's detection must agree with the others' triangulation
-                if kp is not None and _agrees(kp, todo[f][4], size, config):
-                    tracks[n][f] = kp
-                    mask = subject_from_keypoints(prob > config.mask_threshold, kp, _cut(config)) & _box_mask(clip, (W, H))
-                    results[n]["redetected"].append(f)
-                else:
-                    tracks[n][f] = keypoint_array(None)
-                    mask = subject_mask(read_mask(mask_path(mask_dir, f)), _box(lo, hi, size, 0.0, (W, H)), clip)
-                    results[n]["dropped"].append(f)
-                write_mask(mask_dir, f, mask)
+        for f, (H, W), kp, prob in _crops_of(session, n, todo, config):
+            lo, hi, _, size, proj = todo[f]
+            clip = _box(lo, hi, size, config.clip_margin, (W, H))
+            # the crop's detection must agree with the others' triangulation
+            if kp is not None and _agrees(kp, proj, size, config):
+                tracks[n][f] = kp
+                mask = subject_from_keypoints(prob > config.mask_threshold, kp, _cut(config)) & _box_mask(clip, (W, H))
+                results[n]["redetected"].append(f)
+            else:
+                tracks[n][f] = keypoint_array(None)
+                mask = subject_mask(read_mask(mask_path(mask_dir, f)), _box(lo, hi, size, 0.0, (W, H)), clip)
+                results[n]["dropped"].append(f)
+            write_mask(mask_dir, f, mask)
 
 
 def _agrees(kp: np.ndarray, proj: np.ndarray, size: float, config: DetectConfig) -> bool:
@@ -465,30 +471,26 @@ def _find_missed(session, names, tracks, results, frames: np.ndarray, fitted, co
     flags = _missed_views_frames(fitted, kps, config.min_confidence, sizes)
     changed: set[int] = set()
     for c, n in enumerate(names):
-        todo: dict[int, tuple] = {}  # camera frame -> (its first row, the flag)
+        todo: dict[int, tuple] = {}  # camera frame -> the flag of its first row
         for r, views in enumerate(flags):
             if views[c] is not None:
-                todo.setdefault(int(frames[r, c]), (r, views[c]))
+                todo.setdefault(int(frames[r, c]), views[c])
         if not todo:
             continue
         log.info("camera %s: nobody detected in %d frames where the other views see the subject: looking in a crop "
                  "around them", n, len(todo))
         mask_dir = folder / "masks" / n
-        video = session.path(session.camera(n).video)
         found = []
-        with MediaPipePose(config.mediapipe, static=True) as det:
-            for f, frame in _frames_of(video, todo):
-                r, (lo, hi, size, proj) = todo[f]
-                kp, prob = _crop_detect(det, frame, lo, hi, 0.25)
-                if kp is None or not _agrees(kp, proj, size, config):
-                    continue
-                H, W = frame.shape[:2]
-                tracks[n][f] = kp
-                clip = _box(lo, hi, size, config.clip_margin, (W, H))
-                write_mask(mask_dir, f, subject_from_keypoints(prob > config.mask_threshold, kp, _cut(config))
-                           & _box_mask(clip, (W, H)))
-                found.append(f)
-                changed.update(int(rr) for rr in np.flatnonzero(frames[:, c] == f))
+        for f, (H, W), kp, prob in _crops_of(session, n, todo, config):
+            lo, hi, size, proj = todo[f]
+            if kp is None or not _agrees(kp, proj, size, config):
+                continue
+            tracks[n][f] = kp
+            clip = _box(lo, hi, size, config.clip_margin, (W, H))
+            write_mask(mask_dir, f, subject_from_keypoints(prob > config.mask_threshold, kp, _cut(config))
+                       & _box_mask(clip, (W, H)))
+            found.append(f)
+            changed.update(int(rr) for rr in np.flatnonzero(frames[:, c] == f))
         results[n]["found"] = found
         found_set = set(found)
         results[n]["missed"] = [f for f in results[n]["missed"] if f not in found_set]
