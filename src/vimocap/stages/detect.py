@@ -83,7 +83,7 @@ from vimocap.session.format import Session
 from vimocap.session.io import load_cameras, load_session, load_subject_model, update_cameras
 from vimocap.session.timing import camera_frame_numbers
 from vimocap.vision.camera import triangulate
-from vimocap.vision.keypoint_swaps import correct_left_right_swaps_frames, left_right_permutation
+from vimocap.vision.keypoint_swaps import correct_left_right_swaps_frames
 from vimocap.vision.keypoints import MEDIAPIPE_33
 from vimocap.vision.observations import choose_alignment, fit_camera_to_image, read_mask, read_video_frames
 
@@ -94,8 +94,6 @@ __all__ = ["DETECTORS", "DetectConfig", "CameraDetection", "DetectReport", "dete
 
 #: Detector names of ``vimocap detect --detector``.
 DETECTORS = ("auto", "mediapipe", "background")
-#: the MediaPipe landmarks with left and right exchanged (an index per landmark)
-_MIRROR_33 = left_right_permutation(swap_names(MEDIAPIPE_33))
 _STATE_DIR = "detect"
 
 
@@ -418,7 +416,7 @@ def _agrees(kp: np.ndarray, proj: np.ndarray, size: float, config: DetectConfig)
     use = np.isfinite(proj[:, 0]) & np.isfinite(kp[:, 0]) & (kp[:, 2] >= config.min_confidence)
     if use.sum() < 3:
         return False
-    swapped = kp[_MIRROR_33]
+    swapped = kp[MEDIAPIPE_MIRROR]
     err = min(float(np.median(np.linalg.norm(k[use, :2] - proj[use], axis=-1))) for k in (kp, swapped))
     return err <= config.consistency * size
 
@@ -438,10 +436,9 @@ def _missed_views_frames(cams, kp: np.ndarray, min_conf: float, image_sizes) -> 
         rows = np.flatnonzero(~usable[:, c] & (usable[:, others].sum(axis=1) >= 2))
         if rows.size == 0:
             continue
-        sub = kp[rows][:, others]  # (R, C - 1, L, 3)
-        seen = good[rows][:, others] & usable[rows][:, others, None]  # a view with a few stray points adds none
-        uv = np.where(seen[..., None], sub[..., :2], np.nan)
-        X = triangulate([cams[o] for o in others], np.moveaxis(uv, 1, 2))  # (R, L, 3), NaN where < 2 views
+        sub = kp[rows][:, others].copy()  # (R, C - 1, L, 3)
+        sub[~usable[rows][:, others], :, 2] = 0.0  # a view with a few stray points adds none
+        X = _triangulated([cams[o] for o in others], sub, min_conf)  # (R, L, 3), NaN where < 2 views
         proj = cams[c].project_numpy(X)  # (R, L, 2), NaN behind the view
         w, h = image_sizes[c]
         for k, f in enumerate(rows):
@@ -490,9 +487,9 @@ def _find_missed(session, names, tracks, results, frames: np.ndarray, fitted, co
             write_mask(mask_dir, f, subject_from_keypoints(prob > config.mask_threshold, kp, _cut(config))
                        & _box_mask(clip, (W, H)))
             found.append(f)
-            changed.update(int(rr) for rr in np.flatnonzero(frames[:, c] == f))
         results[n]["found"] = found
         found_set = set(found)
+        changed.update(int(r) for r in np.flatnonzero(np.isin(frames[:, c], found)))  # every row showing them
         results[n]["missed"] = [f for f in results[n]["missed"] if f not in found_set]
         log.info("camera %s: the subject found in a crop in %d of those %d frames", n, len(found), len(todo))
     return changed
