@@ -41,13 +41,13 @@ __all__ = ["MeshMovingBase", "mesh_image_energy", "mesh_image_energy_moving", "m
 
 
 @njit(cache=True, inline="always")
-def _scratch(H, W, V, F):
+def _scratch(H, W, V, F, R):
     """One task's scratch of the mesh kernels: buf (H, W) uint8 and D (H, W) int32 zero, the row
     spans rlo / rhi (H,) empty (W / -1), XY (V, 2) and st (V,) for the snapped vertices, o (F + 1,)
-    zero triangle facings."""
+    zero triangle facings, live (R,) for the outline's edge records (R: the mesh's records)."""
     return (np.zeros((H, W), dtype=np.uint8), np.zeros((H, W), dtype=np.int32), np.full(H, W, dtype=np.int64),
             np.full(H, -1, dtype=np.int64), np.empty((V, 2), dtype=np.int64), np.empty(V, dtype=np.int64),
-            np.zeros(F + 1, dtype=np.int64))
+            np.zeros(F + 1, dtype=np.int64), np.empty(R, dtype=np.int64))
 
 
 @njit(cache=True, parallel=True)
@@ -60,21 +60,25 @@ def _mesh_energy_kernel(uv, valid, F, ec, ev, cull, masks, obs_count, dt, use_dt
     tidx = np.arange(F.shape[0])
     eidx = np.arange(ev.shape[0])
     for ch in prange(chunks):  # a chunk of particles per task: its scratch images allocated once
-        buf, D, rlo, rhi, XY, st, o = _scratch(H, W, V, F.shape[0])
+        sc = _scratch(H, W, V, F.shape[0], ev.shape[0])
         for p in range(ch * P // chunks, (ch + 1) * P // chunks):
             _particle_energy(uv, valid, F, ec, ev, cull, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale, vidx,
-                             tidx, eidx, p, p, buf, D, rlo, rhi, XY, st, o, out, terms)
+                             tidx, eidx, p, p, sc, out, terms)
 
 
 @njit(cache=True, inline="always")
 def _particle_energy(uv, valid, F, ec, ev, cull, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale, vidx, tidx,
-                     eidx, p, q, buf, D, rlo, rhi, XY, st, o, out, terms):
-    """out[q] and terms[q] of the particle whose projection is uv[p], valid[p]."""
+                     eidx, p, q, sc, out, terms):
+    """out[q] and terms[q] of the particle whose projection is uv[p], valid[p]; sc: the task's
+    :func:`_scratch` (one tuple: a call of more than 30 arguments reaches numba as ``*args``, which
+    it cannot inline)."""
+    buf, D, rlo, rhi, XY, st, o, live = sc
     C = valid.shape[1]
     total = 0.0
     for c in range(C):
         all_ok = _snap(uv, valid, p, c, vidx, XY, st)
-        _bu0, _bu1, bv0, bv1 = _draw_mesh(buf, D, XY, st, all_ok, o, uv, p, c, F, ec, tidx, ev, eidx, cull, rlo, rhi)
+        _bu0, _bu1, bv0, bv1 = _draw_mesh(buf, D, XY, st, all_ok, o, uv, p, c, F, ec, tidx, ev, eidx, cull, rlo, rhi,
+                                          live)
         model_px, overlap, cham, ncont = _scan_clear(buf, masks, c, dt, use_dt, cham_scale, bv0, bv1, rlo, rhi)
         total += _camera_terms(model_px, overlap, obs_count[c], cham, ncont, use_dt, w_sil, w_cham, terms[q, c])
     out[q] = total / C
@@ -96,10 +100,11 @@ def _mesh_static_base(uv, valid, F, ec, ev, held, vheld, eheld, cull, masks, dt,
     XY = np.empty((V, 2), dtype=np.int64)
     st = np.empty(V, dtype=np.int64)
     o = np.zeros(F.shape[0] + 1, dtype=np.int64)
+    live = np.empty(eheld.shape[0], dtype=np.int64)
     for c in range(C):
         all_ok = _snap(uv, valid, 0, c, vheld, XY, st)
         _bu0, _bu1, bv0, bv1 = _draw_mesh(base[c], D, XY, st, all_ok, o, uv, 0, c, F, ec, held, ev, eheld, cull, rlo,
-                                          rhi)
+                                          rhi, live)
         for v in range(bv0, bv1 + 1):
             rlo[v] = W
             rhi[v] = -1
@@ -113,24 +118,24 @@ def _mesh_moving_kernel(uv, valid, F, ec, ev, moving, vmoving, emoving, cull, ma
     H = masks.shape[1]
     W = masks.shape[2]
     for ch in prange(chunks):
-        buf, D, rlo, rhi, XY, st, o = _scratch(H, W, V, F.shape[0])
+        sc = _scratch(H, W, V, F.shape[0], ev.shape[0])
         for p in range(ch * P // chunks, (ch + 1) * P // chunks):
             _moving_particle_energy(uv, valid, F, ec, ev, moving, vmoving, emoving, cull, masks, obs_count, dt, use_dt,
-                                    w_sil, w_cham, cham_scale, base, cont_sat, stats, p, p, buf, D, rlo, rhi, XY, st,
-                                    o, out, terms)
+                                    w_sil, w_cham, cham_scale, base, cont_sat, stats, p, p, sc, out, terms)
 
 
 @njit(cache=True, inline="always")
 def _moving_particle_energy(uv, valid, F, ec, ev, moving, vmoving, emoving, cull, masks, obs_count, dt, use_dt, w_sil,
-                            w_cham, cham_scale, base, cont_sat, stats, p, q, buf, D, rlo, rhi, XY, st, o, out, terms):
+                            w_cham, cham_scale, base, cont_sat, stats, p, q, sc, out, terms):
     """out[q] and terms[q] of the particle whose moving vertices' projection is uv[p], valid[p],
-    its moving triangles drawn over ``base``."""
+    its moving triangles drawn over ``base``; sc: the task's :func:`_scratch`."""
+    buf, D, rlo, rhi, XY, st, o, live = sc
     C = valid.shape[1]
     total = 0.0
     for c in range(C):
         all_ok = _snap(uv, valid, p, c, vmoving, XY, st)
         bu0, bu1, bv0, bv1 = _draw_mesh(buf, D, XY, st, all_ok, o, uv, p, c, F, ec, moving, ev, emoving, cull, rlo,
-                                        rhi)
+                                        rhi, live)
         model_px, overlap, cham, ncont = _moving_terms(buf, base[c], masks, c, dt, use_dt, cham_scale, cont_sat, stats,
                                                        bu0, bu1, bv0, bv1, rlo, rhi)
         total += _camera_terms(model_px, overlap, obs_count[c], cham, ncont, use_dt, w_sil, w_cham, terms[q, c])

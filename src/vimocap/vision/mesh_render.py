@@ -325,7 +325,7 @@ def _classify(XY, st, all_ok, uv, p, c, F, tidx, cull, o, D, rlo, rhi):
 
 
 @njit(cache=True, inline="always")
-def _crossings(XY, o, ec, ev, eidx, D, rlo, rhi, bv0, bv1):
+def _crossings(XY, o, ec, ev, eidx, D, rlo, rhi, bv0, bv1, live):
     """Add the crossings of the pixel rows by the edge records ``eidx`` to D (H, W): a record's
     weight is the sum over its triangles t (``ec``) of ``o[t]``, negated where t runs the edge
     hi -> lo (``o`` (F + 1,), ``o[F] = 0`` for a record's missing second triangle): a drawn
@@ -333,16 +333,27 @@ def _crossings(XY, o, ec, ev, eidx, D, rlo, rhi, bv0, bv1):
     downward ones; summed over the triangles that share an edge, most edges of a closed mesh
     cancel and only its outline is walked. Row ``v`` is crossed where ``y_top <= 256 v <
     y_bottom``; pixel ``u`` is right of the crossing where ``(256 u - x_a) dy - (256 v - y_a) dx >
-    0`` (exact). Widens the rows (bv0, bv1) and returns them."""
+    0`` (exact). Widens the rows (bv0, bv1) and returns them. live: (len(eidx),) int64 scratch.
+
+    The records of non-zero weight (the outline: about a seventh of them on a body) are listed
+    first, without a branch, then walked: a test of each record's weight in the walking loop
+    mispredicted about once per outline record (6-7 % of the mesh energy's time; the crossings
+    themselves are the same, in the same order)."""
     H = D.shape[0]
     W = D.shape[1]
+    n = 0
     for k in range(eidx.shape[0]):
-        e = np.uint64(eidx[k])
+        e = eidx[k]
+        c0 = ec[np.uint64(e), 0]
+        c1 = ec[np.uint64(e), 1]
+        w = o[np.uint64(c0 >> 1)] * (1 - 2 * (c0 & 1)) + o[np.uint64(c1 >> 1)] * (1 - 2 * (c1 & 1))
+        live[np.uint64(n)] = e
+        n += w != 0
+    for k in range(n):
+        e = np.uint64(live[k])
         c0 = ec[e, 0]
         c1 = ec[e, 1]
         w = o[np.uint64(c0 >> 1)] * (1 - 2 * (c0 & 1)) + o[np.uint64(c1 >> 1)] * (1 - 2 * (c1 & 1))
-        if w == 0:
-            continue
         i = np.uint64(ev[e, 0])
         j = np.uint64(ev[e, 1])
         xa = XY[i, 0]
@@ -420,14 +431,14 @@ def _resolve(buf, D, rlo, rhi, bv0, bv1):
 
 
 @njit(cache=True, inline="always")
-def _draw_mesh(buf, D, XY, st, all_ok, o, uv, p, c, F, ec, tidx, ev, eidx, cull, rlo, rhi):
+def _draw_mesh(buf, D, XY, st, all_ok, o, uv, p, c, F, ec, tidx, ev, eidx, cull, rlo, rhi, live):
     """Draw triangles ``tidx`` of F (their vertices snapped by :func:`_snap`, ``all_ok`` its result;
     their edge records ``eidx``, with ``ec`` of :func:`_edge_records`) into buf (H, W), zero where
     not drawn: returns the box (u0, u1, v0, v1) of the row spans, empty (u1 < u0) when none. rlo /
     rhi (H,): each row's drawn columns lie within [rlo, rhi] (widened here; start them at W / -1).
-    D (H, W) int32, o (F + 1,) int64: zero scratch, left so."""
+    D (H, W) int32, o (F + 1,) int64: zero scratch, left so; live (len(eidx),) int64: scratch."""
     bv0, bv1 = _classify(XY, st, all_ok, uv, p, c, F, tidx, cull, o, D, rlo, rhi)
-    bv0, bv1 = _crossings(XY, o, ec, ev, eidx, D, rlo, rhi, bv0, bv1)
+    bv0, bv1 = _crossings(XY, o, ec, ev, eidx, D, rlo, rhi, bv0, bv1, live)
     for k in range(tidx.shape[0]):  # the facing of triangles outside tidx must read 0 next time
         o[np.uint64(tidx[k])] = 0
     bu0, bu1 = _resolve(buf, D, rlo, rhi, bv0, bv1)
@@ -445,6 +456,7 @@ def _render_kernel(uv, valid, F, ec, ev, cull, chunks, out):
         XY = np.empty((V, 2), dtype=np.int64)
         st = np.empty(V, dtype=np.int64)
         o = np.zeros(F.shape[0] + 1, dtype=np.int64)
+        live = np.empty(ev.shape[0], dtype=np.int64)
         D = np.zeros((H, W), dtype=np.int32)
         rlo = np.full(H, W, dtype=np.int64)
         rhi = np.full(H, -1, dtype=np.int64)
@@ -452,7 +464,7 @@ def _render_kernel(uv, valid, F, ec, ev, cull, chunks, out):
             for c in range(C):
                 all_ok = _snap(uv, valid, p, c, vidx, XY, st)
                 _bu0, _bu1, bv0, bv1 = _draw_mesh(out[p, c], D, XY, st, all_ok, o, uv, p, c, F, ec, tidx, ev, eidx,
-                                                  cull, rlo, rhi)
+                                                  cull, rlo, rhi, live)
                 for v in range(bv0, bv1 + 1):
                     rlo[v] = W
                     rhi[v] = -1

@@ -88,11 +88,11 @@ def _skinned_energy_kernel(R, p, seg, w, local, Rc, tc, intr, dist, r2max, F, ec
     eidx = np.arange(ev.shape[0])
     for ch in prange(chunks):  # a chunk of particles per task: its scratch allocated once
         uv, valid, X = _projection_scratch(C, V)
-        buf, D, rlo, rhi, XY, st, o = _scratch(H, W, V, F.shape[0])
+        sc = _scratch(H, W, V, F.shape[0], ev.shape[0])
         for q in range(ch * P // chunks, (ch + 1) * P // chunks):
             _skin_project(R, p, q, seg, w, local, vidx, Rc, tc, intr, dist, r2max, X, uv[0], valid[0])
             _particle_energy(uv, valid, F, ec, ev, cull, masks, obs_count, dt, use_dt, w_sil, w_cham, cham_scale, vidx,
-                             tidx, eidx, 0, q, buf, D, rlo, rhi, XY, st, o, out, terms)
+                             tidx, eidx, 0, q, sc, out, terms)
 
 
 @njit(cache=True, parallel=True)
@@ -108,13 +108,12 @@ def _skinned_moving_kernel(R, p, seg, w, local, Rc, tc, intr, dist, r2max, F, ec
         uv, valid, X = _projection_scratch(C, V)
         UVk = np.empty((C, vmoving.shape[0], 2))  # the moving vertices' projections, in their order
         OKk = np.empty((C, vmoving.shape[0]), dtype=np.bool_)
-        buf, D, rlo, rhi, XY, st, o = _scratch(H, W, V, F.shape[0])
+        sc = _scratch(H, W, V, F.shape[0], ev.shape[0])
         for q in range(ch * P // chunks, (ch + 1) * P // chunks):
             _skin_project(R, p, q, seg, w, local, vmoving, Rc, tc, intr, dist, r2max, X, UVk, OKk)
             _spread(vmoving, UVk, OKk, uv, valid)
             _moving_particle_energy(uv, valid, F, ec, ev, moving, vmoving, emoving, cull, masks, obs_count, dt, use_dt,
-                                    w_sil, w_cham, cham_scale, base, cont_sat, stats, 0, q, buf, D, rlo, rhi, XY, st,
-                                    o, out, terms)
+                                    w_sil, w_cham, cham_scale, base, cont_sat, stats, 0, q, sc, out, terms)
 
 
 def _inputs(surface: BodySurface, fk, cameras, obs: FrameObservation):
