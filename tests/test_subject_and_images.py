@@ -176,6 +176,61 @@ def test_the_subject_fitted_once_is_the_tracks_own_and_the_session_can_name_it(s
     assert not (bare / SUBJECT_FILE).exists()
 
 
+def test_the_surface_is_fitted_again_on_a_tracks_poses(synced, tmp_path, capsys):
+    """vimocap subject --from RESULT: the body surface fitted on the RESULT's tracked poses (frames
+    evenly spread over it) against the session's masks, written as the first fit is; with --use a
+    later track draws it. Bad input names what is wrong and writes nothing."""
+    from vimocap.body.model_io import model_to_dict
+    from vimocap.body.surface import load_shape_space
+    from vimocap.results import load_result
+    from vimocap.stages.subject import REFIT_FILE, refit_session_subject
+    from vimocap.tracking.init import surface_silhouette_iou
+
+    session = _without_subject(synced, tmp_path / "s", keep_height=True)
+    cfg = dataclasses.replace(TINY_VIDEO, tracker=dataclasses.replace(TINY_VIDEO.tracker, shape="mesh"))
+    first = track_session(session, tmp_path / "r", cfg)
+    before = (session / "session.toml").read_text()
+    rep = refit_session_subject(session, tmp_path / "r", frames=4)
+    d = rep.details
+    assert d["method"] == "refit" and not rep.used and rep.path == session / REFIT_FILE
+    assert (session / "session.toml").read_text() == before
+    n = first.poses.shape[0]
+    assert len(d["frames"]) == min(4, n) and d["frames"][0] == 0 and d["frames"][-1] == n - 1
+    assert d["frames"] == sorted(set(d["frames"]))
+    assert d["surface_offset_m_before"] == pytest.approx(first.model.surface_offset, abs=1e-4)
+    assert standing_height(rep.model) == pytest.approx(load_session(session).subject.height, abs=0.02)
+    # the IoU it reports is the written surface's own on those poses and masks
+    from vimocap.session.inputs import load_inputs as _load
+
+    inputs = _load(load_session(session), dataclasses.replace(cfg.inputs, step=1, need_imus=False, masks="files",
+                                                                 edges="none"))
+    pos = np.searchsorted(inputs.frame_times, first.arrays["times"][d["frames"]])
+    masks = np.stack([next(iter(inputs.observations(int(k), int(k) + 1))).masks for k in pos])
+    iou = surface_silhouette_iou(rep.model, inputs.cameras, first.poses[d["frames"]], masks, load_shape_space())
+    assert float(iou.mean()) == pytest.approx(d["iou_fit"], abs=1e-4)
+    assert 0.3 < d["iou_fit"] <= 1.0
+    # nothing is replaced unasked; a capsule track, another session's track and no frames are refused
+    with pytest.raises(ValueError, match="exists; give another file or --overwrite"):
+        refit_session_subject(session, tmp_path / "r")
+    caps = track_session(session, tmp_path / "rc", TINY_VIDEO, stop_after=2)
+    with pytest.raises(ValueError, match="tracked with the capsules"):
+        refit_session_subject(session, caps.folder, out="subject/other.toml")
+    other = _without_subject(synced, tmp_path / "other", keep_height=True)
+    with pytest.raises(ValueError, match="was tracked on"):
+        refit_session_subject(other, tmp_path / "r")
+    with pytest.raises(ValueError, match="frames: expected an integer >= 1"):
+        refit_session_subject(session, tmp_path / "r", frames=0, out="subject/other.toml")
+    assert not (session / "subject" / "other.toml").exists() and not (other / REFIT_FILE).exists()
+    # the command line: --use names it, and a later track draws that surface
+    assert main(["subject", str(session), "--from", str(tmp_path / "r"), "--frames", "4", "--overwrite", "--use"]) == 0
+    assert "fitted again on 4 tracked poses" in capsys.readouterr().out
+    assert load_session(session).subject.model == REFIT_FILE
+    again = track_session(session, tmp_path / "r2", cfg, stop_after=1)
+    assert again.details["subject"]["method"] == "session"
+    assert model_to_dict(again.model) == model_to_dict(rep.model)
+    assert load_result(tmp_path / "r2").model.surface_offset == pytest.approx(rep.model.surface_offset, abs=1e-12)
+
+
 def test_subject_keypoints_without_keypoints_is_an_error(synced, tmp_path):
     session = _without_subject(synced, tmp_path / "s")
     text = (session / "session.toml").read_text()
