@@ -21,6 +21,8 @@ For each left-out camera (default: all four, in turn), with only the other three
    the left-out camera is never used for any of this (nor for anything after);
 5. video-only tracking (silhouette + chamfer + keypoints, annealed particle filter, then the
    per-limb refinement, `--refine-particles`, the tracker's default) of every frame;
+5'. with ``--refit`` (``--shape mesh``): the surface fitted again on 12 of the tracked poses in the
+   tracking cameras (as ``vimocap subject --from RESULT``) and the frames tracked again with it;
 6. the silhouette IoU of the tracked model in the left-out camera (rendered at the working
    resolution against its mask resized to it) per frame: mean and min; the same for the
    tracking cameras; and the left-out IoU of the trajectory smoothed offline
@@ -163,9 +165,25 @@ def run_left_out(left_out: int, names, cams_cal, sizes, tracks, obs, mapping, mo
     tracker = Tracker(model, tcams, cfg, keypoint_mapping=mapping if args.keypoints > 0 else None)
     frames = [FrameInput(o) for o in tobs]
     res = tracker.track(frames, init.pose, rng=rng)
-    # 6. evaluation
     masks = np.stack([o.masks for o in obs.observations])  # (T, C, H, W)
     iou_fn = surface_silhouette_iou if args.shape == "mesh" else silhouette_iou
+    refit = {}
+    if args.refit and args.shape == "mesh":
+        # 5'. the surface fitted again on 12 tracked poses in the tracking cameras (as `vimocap subject
+        # --from RESULT`), then tracked again from the start with it
+        sel = np.unique(np.linspace(0, res.poses.shape[0] - 1, 12).round().astype(np.int64))
+        before = float(surface_silhouette_iou(model, tcams, res.poses[sel], masks[sel][:, idx]).mean())
+        model2, iou2 = fit_surface_shape(standing_height(init.model), tcams, res.poses[sel], [tobs[k] for k in sel],
+                                         fit_height=not args.keypoint_height)
+        refit = {"iou_fit_before": round(before, 4), "iou_fit": round(float(iou2), 4),
+                 "offset_m_before": round(model.surface_offset, 4), "offset_m": round(model2.surface_offset, 4),
+                 "first_pass": {"iou_left_out": _stats(iou_fn(model, [wcams[left_out]], res.poses,
+                                                              masks[:, [left_out]])[:, 0]),
+                                "iou_tracking": _stats(iou_fn(model, tcams, res.poses, masks[:, idx]))}}
+        model = model2
+        tracker = Tracker(model, tcams, cfg, keypoint_mapping=mapping if args.keypoints > 0 else None)
+        res = tracker.track(frames, init.pose, rng=rng)
+    # 6. evaluation
     iou_out = iou_fn(model, [wcams[left_out]], res.poses, masks[:, [left_out]])[:, 0]
     iou_trk = iou_fn(model, tcams, res.poses, masks[:, idx])
     # the same trajectory smoothed offline (vimocap smooth), at the video's frame times
@@ -198,6 +216,7 @@ def run_left_out(left_out: int, names, cams_cal, sizes, tracks, obs, mapping, mo
                     **({"surface_shape": [round(v, 3) for v in model.surface_shape]} if model.surface_shape else {})},
         "frames_with_left_right_swaps_corrected": prep["n_swapped"],
         "init_reprojection_px_median_working": round(float(np.nanmedian(init.reprojection_px)), 3),
+        **({"refit": refit} if refit else {}),
         "iou_left_out": _stats(iou_out),
         "iou_tracking": {**_stats(iou_trk), "per_camera": {names[c]: _stats(iou_trk[:, j]) for j, c in enumerate(idx)}},
         "iou_left_out_per_frame": [round(float(v), 3) for v in iou_out],
@@ -250,6 +269,9 @@ def main() -> None:
                          "and height fitted; issue #24; default %(default)s)")
     ap.add_argument("--keypoint-height", action="store_true",
                     help="--shape mesh: keep the keypoints' height instead of fitting it to the masks")
+    ap.add_argument("--refit", action="store_true",
+                    help="with --shape mesh: fit the surface again on 12 tracked poses and track again (the rows "
+                         "are the second pass; the first pass's IoU under 'refit')")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args()
