@@ -41,12 +41,17 @@ against the *mesh rig's* joints (``mesh``: :mod:`vimocap.evaluate.mesh_eval`: MP
 common joints with its floor and the floor of the clip skeleton scaled to the person,
 ``scaled_floor_*``, offset-free MPJPE, PA-MPJPE, frames over 150 mm, lower-limb flexion RMSE)
 beside the usual evaluation (``mpjpe_mm`` there is against the clip's skeleton joints).
+``--subject-refit`` (``mesh``): a second pass, the subject's surface fitted again on the hybrid
+track's poses (``vimocap subject --from RESULT``: the detector's masks and the tracked poses) and
+every mode tracked again with it into ``DIR/<clip>/refit/`` (the row's ``refit``); the session names
+that model during the second pass only.
 The peers on the same sessions: ``benchmarks/peers.py --from DIR``.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import os
@@ -197,6 +202,37 @@ def prepare_session(clip, sdir, args) -> dict:
     return info
 
 
+@contextlib.contextmanager
+def _session_text_kept(sdir):
+    """Whatever the block does to ``sdir``'s session.toml (the second pass names the refit body
+    model there), the file is as it was afterwards, so that the session names no model when it is
+    resumed and its truth-input check sees it as the user's again."""
+    path = Path(sdir) / "session.toml"
+    text = path.read_text(encoding="utf-8")
+    try:
+        yield
+    finally:
+        if path.read_text(encoding="utf-8") != text:
+            tmp = path.with_name(path.name + ".tmp")
+            tmp.write_text(text, encoding="utf-8")
+            os.replace(tmp, path)
+
+
+def _refit_and_track(sdir, out_dir, track, args, info) -> dict:
+    """The second pass (``--subject-refit``): the subject's surface fitted again on the hybrid (or
+    first) RESULT's poses, ``vimocap subject --from RESULT`` (detector masks and tracked poses, no
+    truth), every mode tracked again with it into ``out_dir / "refit"`` and scored; the session
+    names the refit model only during that pass."""
+    from vimocap.stages.subject import REFIT_FILE, refit_session_subject
+
+    first = out_dir / ("result-hybrid" if "hybrid" in args.modes else f"result-{args.modes[0]}")
+    with _session_text_kept(sdir):
+        rep = refit_session_subject(sdir, first, out=REFIT_FILE, use=True, overwrite=True)
+        row = _track_and_score(sdir, out_dir / "refit", track, args, {**info, "resumed": True})
+    row["subject"] = rep.details
+    return row
+
+
 def _track_and_score(sdir, out_dir, track, args, info) -> dict:
     """Track the session in every mode with ``track`` into ``out_dir`` and score the results."""
     s = process_session(sdir, out_dir, PipelineConfig(modes=tuple(args.modes), track=track, heading=args.heading,
@@ -241,6 +277,10 @@ def main() -> None:
     ap.add_argument("--layers", type=int, default=_DEFAULT.tracker.annealing.layers)
     ap.add_argument("--coarse-layers", type=int, default=_DEFAULT.tracker.annealing.coarse_layers,
                     help="--shapes mesh: the first annealing layers weighed with the coarser surface (default %(default)s)")
+    ap.add_argument("--subject-refit", action="store_true",
+                    help="--shapes mesh: after the tracks, fit the subject's surface again on the hybrid track's "
+                         "poses (vimocap subject --from RESULT) and track every mode again with it into "
+                         "<clip>/refit (each shape's row 'refit')")
     ap.add_argument("--refine-particles", type=int, default=_DEFAULT.tracker.refine.particles)
     ap.add_argument("--refine-layers", type=int, default=_DEFAULT.tracker.refine.layers)
     ap.add_argument("--chain-candidates", type=int, default=_DEFAULT.tracker.refine.chain_candidates,
@@ -359,6 +399,8 @@ def main() -> None:
             cfg = dataclasses.replace(track, tracker=dataclasses.replace(track.tracker, shape=shape),
                                       shape_space_exclude=exclude)
             srow = _track_and_score(sdir, out_dir, cfg, args, info)
+            if args.subject_refit and shape == "mesh":
+                srow["refit"] = _refit_and_track(sdir, out_dir, cfg, args, info)
             if len(args.shapes) == 1:
                 row.update(srow)
             else:
