@@ -44,9 +44,8 @@ def test_the_second_pass_leaves_the_session_naming_no_model(tmp_path):
     with bench._session_text_kept(tmp_path):
         toml.write_text(text + 'model = "subject/refitted.toml"\n', encoding="utf-8")
     assert toml.read_text(encoding="utf-8") == text
-    with pytest.raises(RuntimeError, match="the pass failed"):
-        with bench._session_text_kept(tmp_path):
-            toml.write_text(text + 'model = "subject/refitted.toml"\n', encoding="utf-8")
-            raise RuntimeError("the pass failed")
+    with pytest.raises(RuntimeError, match="the pass failed"), bench._session_text_kept(tmp_path):
+        toml.write_text(text + 'model = "subject/refitted.toml"\n', encoding="utf-8")
+        raise RuntimeError("the pass failed")
     assert toml.read_text(encoding="utf-8") == text
     assert not (tmp_path / "session.toml.tmp").exists()
