@@ -60,6 +60,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from vimocap._files import write_atomic_text
 from vimocap.body.mesh import PERSON_NAMES
 from vimocap.evaluate.image_eval import image_agreement
 from vimocap.evaluate.mesh_eval import LIMB_JOINTS, score_result_against_mesh
@@ -213,9 +214,7 @@ def _session_text_kept(sdir):
         yield
     finally:
         if path.read_text(encoding="utf-8") != text:
-            tmp = path.with_name(path.name + ".tmp")
-            tmp.write_text(text, encoding="utf-8")
-            os.replace(tmp, path)
+            write_atomic_text(path, text)
 
 
 def _refit_and_track(sdir, out_dir, track, args, info) -> dict:

@@ -18,7 +18,6 @@ the model by construction more than one left out would (see ``benchmarks/real_vi
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 
 import numpy as np
@@ -46,8 +45,8 @@ def image_agreement(result, session=None) -> dict | None:
     Returns ``silhouette_iou`` and, with keypoints, ``keypoint_error_px`` (each ``mean``, ``median``,
     ``min``, ``max``, ``count`` over cameras and frames), the same ``per_camera``, and ``per_frame``
     series (the mean over cameras of each frame; NaN-free frames only)."""
+    from vimocap.results.images import result_images
     from vimocap.session.io import load_session
-    from vimocap.session.inputs import InputConfig, load_inputs
     from vimocap.vision.body_silhouettes import BodySilhouettes, result_shape
 
     if not isinstance(result, TrackingResult):
@@ -56,20 +55,10 @@ def image_agreement(result, session=None) -> dict | None:
     if not session.cameras or any(c.masks is None for c in session.cameras):
         log.info("%s: not every camera has a masks folder: the silhouette IoU is not measured", session.folder)
         return None
-    stored = dict(result.config.get("inputs", {}))
-    fields = {f.name for f in dataclasses.fields(InputConfig)}
-    cfg = InputConfig(**{k: v for k, v in stored.items() if k in fields})
-    # every frame of the window, without the IMUs' restriction: the result's frames are matched by time
-    cfg = dataclasses.replace(cfg, step=1, need_imus=False, masks="files", edges="none", keypoints=True)
-    inputs = load_inputs(session, cfg)
+    # every frame of the window from the mask files, the result's frames matched by time (frames
+    # some camera does not cover, in a ground-truth result, are skipped)
+    inputs, pos, on = result_images(result, session, keypoints=True)
     times = result.arrays["times"]
-    # the result's frames on the inputs' timeline (a tracked result's are all on it; a ground-truth
-    # result also holds frames some camera does not cover, which are skipped)
-    pos = np.clip(np.searchsorted(inputs.frame_times, times), 0, inputs.frames - 1)
-    on = np.abs(inputs.frame_times[pos] - times) < 1e-6
-    if not on.any():
-        raise ValueError(f"{result.folder}: none of its frame times is on the session's timeline under the result's "
-                         f"inputs (was the session's [sync] changed after tracking?)")
     if not on.all():
         log.info("%s: %d of %d frames are not on the session's timeline: not measured", result.folder,
                  int((~on).sum()), len(times))

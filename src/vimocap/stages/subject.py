@@ -127,14 +127,12 @@ def refit_session_subject(folder, result, *, frames: int = 12, out=None, use: bo
     over to the new skeleton. Nothing but the session's inputs and the result is read. ValueError:
     a result of another session or tracked with the capsules, a camera without masks, ``frames``
     below 1."""
-    import dataclasses
-
     import numpy as np
 
     from vimocap.body.humanoid import standing_height
     from vimocap.body.surface import load_shape_space
     from vimocap.results.format import TrackingResult, load_result
-    from vimocap.session.inputs import InputConfig, load_inputs
+    from vimocap.results.images import result_images
     from vimocap.session.io import load_session
     from vimocap.tracking.init import fit_surface_shape, surface_silhouette_iou
     from vimocap.vision.body_silhouettes import result_shape
@@ -153,18 +151,9 @@ def refit_session_subject(folder, result, *, frames: int = 12, out=None, use: bo
     if not session.cameras or missing:
         raise ValueError(f"{root}: cameras without masks: {missing or 'no cameras'} (run 'vimocap detect {root}')")
     target = _prepare_target(root, out, use, overwrite, REFIT_FILE)
-    stored = dict(res.config.get("inputs", {}))
-    names = {f.name for f in dataclasses.fields(InputConfig)}
-    cfg = InputConfig(**{k: v for k, v in stored.items() if k in names})
     # the result's frames by time on every frame of the window, the masks as the track read them
-    cfg = dataclasses.replace(cfg, step=1, need_imus=False, masks="files", edges="none", keypoints=False)
-    inputs = load_inputs(session, cfg)
-    times = np.asarray(res.arrays["times"], dtype=np.float64)
-    pos = np.clip(np.searchsorted(inputs.frame_times, times), 0, inputs.frames - 1)
-    on = np.flatnonzero(np.abs(inputs.frame_times[pos] - times) < 1e-6)
-    if not on.size:
-        raise ValueError(f"result: none of {res.folder}'s frame times is on the session's timeline (was the "
-                         "session's [sync] changed after tracking?)")
+    inputs, pos, on_mask = result_images(res, session, keypoints=False)
+    on = np.flatnonzero(on_mask)
     picked = on[np.unique(np.linspace(0, on.size - 1, min(frames, on.size)).round().astype(np.int64))]
     obs = [next(iter(inputs.observations(int(pos[k]), int(pos[k]) + 1))) for k in picked]
     poses = res.poses[picked]
